@@ -1,0 +1,131 @@
+"""The outcome monitor: judges a pick from the simulated physics only.
+
+It reads the planner's phase, the plant's body poses, contact results and finger state, and latches:
+- the grasp closed on the object: at the end of CLOSE the object touches both fingers;
+- grasp success (definition 2.4): at the end of LIFT the object is >= 5 cm above where it stood
+  when the approach began and touches both fingers;
+- completion (definition 2.6): at the end of STABILITY it still does.
+The first check that fails names the phase in `failure`.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import asdict, dataclass
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.math import RigidTransform
+from pydrake.multibody.plant import ContactResults
+from pydrake.systems.framework import LeafSystem
+
+from drake_grasp.control.planner import PickPhase
+
+LIFT_SUCCESS_HEIGHT = 0.05
+
+
+@dataclass
+class Outcome:
+    success: bool | None = None  # None until judged
+    completed: bool | None = None
+    failure: str | None = None  # the phase whose check failed: "close", "lift", "stability"
+    z_start: float | None = None
+    lift_height: float | None = None  # at the success check (m)
+    contacts_at_close: tuple[bool, bool] | None = None
+    judged_at: float | None = None  # sim time of the last check
+
+    @property
+    def finished(self) -> bool:
+        return self.failure is not None or self.completed is not None
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def body_contacts(results: ContactResults, body_of_geometry: dict, body) -> set:
+    """Body indices in contact with `body` (point pairs and hydroelastic surfaces)."""
+    touching = set()
+    b = int(body)
+    for i in range(results.num_point_pair_contacts()):
+        info = results.point_pair_contact_info(i)
+        a, c = int(info.bodyA_index()), int(info.bodyB_index())
+        if a == b:
+            touching.add(c)
+        elif c == b:
+            touching.add(a)
+    for i in range(results.num_hydroelastic_contacts()):
+        surface = results.hydroelastic_contact_info(i).contact_surface()
+        m = body_of_geometry.get(surface.id_M())
+        n = body_of_geometry.get(surface.id_N())
+        if m == b and n is not None:
+            touching.add(n)
+        elif n == b and m is not None:
+            touching.add(m)
+    return touching
+
+
+class OutcomeMonitor(LeafSystem):
+    """Latches an `Outcome` (abstract output "outcome") from phase, poses and contacts."""
+
+    def __init__(self, plant, scene_graph, object_body, finger_bodies, period: float = 0.01):
+        super().__init__()
+        inspector = scene_graph.model_inspector()
+        self._body_of_geometry = {}
+        for gid in inspector.GetAllGeometryIds():
+            body = plant.GetBodyFromFrameId(inspector.GetFrameId(gid))
+            if body is not None:
+                self._body_of_geometry[gid] = int(body.index())
+        self._object = int(object_body.index())
+        self._fingers = tuple(int(b.index()) for b in finger_bodies)
+        self._phase_port = self.DeclareVectorInputPort("phase", 1)
+        self._poses_port = self.DeclareAbstractInputPort("body_poses", AbstractValue.Make([RigidTransform()]))
+        self._contacts_port = self.DeclareAbstractInputPort("contact_results", AbstractValue.Make(ContactResults()))
+        self._state = self.DeclareAbstractState(AbstractValue.Make(Outcome()))
+        self._last_phase = self.DeclareAbstractState(AbstractValue.Make(int(PickPhase.WAIT)))
+        self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._update)
+        self.DeclareAbstractOutputPort("outcome", lambda: AbstractValue.Make(Outcome()), self._calc)
+
+    def touching_fingers(self, context) -> tuple[bool, bool]:
+        touching = body_contacts(self._contacts_port.Eval(context), self._body_of_geometry, self._object)
+        return tuple(f in touching for f in self._fingers)
+
+    def object_z(self, context) -> float:
+        return float(self._poses_port.Eval(context)[self._object].translation()[2])
+
+    def _update(self, context, state):
+        phase = int(self._phase_port.Eval(context)[0])
+        last = context.get_abstract_state(int(self._last_phase)).get_value()
+        if phase == last:
+            return
+        out: Outcome = copy.copy(context.get_abstract_state(int(self._state)).get_value())
+        t = context.get_time()
+        P = PickPhase
+        if out.z_start is None and phase >= P.APPROACH:
+            out.z_start = self.object_z(context)
+        if out.failure is None:
+            # Each check runs on the first tick after its phase ended (phases may be skipped).
+            if last <= P.CLOSE < phase and out.contacts_at_close is None:
+                out.contacts_at_close = self.touching_fingers(context)
+                out.judged_at = t
+                if not all(out.contacts_at_close):
+                    out.failure, out.success = "close", False
+            if out.failure is None and last <= P.LIFT < phase and out.success is None:
+                out.lift_height = self.object_z(context) - out.z_start
+                held = all(self.touching_fingers(context))
+                out.success = bool(held and out.lift_height >= LIFT_SUCCESS_HEIGHT)
+                out.judged_at = t
+                if not out.success:
+                    out.failure = "lift"
+            if out.failure is None and last <= P.STABILITY < phase and out.completed is None:
+                lifted = self.object_z(context) - out.z_start >= LIFT_SUCCESS_HEIGHT
+                out.completed = bool(lifted and all(self.touching_fingers(context)))
+                out.judged_at = t
+                if not out.completed:
+                    out.failure = "stability"
+        if out.failure is not None:
+            out.success, out.completed = bool(out.success), bool(out.completed)
+        state.get_mutable_abstract_state(int(self._state)).set_value(out)
+        state.get_mutable_abstract_state(int(self._last_phase)).set_value(phase)
+
+    def _calc(self, context, output):
+        output.set_value(context.get_abstract_state(int(self._state)).get_value())

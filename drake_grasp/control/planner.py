@@ -1,0 +1,298 @@
+"""The pick planner: an explicit state machine that sequences a physically executed pick.
+
+Phases (PickPhase): WAIT (for a grasp) -> APPROACH (to the pre-grasp, 5 cm back along the
+approach axis) -> DESCEND (to the grasp) -> CLOSE -> LIFT -> STABILITY (joint 6 swept to -140 deg,
+then +140 deg, then back, in joint space) -> PLACE (above the place pose) -> PLACE_DESCEND ->
+RELEASE -> RETREAT -> DONE.
+
+Inputs: grasp (a `Grasp` or None), tcp.pose (measured X_WT), arm.state (12).
+Outputs: X_WE_desired (TCP pose for differential IK), arm_mode (0 = pose, 1 = joint),
+q_desired (joint-space command, used in arm_mode 1), use_robot_state (for the IK integrator),
+gripper_position (per-finger opening, m) and phase (the PickPhase value).
+"""
+
+from __future__ import annotations
+
+import copy
+import enum
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from pydrake.common.eigen_geometry import Quaternion
+from pydrake.common.value import AbstractValue
+from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.systems.framework import LeafSystem
+
+from drake_grasp import assets
+
+PREGRASP_DISTANCE = 0.05  # m back along the approach axis (the source's pre-grasp)
+LIFT_HEIGHT = 0.10
+STABILITY_RANGE_DEG = (-140.0, 140.0)  # joint 6, the source's stability trajectory
+GRIPPER_OPEN = assets.GRIPPER_MAX_Q
+GRIPPER_CLOSED = 0.0  # a squeeze target: the actuator's force limit sets the grip force
+DEFAULT_PLACE_XY = (0.16, -0.22)
+
+
+class PickPhase(enum.IntEnum):
+    WAIT = 0
+    APPROACH = 1
+    DESCEND = 2
+    CLOSE = 3
+    LIFT = 4
+    STABILITY = 5
+    PLACE = 6
+    PLACE_DESCEND = 7
+    RELEASE = 8
+    RETREAT = 9
+    DONE = 10
+
+
+JOINT_PHASES = (PickPhase.STABILITY,)
+
+
+@dataclass(frozen=True)
+class Grasp:
+    """A parallel-jaw grasp: TCP pose X_WG (z = approach, y = closing axis) and jaw width (m)."""
+
+    X_WG: RigidTransform
+    width: float
+    quality: float = 1.0
+
+
+@dataclass
+class PlannerTiming:
+    linear_speed: float = 0.15  # m/s, free motion
+    slow_speed: float = 0.05  # m/s, final approach and place descent
+    lift_speed: float = 0.08
+    angular_speed: float = 1.2  # rad/s
+    joint6_speed: float = 1.6  # rad/s mean (a smoothstep peaks at 1.875x: below the 3.14 limit)
+    settle_s: float = 0.25
+    close_s: float = 0.5
+    grip_hold_s: float = 0.4
+    lift_hold_s: float = 0.3
+    release_s: float = 0.4
+    min_segment_s: float = 0.3
+
+
+def pregrasp_pose(X_WG: RigidTransform, distance: float = PREGRASP_DISTANCE) -> RigidTransform:
+    """The pre-grasp: the grasp pose moved `distance` back along its approach axis (G z)."""
+    return X_WG @ RigidTransform([0.0, 0.0, -distance])
+
+
+def smoothstep(tau: float) -> float:
+    """Minimum-jerk time scaling on [0, 1] (zero velocity and acceleration at both ends)."""
+    t = min(max(tau, 0.0), 1.0)
+    return t * t * t * (10.0 + t * (-15.0 + 6.0 * t))
+
+
+def interpolate_pose(X0: RigidTransform, X1: RigidTransform, s: float) -> RigidTransform:
+    p = (1 - s) * X0.translation() + s * X1.translation()
+    q = X0.rotation().ToQuaternion().slerp(s, X1.rotation().ToQuaternion())
+    return RigidTransform(RotationMatrix(q), p)
+
+
+@dataclass
+class Segment:
+    """One phase's motion: pose (or joint) interpolation from t0 over `move` s, then `hold` s."""
+
+    phase: PickPhase
+    t0: float
+    move: float
+    hold: float = 0.0
+    X0: RigidTransform | None = None
+    X1: RigidTransform | None = None
+    q_knots: list | None = None  # joint phases: [(duration, q_target)], smoothstep between knots
+    q0: np.ndarray | None = None
+    grip0: float = GRIPPER_OPEN
+    grip1: float = GRIPPER_OPEN
+    grip_move: float = 0.0
+
+    @property
+    def t_end(self) -> float:
+        return self.t0 + self.move + self.hold
+
+    def pose(self, t: float) -> RigidTransform:
+        if self.move <= 0:
+            return self.X1
+        return interpolate_pose(self.X0, self.X1, smoothstep((t - self.t0) / self.move))
+
+    def q(self, t: float) -> np.ndarray:
+        q = np.array(self.q0)
+        tk = self.t0
+        for duration, target in self.q_knots:
+            if t <= tk + duration:
+                s = smoothstep((t - tk) / duration)
+                return (1 - s) * q + s * np.asarray(target)
+            q = np.asarray(target, dtype=float)
+            tk += duration
+        return q
+
+    def grip(self, t: float) -> float:
+        if self.grip_move <= 0:
+            return self.grip1
+        s = min(max((t - self.t0) / self.grip_move, 0.0), 1.0)
+        return (1 - s) * self.grip0 + s * self.grip1
+
+
+@dataclass
+class PlannerState:
+    segment: Segment
+    grasp: Grasp | None = None
+    last_pose: RigidTransform = field(default_factory=RigidTransform)
+
+
+class PickPlanner(LeafSystem):
+    """State machine over PickPhase; see the module docstring for ports."""
+
+    def __init__(
+        self,
+        place_xy=DEFAULT_PLACE_XY,
+        timing: PlannerTiming | None = None,
+        period: float = 0.01,
+        stability_range_deg=STABILITY_RANGE_DEG,
+    ):
+        super().__init__()
+        self._timing = timing or PlannerTiming()
+        self._place_xy = np.asarray(place_xy, dtype=float)
+        self._sweep = [math.radians(a) for a in stability_range_deg]
+        self._period = period
+        self._grasp_port = self.DeclareAbstractInputPort("grasp", AbstractValue.Make(None))
+        self._tcp_port = self.DeclareAbstractInputPort("tcp.pose", AbstractValue.Make(RigidTransform()))
+        self._arm_port = self.DeclareVectorInputPort("arm.state", 12)
+        init = PlannerState(Segment(PickPhase.WAIT, 0.0, 0.0, X0=RigidTransform(), X1=RigidTransform()))
+        self._state = self.DeclareAbstractState(AbstractValue.Make(init))
+        self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize)
+        self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._update)
+        self.DeclareAbstractOutputPort("X_WE_desired", lambda: AbstractValue.Make(RigidTransform()), self._calc_pose)
+        self.DeclareVectorOutputPort("arm_mode", 1, self._calc_mode)
+        self.DeclareVectorOutputPort("q_desired", 6, self._calc_q)
+        self.DeclareAbstractOutputPort("use_robot_state", lambda: AbstractValue.Make(False), self._calc_use_robot_state)
+        self.DeclareVectorOutputPort("gripper_position", 1, self._calc_grip)
+        self.DeclareVectorOutputPort("phase", 1, self._calc_phase)
+
+    # ---- state machine -------------------------------------------------------------------
+    def _initialize(self, context, state):
+        X = self._tcp_port.Eval(context)
+        seg = Segment(PickPhase.WAIT, context.get_time(), 0.0, self._timing.settle_s, X0=X, X1=X)
+        state.get_mutable_abstract_state(int(self._state)).set_value(PlannerState(seg, None, X))
+
+    def _update(self, context, state):
+        ps: PlannerState = copy.copy(context.get_abstract_state(int(self._state)).get_value())
+        t = context.get_time()
+        seg = ps.segment
+        if seg.phase == PickPhase.DONE or t + 1e-9 < seg.t_end:
+            return
+        if seg.phase == PickPhase.WAIT:
+            grasp = self._grasp_port.Eval(context) if self._grasp_port.HasValue(context) else None
+            if grasp is None:
+                return
+            ps.grasp = grasp
+        nxt = self._next_segment(ps, t, context)
+        ps.segment = nxt
+        if nxt.X1 is not None:
+            ps.last_pose = nxt.X1
+        state.get_mutable_abstract_state(int(self._state)).set_value(ps)
+
+    def _move_time(self, X0: RigidTransform, X1: RigidTransform, speed: float) -> float:
+        d = np.linalg.norm(X1.translation() - X0.translation())
+        a = (X0.rotation().inverse() @ X1.rotation()).ToAngleAxis().angle()
+        # smoothstep peaks at 1.875x the mean speed; keep the peak at `speed`
+        return max(1.875 * d / speed, 1.875 * a / self._timing.angular_speed, self._timing.min_segment_s)
+
+    def _pose_segment(self, phase, t, X0, X1, speed, hold=0.0, grip0=None, grip1=None, grip_move=0.0):
+        grip1 = grip0 if grip1 is None else grip1
+        return Segment(phase, t, self._move_time(X0, X1, speed), hold, X0=X0, X1=X1,
+                       grip0=grip0, grip1=grip1, grip_move=grip_move)
+
+    def _next_segment(self, ps: PlannerState, t: float, context) -> Segment:
+        tm = self._timing
+        seg, g = ps.segment, ps.grasp
+        X_prev = ps.last_pose
+        open_q = min(GRIPPER_OPEN, g.width / 2 + 0.02)
+        P = PickPhase
+        if seg.phase == P.WAIT:
+            return self._pose_segment(P.APPROACH, t, X_prev, pregrasp_pose(g.X_WG), tm.linear_speed,
+                                      grip0=seg.grip1, grip1=open_q, grip_move=0.5)
+        if seg.phase == P.APPROACH:
+            return self._pose_segment(P.DESCEND, t, X_prev, g.X_WG, tm.slow_speed, grip0=open_q)
+        if seg.phase == P.DESCEND:
+            return Segment(P.CLOSE, t, 0.0, tm.close_s + tm.grip_hold_s, X0=X_prev, X1=X_prev,
+                           grip0=open_q, grip1=GRIPPER_CLOSED, grip_move=tm.close_s)
+        if seg.phase == P.CLOSE:
+            X_lift = RigidTransform(X_prev.rotation(), X_prev.translation() + [0, 0, LIFT_HEIGHT])
+            return self._pose_segment(P.LIFT, t, X_prev, X_lift, tm.lift_speed, tm.lift_hold_s, GRIPPER_CLOSED)
+        if seg.phase == P.LIFT:
+            q0 = np.asarray(self._arm_port.Eval(context)[:6], dtype=float)
+            lo, hi = self._sweep
+            knots = []
+            qa = q0.copy()
+            for target6 in (lo, hi, q0[5]):
+                qb = qa.copy()
+                qb[5] = target6
+                knots.append((max(abs(qb[5] - qa[5]) / tm.joint6_speed, tm.min_segment_s), qb))
+                qa = qb
+            move = sum(k[0] for k in knots)
+            return Segment(P.STABILITY, t, move, tm.lift_hold_s, X0=X_prev, X1=X_prev, q_knots=knots, q0=q0,
+                           grip0=GRIPPER_CLOSED, grip1=GRIPPER_CLOSED)
+        if seg.phase == P.STABILITY:
+            above = RigidTransform(X_prev.rotation(), [*self._place_xy, X_prev.translation()[2]])
+            return self._pose_segment(P.PLACE, t, X_prev, above, tm.linear_speed, grip0=GRIPPER_CLOSED)
+        if seg.phase == P.PLACE:
+            down = RigidTransform(X_prev.rotation(), X_prev.translation() - [0, 0, LIFT_HEIGHT - 0.005])
+            return self._pose_segment(P.PLACE_DESCEND, t, X_prev, down, tm.slow_speed * 2, grip0=GRIPPER_CLOSED)
+        if seg.phase == P.PLACE_DESCEND:
+            return Segment(P.RELEASE, t, 0.0, tm.release_s + 0.2, X0=X_prev, X1=X_prev,
+                           grip0=GRIPPER_CLOSED, grip1=open_q, grip_move=tm.release_s)
+        if seg.phase == P.RELEASE:
+            up = RigidTransform(X_prev.rotation(), X_prev.translation() + [0, 0, 0.08])
+            return self._pose_segment(P.RETREAT, t, X_prev, up, tm.linear_speed, grip0=open_q)
+        return Segment(P.DONE, t, 0.0, 0.0, X0=X_prev, X1=X_prev, grip0=seg.grip1, grip1=seg.grip1)
+
+    # ---- outputs -----------------------------------------------------------------------------
+    def _ps(self, context) -> PlannerState:
+        return context.get_abstract_state(int(self._state)).get_value()
+
+    def _calc_pose(self, context, output):
+        seg = self._ps(context).segment
+        if seg.phase in JOINT_PHASES or seg.X0 is None:
+            output.set_value(seg.X1 if seg.X1 is not None else RigidTransform())
+        else:
+            output.set_value(seg.pose(context.get_time()))
+
+    def _calc_mode(self, context, output):
+        output.SetAtIndex(0, 1.0 if self._ps(context).segment.phase in JOINT_PHASES else 0.0)
+
+    def _calc_q(self, context, output):
+        seg = self._ps(context).segment
+        if seg.phase in JOINT_PHASES:
+            output.SetFromVector(seg.q(context.get_time()))
+        else:
+            output.SetFromVector(self._arm_port.Eval(context)[:6])
+
+    def _calc_use_robot_state(self, context, output):
+        output.set_value(bool(self._ps(context).segment.phase in JOINT_PHASES))
+
+    def _calc_grip(self, context, output):
+        output.SetAtIndex(0, self._ps(context).segment.grip(context.get_time()))
+
+    def _calc_phase(self, context, output):
+        output.SetAtIndex(0, float(self._ps(context).segment.phase))
+
+    def phase(self, context) -> PickPhase:
+        return self._ps(context).segment.phase
+
+
+class ArmCommandSelector(LeafSystem):
+    """Chooses the arm's joint command: differential IK (mode 0) or the planner's joint path (1)."""
+
+    def __init__(self):
+        super().__init__()
+        self.DeclareVectorInputPort("ik_positions", 6)
+        self.DeclareVectorInputPort("joint_positions", 6)
+        self.DeclareVectorInputPort("mode", 1)
+        self.DeclareVectorOutputPort("positions", 6, self._calc)
+
+    def _calc(self, context, output):
+        joint = self.get_input_port(2).Eval(context)[0] > 0.5
+        output.SetFromVector(self.get_input_port(1 if joint else 0).Eval(context))
