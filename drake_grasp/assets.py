@@ -90,7 +90,7 @@ MARKER_THICKNESS = 0.003
 MARKER_TEXTURE_PX = 600  # pixels across the black square
 
 OBJECT_MODULUS = 1.0e6
-OBJECT_RESOLUTION = 0.005
+PAD_RESOLUTION = 0.005
 OBJECT_DISSIPATION = 5.0
 
 
@@ -232,7 +232,7 @@ def niryo_one_sdf() -> str:
 
 
 def gripper_sdf() -> str:
-    pad_props = _proximity(PAD_MU, True, PAD_MODULUS, OBJECT_RESOLUTION, PAD_DISSIPATION)
+    pad_props = _proximity(PAD_MU, True, PAD_MODULUS, PAD_RESOLUTION, PAD_DISSIPATION)
     palm = (
         f'<link name="base">{_inertial([GRIPPER_PALM], GRIPPER_PALM_MASS)}'
         f'{_visual("palm", GRIPPER_PALM, (0.15, 0.15, 0.17, 1))}'
@@ -302,7 +302,7 @@ def marker_plate_sdf() -> str:
 
 
 def object_sdf(model: obj.ObjectModel) -> str:
-    props = _proximity(model.mu, True, OBJECT_MODULUS, OBJECT_RESOLUTION, OBJECT_DISSIPATION)
+    props = _proximity(model.mu, True, OBJECT_MODULUS, model.resolution, OBJECT_DISSIPATION)
     if model.mesh:
         vis = (
             f'<visual name="visual"><geometry><mesh><uri>package://{PACKAGE}/objects/{model.mesh}</uri>'

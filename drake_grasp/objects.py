@@ -108,6 +108,9 @@ class ObjectModel:
     mesh: str = ""  # visual mesh file name in sdf/objects/ ("" = primitives are drawn)
     density: float = PLA_DENSITY * PLA_INFILL
     mu: float = PLA_MU
+    # Hydroelastic mesh resolution (m). A coarse sphere is a polyhedron that tips off its vertex
+    # and rolls away: 5 mm keeps round objects still; the banana's capsules tolerate 8 mm.
+    resolution: float = 0.005
 
     def mass(self) -> float:
         return self.density * sum(p.volume() for p in self.primitives)
@@ -248,7 +251,12 @@ CATALOGUE: dict[str, ObjectModel] = {
     ),
     "sphere": ObjectModel(
         name="sphere",
-        primitives=(Primitive("sphere", (0.025,)),),
+        # A printed sphere keeps a small flat where it met the print bed (2 cm across). Without it
+        # the tessellated contact mesh balances on a vertex, tips off and rolls away by itself.
+        primitives=(
+            Primitive("sphere", (0.025,)),
+            Primitive("cylinder", (0.010, 0.004), (0.0, 0.0, -0.025 + 0.0018)),
+        ),
         rest_poses=(
             RestPose("centre"),
             RestPose("offset", dxy=(-0.03, 0.03)),
@@ -276,6 +284,7 @@ CATALOGUE: dict[str, ObjectModel] = {
         ),
         rgba=(0.95, 0.85, 0.25, 1.0),
         mesh="banana.obj",
+        resolution=0.008,
     ),
     "drill": ObjectModel(
         name="drill",

@@ -73,7 +73,9 @@ class CameraConfig:
 
 @dataclass
 class PlantConfig:
-    time_step: float = 0.005
+    # 10 ms: every catalogue pick holds (slip < 1 mm but for the drill) at > 4x real time; see
+    # benchmarks/pick_realtime.py for 2 and 5 ms side by side.
+    time_step: float = 0.01
     discrete_contact_approximation: str = "lagged"
     contact_model: str = "hydroelastic_with_fallback"
 
@@ -224,13 +226,27 @@ def resolve_placements(s: Scenario, rng: np.random.Generator | None = None) -> l
     return out
 
 
-def scenario_for_object(name: str, pose: int | str = 0, seed: int = 0, **overrides) -> Scenario:
-    """A one-object scenario at the catalogue pose (offset from the workspace centre)."""
+def scenario_for_object(
+    name: str,
+    pose: int | str = 0,
+    seed: int = 0,
+    jitter_m: float = 0.0,
+    jitter_deg: float = 0.0,
+    **overrides,
+) -> Scenario:
+    """A one-object scenario at the catalogue pose (offset from the workspace centre).
+
+    jitter_m, jitter_deg: uniform position and yaw jitter drawn from `seed` (0 = exact pose), the
+    way repeated trials of one scene differ on a real table.
+    """
     model = objects.get_object(name)
     rest = model.rest_pose(pose)
     s = Scenario(seed=seed, **overrides)
-    xy = [s.workspace.center[0] + rest.dxy[0], s.workspace.center[1] + rest.dxy[1]]
-    s.objects = [ObjectPlacement(name=name, pose=rest.name, xy=xy)]
+    rng = np.random.default_rng(seed)
+    dx, dy = rng.uniform(-jitter_m, jitter_m, size=2) if jitter_m > 0 else (0.0, 0.0)
+    dyaw = float(rng.uniform(-jitter_deg, jitter_deg)) if jitter_deg > 0 else 0.0
+    xy = [s.workspace.center[0] + rest.dxy[0] + float(dx), s.workspace.center[1] + rest.dxy[1] + float(dy)]
+    s.objects = [ObjectPlacement(name=name, pose=rest.name, xy=xy, yaw_deg=rest.yaw_deg + dyaw)]
     validate(s, f"object {name!r} pose {rest.name!r}")
     return s
 

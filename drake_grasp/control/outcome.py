@@ -33,13 +33,23 @@ class Outcome:
     lift_height: float | None = None  # at the success check (m)
     contacts_at_close: tuple[bool, bool] | None = None
     judged_at: float | None = None  # sim time of the last check
+    # How far the object moved in the hand between the close check and the stability check.
+    slip_mm: float | None = None
+    slip_deg: float | None = None
+    X_HO_close: RigidTransform | None = None
+
+    def __deepcopy__(self, memo):
+        # Updates replace the outcome (copy.copy, then assign); it is never mutated in place.
+        return self
 
     @property
     def finished(self) -> bool:
         return self.failure is not None or self.completed is not None
 
     def as_dict(self) -> dict:
-        return asdict(self)
+        d = asdict(self)
+        d.pop("X_HO_close")
+        return d
 
 
 def body_contacts(results: ContactResults, body_of_geometry: dict, body) -> set:
@@ -67,7 +77,7 @@ def body_contacts(results: ContactResults, body_of_geometry: dict, body) -> set:
 class OutcomeMonitor(LeafSystem):
     """Latches an `Outcome` (abstract output "outcome") from phase, poses and contacts."""
 
-    def __init__(self, plant, scene_graph, object_body, finger_bodies, period: float = 0.01):
+    def __init__(self, plant, scene_graph, object_body, finger_bodies, hand_body, period: float = 0.01):
         super().__init__()
         inspector = scene_graph.model_inspector()
         self._body_of_geometry = {}
@@ -77,6 +87,7 @@ class OutcomeMonitor(LeafSystem):
                 self._body_of_geometry[gid] = int(body.index())
         self._object = int(object_body.index())
         self._fingers = tuple(int(b.index()) for b in finger_bodies)
+        self._hand = int(hand_body.index())
         self._phase_port = self.DeclareVectorInputPort("phase", 1)
         self._poses_port = self.DeclareAbstractInputPort("body_poses", AbstractValue.Make([RigidTransform()]))
         self._contacts_port = self.DeclareAbstractInputPort("contact_results", AbstractValue.Make(ContactResults()))
@@ -92,6 +103,10 @@ class OutcomeMonitor(LeafSystem):
     def object_z(self, context) -> float:
         return float(self._poses_port.Eval(context)[self._object].translation()[2])
 
+    def X_HO(self, context) -> RigidTransform:
+        poses = self._poses_port.Eval(context)
+        return poses[self._hand].inverse() @ poses[self._object]
+
     def _update(self, context, state):
         phase = int(self._phase_port.Eval(context)[0])
         last = context.get_abstract_state(int(self._last_phase)).get_value()
@@ -106,6 +121,7 @@ class OutcomeMonitor(LeafSystem):
             # Each check runs on the first tick after its phase ended (phases may be skipped).
             if last <= P.CLOSE < phase and out.contacts_at_close is None:
                 out.contacts_at_close = self.touching_fingers(context)
+                out.X_HO_close = self.X_HO(context)
                 out.judged_at = t
                 if not all(out.contacts_at_close):
                     out.failure, out.success = "close", False
@@ -119,6 +135,9 @@ class OutcomeMonitor(LeafSystem):
             if out.failure is None and last <= P.STABILITY < phase and out.completed is None:
                 lifted = self.object_z(context) - out.z_start >= LIFT_SUCCESS_HEIGHT
                 out.completed = bool(lifted and all(self.touching_fingers(context)))
+                X_rel = out.X_HO_close.inverse() @ self.X_HO(context)
+                out.slip_mm = float(np.linalg.norm(X_rel.translation()) * 1000)
+                out.slip_deg = float(np.degrees(X_rel.rotation().ToAngleAxis().angle()))
                 out.judged_at = t
                 if not out.completed:
                     out.failure = "stability"

@@ -101,7 +101,13 @@ def build_pick_diagram(
     selector = builder.AddSystem(ArmCommandSelector())
     selector.set_name("arm_command_selector")
     monitor = builder.AddSystem(
-        OutcomeMonitor(station.plant, station.scene_graph, station.object_body(target), station.finger_bodies())
+        OutcomeMonitor(
+            station.plant,
+            station.scene_graph,
+            station.object_body(target),
+            station.finger_bodies(),
+            station.plant.GetBodyByName("base", station.gripper),
+        )
     )
     monitor.set_name("outcome_monitor")
 
@@ -145,6 +151,8 @@ class TrialRecord:
     sim_time_s: float
     wall_time_s: float
     lift_height_m: float | None = None
+    slip_mm: float | None = None  # object motion in the hand from grasp to the end of the sweep
+    slip_deg: float | None = None
     grasp_xyz: list = field(default_factory=list)
     time_step_s: float = 0.0
 
@@ -228,6 +236,8 @@ def run_pick(
         sim_time_s=round(context.get_time(), 4),
         wall_time_s=round(time.perf_counter() - wall0, 3),
         lift_height_m=None if outcome.lift_height is None else round(outcome.lift_height, 4),
+        slip_mm=None if outcome.slip_mm is None else round(outcome.slip_mm, 3),
+        slip_deg=None if outcome.slip_deg is None else round(outcome.slip_deg, 3),
         grasp_xyz=grasp_xyz,
         time_step_s=scenario.plant.time_step,
     )

@@ -108,6 +108,11 @@ class Segment:
     grip1: float = GRIPPER_OPEN
     grip_move: float = 0.0
 
+    def __deepcopy__(self, memo):
+        # Segments are never mutated once built: contexts may share them (saves a deep copy of
+        # every pose per periodic update).
+        return self
+
     @property
     def t_end(self) -> float:
         return self.t0 + self.move + self.hold
@@ -137,9 +142,14 @@ class Segment:
 
 @dataclass
 class PlannerState:
+    """The planner's abstract state; updates replace it (copy.copy), never mutate it in place."""
+
     segment: Segment
     grasp: Grasp | None = None
     last_pose: RigidTransform = field(default_factory=RigidTransform)
+
+    def __deepcopy__(self, memo):
+        return self
 
 
 class PickPlanner(LeafSystem):

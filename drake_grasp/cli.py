@@ -1,0 +1,160 @@
+"""drake-grasp: command-line entry point. Every subcommand takes --json, which makes the last line
+of stdout one JSON object.
+
+    drake-grasp pick --object cube [--pose K] [--seed N] [--meshcat] [--record FILE.html] [--json]
+    drake-grasp demo [--json]
+    drake-grasp assets [--check]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from drake_grasp.objects import CATALOGUE
+
+PICK_JITTER_M = 0.003
+PICK_JITTER_DEG = 3.0
+
+
+def _emit(args, summary: dict) -> None:
+    if getattr(args, "json", False):
+        print(json.dumps(summary))
+
+
+def _pick_one(name, pose, seed, args, meshcat=None, record=None, scenario=None):
+    from drake_grasp.control.pick import run_pick
+    from drake_grasp.scenario import scenario_for_object
+
+    if scenario is None:
+        scenario = scenario_for_object(name, pose, seed, jitter_m=PICK_JITTER_M, jitter_deg=PICK_JITTER_DEG)
+    if args.time_step:
+        scenario.plant.time_step = args.time_step
+    scenario.camera.enabled = False  # the scripted pick uses no image: skip the renderer
+    return run_pick(name, pose, seed, scenario=scenario, meshcat=meshcat, record_html=record)
+
+
+def cmd_pick(args) -> int:
+    from drake_grasp.scenario import ScenarioError, load_scenario
+
+    scenario = None
+    name = args.object
+    if args.scenario:
+        try:
+            scenario = load_scenario(args.scenario)
+        except ScenarioError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
+        if not scenario.objects:
+            print(f"error: {args.scenario}: field objects: the scenario has no object to pick", file=sys.stderr)
+            return 2
+        name = name or scenario.objects[0].name
+    if not name:
+        print("error: --object NAME (or --scenario FILE) is required", file=sys.stderr)
+        return 2
+    if name not in CATALOGUE:
+        print(f"error: unknown object {name!r}; choose one of {list(CATALOGUE)}", file=sys.stderr)
+        return 2
+    try:
+        CATALOGUE[name].rest_pose(args.pose)
+    except ValueError as e:
+        print(f"error: --pose: {e}", file=sys.stderr)
+        return 2
+    meshcat = None
+    if args.meshcat:
+        from pydrake.geometry import Meshcat, MeshcatParams
+
+        meshcat = Meshcat(MeshcatParams(host="localhost"))
+        print(f"meshcat: {meshcat.web_url()}", flush=True)
+    record = Path(args.record) if args.record else None
+    if record:
+        record.parent.mkdir(parents=True, exist_ok=True)
+        if meshcat is None:
+            from pydrake.geometry import Meshcat, MeshcatParams
+
+            meshcat = Meshcat(MeshcatParams(host="localhost"))
+    rec = _pick_one(name, args.pose, args.seed, args, meshcat=meshcat, record=record, scenario=scenario)
+    d = json.loads(rec.to_json())
+    if not args.json:
+        verdict = "completed" if rec.completed else ("grasped, dropped" if rec.success else f"failed ({rec.failure})")
+        print(
+            f"{rec.object} [{rec.pose}] seed {rec.seed}: {verdict}; "
+            f"lifted {0 if rec.lift_height_m is None else rec.lift_height_m * 100:.1f} cm; "
+            f"{rec.sim_time_s:.1f} s simulated in {rec.wall_time_s:.1f} s "
+            f"({rec.sim_time_s / max(rec.wall_time_s, 1e-9):.1f}x real time)"
+        )
+        if record:
+            print(f"replay: {record}")
+    if args.meshcat and sys.stdin.isatty():
+        input("Meshcat is still serving the replay; press Enter to exit. ")
+    _emit(args, d)
+    return 0
+
+
+def cmd_demo(args) -> int:
+    """For now: the scripted pick of each catalogue object (its first pose), as a table."""
+    rows = []
+    print(f"{'object':<10}{'pose':<16}{'success':<9}{'completed':<11}{'failure':<12}{'sim s':>7}{'wall s':>8}")
+    for name in args.objects:
+        rec = _pick_one(name, 0, args.seed, args)
+        rows.append(json.loads(rec.to_json()))
+        print(
+            f"{rec.object:<10}{rec.pose:<16}{str(rec.success):<9}{str(rec.completed):<11}"
+            f"{str(rec.failure or '-'):<12}{rec.sim_time_s:>7.1f}{rec.wall_time_s:>8.1f}",
+            flush=True,
+        )
+    n = len(rows)
+    summary = {
+        "trials": n,
+        "successes": sum(r["success"] for r in rows),
+        "completed": sum(r["completed"] for r in rows),
+        "trials_detail": rows,
+    }
+    print(f"{summary['successes']}/{n} grasped, {summary['completed']}/{n} held through the stability sweep")
+    _emit(args, summary)
+    return 0
+
+
+def cmd_assets(args) -> int:
+    from drake_grasp import assets
+
+    return assets.main(["--check"] if args.check else [])
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="drake-grasp", description="Vision-based grasping in Drake, judged by physics.")
+    sub = ap.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("pick", help="pick one object with a grasp from its known geometry")
+    p.add_argument("--object", choices=list(CATALOGUE), help="catalogue object")
+    p.add_argument("--pose", default="0", help="catalogue pose, by index or name (default 0)")
+    p.add_argument("--seed", type=int, default=0, help="seeds the object's pose jitter (+-3 mm, +-3 deg)")
+    p.add_argument("--scenario", help="a scenario YAML file instead of the catalogue pose")
+    p.add_argument("--time-step", type=float, default=None, help="plant time step in seconds (default 0.005)")
+    p.add_argument("--meshcat", action="store_true", help="serve a live Meshcat view on localhost")
+    p.add_argument("--record", metavar="FILE.html", help="write an offline Meshcat replay")
+    p.add_argument("--json", action="store_true", help="last stdout line is a JSON trial record")
+    p.set_defaults(func=cmd_pick)
+
+    d = sub.add_parser("demo", help="the main job: a pick of each test object")
+    d.add_argument("--objects", nargs="+", default=list(CATALOGUE), choices=list(CATALOGUE))
+    d.add_argument("--seed", type=int, default=0)
+    d.add_argument("--time-step", type=float, default=None)
+    d.add_argument("--json", action="store_true")
+    d.set_defaults(func=cmd_demo)
+
+    a = sub.add_parser("assets", help="regenerate the models in sdf/ (or --check they are current)")
+    a.add_argument("--check", action="store_true")
+    a.set_defaults(func=cmd_assets)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
