@@ -4,13 +4,12 @@ A scenario says what stands in the cell (objects and where), how the plant is si
 the wrist camera is. Every error names the file and the field: `ScenarioError`.
 """
 
-from __future__ import annotations
 
 import dataclasses
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import List, Optional
+from typing import Optional
 
 import numpy as np
 
@@ -33,7 +32,7 @@ class ObjectPlacement:
 
     name: str = ""
     pose: str = ""
-    xy: Optional[List[float]] = None
+    xy: Optional[list[float]] = None
     yaw_deg: Optional[float] = None
 
 
@@ -41,7 +40,7 @@ class ObjectPlacement:
 class WorkspaceConfig:
     """Definition 2.1: the square where the object under test is placed (centre in world, metres)."""
 
-    center: List[float] = field(default_factory=lambda: [0.26, 0.0])
+    center: list[float] = field(default_factory=lambda: [0.26, 0.0])
     size: float = 0.15
 
 
@@ -49,8 +48,8 @@ class WorkspaceConfig:
 class MarkerConfig:
     """Pose of the ArUco plate's marker frame (OpenCV convention, z up) in the world."""
 
-    xyz: List[float] = field(default_factory=lambda: [0.26, -0.13, 0.003])
-    rpy_deg: List[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    xyz: list[float] = field(default_factory=lambda: [0.26, -0.13, 0.003])
+    rpy_deg: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
 
 
 @dataclass
@@ -82,14 +81,14 @@ class PlantConfig:
 
 @dataclass
 class Scenario:
-    objects: List[ObjectPlacement] = field(default_factory=list)
+    objects: list[ObjectPlacement] = field(default_factory=list)
     seed: int = 0
     workspace: WorkspaceConfig = field(default_factory=WorkspaceConfig)
     marker: MarkerConfig = field(default_factory=MarkerConfig)
     camera: CameraConfig = field(default_factory=CameraConfig)
     plant: PlantConfig = field(default_factory=PlantConfig)
     # Joint configuration (rad) the arm starts in; default: the perpendicular grasp detection pose.
-    initial_arm_positions: List[float] = field(default_factory=lambda: [0.0, 0.0, 0.0, 0.0, -1.57, 0.0])
+    initial_arm_positions: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0, 0.0, -1.57, 0.0])
 
 
 _REQUIRED = {"objects[]": ("name",)}

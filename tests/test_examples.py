@@ -1,0 +1,18 @@
+"""The examples run and do what they say."""
+
+import importlib.util
+from pathlib import Path
+
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
+
+
+def load(name):
+    spec = importlib.util.spec_from_file_location(name, EXAMPLES / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_scripted_pick_example():
+    outcome = load("scripted_pick").main(["--object", "cube"])
+    assert outcome.success and outcome.completed
