@@ -3,6 +3,8 @@ of stdout one JSON object.
 
     drake-grasp pick --object cube [--pose K] [--seed N] [--meshcat] [--record FILE.html] [--json]
     drake-grasp demo [--json]
+    drake-grasp calibrate --gdp right|perpendicular|left|all [--json]
+    drake-grasp capture --gdp NAME --out DIR
     drake-grasp assets [--check]
 """
 
@@ -117,6 +119,72 @@ def cmd_demo(args) -> int:
     return 0
 
 
+def _perception_scenario(args):
+    from drake_grasp.scenario import ScenarioError, load_scenario, scenario_for_object
+
+    if args.scenario:
+        try:
+            scenario = load_scenario(args.scenario)
+        except ScenarioError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return None
+    else:
+        scenario = scenario_for_object(args.object, args.pose, args.seed)
+    scenario.camera.enabled = True
+    scenario.camera.depth_noise = not args.no_noise
+    scenario.seed = args.seed
+    return scenario
+
+
+def cmd_calibrate(args) -> int:
+    from drake_grasp.perception.gdp import calibrate_gdp
+
+    scenario = _perception_scenario(args)
+    if scenario is None:
+        return 2
+    gdps = ["right", "perpendicular", "left"] if args.gdp == "all" else [args.gdp]
+    rows = []
+    for gdp in gdps:
+        capture, result, err = calibrate_gdp(gdp, scenario, use_depth=not args.no_depth)
+        row = {"gdp": gdp, **err, "method": result.method, "marker_ids": result.marker_ids,
+               "reason": result.reason, "reprojection_px": result.reprojection_px,
+               "depth_noise": scenario.camera.depth_noise}
+        rows.append(row)
+        if result.found:
+            print(f"{gdp:<14} found markers {result.marker_ids} by {result.method}: "
+                  f"translation {err['translation_error_mm']:.2f} mm, rotation {err['rotation_error_deg']:.3f} deg, "
+                  f"workspace centre {err['centre_error_px']:.2f} px", flush=True)
+        else:
+            print(f"{gdp:<14} not found: {result.reason}", flush=True)
+    _emit(args, rows[0] if len(rows) == 1 else {"gdps": rows})
+    return 0 if all(r["found"] for r in rows) else 1
+
+
+def cmd_capture(args) -> int:
+    import numpy as np
+
+    from drake_grasp.perception.aruco import calibrate, marker_specs
+    from drake_grasp.perception.bundle import write_bundle
+    from drake_grasp.perception.gdp import calibration_errors, capture_at_gdp
+
+    scenario = _perception_scenario(args)
+    if scenario is None:
+        return 2
+    capture = capture_at_gdp(args.gdp, scenario)
+    p_ws = np.array([*scenario.workspace.center, 0.0])
+    markers = marker_specs(scenario)
+    result = calibrate(capture.rgb, capture.depth, capture.camera, markers, p_ws)
+    err = calibration_errors(result, capture, p_ws)
+    extra = {"gdp": args.gdp, "objects": [o.name for o in scenario.objects], "seed": scenario.seed,
+             "depth_noise": scenario.camera.depth_noise, "errors": err}
+    out = write_bundle(Path(args.out), capture.rgb, capture.depth, capture.camera, result, markers, p_ws,
+                       scenario.workspace.size, capture.X_WC_true, extra)
+    print(f"wrote {out}/ (rgb.png, depth.npy, depth_mm.png, camera.json, calibration.json, overlay.png); "
+          f"calibration {'found' if result.found else 'not found: ' + result.reason}")
+    _emit(args, {"out": str(out), "gdp": args.gdp, **err})
+    return 0
+
+
 def cmd_assets(args) -> int:
     from drake_grasp import assets
 
@@ -144,6 +212,26 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--time-step", type=float, default=None)
     d.add_argument("--json", action="store_true")
     d.set_defaults(func=cmd_demo)
+
+    def perception_args(p):
+        p.add_argument("--object", default="cube", choices=list(CATALOGUE), help="object in the scene (default cube)")
+        p.add_argument("--pose", default="0", help="its catalogue pose")
+        p.add_argument("--scenario", help="a scenario YAML file instead of --object/--pose")
+        p.add_argument("--seed", type=int, default=0, help="seeds the depth noise")
+        p.add_argument("--no-noise", action="store_true", help="turn the RealSense-like depth noise off")
+        p.add_argument("--json", action="store_true")
+
+    c = sub.add_parser("calibrate", help="move to a grasp detection pose, calibrate from ArUco, report errors")
+    c.add_argument("--gdp", required=True, choices=["right", "perpendicular", "left", "all"])
+    c.add_argument("--no-depth", action="store_true", help="corners and PnP only (no depth refinement)")
+    perception_args(c)
+    c.set_defaults(func=cmd_calibrate)
+
+    cp = sub.add_parser("capture", help="capture an RGB-D bundle from a grasp detection pose")
+    cp.add_argument("--gdp", required=True, choices=["right", "perpendicular", "left"])
+    cp.add_argument("--out", required=True, help="output folder")
+    perception_args(cp)
+    cp.set_defaults(func=cmd_capture)
 
     a = sub.add_parser("assets", help="regenerate the models in sdf/ (or --check they are current)")
     a.add_argument("--check", action="store_true")

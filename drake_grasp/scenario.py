@@ -46,10 +46,18 @@ class WorkspaceConfig:
 
 @dataclass
 class MarkerConfig:
-    """Pose of the ArUco plate's marker frame (OpenCV convention, z up) in the world."""
+    """One ArUco plate: marker id (DICT_4X4_50; plates exist for ids 0 and 1) and the pose of its
+    marker frame (OpenCV convention: x right, y up on the marker, z out of its face) in the world."""
 
+    id: int = 0
     xyz: list[float] = field(default_factory=lambda: [0.26, -0.13, 0.003])
     rpy_deg: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+
+
+def _default_markers() -> list:
+    # One each side of the workspace, 13 cm from its centre: the perpendicular view sees both,
+    # each lateral view the far one.
+    return [MarkerConfig(0, [0.26, -0.13, 0.003]), MarkerConfig(1, [0.26, 0.13, 0.003])]
 
 
 @dataclass
@@ -68,6 +76,9 @@ class CameraConfig:
     cy: float = 239.5
     depth_min: float = 0.10
     depth_max: float = 3.0
+    # RealSense-like depth noise (perception.camera.DepthNoiseModel): off for unit tests, on in
+    # experiments and the calibrate/capture commands.
+    depth_noise: bool = False
 
 
 @dataclass
@@ -84,7 +95,7 @@ class Scenario:
     objects: list[ObjectPlacement] = field(default_factory=list)
     seed: int = 0
     workspace: WorkspaceConfig = field(default_factory=WorkspaceConfig)
-    marker: MarkerConfig = field(default_factory=MarkerConfig)
+    markers: list[MarkerConfig] = field(default_factory=_default_markers)
     camera: CameraConfig = field(default_factory=CameraConfig)
     plant: PlantConfig = field(default_factory=PlantConfig)
     # Joint configuration (rad) the arm starts in; default: the perpendicular grasp detection pose.
@@ -145,8 +156,17 @@ def validate(s: Scenario, source: str = "<scenario>") -> None:
         fail("workspace.center", f"needs 2 numbers (x, y), got {s.workspace.center}")
     if not 0.02 <= s.workspace.size <= 0.5:
         fail("workspace.size", f"{s.workspace.size} m is outside 0.02..0.5 m")
-    if len(s.marker.xyz) != 3 or len(s.marker.rpy_deg) != 3:
-        fail("marker", "xyz and rpy_deg need 3 numbers each")
+    from drake_grasp.assets import MARKER_IDS
+
+    seen = set()
+    for i, m in enumerate(s.markers):
+        if len(m.xyz) != 3 or len(m.rpy_deg) != 3:
+            fail(f"markers[{i}]", "xyz and rpy_deg need 3 numbers each")
+        if m.id not in MARKER_IDS:
+            fail(f"markers[{i}].id", f"no plate model for marker id {m.id}; available: {list(MARKER_IDS)}")
+        if m.id in seen:
+            fail(f"markers[{i}].id", f"marker id {m.id} is used twice")
+        seen.add(m.id)
     if len(s.initial_arm_positions) != 6:
         fail("initial_arm_positions", f"needs 6 joint angles, got {len(s.initial_arm_positions)}")
     if s.plant.time_step <= 0 or s.plant.time_step > 0.02:

@@ -173,8 +173,9 @@ def make_station(scenario: Scenario, meshcat: Meshcat | None = None, name: str =
         plant.GetFrameByName("square", ws),
         RigidTransform([scenario.workspace.center[0], scenario.workspace.center[1], 0.0]),
     )
-    marker = parser.AddModels(str(SDF_DIR / "marker" / "aruco_plate.sdf"))[0]
-    plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("plate", marker), marker_pose(scenario))
+    for m in scenario.markers:
+        plate = parser.AddModels(str(SDF_DIR / "marker" / f"aruco_plate_{m.id}.sdf"))[0]
+        plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("plate", plate), marker_pose(m))
 
     placements = resolve_placements(scenario)
     instances = {}
@@ -243,7 +244,15 @@ def make_station(scenario: Scenario, meshcat: Meshcat | None = None, name: str =
         camera.set_name("wrist_camera")
         builder.Connect(scene_graph.get_query_output_port(), camera.query_object_input_port())
         builder.ExportOutput(camera.color_image_output_port(), "camera.rgb_image")
-        builder.ExportOutput(camera.depth_image_32F_output_port(), "camera.depth_image")
+        depth_port = camera.depth_image_32F_output_port()
+        if scenario.camera.depth_noise:
+            from drake_grasp.perception.camera import DepthNoise
+
+            noise = builder.AddSystem(DepthNoise(scenario.camera.width, scenario.camera.height, scenario.seed))
+            noise.set_name("depth_noise")
+            builder.Connect(depth_port, noise.get_input_port())
+            depth_port = noise.get_output_port()
+        builder.ExportOutput(depth_port, "camera.depth_image")
         builder.ExportOutput(camera.label_image_output_port(), "camera.label_image")
 
     visualizer = None
@@ -257,9 +266,10 @@ def make_station(scenario: Scenario, meshcat: Meshcat | None = None, name: str =
     return station
 
 
-def marker_pose(scenario: Scenario) -> RigidTransform:
-    rpy = [math.radians(a) for a in scenario.marker.rpy_deg]
-    return RigidTransform(RollPitchYaw(rpy), scenario.marker.xyz)
+def marker_pose(marker) -> RigidTransform:
+    """X_WM of a scenario MarkerConfig."""
+    rpy = [math.radians(a) for a in marker.rpy_deg]
+    return RigidTransform(RollPitchYaw(rpy), marker.xyz)
 
 
 def set_initial_arm_positions(station: Station, root_context, q=None) -> None:

@@ -12,7 +12,7 @@ def test_committed_sdf_matches_generator():
     assert assets.stale_files() == [], "run `python -m drake_grasp.assets` and commit sdf/"
 
 
-@pytest.mark.parametrize("rel", ["parallel_jaw_gripper.sdf", "table.sdf", "workspace.sdf", "marker/aruco_plate.sdf"]
+@pytest.mark.parametrize("rel", ["parallel_jaw_gripper.sdf", "table.sdf", "workspace.sdf", "marker/aruco_plate_0.sdf", "marker/aruco_plate_1.sdf"]
                          + [f"objects/{n}.sdf" for n in objects.CATALOGUE])
 def test_every_model_parses(rel):
     plant = MultibodyPlant(0.001)
@@ -58,7 +58,7 @@ def test_objects_are_pla_and_fit_the_gripper():
 
 
 def test_meshes_have_normals_and_full_texture_coordinates():
-    for name in ("objects/banana.obj", "objects/drill.obj", "marker/aruco_plate.obj"):
+    for name in ("objects/banana.obj", "objects/drill.obj", "marker/aruco_plate_0.obj"):
         text = (SDF_DIR / name).read_text().splitlines()
         nv = sum(1 for l in text if l.startswith("v "))
         assert nv == sum(1 for l in text if l.startswith("vn ")) == sum(1 for l in text if l.startswith("vt "))
