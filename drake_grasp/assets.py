@@ -114,6 +114,8 @@ def _shape(p: Primitive) -> str:
         return f"<sphere><radius>{_f(p.size[0])}</radius></sphere>"
     if p.kind == "capsule":
         return f"<capsule><radius>{_f(p.size[0])}</radius><length>{_f(p.size[1])}</length></capsule>"
+    if p.kind == "ellipsoid":
+        return f"<ellipsoid><radii>{' '.join(_f(s) for s in p.size)}</radii></ellipsoid>"
     raise ValueError(p.kind)
 
 
@@ -174,6 +176,8 @@ def spatial_inertia(prims: Iterable[Primitive], mass: float):
             M = SpatialInertia.SolidSphereWithDensity(density, p.size[0])
         elif p.kind == "capsule":
             M = SpatialInertia.SolidCapsuleWithDensity(density, p.size[0], p.size[1], z)
+        elif p.kind == "ellipsoid":
+            M = SpatialInertia.SolidEllipsoidWithDensity(density, *p.size)
         else:
             raise ValueError(p.kind)
         X = RigidTransform(RollPitchYaw(p.rpy), p.xyz)

@@ -185,6 +185,131 @@ def cmd_capture(args) -> int:
     return 0
 
 
+def cmd_dataset(args) -> int:
+    if args.kind == "grconvnet":
+        from drake_grasp.datasets.grconvnet import generate
+
+        summary = generate(args.out, args.scenes, args.seed, args.workers)
+        print(f"{summary['written']} scenes written to {args.out} in {summary['wall_s']:.0f} s "
+              f"({summary['scenes_per_s'] or 0:.1f}/s); {summary['mean_positives'] or 0:.1f} positive rectangles "
+              f"per scene, {summary['empty_scenes']} scenes without any")
+        _emit(args, summary)
+        return 0
+    print(f"error: dataset kind {args.kind!r} is not available yet", file=sys.stderr)
+    return 2
+
+
+def _grconvnet_sets(data, seed, val_fraction):
+    from drake_grasp.datasets.grconvnet import find_samples, image_wise_split, object_wise_split
+
+    samples = find_samples(data)
+    train_s, test_s = image_wise_split(samples, val_fraction, seed)
+    try:
+        _, unseen = object_wise_split(samples)
+    except ValueError:
+        unseen = []
+    return train_s, test_s, unseen
+
+
+def cmd_train(args) -> int:
+    import torch
+
+    from drake_grasp.nets.grconvnet import GRConvNetConfig, save_model
+    from drake_grasp.nets.train_grconvnet import evaluate, prepare, train
+
+    torch.set_num_threads(args.threads)
+    try:
+        train_s, test_s, unseen = _grconvnet_sets(args.data, args.seed, args.val_fraction)
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print(f"preparing {len(train_s)} training and {len(test_s)} held-out images ...", flush=True)
+    train_p = [prepare(s) for s in train_s]
+    test_p = [prepare(s) for s in test_s]
+    cfg = GRConvNetConfig(channels=args.channels, modality=args.modality)
+    model, info = train(train_p, test_p, cfg, epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
+                        seed=args.seed, max_minutes=args.max_minutes, out_path=args.out)
+    res_img = evaluate(model, test_p)
+    res_obj = evaluate(model, [prepare(s) for s in unseen]) if unseen else {"accuracy": None, "images": 0}
+    extra = {
+        "data": str(args.data),
+        "seed": args.seed,
+        "image_wise_accuracy": res_img["accuracy"],
+        "image_wise_images": res_img["images"],
+        "object_wise_accuracy": res_obj["accuracy"],
+        "object_wise_images": res_obj["images"],
+        "best_epoch": info["best_epoch"],
+        "epochs_run": len(info["history"]),
+        "history": info["history"],
+        "command": " ".join(sys.argv),
+    }
+    save_model(model, args.out, extra)
+    print(f"saved {args.out}: image-wise {res_img['accuracy']}, object-wise {res_obj['accuracy']}")
+    _emit(args, {k: v for k, v in extra.items() if k != "history"})
+    return 0
+
+
+def cmd_eval(args) -> int:
+    import torch
+
+    from drake_grasp.nets.grconvnet import WeightsError, load_model
+    from drake_grasp.nets.train_grconvnet import evaluate, prepare
+
+    torch.set_num_threads(args.threads)
+    try:
+        model = load_model(args.weights)
+        _, test_s, unseen = _grconvnet_sets(args.data, args.seed, args.val_fraction)
+    except (WeightsError, ValueError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    img = evaluate(model, [prepare(s) for s in test_s])
+    obj = evaluate(model, [prepare(s) for s in unseen]) if unseen else {"accuracy": None, "images": 0}
+    print(f"image-wise: {img['accuracy']} on {img['images']} images; object-wise (unseen shapes): "
+          f"{obj['accuracy']} on {obj['images']} images; {img['mean_inference_ms']:.1f} ms per image")
+    _emit(args, {"image_wise_accuracy": img["accuracy"], "object_wise_accuracy": obj["accuracy"],
+                 "images": img["images"], "object_wise_images": obj["images"],
+                 "mean_inference_ms": img["mean_inference_ms"], "weights": str(args.weights)})
+    return 0
+
+
+def cmd_detect(args) -> int:
+    import cv2
+    import numpy as np
+    from pydrake.math import RollPitchYaw
+
+    from drake_grasp.grasping.detector import detect, draw_grasps, grasp_pose
+    from drake_grasp.nets.grconvnet import WeightsError, load_model
+    from drake_grasp.perception.bundle import BundleError, read_bundle
+
+    try:
+        bundle = read_bundle(args.bundle)
+        model = load_model(args.weights)
+    except (BundleError, WeightsError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    cal = bundle.calibration
+    if not cal.get("found") or bundle.X_WC is None or not cal.get("workspace_center_px"):
+        print(f"error: {bundle.path}: the bundle's calibration found no marker ({cal.get('reason')}); "
+              "nothing to crop around", file=sys.stderr)
+        return 2
+    det = detect(model, bundle.rgb, bundle.depth, cal["workspace_center_px"], n=args.n)
+    rows = []
+    for g in det.grasps:
+        G = grasp_pose(g, bundle.camera, bundle.X_WC)
+        rows.append({**g.as_dict(), "X_WG": {"xyz": [float(v) for v in G.X_WG.translation()],
+                                             "rpy": [float(v) for v in RollPitchYaw(G.X_WG.rotation()).vector()]},
+                     "opening_m": G.width})
+    out_png = Path(args.out) if args.out else bundle.path / "detections.png"
+    cv2.imwrite(str(out_png), draw_grasps(bundle.rgb, det.grasps))
+    for k, r in enumerate(rows, 1):
+        print(f"{k}. q={r['quality']:.2f} centre=({r['center_px'][0]:.0f}, {r['center_px'][1]:.0f}) px "
+              f"angle={r['angle_deg']:.0f} deg width={r['width_px']:.0f} px -> "
+              f"xyz=({', '.join(f'{v:.3f}' for v in r['X_WG']['xyz'])}) m")
+    print(f"{len(rows)} grasps, inference {det.inference_ms:.1f} ms; drawn in {out_png}")
+    _emit(args, {"grasps": rows, "inference_ms": det.inference_ms, "total_ms": det.total_ms, "image": str(out_png)})
+    return 0 if rows else 1
+
+
 def cmd_assets(args) -> int:
     from drake_grasp import assets
 
@@ -232,6 +357,51 @@ def build_parser() -> argparse.ArgumentParser:
     cp.add_argument("--out", required=True, help="output folder")
     perception_args(cp)
     cp.set_defaults(func=cmd_capture)
+
+    ds = sub.add_parser("dataset", help="generate a training dataset")
+    ds.add_argument("kind", choices=["grconvnet"])
+    ds.add_argument("--out", required=True)
+    ds.add_argument("--scenes", type=int, default=3500)
+    ds.add_argument("--seed", type=int, default=0)
+    ds.add_argument("--workers", type=int, default=2)
+    ds.add_argument("--json", action="store_true")
+    ds.set_defaults(func=cmd_dataset)
+
+    from drake_grasp.paths import DEFAULT_GRCONVNET as DEFAULT_WEIGHTS
+
+    tr = sub.add_parser("train", help="train a network")
+    tr.add_argument("kind", choices=["grconvnet"])
+    tr.add_argument("--data", required=True, help="Cornell-format folder (ours or the real Cornell set)")
+    tr.add_argument("--out", default=str(DEFAULT_WEIGHTS))
+    tr.add_argument("--channels", type=int, default=16)
+    tr.add_argument("--modality", choices=["rgbd", "depth"], default="rgbd")
+    tr.add_argument("--epochs", type=int, default=12)
+    tr.add_argument("--batch-size", type=int, default=8)
+    tr.add_argument("--lr", type=float, default=1e-3)
+    tr.add_argument("--val-fraction", type=float, default=0.1)
+    tr.add_argument("--max-minutes", type=float, default=None, help="stop before passing this budget")
+    tr.add_argument("--threads", type=int, default=2)
+    tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("--json", action="store_true")
+    tr.set_defaults(func=cmd_train)
+
+    ev = sub.add_parser("eval", help="evaluate a network with the Cornell metric on held-out data")
+    ev.add_argument("kind", choices=["grconvnet"])
+    ev.add_argument("--data", required=True)
+    ev.add_argument("--weights", default=str(DEFAULT_WEIGHTS))
+    ev.add_argument("--val-fraction", type=float, default=0.1)
+    ev.add_argument("--threads", type=int, default=2)
+    ev.add_argument("--seed", type=int, default=0)
+    ev.add_argument("--json", action="store_true")
+    ev.set_defaults(func=cmd_eval)
+
+    dt = sub.add_parser("detect", help="run the grasp detector on a capture bundle")
+    dt.add_argument("--bundle", required=True)
+    dt.add_argument("--weights", default=str(DEFAULT_WEIGHTS))
+    dt.add_argument("--n", type=int, default=5, help="grasps to report")
+    dt.add_argument("--out", help="PNG to draw into (default BUNDLE/detections.png)")
+    dt.add_argument("--json", action="store_true")
+    dt.set_defaults(func=cmd_detect)
 
     a = sub.add_parser("assets", help="regenerate the models in sdf/ (or --check they are current)")
     a.add_argument("--check", action="store_true")

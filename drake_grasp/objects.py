@@ -26,7 +26,8 @@ class Primitive:
     """One collision (and inertia) primitive in the object frame O.
 
     kind: "box" (size = x, y, z), "cylinder" (size = radius, length; axis z),
-    "sphere" (size = radius,), "capsule" (size = radius, length; axis z).
+    "sphere" (size = radius,), "capsule" (size = radius, length; axis z),
+    "ellipsoid" (size = semi-axes a, b, c).
     """
 
     kind: str
@@ -45,7 +46,39 @@ class Primitive:
         if self.kind == "capsule":
             r, length = self.size
             return math.pi * r * r * length + 4.0 / 3.0 * math.pi * r**3
+        if self.kind == "ellipsoid":
+            return 4.0 / 3.0 * math.pi * float(np.prod(self.size))
         raise ValueError(f"unknown primitive kind {self.kind!r}")
+
+    def X(self) -> np.ndarray:
+        """4x4 pose of the primitive in the object frame."""
+        X = np.eye(4)
+        X[:3, :3] = _rpy_matrix(self.rpy)
+        X[:3, 3] = self.xyz
+        return X
+
+    def contains(self, p_O: np.ndarray, margin: float = 0.0) -> np.ndarray:
+        """Which of the (N, 3) object-frame points lie inside the primitive grown by `margin`."""
+        R, t = _rpy_matrix(self.rpy), np.asarray(self.xyz)
+        q = (np.atleast_2d(p_O) - t) @ R  # into the primitive frame
+        if self.kind == "box":
+            return np.all(np.abs(q) <= np.asarray(self.size) / 2 + margin, axis=1)
+        if self.kind == "sphere":
+            return np.linalg.norm(q, axis=1) <= self.size[0] + margin
+        if self.kind == "cylinder":
+            r, length = self.size
+            return (np.linalg.norm(q[:, :2], axis=1) <= r + margin) & (np.abs(q[:, 2]) <= length / 2 + margin)
+        if self.kind == "capsule":
+            r, length = self.size
+            z = np.clip(q[:, 2], -length / 2, length / 2)
+            return np.linalg.norm(q - np.stack([0 * z, 0 * z, z], axis=1), axis=1) <= r + margin
+        if self.kind == "ellipsoid":
+            a = np.asarray(self.size) + margin
+            return np.sum((q / a) ** 2, axis=1) <= 1.0
+        raise ValueError(self.kind)
+
+    def scaled(self, k: float) -> "Primitive":
+        return Primitive(self.kind, tuple(v * k for v in self.size), tuple(v * k for v in self.xyz), self.rpy)
 
     def surface_points(self, n: int = 12) -> np.ndarray:
         """Points on the primitive's surface in the object frame (for support queries)."""
@@ -56,6 +89,14 @@ class Primitive:
                 for sy in (-1, 1):
                     for sz in (-1, 1):
                         pts.append((sx * hx, sy * hy, sz * hz))
+        elif self.kind == "ellipsoid":
+            a, b, c = self.size
+            for i in range(n):
+                u = 2 * math.pi * i / n
+                for j in range(1, n):
+                    v = math.pi * j / n - math.pi / 2
+                    pts.append((a * math.cos(v) * math.cos(u), b * math.cos(v) * math.sin(u), c * math.sin(v)))
+            pts += [(0, 0, c), (0, 0, -c)]
         else:
             r = self.size[0]
             half = self.size[1] / 2 if self.kind in ("cylinder", "capsule") else 0.0
@@ -114,6 +155,24 @@ class ObjectModel:
 
     def mass(self) -> float:
         return self.density * sum(p.volume() for p in self.primitives)
+
+    def contains(self, p_O: np.ndarray, margin: float = 0.0) -> np.ndarray:
+        p = np.atleast_2d(p_O)
+        inside = np.zeros(len(p), dtype=bool)
+        for prim in self.primitives:
+            inside |= prim.contains(p, margin)
+        return inside
+
+    def scaled(self, k: float, name: str | None = None) -> "ObjectModel":
+        """The same shape k times bigger (rest poses and grasp sites scaled along)."""
+        return dataclasses.replace(
+            self,
+            name=name or self.name,
+            primitives=tuple(p.scaled(k) for p in self.primitives),
+            rest_poses=tuple(dataclasses.replace(r, dxy=(r.dxy[0] * k, r.dxy[1] * k)) for r in self.rest_poses),
+            grasp_sites=tuple(GraspSite(tuple(v * k for v in g.p_O), g.axis_O, g.width * k) for g in self.grasp_sites),
+            mesh="" if k != 1.0 else self.mesh,
+        )
 
     def surface_points(self) -> np.ndarray:
         return np.vstack([p.surface_points() for p in self.primitives])

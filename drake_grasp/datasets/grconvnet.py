@@ -1,0 +1,297 @@
+"""The synthetic RGB-D grasp dataset for GR-ConvNet, written in the Cornell format, and its loader.
+
+Each scene: 1-3 objects at random on the table (catalogue objects at 0.85/1/1.15 scale, and the
+procedural shapes), seen from a camera 0.32-0.45 m away, tilted 0-40 degrees from vertical, at a
+random azimuth and roll, with the RealSense-like depth noise. Ground truth comes from complete
+geometry: antipodal grasps of every object that a gripper approaching along the viewing ray can
+execute (fingers clear of the table and of the other objects), projected to grasp rectangles.
+About 15 % of scenes use only held-out procedural shapes ("unseen", the object-wise test set).
+
+Files per sample, in folders 01, 02, ... of 100 samples (Cornell's layout):
+    pcdNNNNr.png (RGB), pcdNNNNd.tiff (float32 depth, m), pcdNNNNcpos.txt, pcdNNNNcneg.txt,
+    pcdNNNNcamera.json (intrinsics, X_WC, workspace-centre pixel, objects, split)
+"""
+
+from __future__ import annotations
+
+import json
+import zlib
+import math
+import multiprocessing as mp
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from drake_grasp.grasping.rectangles import GraspRectangle, angle_difference, read_cornell, write_cornell
+
+MAX_POSITIVES_PER_OBJECT = 30
+SCALES = (0.85, 1.0, 1.15)
+PLACEMENT_HALF = 0.05
+
+
+# ---- generation ------------------------------------------------------------------------------
+def _pools():
+    from drake_grasp.objects import CATALOGUE
+    from drake_grasp.shapes import procedural_shapes, split_shapes
+
+    train, held = split_shapes(procedural_shapes())
+    seen = {f"{m.name}@{k:g}": m.scaled(k) for m in CATALOGUE.values() for k in SCALES}
+    seen.update({m.name: m for m in train})
+    unseen = {m.name: m for m in held}
+    return seen, unseen
+
+
+_WORKER = {}
+
+
+def _worker_init():
+    from drake_grasp.datasets.render import SceneRenderer
+
+    seen, unseen = _pools()
+    _WORKER["seen"], _WORKER["unseen"] = list(seen), list(unseen)
+    _WORKER["renderer"] = SceneRenderer({**seen, **unseen})
+    _WORKER["grasps"] = {}
+
+
+def _grasps_O(key):
+    from drake_grasp.grasping.antipodal import sample_antipodal
+
+    cache = _WORKER["grasps"]
+    if key not in cache:
+        cache[key] = sample_antipodal(_WORKER["renderer"].pool[key], 300, np.random.default_rng(zlib.crc32(key.encode())))
+    return cache[key]
+
+
+def _place(rng, keys, n, renderer, ws_center, ws_half):
+    from drake_grasp.datasets.render import AXIS_ORIENTATIONS, Placed, footprint_radius, resting_pose
+
+    placed = []
+    for _ in range(n):
+        for _attempt in range(30):
+            key = keys[int(rng.integers(len(keys)))]
+            if any(p.key == key for p in placed):
+                continue
+            model = renderer.pool[key]
+            if "@" in key:
+                rest = model.rest_poses[int(rng.integers(len(model.rest_poses)))]
+                rpy = rest.rpy
+            else:
+                rpy = AXIS_ORIENTATIONS[int(rng.integers(len(AXIS_ORIENTATIONS)))]
+            X = resting_pose(model, rpy, float(rng.uniform(-math.pi, math.pi)), (0.0, 0.0))
+            r = footprint_radius(model, X)
+            half = max(ws_half - r * 0.5, 0.0)
+            xy = np.asarray(ws_center) + rng.uniform(-half, half, 2)
+            if all(np.linalg.norm(xy - p.X_WO[:2, 3]) > r + footprint_radius(p.model, p.X_WO) + 0.004 for p in placed):
+                X[:2, 3] = xy
+                placed.append(Placed(model, key, X))
+                break
+    return placed
+
+
+def rectangles_for_scene(placed, grasps_of, X_WC, camera, depth, rng, max_per_object=MAX_POSITIVES_PER_OBJECT):
+    """Ground-truth rectangles: executable antipodal grasps along the viewing rays, projected."""
+    from drake_grasp.grasping.antipodal import FINGER_WIDTH, grasps_in_world
+
+    eye = X_WC.translation()
+    X_CW = X_WC.inverse()
+    R_CW, t_CW = X_CW.rotation().matrix(), X_CW.translation()
+    scene = [(p.model, p.X_WO) for p in placed]
+    rects = []
+    for p in placed:
+        gW = grasps_of(p.key).transformed(p.X_WO)
+        keep = grasps_in_world(gW, lambda c: (c - eye) / np.linalg.norm(c - eye, axis=1, keepdims=True), scene)
+        if len(keep) > max_per_object:
+            keep = rng.choice(keep, max_per_object, replace=False)
+        for i in keep:
+            c, a, w = gW.center[i], gW.axis[i], gW.width[i]
+            ends = np.stack([c - a * w / 2, c + a * w / 2, c])
+            P = ends @ R_CW.T + t_CW
+            if np.any(P[:, 2] <= 0.05):
+                continue
+            uv = camera.project(P)
+            if not camera.in_image(uv[2:], margin=2)[0]:
+                continue
+            u, v = np.round(uv[2]).astype(int)
+            d = depth[v, u]
+            if d > 0 and np.isfinite(d) and d < P[2, 2] - 0.04:  # something stands in front of it
+                continue
+            vec = uv[1] - uv[0]
+            span = float(np.linalg.norm(vec))
+            if span < 2.0:
+                continue
+            width_px = span * (w + 0.012) / w  # the open jaws sit just outside the contacts
+            jaw_px = FINGER_WIDTH * camera.fx / P[2, 2]
+            angle = math.atan2(-vec[1], vec[0])
+            rects.append(GraspRectangle(float(uv[2, 0]), float(uv[2, 1]), float(((angle + math.pi / 2) % math.pi) - math.pi / 2),
+                                        width_px, jaw_px))
+    return rects
+
+
+def negatives_for(rects, camera, center_px, rng, n=None, radius=112):
+    """Rectangles far from every positive in position or angle (Cornell's cneg)."""
+    out = []
+    n = n if n is not None else max(5, min(2 * len(rects), 20))
+    for _ in range(n * 20):
+        if len(out) >= n:
+            break
+        x, y = np.asarray(center_px) + rng.uniform(-radius, radius, 2)
+        ang = float(rng.uniform(-math.pi / 2, math.pi / 2))
+        w = float(rng.uniform(20, 70))
+        cand = GraspRectangle(x, y, ang, w, w / 2)
+        if all(np.hypot(r.x - x, r.y - y) > 15 or angle_difference(r.angle, ang) > math.radians(45) for r in rects):
+            out.append(cand)
+    return out
+
+
+def _sample_camera(rng, ws_center):
+    from drake_grasp.datasets.render import look_at
+
+    target = np.array([*ws_center, 0.0]) + np.array([*rng.uniform(-0.02, 0.02, 2), 0.0])
+    tilt = math.radians(rng.uniform(0.0, 40.0))
+    az = rng.uniform(-math.pi, math.pi)
+    dist = rng.uniform(0.32, 0.45)
+    eye = target + dist * np.array([math.sin(tilt) * math.cos(az), math.sin(tilt) * math.sin(az), math.cos(tilt)])
+    return look_at(eye, target, float(rng.uniform(-math.pi, math.pi))), math.degrees(tilt)
+
+
+def sample_path(out: Path, i: int, suffix: str) -> Path:
+    return out / f"{i // 100 + 1:02d}" / f"pcd{i:04d}{suffix}"
+
+
+def _generate_one(args):
+    out, i, seed, unseen_fraction = args
+    r = _WORKER["renderer"]
+    sc = r.scenario
+    rng = np.random.default_rng([seed, i])
+    unseen = rng.random() < unseen_fraction
+    keys = _WORKER["unseen"] if unseen else _WORKER["seen"]
+    # within +-5 cm of the workspace centre: what a 224 px crop sees at these distances
+    placed = _place(rng, keys, int(rng.integers(1, 4)), r, sc.workspace.center, PLACEMENT_HALF)
+    X_WC, tilt = _sample_camera(rng, sc.workspace.center)
+    rgb, depth = r.render(placed, X_WC, rng, noise=True)
+    rects = rectangles_for_scene(placed, _grasps_O, X_WC, r.camera, depth, rng)
+    centre_px = r.camera.project(X_WC.inverse() @ np.array([*sc.workspace.center, 0.0]))
+    neg = negatives_for(rects, r.camera, centre_px, rng)
+    out = Path(out)
+    sample_path(out, i, "").parent.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(sample_path(out, i, "r.png")), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+    cv2.imwrite(str(sample_path(out, i, "d.tiff")), depth.astype(np.float32))
+    write_cornell(sample_path(out, i, "cpos.txt"), rects)
+    write_cornell(sample_path(out, i, "cneg.txt"), neg)
+    meta = {
+        "camera": r.camera.as_dict(),
+        "X_WC": X_WC.GetAsMatrix4().tolist(),
+        "workspace_center_px": [float(v) for v in centre_px],
+        "objects": [p.key for p in placed],
+        "split": "unseen" if unseen else "seen",
+        "tilt_deg": tilt,
+    }
+    sample_path(out, i, "camera.json").write_text(json.dumps(meta))
+    return i, len(rects)
+
+
+def generate(out_dir, scenes: int, seed: int = 0, workers: int = 2, unseen_fraction: float = 0.15,
+             progress: bool = True) -> dict:
+    """Writes `scenes` samples; resumable (existing complete samples are kept). Returns a summary."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    todo = [i for i in range(scenes) if not sample_path(out, i, "camera.json").exists()]
+    t0 = time.perf_counter()
+    positives = []
+    jobs = [(str(out), i, seed, unseen_fraction) for i in todo]
+    if workers <= 1:
+        _worker_init()
+        results = map(_generate_one, jobs)
+    else:
+        pool = mp.get_context("forkserver").Pool(workers, initializer=_worker_init)
+        results = pool.imap_unordered(_generate_one, jobs, chunksize=4)
+    for k, (_, npos) in enumerate(results, 1):
+        positives.append(npos)
+        if progress and (k % 10 == 0 or k == len(jobs)):
+            rate = k / (time.perf_counter() - t0)
+            sys.stderr.write(f"\rdataset: {k}/{len(jobs)} scenes, {rate:.1f}/s, eta {(len(jobs) - k) / rate:.0f} s   ")
+            sys.stderr.flush()
+    if workers > 1:
+        pool.close()
+        pool.join()
+    if progress and jobs:
+        sys.stderr.write("\n")
+    wall = time.perf_counter() - t0
+    return {"out": str(out), "scenes": scenes, "written": len(jobs), "wall_s": wall,
+            "scenes_per_s": len(jobs) / wall if wall > 0 else None,
+            "mean_positives": float(np.mean(positives)) if positives else None,
+            "empty_scenes": int(sum(1 for p in positives if p == 0))}
+
+
+# ---- loading ---------------------------------------------------------------------------------
+@dataclass
+class CornellSample:
+    rgb_path: Path
+    depth_path: Path
+    pos_path: Path
+    meta: dict = field(default_factory=dict)
+
+    @property
+    def name(self) -> str:
+        return self.rgb_path.name[:-5]
+
+    def load(self, depth_scale: float = 1.0):
+        """(rgb uint8 RGB, depth float32 metres, positive rectangles)."""
+        bgr = cv2.imread(str(self.rgb_path), cv2.IMREAD_COLOR)
+        if bgr is None:
+            raise ValueError(f"{self.rgb_path}: not a readable image")
+        depth = cv2.imread(str(self.depth_path), cv2.IMREAD_UNCHANGED)
+        if depth is None:
+            raise ValueError(f"{self.depth_path}: not a readable depth TIFF")
+        return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), depth.astype(np.float32) * depth_scale, read_cornell(self.pos_path)
+
+    def center_px(self, shape) -> tuple[float, float]:
+        """The crop centre: the workspace centre when known (our data), else the image centre."""
+        if "workspace_center_px" in self.meta:
+            return tuple(self.meta["workspace_center_px"])
+        return (shape[1] / 2.0, shape[0] / 2.0)
+
+    def object_key(self):
+        return self.meta.get("objects")
+
+
+def find_samples(root) -> list[CornellSample]:
+    """Every pcdNNNNr.png under root with its d.tiff and cpos.txt (and camera.json if present).
+    Works on the project's data and on a user's own copy of the Cornell dataset."""
+    root = Path(root)
+    if not root.is_dir():
+        raise ValueError(f"{root}: no such dataset folder")
+    samples = []
+    for rgb in sorted(root.rglob("pcd*r.png")):
+        stem = rgb.name[:-5]
+        d, pos, cam = rgb.with_name(stem + "d.tiff"), rgb.with_name(stem + "cpos.txt"), rgb.with_name(stem + "camera.json")
+        if not d.exists() or not pos.exists():
+            continue
+        meta = json.loads(cam.read_text()) if cam.exists() else {}
+        samples.append(CornellSample(rgb, d, pos, meta))
+    if not samples:
+        raise ValueError(f"{root}: no Cornell-format samples (pcdNNNNr.png + pcdNNNNd.tiff + pcdNNNNcpos.txt)")
+    return samples
+
+
+def image_wise_split(samples, test_fraction: float = 0.1, seed: int = 0):
+    """Shuffled images (Cornell's image-wise split); on our data only 'seen'-shape scenes."""
+    pool = [s for s in samples if s.meta.get("split", "seen") == "seen"]
+    idx = np.random.default_rng(seed).permutation(len(pool))
+    n_test = max(1, int(round(len(pool) * test_fraction)))
+    return [pool[i] for i in idx[n_test:]], [pool[i] for i in idx[:n_test]]
+
+
+def object_wise_split(samples):
+    """(train, test) with test = scenes of shapes never seen in training.
+
+    Our data carries the split in camera.json. A real Cornell copy has no object labels here:
+    this raises ValueError saying so (use the image-wise split there)."""
+    if not all("split" in s.meta for s in samples):
+        raise ValueError("object-wise split needs per-sample object labels (camera.json 'split'); "
+                         "this dataset has none — use the image-wise split")
+    return [s for s in samples if s.meta["split"] == "seen"], [s for s in samples if s.meta["split"] == "unseen"]

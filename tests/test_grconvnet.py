@@ -1,0 +1,117 @@
+"""GR-ConvNet: shapes and size, one preprocessing path, Cornell loader, weight files."""
+
+import json
+import math
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+from drake_grasp.datasets.grconvnet import find_samples, image_wise_split, object_wise_split
+from drake_grasp.grasping.rectangles import GraspRectangle, cornell_correct, write_cornell
+from drake_grasp.nets.grconvnet import GRConvNet, GRConvNetConfig, WeightsError, count_parameters, load_model, save_model
+from drake_grasp.nets.preprocess import crop_transform, decode, grasp_targets, network_input, transform_rect
+
+
+def test_parameter_counts_match_the_paper():
+    assert count_parameters(GRConvNet(GRConvNetConfig(channels=32))) == 1_900_900
+    assert count_parameters(GRConvNet(GRConvNetConfig(channels=16))) == 479_156
+
+
+@pytest.mark.parametrize("modality, n", [("rgbd", 4), ("depth", 1)])
+def test_forward_shapes(modality, n):
+    net = GRConvNet(GRConvNetConfig(channels=8, modality=modality)).eval()
+    outs = net(torch.zeros(2, n, 224, 224))
+    assert [tuple(o.shape) for o in outs] == [(2, 1, 224, 224)] * 4
+
+
+def test_targets_decode_back_to_the_rectangle():
+    cfg = GRConvNetConfig()
+    r = GraspRectangle(120, 90, math.radians(35), 60, 24)
+    t = grasp_targets([r], cfg)
+    assert t[0].max() == 1.0 and t[3].max() == pytest.approx(60 / cfg.width_norm)
+    rects, _ = decode([t[k] for k in range(4)], cfg, n=1)
+    assert len(rects) == 1 and cornell_correct(rects[0], [r])
+    assert rects[0].width == pytest.approx(60, rel=0.05)
+
+
+def test_crop_transform_moves_rectangles_with_the_content():
+    M = crop_transform((300, 200), 224, rotation=math.radians(30), zoom=0.5)
+    r = transform_rect(GraspRectangle(300, 200, 0.1, 20, 10), M)
+    assert (r.x, r.y) == pytest.approx((112, 112))
+    assert r.angle == pytest.approx(0.1 + math.radians(30))
+    assert r.width == pytest.approx(40)
+
+
+def test_network_input_handles_invalid_depth_and_is_normalised():
+    cfg = GRConvNetConfig()
+    rgb = np.full((480, 640, 3), 128, np.uint8)
+    depth = np.full((480, 640), 0.40, np.float32)
+    depth[200:280, 280:360] = 0.35  # an object
+    depth[100:110, :] = 0.0
+    depth[300, 300] = np.nan
+    depth[10, 10] = np.inf
+    x = network_input(rgb, depth, crop_transform((320, 240), 224), cfg)
+    assert x.shape == (4, 224, 224) and np.all(np.isfinite(x))
+    assert x[0].min() >= -1 and x[0].max() <= 1 and x[0][112, 112] < x[0][5, 5]
+
+
+def write_tiny_cornell(root, with_meta):
+    rng = np.random.default_rng(0)
+    for i in range(6):
+        folder = root / f"{i // 3 + 1:02d}"
+        folder.mkdir(parents=True, exist_ok=True)
+        stem = folder / f"pcd{100 + i:04d}"
+        cv2.imwrite(str(stem) + "r.png", rng.integers(0, 255, (48, 64, 3), dtype=np.uint8))
+        cv2.imwrite(str(stem) + "d.tiff", np.full((48, 64), 0.5, np.float32))
+        write_cornell(str(stem) + "cpos.txt", [GraspRectangle(32, 24, 0.2 * i, 20, 8)])
+        write_cornell(str(stem) + "cneg.txt", [GraspRectangle(10, 10, 0.0, 8, 4)])
+        if with_meta:
+            (folder / f"pcd{100 + i:04d}camera.json").write_text(
+                json.dumps({"workspace_center_px": [30, 20], "split": "unseen" if i == 5 else "seen"}))
+
+
+def test_loader_reads_cornell_folders(tmp_path):
+    write_tiny_cornell(tmp_path / "cornell", with_meta=False)
+    samples = find_samples(tmp_path / "cornell")
+    assert [s.name for s in samples] == [f"pcd{100 + i:04d}" for i in range(6)]
+    rgb, depth, rects = samples[2].load()
+    assert rgb.shape == (48, 64, 3) and depth.dtype == np.float32 and len(rects) == 1
+    assert rects[0].angle == pytest.approx(0.4, abs=1e-3)
+    assert samples[0].center_px(rgb.shape) == (32.0, 24.0)  # image centre without camera.json
+    train, test = image_wise_split(samples, 0.34, seed=1)
+    assert len(test) == 2 and len(train) == 4 and not set(s.name for s in train) & set(s.name for s in test)
+    with pytest.raises(ValueError, match="object labels"):
+        object_wise_split(samples)
+
+
+def test_loader_object_wise_split_on_project_data(tmp_path):
+    write_tiny_cornell(tmp_path / "ours", with_meta=True)
+    samples = find_samples(tmp_path / "ours")
+    train, test = object_wise_split(samples)
+    assert [s.name for s in test] == ["pcd0105"] and len(train) == 5
+    assert samples[0].center_px((48, 64, 3)) == (30, 20)
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(ValueError, match="no Cornell-format samples"):
+        find_samples(tmp_path / "empty")
+    with pytest.raises(ValueError, match="no such dataset folder"):
+        find_samples(tmp_path / "nothing_here")
+
+
+def test_weights_round_trip_and_clear_errors(tmp_path):
+    net = GRConvNet(GRConvNetConfig(channels=8))
+    p = save_model(net, tmp_path / "w.pt", {"note": "test"})
+    back = load_model(p)
+    x = torch.randn(1, 4, 224, 224)
+    net.eval()
+    torch.testing.assert_close(back(x)[0], net(x)[0])
+    with pytest.raises(WeightsError, match="no such weights"):
+        load_model(tmp_path / "missing.pt")
+    (tmp_path / "w.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(WeightsError, match="not a readable state_dict"):
+        load_model(p)
+    save_model(GRConvNet(GRConvNetConfig(channels=4)), tmp_path / "x.pt")
+    (tmp_path / "x.json").write_text(json.dumps({"config": {"channels": 8}}))
+    with pytest.raises(WeightsError, match="do not fit"):
+        load_model(tmp_path / "x.pt")
