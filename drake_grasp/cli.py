@@ -2,7 +2,10 @@
 of stdout one JSON object.
 
     drake-grasp pick --object cube [--pose K] [--seed N] [--meshcat] [--record FILE.html] [--json]
-    drake-grasp demo [--json]
+    drake-grasp demo [--out DIR] [--json]
+    drake-grasp experiment niryo [--objects ...] [--poses K] [--gdps ...] [--trials 7] [--workers N]
+                                 [--seed S] [--out DIR] [--resume] [--json]
+    drake-grasp plot RUN_DIR
     drake-grasp calibrate --gdp right|perpendicular|left|all [--json]
     drake-grasp capture --gdp NAME --out DIR
     drake-grasp assets [--check]
@@ -96,26 +99,97 @@ def cmd_pick(args) -> int:
 
 
 def cmd_demo(args) -> int:
-    """For now: the scripted pick of each catalogue object (its first pose), as a table."""
-    rows = []
-    print(f"{'object':<10}{'pose':<16}{'success':<9}{'completed':<11}{'failure':<12}{'sim s':>7}{'wall s':>8}")
-    for name in args.objects:
-        rec = _pick_one(name, 0, args.seed, args)
-        rows.append(json.loads(rec.to_json()))
-        print(
-            f"{rec.object:<10}{rec.pose:<16}{str(rec.success):<9}{str(rec.completed):<11}"
-            f"{str(rec.failure or '-'):<12}{rec.sim_time_s:>7.1f}{rec.wall_time_s:>8.1f}",
-            flush=True,
-        )
-    n = len(rows)
+    """The main job: one trial of the whole GR-ConvNet pipeline per object from the perpendicular GDP."""
+    import shutil
+
+    from drake_grasp.experiments.campaign import niryo_specs, run_campaign
+    from drake_grasp.experiments.metrics import summarise
+    from drake_grasp.experiments.niryo import run_niryo_trial
+    from drake_grasp.experiments.plots import make_report
+    from drake_grasp.paths import DEFAULT_GRCONVNET
+
+    if not DEFAULT_GRCONVNET.exists():
+        print(f"error: {DEFAULT_GRCONVNET}: the GR-ConvNet weights are missing", file=sys.stderr)
+        return 2
+    out = Path(args.out)
+    for old in ("results.sqlite", "images", "plots", "tables"):  # the demo folder is rebuilt each run
+        p = out / old
+        if p.is_dir():
+            shutil.rmtree(p)
+        elif p.exists():
+            p.unlink()
+    specs = niryo_specs(args.objects, 1, ["perpendicular"], 1, args.seed)
+    print(f"demo: {len(specs)} trials of the full pipeline (ArUco calibration, GR-ConvNet, IK, pick, "
+          f"stability sweep, place) from the perpendicular GDP -> {out}/", flush=True)
+    records = run_campaign(specs, out, workers=args.workers, config={"demo": True, "seed": args.seed}, images=True,
+                           progress=not args.json)
+    print(f"{'object':<10}{'pose':<10}{'success':<9}{'completed':<11}{'failure':<22}{'inference ms':>13}{'6-DOF ms':>10}")
+    for r in sorted(records, key=lambda r: args.objects.index(r["object"])):
+        f = lambda v: "-" if v is None else f"{v:.0f}"  # noqa: E731
+        print(f"{r['object']:<10}{r['pose']:<10}{str(r['success']):<9}{str(r['completed']):<11}"
+              f"{str(r['failure'] or '-'):<22}{f(r.get('inference_ms')):>13}{f(r.get('pose_generation_ms')):>10}")
+    report = make_report(out)
+    replay = out / f"replay_{specs[0].object}.html"
+    run_niryo_trial(specs[0], record_html=replay)
+    s = summarise(records)
+    print(f"{s['successes']}/{s['trials']} grasped, {s['completed']}/{s['trials']} completed; results in "
+          f"{out / 'results.sqlite'}, images in {out / 'images'}, plots in {out / 'plots'}, replay {replay}")
+    _emit(args, {"trials": s["trials"], "successes": s["successes"], "completed": s["completed"],
+                 "mean_gsr": s["mean_gsr"], "mean_cr": s["mean_cr"], "out": str(out), "replay": str(replay),
+                 "records": records})
+    return 0
+
+
+def cmd_experiment(args) -> int:
+    from drake_grasp.experiments.campaign import niryo_specs, run_campaign
+    from drake_grasp.experiments.metrics import by_gdp, summarise
+    from drake_grasp.experiments.store import StoreError
+
+    bad = [o for o in args.objects if o not in CATALOGUE]
+    if bad:
+        print(f"error: unknown objects {bad}; choose from {list(CATALOGUE)}", file=sys.stderr)
+        return 2
+    specs = niryo_specs(args.objects, args.poses, args.gdps, args.trials, args.seed, args.approach)
+    config = {"objects": args.objects, "poses": args.poses, "gdps": args.gdps, "trials": args.trials, "seed": args.seed,
+              "approach": args.approach}
+    print(f"niryo protocol: {len(specs)} trials -> {args.out}/results.sqlite", flush=True)
+    try:
+        records = run_campaign(specs, args.out, workers=args.workers, resume=args.resume, config=config,
+                               images=args.images, progress=True)
+    except StoreError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    per = by_gdp(records)
+    total = summarise(records)
+    for gdp, s in per.items():
+        print(f"{gdp:<14} {s['trials']:>4} trials  GSR {s['mean_gsr']:.1f} % [{s['mean_gsr_ci95'][0]:.1f}, "
+              f"{s['mean_gsr_ci95'][1]:.1f}]  CR {_fmt(s['mean_cr'])} %  failures {s['failures']}")
     summary = {
-        "trials": n,
-        "successes": sum(r["success"] for r in rows),
-        "completed": sum(r["completed"] for r in rows),
-        "trials_detail": rows,
+        "trials": total["trials"], "mean_gsr": total["mean_gsr"], "mean_cr": total["mean_cr"],
+        "mean_gsr_ci95": total["mean_gsr_ci95"], "mean_cr_ci95": total["mean_cr_ci95"],
+        "inference_ms": total["inference_ms"], "pose_generation_ms": total["pose_generation_ms"],
+        "gdps": {g: {"trials": s["trials"], "gsr": s["mean_gsr"], "gsr_ci95": s["mean_gsr_ci95"], "cr": s["mean_cr"],
+                     "cr_ci95": s["mean_cr_ci95"], "failures": s["failures"]} for g, s in per.items()},
+        "out": str(args.out),
     }
-    print(f"{summary['successes']}/{n} grasped, {summary['completed']}/{n} held through the stability sweep")
     _emit(args, summary)
+    return 0
+
+
+def _fmt(v):
+    return "n/a" if v is None else f"{v:.1f}"
+
+
+def cmd_plot(args) -> int:
+    from drake_grasp.experiments.plots import make_report
+
+    try:
+        rep = make_report(args.run_dir)
+    except (FileNotFoundError, ValueError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print(f"wrote {len(rep['plots'])} plots and the tables in {rep['tables']}")
+    _emit(args, {"plots": rep["plots"], "tables": rep["tables"]})
     return 0
 
 
@@ -228,7 +302,7 @@ def cmd_train(args) -> int:
     test_p = [prepare(s) for s in test_s]
     cfg = GRConvNetConfig(channels=args.channels, modality=args.modality)
     model, info = train(train_p, test_p, cfg, epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
-                        seed=args.seed, max_minutes=args.max_minutes, out_path=args.out)
+                        seed=args.seed, max_minutes=args.max_minutes, out_path=args.out, bf16=not args.fp32)
     res_img = evaluate(model, test_p)
     res_obj = evaluate(model, [prepare(s) for s in unseen]) if unseen else {"accuracy": None, "images": 0}
     extra = {
@@ -241,10 +315,14 @@ def cmd_train(args) -> int:
         "best_epoch": info["best_epoch"],
         "epochs_run": len(info["history"]),
         "history": info["history"],
-        "command": " ".join(sys.argv),
+        "command": "drake-grasp " + " ".join(sys.argv[1:]),
     }
     save_model(model, args.out, extra)
-    print(f"saved {args.out}: image-wise {res_img['accuracy']}, object-wise {res_obj['accuracy']}")
+    from drake_grasp.nets.model_card import write_grconvnet_card
+
+    card = write_grconvnet_card(args.out)
+    print(f"saved {args.out} and its model card {card}: image-wise {res_img['accuracy']}, "
+          f"object-wise {res_obj['accuracy']}")
     _emit(args, {k: v for k, v in extra.items() if k != "history"})
     return 0
 
@@ -331,12 +409,35 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="last stdout line is a JSON trial record")
     p.set_defaults(func=cmd_pick)
 
-    d = sub.add_parser("demo", help="the main job: a pick of each test object")
+    d = sub.add_parser("demo", help="the main job: the full GR-ConvNet pipeline, one trial per object")
     d.add_argument("--objects", nargs="+", default=list(CATALOGUE), choices=list(CATALOGUE))
+    d.add_argument("--out", default="runs/demo", help="output folder (rebuilt each run)")
+    d.add_argument("--workers", type=int, default=2)
     d.add_argument("--seed", type=int, default=0)
-    d.add_argument("--time-step", type=float, default=None)
     d.add_argument("--json", action="store_true")
     d.set_defaults(func=cmd_demo)
+
+    e = sub.add_parser("experiment", help="run an experimental protocol")
+    e.add_argument("kind", choices=["niryo"])
+    e.add_argument("--objects", nargs="+", default=list(CATALOGUE))
+    e.add_argument("--poses", type=int, default=3, help="catalogue poses per object")
+    e.add_argument("--gdps", nargs="+", default=["perpendicular", "right", "left"],
+                   choices=["perpendicular", "right", "left"])
+    e.add_argument("--trials", type=int, default=7, help="trials per scene and GDP")
+    e.add_argument("--approach", choices=["camera", "vertical"], default="camera",
+                   help="grasp approach: along the optical axis or straight down")
+    e.add_argument("--workers", type=int, default=2)
+    e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--out", default="runs/niryo")
+    e.add_argument("--resume", action="store_true", help="skip the trials already in OUT/results.sqlite")
+    e.add_argument("--images", action="store_true", help="save each trial's image with its chosen grasp")
+    e.add_argument("--json", action="store_true")
+    e.set_defaults(func=cmd_experiment)
+
+    pl = sub.add_parser("plot", help="plots and tables of a campaign folder")
+    pl.add_argument("run_dir")
+    pl.add_argument("--json", action="store_true")
+    pl.set_defaults(func=cmd_plot)
 
     def perception_args(p):
         p.add_argument("--object", default="cube", choices=list(CATALOGUE), help="object in the scene (default cube)")
@@ -381,6 +482,7 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--val-fraction", type=float, default=0.1)
     tr.add_argument("--max-minutes", type=float, default=None, help="stop before passing this budget")
     tr.add_argument("--threads", type=int, default=2)
+    tr.add_argument("--fp32", action="store_true", help="no bfloat16 autocast in training (slower)")
     tr.add_argument("--seed", type=int, default=0)
     tr.add_argument("--json", action="store_true")
     tr.set_defaults(func=cmd_train)

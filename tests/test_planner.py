@@ -51,7 +51,8 @@ def test_phase_sequence_is_the_pick_in_order():
     for _, p, *_ in trace:
         if not phases or phases[-1] != p:
             phases.append(p)
-    assert phases == list(PickPhase)
+    # no GDP to move to: it starts in WAIT
+    assert phases == [p for p in PickPhase if p != PickPhase.MOVE_TO_GDP]
 
 
 def test_without_a_grasp_the_planner_waits():

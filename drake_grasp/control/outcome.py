@@ -92,9 +92,10 @@ class OutcomeMonitor(LeafSystem):
         self._poses_port = self.DeclareAbstractInputPort("body_poses", AbstractValue.Make([RigidTransform()]))
         self._contacts_port = self.DeclareAbstractInputPort("contact_results", AbstractValue.Make(ContactResults()))
         self._state = self.DeclareAbstractState(AbstractValue.Make(Outcome()))
-        self._last_phase = self.DeclareAbstractState(AbstractValue.Make(int(PickPhase.WAIT)))
+        self._last_phase = self.DeclareAbstractState(AbstractValue.Make(int(PickPhase.MOVE_TO_GDP)))
         self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._update)
-        self.DeclareAbstractOutputPort("outcome", lambda: AbstractValue.Make(Outcome()), self._calc)
+        self.DeclareAbstractOutputPort("outcome", lambda: AbstractValue.Make(Outcome()), self._calc,
+                                       prerequisites_of_calc={self.all_state_ticket()})
 
     def touching_fingers(self, context) -> tuple[bool, bool]:
         touching = body_contacts(self._contacts_port.Eval(context), self._body_of_geometry, self._object)

@@ -1,9 +1,11 @@
 """The pick planner: an explicit state machine that sequences a physically executed pick.
 
-Phases (PickPhase): WAIT (for a grasp) -> APPROACH (to the pre-grasp, 5 cm back along the
-approach axis) -> DESCEND (to the grasp) -> CLOSE -> LIFT -> STABILITY (joint 6 swept to -140 deg,
-then +140 deg, then back, in joint space) -> PLACE (above the place pose) -> PLACE_DESCEND ->
-RELEASE -> RETREAT -> DONE.
+Phases (PickPhase): [MOVE_TO_GDP (joint space, when a grasp detection pose is given)] -> WAIT (for
+a grasp; `perceive` is 1 once the arm has settled) -> APPROACH (to the pre-grasp, 5 cm back along
+the approach axis) -> DESCEND (to the grasp) -> CLOSE -> LIFT -> STABILITY (joint 6 swept to
+-140 deg, then +140 deg, then back, in joint space) -> PLACE (above the place pose) ->
+PLACE_DESCEND -> RELEASE -> RETREAT -> HOME (joint space, back to the starting configuration) ->
+DONE.
 
 Inputs: grasp (a `Grasp` or None), tcp.pose (measured X_WT), arm.state (12).
 Outputs: X_WE_desired (TCP pose for differential IK), arm_mode (0 = pose, 1 = joint),
@@ -35,20 +37,22 @@ DEFAULT_PLACE_XY = (0.16, -0.22)
 
 
 class PickPhase(enum.IntEnum):
-    WAIT = 0
-    APPROACH = 1
-    DESCEND = 2
-    CLOSE = 3
-    LIFT = 4
-    STABILITY = 5
-    PLACE = 6
-    PLACE_DESCEND = 7
-    RELEASE = 8
-    RETREAT = 9
-    DONE = 10
+    MOVE_TO_GDP = 0
+    WAIT = 1
+    APPROACH = 2
+    DESCEND = 3
+    CLOSE = 4
+    LIFT = 5
+    STABILITY = 6
+    PLACE = 7
+    PLACE_DESCEND = 8
+    RELEASE = 9
+    RETREAT = 10
+    HOME = 11
+    DONE = 12
 
 
-JOINT_PHASES = (PickPhase.STABILITY,)
+JOINT_PHASES = (PickPhase.MOVE_TO_GDP, PickPhase.STABILITY, PickPhase.HOME)
 
 
 @dataclass(frozen=True)
@@ -68,6 +72,7 @@ class PlannerTiming:
     angular_speed: float = 1.2  # rad/s
     joint6_speed: float = 1.6  # rad/s mean (a smoothstep peaks at 1.875x: below the 3.14 limit)
     settle_s: float = 0.25
+    joint_speed_fraction: float = 0.4  # of the velocity limits, for the GDP and home moves
     close_s: float = 0.5
     grip_hold_s: float = 0.4
     lift_hold_s: float = 0.3
@@ -147,6 +152,7 @@ class PlannerState:
     segment: Segment
     grasp: Grasp | None = None
     last_pose: RigidTransform = field(default_factory=RigidTransform)
+    home_q: np.ndarray | None = None
 
     def __deepcopy__(self, memo):
         return self
@@ -161,8 +167,11 @@ class PickPlanner(LeafSystem):
         timing: PlannerTiming | None = None,
         period: float = 0.01,
         stability_range_deg=STABILITY_RANGE_DEG,
+        gdp_q=None,
     ):
+        """gdp_q: joint positions of a grasp detection pose to move to first (None: start in WAIT)."""
         super().__init__()
+        self._gdp_q = None if gdp_q is None else np.asarray(gdp_q, dtype=float)
         self._timing = timing or PlannerTiming()
         self._place_xy = np.asarray(place_xy, dtype=float)
         self._sweep = [math.radians(a) for a in stability_range_deg]
@@ -174,18 +183,38 @@ class PickPlanner(LeafSystem):
         self._state = self.DeclareAbstractState(AbstractValue.Make(init))
         self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize)
         self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._update)
-        self.DeclareAbstractOutputPort("X_WE_desired", lambda: AbstractValue.Make(RigidTransform()), self._calc_pose)
-        self.DeclareVectorOutputPort("arm_mode", 1, self._calc_mode)
+        # Outputs depend on the state and time only (no direct feedthrough), but q_desired, which
+        # echoes the measured arm positions outside the joint-space phases.
+        st = {self.time_ticket(), self.all_state_ticket()}
+        self.DeclareAbstractOutputPort("X_WE_desired", lambda: AbstractValue.Make(RigidTransform()), self._calc_pose,
+                                       prerequisites_of_calc=st)
+        self.DeclareVectorOutputPort("arm_mode", 1, self._calc_mode, prerequisites_of_calc=st)
         self.DeclareVectorOutputPort("q_desired", 6, self._calc_q)
-        self.DeclareAbstractOutputPort("use_robot_state", lambda: AbstractValue.Make(False), self._calc_use_robot_state)
-        self.DeclareVectorOutputPort("gripper_position", 1, self._calc_grip)
-        self.DeclareVectorOutputPort("phase", 1, self._calc_phase)
+        self.DeclareAbstractOutputPort("use_robot_state", lambda: AbstractValue.Make(False), self._calc_use_robot_state,
+                                       prerequisites_of_calc=st)
+        self.DeclareVectorOutputPort("gripper_position", 1, self._calc_grip, prerequisites_of_calc=st)
+        self.DeclareVectorOutputPort("phase", 1, self._calc_phase, prerequisites_of_calc=st)
+        self.DeclareVectorOutputPort("perceive", 1, self._calc_perceive, prerequisites_of_calc=st)
 
     # ---- state machine -------------------------------------------------------------------
     def _initialize(self, context, state):
         X = self._tcp_port.Eval(context)
-        seg = Segment(PickPhase.WAIT, context.get_time(), 0.0, self._timing.settle_s, X0=X, X1=X)
-        state.get_mutable_abstract_state(int(self._state)).set_value(PlannerState(seg, None, X))
+        q = np.asarray(self._arm_port.Eval(context)[:6], dtype=float)
+        t = context.get_time()
+        if self._gdp_q is not None:
+            seg = self._joint_segment(PickPhase.MOVE_TO_GDP, t, q, self._gdp_q, X)
+        else:
+            seg = Segment(PickPhase.WAIT, t, 0.0, self._timing.settle_s, X0=X, X1=X)
+        state.get_mutable_abstract_state(int(self._state)).set_value(PlannerState(seg, None, X, q))
+
+    def _joint_segment(self, phase, t, q0, q1, X) -> Segment:
+        from drake_grasp.station import ARM_VELOCITY_LIMITS
+
+        tm = self._timing
+        move = max(float(np.max(1.875 * np.abs(q1 - q0) / (tm.joint_speed_fraction * ARM_VELOCITY_LIMITS))),
+                   tm.min_segment_s)
+        return Segment(phase, t, move, tm.settle_s, X0=X, X1=X, q_knots=[(move, np.asarray(q1, float))],
+                       q0=np.asarray(q0, float), grip0=GRIPPER_OPEN, grip1=GRIPPER_OPEN)
 
     def _update(self, context, state):
         ps: PlannerState = copy.copy(context.get_abstract_state(int(self._state)).get_value())
@@ -219,8 +248,12 @@ class PickPlanner(LeafSystem):
         tm = self._timing
         seg, g = ps.segment, ps.grasp
         X_prev = ps.last_pose
-        open_q = min(GRIPPER_OPEN, g.width / 2 + 0.02)
+        open_q = GRIPPER_OPEN if g is None else min(GRIPPER_OPEN, g.width / 2 + 0.02)
         P = PickPhase
+        if seg.phase == P.MOVE_TO_GDP:
+            X = self._tcp_port.Eval(context)  # where the joint move really left the TCP
+            ps.last_pose = X
+            return Segment(P.WAIT, t, 0.0, tm.settle_s, X0=X, X1=X)
         if seg.phase == P.WAIT:
             return self._pose_segment(P.APPROACH, t, X_prev, pregrasp_pose(g.X_WG), tm.linear_speed,
                                       grip0=seg.grip1, grip1=open_q, grip_move=0.5)
@@ -257,6 +290,9 @@ class PickPlanner(LeafSystem):
         if seg.phase == P.RELEASE:
             up = RigidTransform(X_prev.rotation(), X_prev.translation() + [0, 0, 0.08])
             return self._pose_segment(P.RETREAT, t, X_prev, up, tm.linear_speed, grip0=open_q)
+        if seg.phase == P.RETREAT and ps.home_q is not None:
+            q = np.asarray(self._arm_port.Eval(context)[:6], dtype=float)
+            return self._joint_segment(P.HOME, t, q, ps.home_q, X_prev)
         return Segment(P.DONE, t, 0.0, 0.0, X0=X_prev, X1=X_prev, grip0=seg.grip1, grip1=seg.grip1)
 
     # ---- outputs -----------------------------------------------------------------------------
@@ -288,6 +324,10 @@ class PickPlanner(LeafSystem):
 
     def _calc_phase(self, context, output):
         output.SetAtIndex(0, float(self._ps(context).segment.phase))
+
+    def _calc_perceive(self, context, output):
+        seg = self._ps(context).segment
+        output.SetAtIndex(0, 1.0 if seg.phase == PickPhase.WAIT and context.get_time() + 1e-9 >= seg.t_end else 0.0)
 
     def phase(self, context) -> PickPhase:
         return self._ps(context).segment.phase

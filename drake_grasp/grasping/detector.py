@@ -57,6 +57,9 @@ class Detection:
     grasps: list = field(default_factory=list)
     inference_ms: float | None = None
     total_ms: float | None = None
+    ran: bool = False
+    wall_s: tuple | None = None  # (start, end) perf_counter, when triggered
+    image: np.ndarray | None = None  # the RGB image the grasps were detected in
 
     def __deepcopy__(self, memo):
         return self
@@ -91,24 +94,53 @@ def detect(model: GRConvNet, rgb, depth, center_px, n: int = 5) -> Detection:
         depths = grasp_depths(r_img, d)
         if depths is not None:
             grasps.append(DetectedGrasp(r_img, *depths))
-    return Detection(grasps, (t2 - t1) * 1000, (time.perf_counter() - t0) * 1000)
+    return Detection(grasps, (t2 - t1) * 1000, (time.perf_counter() - t0) * 1000, True, None,
+                     np.array(rgb[:, :, :3]))
 
 
-def grasp_pose(g: DetectedGrasp, camera: CameraModel, X_WC: RigidTransform) -> Grasp:
-    """Equation 1 for one grasp: image -> camera -> world."""
+APPROACHES = ("camera", "vertical")
+
+
+def grasp_pose(g: DetectedGrasp, camera: CameraModel, X_WC: RigidTransform, approach: str = "camera") -> Grasp:
+    """Equation 1 for one grasp: image -> camera -> world.
+
+    approach "camera": along the optical axis (the view the rectangle was predicted in; the
+    training labels are executable that way). "vertical": straight down through the same point,
+    the closing axis laid flat, the TCP height from the nearest surface and the table around it.
+    """
+    if approach not in APPROACHES:
+        raise ValueError(f"approach must be one of {APPROACHES}, not {approach!r}")
     z = min(g.depth_near + GRASP_DEPTH, g.depth_far - FINGERTIP_BEYOND_TCP - TABLE_CLEARANCE)
     z = max(z, g.depth_near)  # never stop short of the nearest surface
-    p_C = camera.deproject([g.rect.x, g.rect.y], z)
+    uv = [g.rect.x, g.rect.y]
+    p_C = camera.deproject(uv, z)
     a = np.array([math.cos(g.rect.angle), -math.sin(g.rect.angle), 0.0])  # closing axis in C
-    approach = np.array([0.0, 0.0, 1.0])
-    R_CG = RotationMatrix(np.column_stack([np.cross(a, approach), a, approach]))
     opening = g.rect.width * z / camera.fx
-    return Grasp(X_WC @ RigidTransform(R_CG, p_C), max(opening - JAW_MARGIN, 0.005), g.rect.quality)
+    width = max(opening - JAW_MARGIN, 0.005)
+    if approach == "camera":
+        axis_z = np.array([0.0, 0.0, 1.0])
+        R_CG = RotationMatrix(np.column_stack([np.cross(a, axis_z), a, axis_z]))
+        return Grasp(X_WC @ RigidTransform(R_CG, p_C), width, g.rect.quality)
+    R_WC = X_WC.rotation().matrix()
+    a_W = R_WC @ a
+    a_W[2] = 0.0
+    a_W /= np.linalg.norm(a_W)
+    top = X_WC @ camera.deproject(uv, g.depth_near)
+    floor = X_WC @ camera.deproject(uv, g.depth_far)
+    p_W = X_WC @ p_C
+    p_W[2] = max(top[2] - GRASP_DEPTH, floor[2] + FINGERTIP_BEYOND_TCP + TABLE_CLEARANCE)
+    down = np.array([0.0, 0.0, -1.0])
+    R_WG = RotationMatrix(np.column_stack([np.cross(a_W, down), a_W, down]))
+    return Grasp(RigidTransform(R_WG, p_W), width, g.rect.quality)
 
 
 class GraspDetector(LeafSystem):
+    """Inference runs periodically when `period` is given; once, on the first tick where the
+    "trigger" input exceeds 0.5, when `triggered` (wire it to the calibrator's state); and on
+    `detect_now(context)`. The "state" output is 0 before, 1 with grasps, -1 with none."""
+
     def __init__(self, camera: CameraModel, model: GRConvNet | None = None, weights=None, n_grasps: int = 5,
-                 period: float | None = None):
+                 period: float | None = None, triggered: bool = False, trigger_period: float = 0.01):
         super().__init__()
         self._model = model if model is not None else load_model(weights or DEFAULT_WEIGHTS)
         torch.set_num_threads(max(1, min(2, torch.get_num_threads())))
@@ -120,19 +152,39 @@ class GraspDetector(LeafSystem):
         self._state = self.DeclareAbstractState(AbstractValue.Make(Detection()))
         if period:
             self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._update)
-        self.DeclareAbstractOutputPort("grasps", lambda: AbstractValue.Make([]), self._calc_grasps)
-        self.DeclareVectorOutputPort("inference_ms", 1, self._calc_ms)
+        self._trigger = None
+        if triggered:
+            self._trigger = self.DeclareVectorInputPort("trigger", 1)
+            self.DeclarePeriodicUnrestrictedUpdateEvent(trigger_period, 0.0, self._triggered_update)
+        st = {self.all_state_ticket()}
+        self.DeclareVectorOutputPort("state", 1, self._calc_state, prerequisites_of_calc=st)
+        self.DeclareAbstractOutputPort("grasps", lambda: AbstractValue.Make([]), self._calc_grasps,
+                                       prerequisites_of_calc=st)
+        self.DeclareVectorOutputPort("inference_ms", 1, self._calc_ms, prerequisites_of_calc=st)
 
     def _compute(self, context) -> Detection:
         c = self._center.Eval(context)
         if not np.all(np.isfinite(c)):
-            return Detection([], None, None)  # no calibrated workspace centre: nothing to crop
+            return Detection([], None, None, True)  # no calibrated workspace centre: nothing to crop
         rgb = self._rgb.Eval(context).data[:, :, :3]
         depth = self._depth.Eval(context).data[:, :, 0]
         return detect(self._model, rgb, depth, c, self._n)
 
     def _update(self, context, state):
         state.get_mutable_abstract_state(int(self._state)).set_value(self._compute(context))
+
+    def _triggered_update(self, context, state):
+        if context.get_abstract_state(int(self._state)).get_value().ran:
+            return
+        if self._trigger.Eval(context)[0] > 0.5:
+            t0 = time.perf_counter()
+            result = self._compute(context)
+            result.wall_s = (t0, time.perf_counter())
+            state.get_mutable_abstract_state(int(self._state)).set_value(result)
+
+    def _calc_state(self, context, output):
+        d = context.get_abstract_state(int(self._state)).get_value()
+        output.SetAtIndex(0, 0.0 if not d.ran else (1.0 if d.grasps else -1.0))
 
     def detect_now(self, context) -> Detection:
         result = self._compute(context)
@@ -150,16 +202,19 @@ class GraspDetector(LeafSystem):
 class GraspPoseEstimator(LeafSystem):
     """grasps (DetectedGrasp list), X_WC -> grasp_poses (Grasp list, rank order kept)."""
 
-    def __init__(self, camera: CameraModel):
+    def __init__(self, camera: CameraModel, approach: str = "camera"):
         super().__init__()
+        if approach not in APPROACHES:
+            raise ValueError(f"approach must be one of {APPROACHES}, not {approach!r}")
         self._camera = camera
+        self._approach = approach
         self._grasps = self.DeclareAbstractInputPort("grasps", AbstractValue.Make([]))
         self._X = self.DeclareAbstractInputPort("X_WC", AbstractValue.Make(RigidTransform()))
         self.DeclareAbstractOutputPort("grasp_poses", lambda: AbstractValue.Make([]), self._calc)
 
     def _calc(self, context, output):
         X_WC = self._X.Eval(context)
-        output.set_value([grasp_pose(g, self._camera, X_WC) for g in self._grasps.Eval(context)])
+        output.set_value([grasp_pose(g, self._camera, X_WC, self._approach) for g in self._grasps.Eval(context)])
 
 
 def draw_grasps(rgb, grasps, best_colour=(0, 0, 255)) -> np.ndarray:

@@ -82,9 +82,23 @@ class GRConvNet(nn.Module):
         x = self.dropout(self.conv6(x))
         return self.q(x), self.cos(x), self.sin(x), self.width(x)
 
-    def loss(self, x, targets):
-        """Sum of the four smooth-L1 terms; targets = (q, cos, sin, width) tensors like the outputs."""
-        return sum(F.smooth_l1_loss(p, t) for p, t in zip(self(x), targets))
+    def loss(self, x, targets, masked: bool = True):
+        """Sum of the four smooth-L1 terms; targets = (q, cos, sin, width) tensors like the outputs.
+
+        masked: the angle and width terms count only where a grasp is (q target > 0), averaged
+        over those pixels. Unmasked (the published loss), the zero background of those maps
+        dominates and on this data the angle heads stayed at zero after three epochs (every
+        prediction near 0 degrees); the decoder reads angle and width only at q peaks anyway."""
+        q, c, s, w = self(x)
+        tq, tc, ts, tw = targets
+        loss = F.smooth_l1_loss(q, tq)
+        if not masked:
+            return loss + F.smooth_l1_loss(c, tc) + F.smooth_l1_loss(s, ts) + F.smooth_l1_loss(w, tw)
+        m = (tq > 0).to(q.dtype)
+        n = m.sum().clamp(min=1.0)
+        for p, t in ((c, tc), (s, ts), (w, tw)):
+            loss = loss + (F.smooth_l1_loss(p, t, reduction="none") * m).sum() / n
+        return loss
 
 
 def count_parameters(model: nn.Module) -> int:

@@ -73,13 +73,19 @@ def network_input(rgb, depth, M: np.ndarray, config: GRConvNetConfig) -> np.ndar
 
 def grasp_targets(rects: list[GraspRectangle], config: GRConvNetConfig) -> np.ndarray:
     """(4, size, size) targets: q = 1 on the central third (along the opening) of each rectangle,
-    cos 2θ, sin 2θ on the same pixels, width / width_norm."""
+    cos 2θ, sin 2θ on the same pixels, width / width_norm.
+
+    Where rectangles overlap, the one whose angle is nearest 0 (image horizontal) is drawn last and
+    wins. Symmetric objects have several valid angles at the same pixels (a cube: two, a sphere:
+    all); with them written in random order the angle target is a coin flip, its (smooth-)L1
+    optimum is 0 and the angle heads learned nothing in three epochs. With the rule, the target
+    is a function of the image: one valid mode, picked the same way everywhere."""
     s = config.size
     q = np.zeros((s, s), np.float32)
     cos = np.zeros((s, s), np.float32)
     sin = np.zeros((s, s), np.float32)
     w = np.zeros((s, s), np.float32)
-    for r in rects:
+    for r in sorted(rects, key=lambda r: -abs(r.angle)):
         core = GraspRectangle(r.x, r.y, r.angle, r.width / 3.0, r.jaw)
         mask = np.zeros((s, s), np.uint8)
         cv2.fillConvexPoly(mask, np.round(core.corners()).astype(np.int32), 1)

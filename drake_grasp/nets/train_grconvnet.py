@@ -81,7 +81,10 @@ def train(
     max_minutes: float | None = None,
     out_path=None,
     log=print,
+    bf16: bool = True,
 ) -> tuple[GRConvNet, dict]:
+    """bf16: autocast the forward pass to bfloat16 (about 3x faster on these CPUs); weights,
+    optimiser and evaluation stay float32."""
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
     model = GRConvNet(config)
@@ -105,7 +108,8 @@ def train(
                 ts.append(t)
             x = torch.from_numpy(np.stack(xs))
             t = torch.from_numpy(np.stack(ts))
-            loss = model.loss(x, [t[:, k : k + 1] for k in range(4)])
+            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+                loss = model.loss(x, [t[:, k : k + 1] for k in range(4)])
             opt.zero_grad()
             loss.backward()
             opt.step()

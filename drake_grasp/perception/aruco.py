@@ -17,6 +17,7 @@ R_ArUco^world (R_ArUco^camera)^T, p_camera^world = p_ArUco^world + R_ArUco^world
 from __future__ import annotations
 
 import copy
+import time
 from dataclasses import dataclass, field
 
 import cv2
@@ -58,6 +59,7 @@ class CalibrationResult:
     method: str = ""  # "corners+depth" or "pnp"
     reprojection_px: float | None = None
     corners_px: dict = field(default_factory=dict)  # id -> (4, 2) detected corners
+    wall_s: tuple | None = None  # (start, end) perf_counter of the computation, when triggered
 
     def __deepcopy__(self, memo):
         return self  # replaced, never mutated, in a context
@@ -191,12 +193,14 @@ def calibrate(
 class ArucoCalibrator(LeafSystem):
     """rgb_image, depth_image -> X_WC, workspace_center_px, status (a CalibrationResult).
 
-    The estimate is computed in an unrestricted update: periodically when `period` is given,
-    and whenever `calibrate_now(context)` is called (the pipeline calibrates once per GDP).
+    The estimate is computed in an unrestricted update: periodically when `period` is given;
+    once, on the first tick (`trigger_period`) where the "trigger" input exceeds 0.5, when
+    `triggered` (the pipeline calibrates once per GDP, when the arm has settled there); and whenever
+    `calibrate_now(context)` is called. The "state" output is 0 before, 1 found, -1 not found.
     """
 
     def __init__(self, camera: CameraModel, markers: list[MarkerSpec], p_W_workspace, period: float | None = None,
-                 use_depth: bool = True):
+                 use_depth: bool = True, triggered: bool = False, trigger_period: float = 0.01):
         super().__init__()
         self._camera = camera
         self._markers = list(markers)
@@ -209,9 +213,17 @@ class ArucoCalibrator(LeafSystem):
         self._state = self.DeclareAbstractState(AbstractValue.Make(CalibrationResult(False, "not calibrated yet")))
         if period:
             self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._update)
-        self.DeclareAbstractOutputPort("X_WC", lambda: AbstractValue.Make(RigidTransform()), self._calc_X)
-        self.DeclareVectorOutputPort("workspace_center_px", 2, self._calc_px)
-        self.DeclareAbstractOutputPort("status", lambda: AbstractValue.Make(CalibrationResult(False)), self._calc_status)
+        self._trigger = None
+        if triggered:
+            self._trigger = self.DeclareVectorInputPort("trigger", 1)
+            self.DeclarePeriodicUnrestrictedUpdateEvent(trigger_period, 0.0, self._triggered_update)
+        st = {self.all_state_ticket()}
+        self.DeclareVectorOutputPort("state", 1, self._calc_state, prerequisites_of_calc=st)
+        self.DeclareAbstractOutputPort("X_WC", lambda: AbstractValue.Make(RigidTransform()), self._calc_X,
+                                       prerequisites_of_calc=st)
+        self.DeclareVectorOutputPort("workspace_center_px", 2, self._calc_px, prerequisites_of_calc=st)
+        self.DeclareAbstractOutputPort("status", lambda: AbstractValue.Make(CalibrationResult(False)), self._calc_status,
+                                       prerequisites_of_calc=st)
 
     def _compute(self, context) -> CalibrationResult:
         rgb = self._rgb.Eval(context).data
@@ -220,6 +232,19 @@ class ArucoCalibrator(LeafSystem):
 
     def _update(self, context, state):
         state.get_mutable_abstract_state(int(self._state)).set_value(self._compute(context))
+
+    def _triggered_update(self, context, state):
+        if self._result(context).method or self._result(context).reason != "not calibrated yet":
+            return  # already ran for this trial
+        if self._trigger.Eval(context)[0] > 0.5:
+            t0 = time.perf_counter()
+            result = self._compute(context)
+            result.wall_s = (t0, time.perf_counter())
+            state.get_mutable_abstract_state(int(self._state)).set_value(result)
+
+    def _calc_state(self, context, output):
+        r = self._result(context)
+        output.SetAtIndex(0, 1.0 if r.found else (0.0 if r.reason == "not calibrated yet" else -1.0))
 
     def calibrate_now(self, context) -> CalibrationResult:
         """Calibrates from the current images (context: this system's context) and stores it."""

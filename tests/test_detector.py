@@ -1,0 +1,88 @@
+"""The shipped GR-ConvNet in the detector and pose-estimator systems, on rendered scenes."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from drake_grasp.grasping.detector import DEFAULT_WEIGHTS, GraspPoseEstimator, detect, grasp_pose
+from drake_grasp.nets.grconvnet import load_model
+from drake_grasp.objects import get_object
+from drake_grasp.perception.aruco import calibrate, marker_specs
+from drake_grasp.perception.gdp import capture_at_gdp
+from drake_grasp.scenario import scenario_for_object
+
+
+@pytest.fixture(scope="module")
+def model():
+    return load_model(DEFAULT_WEIGHTS)
+
+
+def top_grasp_on_object(model, name, pose=0, gdp="perpendicular"):
+    s = scenario_for_object(name, pose)
+    s.camera.depth_noise = True
+    cap = capture_at_gdp(gdp, s)
+    cal = calibrate(cap.rgb, cap.depth, cap.camera, marker_specs(s), [*s.workspace.center, 0.0])
+    assert cal.found
+    det = detect(model, cap.rgb, cap.depth, cal.workspace_center_px)
+    assert det.grasps, "no grasp detected"
+    G = grasp_pose(det.grasps[0], cap.camera, cal.X_WC)
+    # is the grasp centre inside the object (grown by 5 mm), in the object's frame?
+    pl = s.objects[0]
+    from drake_grasp.scenario import resolve_placements
+    from pydrake.math import RigidTransform, RollPitchYaw
+
+    placement = resolve_placements(s)[0]
+    X_WO = RigidTransform(RollPitchYaw(placement.rpy), placement.xyz)
+    p_O = X_WO.inverse() @ G.X_WG.translation()
+    return get_object(name).contains(p_O[None], margin=0.005)[0], det, G
+
+
+def test_detector_top_grasp_lies_on_the_cube(model):
+    on, det, G = top_grasp_on_object(model, "cube")
+    assert on, G.X_WG.translation()
+    assert det.inference_ms > 0
+    # top-down view: the approach points down, the opening fits the 5 cm cube
+    assert G.X_WG.rotation().matrix()[2, 2] < -0.95
+    assert 0.02 < G.width < 0.08
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["cylinder", "sphere", "banana", "drill"])
+def test_detector_top_grasp_lies_on_each_object(model, name):
+    on, _, G = top_grasp_on_object(model, name)
+    assert on, G.X_WG.translation()
+
+
+def test_pose_estimator_keeps_rank_order(model):
+    s = scenario_for_object("cube")
+    cap = capture_at_gdp("perpendicular", s)
+    cal = calibrate(cap.rgb, cap.depth, cap.camera, marker_specs(s), [*s.workspace.center, 0.0])
+    det = detect(model, cap.rgb, cap.depth, cal.workspace_center_px)
+    est = GraspPoseEstimator(cap.camera)
+    ctx = est.CreateDefaultContext()
+    est.GetInputPort("grasps").FixValue(ctx, det.grasps)
+    est.GetInputPort("X_WC").FixValue(ctx, cal.X_WC)
+    poses = est.GetOutputPort("grasp_poses").Eval(ctx)
+    assert [p.quality for p in poses] == [g.rect.quality for g in det.grasps]
+    assert poses == sorted(poses, key=lambda p: -p.quality)
+
+
+def test_cli_detect_on_a_capture_bundle(tmp_path):
+    run = lambda *a: subprocess.run([sys.executable, "-m", "drake_grasp.cli", *a], capture_output=True, text=True,
+                                    timeout=300)
+    out = run("capture", "--gdp", "perpendicular", "--out", str(tmp_path / "b"))
+    assert out.returncode == 0, out.stderr
+    out = run("detect", "--bundle", str(tmp_path / "b"), "--json")
+    assert out.returncode == 0, out.stderr
+    d = json.loads(out.stdout.strip().splitlines()[-1])
+    assert d["grasps"] and d["inference_ms"] > 0
+    g = d["grasps"][0]
+    for key in ("quality", "center_px", "angle_deg", "width_px", "X_WG"):
+        assert key in g
+    assert len(g["X_WG"]["xyz"]) == 3 and len(g["X_WG"]["rpy"]) == 3
+    assert (tmp_path / "b" / "detections.png").stat().st_size > 1000
+    bad = run("detect", "--bundle", str(tmp_path / "b"), "--weights", str(tmp_path / "none.pt"))
+    assert bad.returncode == 2 and "no such weights" in bad.stderr

@@ -1,0 +1,56 @@
+"""Metric functions against hand-computed tables (definitions 2.4-2.7) and Wilson intervals."""
+
+import math
+
+import pytest
+
+from drake_grasp.experiments.metrics import by_gdp, group_rates, summarise, wilson
+
+
+def rec(obj, pose, success, completed, gdp="perpendicular", failure=None, inf=None):
+    return {"object": obj, "pose": pose, "gdp": gdp, "success": success, "completed": completed,
+            "failure": failure if failure else (None if completed else ("missed" if not success else "dropped_in_stability")),
+            "inference_ms": inf, "pose_generation_ms": None}
+
+
+def test_wilson_known_values():
+    lo, hi = wilson(7, 7)
+    assert hi == 1.0 and lo == pytest.approx(0.6457, abs=1e-3)
+    lo, hi = wilson(0, 7)
+    assert lo == 0.0 and hi == pytest.approx(0.3543, abs=1e-3)
+    lo, hi = wilson(5, 10)
+    assert (lo + hi) / 2 == pytest.approx(0.5) and lo == pytest.approx(0.2366, abs=1e-3)
+    assert wilson(0, 0) == (None, None)
+
+
+def test_gsr_cr_and_means_by_hand():
+    # cube/flat: 7 trials, 6 grasped, 3 completed -> GSR 6/7, CR 3/6
+    # sphere/centre: 7 trials, 0 grasped -> GSR 0, CR undefined (left out of the Mean CR)
+    # drill/standing: 7 trials, 7 grasped, 7 completed
+    rs = [rec("cube", "flat", i < 6, i < 3) for i in range(7)]
+    rs += [rec("sphere", "centre", False, False) for _ in range(7)]
+    rs += [rec("drill", "standing", True, True) for _ in range(7)]
+    g = group_rates(rs)
+    assert g["cube/flat"]["gsr"]["rate"] == pytest.approx(6 / 7)
+    assert g["cube/flat"]["cr"]["rate"] == pytest.approx(0.5)
+    assert g["sphere/centre"]["gsr"]["rate"] == 0.0 and g["sphere/centre"]["cr"]["rate"] is None
+    s = summarise(rs)
+    assert s["mean_gsr"] == pytest.approx(100 * (6 / 7 + 0 + 1) / 3)
+    assert s["mean_cr"] == pytest.approx(100 * (0.5 + 1.0) / 2)
+    assert s["cr_undefined_groups"] == 1
+    assert s["failures"] == {"missed": 8, "dropped_in_stability": 3}
+    lo, hi = s["mean_gsr_ci95"]
+    assert lo < 100 * 13 / 21 < hi
+
+
+def test_all_failures_have_no_cr_at_all():
+    s = summarise([rec("cube", "flat", False, False) for _ in range(3)])
+    assert s["mean_gsr"] == 0.0 and s["mean_cr"] is None and s["mean_cr_ci95"] == [None, None]
+
+
+def test_by_gdp_and_timings():
+    rs = [rec("cube", "flat", True, True, "perpendicular", inf=10.0), rec("cube", "flat", False, False, "left", inf=30.0)]
+    per = by_gdp(rs)
+    assert per["perpendicular"]["mean_gsr"] == 100.0 and per["left"]["mean_gsr"] == 0.0
+    t = summarise(rs)["inference_ms"]
+    assert t["mean"] == 20.0 and t["n"] == 2 and 20.0 < t["p95"] <= 30.0
