@@ -82,3 +82,30 @@ def test_depth_noise_system_is_seeded_by_time():
     c = np.array(sys_.get_output_port().Eval(ctx).data)
     np.testing.assert_array_equal(a, b)
     assert not np.array_equal(a, c) and np.abs(a[a > 0] - 0.5).max() < 0.01
+
+
+def test_frame_grabber_captures_once_and_holds():
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
+
+    from drake_grasp.perception.camera import FrameGrabber
+
+    g = FrameGrabber(8, 6)
+    ctx = g.CreateDefaultContext()
+    rgb, depth = ImageRgba8U(8, 6), ImageDepth32F(8, 6)
+    rgb.mutable_data[:] = 10
+    depth.mutable_data[:] = 0.5
+    g.GetInputPort("rgb_image").FixValue(ctx, rgb)
+    g.GetInputPort("depth_image").FixValue(ctx, depth)
+    g.GetInputPort("trigger").FixValue(ctx, [0.0])
+    sim = Simulator(g, ctx)
+    sim.AdvanceTo(0.05)
+    assert g.GetOutputPort("state").Eval(ctx)[0] == 0.0
+    g.GetInputPort("trigger").FixValue(ctx, [1.0])
+    sim.AdvanceTo(0.1)
+    assert g.GetOutputPort("state").Eval(ctx)[0] == 1.0
+    rgb.mutable_data[:] = 99  # the camera moves on; the held frame does not
+    g.GetInputPort("rgb_image").FixValue(ctx, rgb)
+    sim.AdvanceTo(0.2)
+    assert np.all(np.asarray(g.GetOutputPort("rgb_image").Eval(ctx).data) == 10)
+    assert np.all(np.asarray(g.GetOutputPort("depth_image").Eval(ctx).data) == 0.5)

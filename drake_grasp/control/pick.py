@@ -64,6 +64,50 @@ def make_diff_ik(time_step: float, q_nominal) -> tuple[DifferentialInverseKinema
     return ik, control_plant
 
 
+def add_motion_and_judge(builder: DiagramBuilder, station: Station, planner: PickPlanner, target: str):
+    """Adds the planner, differential IK, the arm command selector and the outcome monitor for
+    `target`, wired to the station (already in the builder). The planner's "grasp" input is left
+    for the caller. Returns (planner, diff_ik, control_plant, monitor)."""
+    sd = station.diagram
+    scenario = station.scenario
+    planner = builder.AddSystem(planner)
+    planner.set_name("pick_planner")
+    ik, control_plant = make_diff_ik(scenario.plant.time_step, scenario.initial_arm_positions)
+    ik.set_name("diff_ik")
+    builder.AddSystem(ik)
+    selector = builder.AddSystem(ArmCommandSelector())
+    selector.set_name("arm_command_selector")
+    monitor = builder.AddSystem(
+        OutcomeMonitor(station.plant, station.scene_graph, station.object_body(target), station.finger_bodies(),
+                       station.plant.GetBodyByName("base", station.gripper))
+    )
+    monitor.set_name("outcome_monitor")
+    builder.Connect(sd.GetOutputPort("tcp.pose"), planner.GetInputPort("tcp.pose"))
+    builder.Connect(sd.GetOutputPort("arm.state"), planner.GetInputPort("arm.state"))
+    builder.Connect(planner.GetOutputPort("X_WE_desired"), ik.GetInputPort("X_AE_desired"))
+    builder.Connect(sd.GetOutputPort("arm.state"), ik.GetInputPort("robot_state"))
+    builder.Connect(planner.GetOutputPort("use_robot_state"), ik.GetInputPort("use_robot_state"))
+    builder.Connect(ik.get_output_port(), selector.GetInputPort("ik_positions"))
+    builder.Connect(planner.GetOutputPort("q_desired"), selector.GetInputPort("joint_positions"))
+    builder.Connect(planner.GetOutputPort("arm_mode"), selector.GetInputPort("mode"))
+    builder.Connect(selector.get_output_port(), sd.GetInputPort("arm.position"))
+    builder.Connect(planner.GetOutputPort("gripper_position"), sd.GetInputPort("gripper.position"))
+    builder.Connect(planner.GetOutputPort("phase"), monitor.GetInputPort("phase"))
+    builder.Connect(sd.GetOutputPort("body_poses"), monitor.GetInputPort("body_poses"))
+    builder.Connect(sd.GetOutputPort("contact_results"), monitor.GetInputPort("contact_results"))
+    return planner, ik, control_plant, monitor
+
+
+def initialize_context(station: Station, diff_ik, context) -> None:
+    """Arm at the scenario's initial positions, with the IK integrator and the command
+    interpolator starting there too (no start-up jump)."""
+    set_initial_arm_positions(station, context)
+    q0 = np.asarray(station.scenario.initial_arm_positions, dtype=float)
+    diff_ik.SetPositions(diff_ik.GetMyMutableContextFromRoot(context), q0)
+    interp = station.diagram.GetSubsystemByName("arm_interpolator")
+    interp.set_initial_position(interp.GetMyMutableContextFromRoot(context), q0)
+
+
 @dataclass
 class PickSystem:
     diagram: Diagram
@@ -93,23 +137,7 @@ def build_pick_diagram(
     builder = DiagramBuilder()
     builder.AddSystem(station.diagram)
     sd = station.diagram
-    planner = builder.AddSystem(PickPlanner())
-    planner.set_name("pick_planner")
-    ik, control_plant = make_diff_ik(scenario.plant.time_step, scenario.initial_arm_positions)
-    ik.set_name("diff_ik")
-    builder.AddSystem(ik)
-    selector = builder.AddSystem(ArmCommandSelector())
-    selector.set_name("arm_command_selector")
-    monitor = builder.AddSystem(
-        OutcomeMonitor(
-            station.plant,
-            station.scene_graph,
-            station.object_body(target),
-            station.finger_bodies(),
-            station.plant.GetBodyByName("base", station.gripper),
-        )
-    )
-    monitor.set_name("outcome_monitor")
+    planner, ik, control_plant, monitor = add_motion_and_judge(builder, station, PickPlanner(), target)
 
     if grasp is None:
         placement = station.placements[list(station.objects).index(target)]
@@ -119,19 +147,6 @@ def build_pick_diagram(
     source.set_name("grasp_source")
     builder.Connect(source.get_output_port(), planner.GetInputPort("grasp"))
 
-    builder.Connect(sd.GetOutputPort("tcp.pose"), planner.GetInputPort("tcp.pose"))
-    builder.Connect(sd.GetOutputPort("arm.state"), planner.GetInputPort("arm.state"))
-    builder.Connect(planner.GetOutputPort("X_WE_desired"), ik.GetInputPort("X_AE_desired"))
-    builder.Connect(sd.GetOutputPort("arm.state"), ik.GetInputPort("robot_state"))
-    builder.Connect(planner.GetOutputPort("use_robot_state"), ik.GetInputPort("use_robot_state"))
-    builder.Connect(ik.get_output_port(), selector.GetInputPort("ik_positions"))
-    builder.Connect(planner.GetOutputPort("q_desired"), selector.GetInputPort("joint_positions"))
-    builder.Connect(planner.GetOutputPort("arm_mode"), selector.GetInputPort("mode"))
-    builder.Connect(selector.get_output_port(), sd.GetInputPort("arm.position"))
-    builder.Connect(planner.GetOutputPort("gripper_position"), sd.GetInputPort("gripper.position"))
-    builder.Connect(planner.GetOutputPort("phase"), monitor.GetInputPort("phase"))
-    builder.Connect(sd.GetOutputPort("body_poses"), monitor.GetInputPort("body_poses"))
-    builder.Connect(sd.GetOutputPort("contact_results"), monitor.GetInputPort("contact_results"))
     builder.ExportOutput(monitor.get_output_port(), "outcome")
     builder.ExportOutput(planner.GetOutputPort("phase"), "phase")
     diagram = builder.Build()
@@ -164,11 +179,7 @@ def simulate_pick(system: PickSystem, max_sim_s: float = MAX_TRIAL_SIM_S, until_
     """Runs the pick to its judgement (or the planner's DONE); returns (simulator, context, outcome)."""
     diagram = system.diagram
     context = diagram.CreateDefaultContext()
-    set_initial_arm_positions(system.station, context)
-    q0 = np.asarray(system.station.scenario.initial_arm_positions, dtype=float)
-    system.diff_ik.SetPositions(system.diff_ik.GetMyMutableContextFromRoot(context), q0)
-    interp = system.station.diagram.GetSubsystemByName("arm_interpolator")
-    interp.set_initial_position(interp.GetMyMutableContextFromRoot(context), q0)
+    initialize_context(system.station, system.diff_ik, context)
 
     simulator = Simulator(diagram, context)
     outcome_port = diagram.GetOutputPort("outcome")

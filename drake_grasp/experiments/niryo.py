@@ -24,15 +24,15 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, EventStatus
 
 from drake_grasp.control.outcome import OutcomeMonitor
-from drake_grasp.control.pick import make_diff_ik
-from drake_grasp.control.planner import ArmCommandSelector, PickPhase, PickPlanner
+from drake_grasp.control.pick import add_motion_and_judge, initialize_context
+from drake_grasp.control.planner import PickPhase, PickPlanner
 from drake_grasp.grasping.detector import GraspDetector, GraspPoseEstimator, draw_grasps, grasp_pose
 from drake_grasp.grasping.selection import GraspSelector
 from drake_grasp.perception.aruco import ArucoCalibrator, marker_specs
-from drake_grasp.perception.camera import CameraModel
+from drake_grasp.perception.camera import CameraModel, FrameGrabber
 from drake_grasp.perception.gdp import gdp_positions
 from drake_grasp.scenario import Scenario, scenario_for_object
-from drake_grasp.station import make_station, set_initial_arm_positions
+from drake_grasp.station import make_station
 
 FAILURES = ("marker_not_found", "no_grasp_detected", "no_ik_feasible_grasp", "missed", "slipped_on_lift",
             "dropped_in_stability", "timeout")
@@ -100,6 +100,7 @@ class NiryoSystem:
     diff_ik: object
     control_plant: object
     camera: CameraModel
+    grabber: FrameGrabber = None
 
 
 def trial_scenario(spec: TrialSpec) -> Scenario:
@@ -116,17 +117,10 @@ def build_niryo_diagram(scenario: Scenario, gdp: str, model, approach: str = "ca
     ws = np.array([*scenario.workspace.center, 0.0])
     b = DiagramBuilder()
     b.AddSystem(sd)
-    planner = b.AddSystem(PickPlanner(gdp_q=gdp_positions(gdp)))
-    planner.set_name("pick_planner")
-    ik, control_plant = make_diff_ik(scenario.plant.time_step, scenario.initial_arm_positions)
-    ik.set_name("diff_ik")
-    b.AddSystem(ik)
-    selector = b.AddSystem(ArmCommandSelector())
-    selector.set_name("arm_command_selector")
     target = next(iter(station.objects))
-    monitor = b.AddSystem(OutcomeMonitor(station.plant, station.scene_graph, station.object_body(target),
-                                         station.finger_bodies(), station.plant.GetBodyByName("base", station.gripper)))
-    monitor.set_name("outcome_monitor")
+    planner, ik, control_plant, monitor = add_motion_and_judge(b, station, PickPlanner(gdp_q=gdp_positions(gdp)), target)
+    grab = b.AddSystem(FrameGrabber(camera.width, camera.height))
+    grab.set_name("frame_grabber")
     cal = b.AddSystem(ArucoCalibrator(camera, marker_specs(scenario), ws, triggered=True))
     cal.set_name("aruco_calibrator")
     det = b.AddSystem(GraspDetector(camera, model=model, triggered=True))
@@ -137,12 +131,16 @@ def build_niryo_diagram(scenario: Scenario, gdp: str, model, approach: str = "ca
     gsel.set_name("grasp_selector")
 
     # perception chain
-    b.Connect(planner.GetOutputPort("perceive"), cal.GetInputPort("trigger"))
-    b.Connect(sd.GetOutputPort("camera.rgb_image"), cal.GetInputPort("rgb_image"))
-    b.Connect(sd.GetOutputPort("camera.depth_image"), cal.GetInputPort("depth_image"))
+    # one frame, rendered once, for every stage (the RealSense handler's image bundle)
+    b.Connect(planner.GetOutputPort("perceive"), grab.GetInputPort("trigger"))
+    b.Connect(sd.GetOutputPort("camera.rgb_image"), grab.GetInputPort("rgb_image"))
+    b.Connect(sd.GetOutputPort("camera.depth_image"), grab.GetInputPort("depth_image"))
+    b.Connect(grab.GetOutputPort("state"), cal.GetInputPort("trigger"))
+    b.Connect(grab.GetOutputPort("rgb_image"), cal.GetInputPort("rgb_image"))
+    b.Connect(grab.GetOutputPort("depth_image"), cal.GetInputPort("depth_image"))
     b.Connect(cal.GetOutputPort("state"), det.GetInputPort("trigger"))
-    b.Connect(sd.GetOutputPort("camera.rgb_image"), det.GetInputPort("rgb_image"))
-    b.Connect(sd.GetOutputPort("camera.depth_image"), det.GetInputPort("depth_image"))
+    b.Connect(grab.GetOutputPort("rgb_image"), det.GetInputPort("rgb_image"))
+    b.Connect(grab.GetOutputPort("depth_image"), det.GetInputPort("depth_image"))
     b.Connect(cal.GetOutputPort("workspace_center_px"), det.GetInputPort("workspace_center_px"))
     b.Connect(det.GetOutputPort("grasps"), est.GetInputPort("grasps"))
     b.Connect(cal.GetOutputPort("X_WC"), est.GetInputPort("X_WC"))
@@ -150,24 +148,9 @@ def build_niryo_diagram(scenario: Scenario, gdp: str, model, approach: str = "ca
     b.Connect(sd.GetOutputPort("arm.state"), gsel.GetInputPort("arm.state"))
     b.Connect(det.GetOutputPort("state"), gsel.GetInputPort("trigger"))
     b.Connect(gsel.GetOutputPort("grasp"), planner.GetInputPort("grasp"))
-    # motion
-    b.Connect(sd.GetOutputPort("tcp.pose"), planner.GetInputPort("tcp.pose"))
-    b.Connect(sd.GetOutputPort("arm.state"), planner.GetInputPort("arm.state"))
-    b.Connect(planner.GetOutputPort("X_WE_desired"), ik.GetInputPort("X_AE_desired"))
-    b.Connect(sd.GetOutputPort("arm.state"), ik.GetInputPort("robot_state"))
-    b.Connect(planner.GetOutputPort("use_robot_state"), ik.GetInputPort("use_robot_state"))
-    b.Connect(ik.get_output_port(), selector.GetInputPort("ik_positions"))
-    b.Connect(planner.GetOutputPort("q_desired"), selector.GetInputPort("joint_positions"))
-    b.Connect(planner.GetOutputPort("arm_mode"), selector.GetInputPort("mode"))
-    b.Connect(selector.get_output_port(), sd.GetInputPort("arm.position"))
-    b.Connect(planner.GetOutputPort("gripper_position"), sd.GetInputPort("gripper.position"))
-    # judge
-    b.Connect(planner.GetOutputPort("phase"), monitor.GetInputPort("phase"))
-    b.Connect(sd.GetOutputPort("body_poses"), monitor.GetInputPort("body_poses"))
-    b.Connect(sd.GetOutputPort("contact_results"), monitor.GetInputPort("contact_results"))
     diagram = b.Build()
     diagram.set_name("niryo_grconvnet_pipeline")
-    return NiryoSystem(diagram, station, planner, cal, det, est, gsel, monitor, ik, control_plant, camera)
+    return NiryoSystem(diagram, station, planner, cal, det, est, gsel, monitor, ik, control_plant, camera, grab)
 
 
 _MODEL = {}
@@ -195,11 +178,7 @@ def run_niryo_trial(spec: TrialSpec, model=None, image_out=None, record_html=Non
     sys_ = build_niryo_diagram(scenario, spec.gdp, model, spec.approach, meshcat)
     diagram = sys_.diagram
     ctx = diagram.CreateDefaultContext()
-    set_initial_arm_positions(sys_.station, ctx)
-    q0 = np.asarray(scenario.initial_arm_positions, dtype=float)
-    sys_.diff_ik.SetPositions(sys_.diff_ik.GetMyMutableContextFromRoot(ctx), q0)
-    interp = sys_.station.diagram.GetSubsystemByName("arm_interpolator")
-    interp.set_initial_position(interp.GetMyMutableContextFromRoot(ctx), q0)
+    initialize_context(sys_.station, sys_.diff_ik, ctx)
 
     def sub(system):
         return system.GetMyContextFromRoot(ctx)
@@ -249,7 +228,9 @@ def run_niryo_trial(spec: TrialSpec, model=None, image_out=None, record_html=Non
         t0 = time.perf_counter()
         [grasp_pose(g, sys_.camera, cal.X_WC, spec.approach) for g in detection.grasps]
         est_ms = (time.perf_counter() - t0) * 1000
-        pose_ms = (cal.wall_s[1] - cal.wall_s[0] + detection.wall_s[1] - detection.wall_s[0]) * 1000 + est_ms
+        frame = sub(sys_.grabber).get_abstract_state(0).get_value()
+        pose_ms = ((frame.capture_ms or 0.0) + (cal.wall_s[1] - cal.wall_s[0]) * 1000
+                   + (detection.wall_s[1] - detection.wall_s[0]) * 1000 + est_ms)
     image = None
     if image_out and detection.ran and detection.image is not None:
         import cv2

@@ -158,3 +158,61 @@ class DepthNoise(LeafSystem):
         noisy = self._model.apply(np.asarray(image.data)[:, :, 0], rng)
         out = output.get_mutable_value()
         out.mutable_data[:, :, 0] = noisy
+
+
+class FrameGrabber(LeafSystem):
+    """The RealSense handler's image bundle: on the first tick where "trigger" exceeds 0.5 it
+    captures the (aligned) RGB and depth images once and holds them, so every later stage reads
+    the same frame and the renderer runs once. Outputs the held rgb_image, depth_image, and state
+    (0 before the capture, 1 after) and the wall time the capture took (capture_ms)."""
+
+    def __init__(self, width: int, height: int, trigger_period: float = 0.01):
+        super().__init__()
+        from pydrake.systems.sensors import ImageRgba8U
+
+        self._rgb = self.DeclareAbstractInputPort("rgb_image", AbstractValue.Make(ImageRgba8U(width, height)))
+        self._depth = self.DeclareAbstractInputPort("depth_image", AbstractValue.Make(ImageDepth32F(width, height)))
+        self._trigger = self.DeclareVectorInputPort("trigger", 1)
+        self._frame = self.DeclareAbstractState(AbstractValue.Make(_Frame()))
+        self.DeclarePeriodicUnrestrictedUpdateEvent(trigger_period, 0.0, self._update)
+        st = {self.all_state_ticket()}
+        blank_rgb, blank_depth = ImageRgba8U(width, height), ImageDepth32F(width, height)
+        self.DeclareAbstractOutputPort("rgb_image", lambda: AbstractValue.Make(blank_rgb),
+                                       lambda c, o: o.set_value(blank_rgb if self._get(c).rgb is None else self._get(c).rgb), prerequisites_of_calc=st)
+        self.DeclareAbstractOutputPort("depth_image", lambda: AbstractValue.Make(blank_depth),
+                                       lambda c, o: o.set_value(blank_depth if self._get(c).depth is None else self._get(c).depth), prerequisites_of_calc=st)
+        self.DeclareVectorOutputPort("state", 1, lambda c, o: o.SetAtIndex(0, 0.0 if self._get(c).rgb is None else 1.0),
+                                     prerequisites_of_calc=st)
+
+    def _get(self, context) -> "_Frame":
+        return context.get_abstract_state(int(self._frame)).get_value()
+
+    def _update(self, context, state):
+        if self._get(context).rgb is not None or self._trigger.Eval(context)[0] <= 0.5:
+            return
+        import time
+
+        t0 = time.perf_counter()
+        frame = _Frame(_copy_image(self._rgb.Eval(context)), _copy_image(self._depth.Eval(context)),
+                       (time.perf_counter() - t0) * 1000, context.get_time())
+        state.get_mutable_abstract_state(int(self._frame)).set_value(frame)
+
+
+def _copy_image(img):
+    out = type(img)(img.width(), img.height())
+    out.mutable_data[:] = img.data
+    return out
+
+
+@dataclass
+class _Frame:
+    rgb: object = None
+    depth: object = None
+    capture_ms: float | None = None
+    time: float | None = None
+
+    def __bool__(self):
+        return True
+
+    def __deepcopy__(self, memo):
+        return self  # replaced, never mutated
