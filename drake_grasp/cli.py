@@ -297,12 +297,28 @@ def cmd_train(args) -> int:
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    print(f"preparing {len(train_s)} training and {len(test_s)} held-out images ...", flush=True)
+    # Model selection uses a validation slice of the training images, never the held-out test set.
+    n_val = max(1, len(train_s) // 10)
+    val_s, train_s = train_s[:n_val], train_s[n_val:]
+    print(f"preparing {len(train_s)} training, {len(val_s)} validation and {len(test_s)} held-out test images ...",
+          flush=True)
     train_p = [prepare(s) for s in train_s]
+    val_p = [prepare(s) for s in val_s]
     test_p = [prepare(s) for s in test_s]
     cfg = GRConvNetConfig(channels=args.channels, modality=args.modality)
-    model, info = train(train_p, test_p, cfg, epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
-                        seed=args.seed, max_minutes=args.max_minutes, out_path=args.out, bf16=not args.fp32)
+    init = None
+    if args.init:
+        from drake_grasp.nets.grconvnet import WeightsError, load_model
+
+        try:
+            init = load_model(args.init)
+        except WeightsError as e:
+            print(f"error: --init: {e}", file=sys.stderr)
+            return 2
+        cfg = init.config
+    model, info = train(train_p, val_p, cfg, epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
+                        seed=args.seed, max_minutes=args.max_minutes, out_path=args.out, bf16=not args.fp32,
+                        init=init)
     res_img = evaluate(model, test_p)
     res_obj = evaluate(model, [prepare(s) for s in unseen]) if unseen else {"accuracy": None, "images": 0}
     extra = {
@@ -313,6 +329,7 @@ def cmd_train(args) -> int:
         "object_wise_accuracy": res_obj["accuracy"],
         "object_wise_images": res_obj["images"],
         "best_epoch": info["best_epoch"],
+        "selection": "best epoch by accuracy on a validation slice (10 %) of the training images",
         "epochs_run": len(info["history"]),
         "history": info["history"],
         "command": "drake-grasp " + " ".join(sys.argv[1:]),
@@ -483,6 +500,7 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--max-minutes", type=float, default=None, help="stop before passing this budget")
     tr.add_argument("--threads", type=int, default=2)
     tr.add_argument("--fp32", action="store_true", help="no bfloat16 autocast in training (slower)")
+    tr.add_argument("--init", help="continue training from these weights (their config is kept)")
     tr.add_argument("--seed", type=int, default=0)
     tr.add_argument("--json", action="store_true")
     tr.set_defaults(func=cmd_train)

@@ -38,7 +38,8 @@ antipodal grasps on the complete geometry, executable along the viewing ray.
     {meta.get('command', '(command not recorded)')}
 
 Adam, lr 1e-3 with cosine decay, batch 8, bfloat16 autocast on the CPU, random rotation and
-0.7-1.0 zoom; best epoch by validation accuracy: {meta.get('best_epoch')} of {meta.get('epochs_run')}.
+0.7-1.0 zoom; best epoch {meta.get('best_epoch')} of {meta.get('epochs_run')}, chosen by
+{meta.get('selection', 'accuracy on the held-out image-wise set itself (so that figure is slightly optimistic)')}.
 Input: 224x224 crop around the workspace-centre pixel; depth clip((d - median) / {cfg['depth_scale']}, -1, 1),
 RGB in [0, 1] minus its mean; width map = width_px / {cfg['width_norm']:g}.
 

@@ -82,12 +82,15 @@ def train(
     out_path=None,
     log=print,
     bf16: bool = True,
+    init: GRConvNet | None = None,
 ) -> tuple[GRConvNet, dict]:
     """bf16: autocast the forward pass to bfloat16 (about 3x faster on these CPUs); weights,
-    optimiser and evaluation stay float32."""
+    optimiser and evaluation stay float32. init: continue from these weights (same config)."""
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
     model = GRConvNet(config)
+    if init is not None:
+        model.load_state_dict(init.state_dict())
     opt = torch.optim.Adam(model.parameters(), lr=lr)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, max(epochs, 1))
     best = {"accuracy": -1.0}
