@@ -162,14 +162,18 @@ def cmd_experiment(args) -> int:
     per = by_gdp(records)
     total = summarise(records)
     for gdp, s in per.items():
+        ci = s["pooled_cr_ci95"]
         print(f"{gdp:<14} {s['trials']:>4} trials  GSR {s['mean_gsr']:.1f} % [{s['mean_gsr_ci95'][0]:.1f}, "
-              f"{s['mean_gsr_ci95'][1]:.1f}]  CR {_fmt(s['mean_cr'])} %  failures {s['failures']}")
+              f"{s['mean_gsr_ci95'][1]:.1f}]  mean CR {_fmt(s['mean_cr'])} % (pooled {_fmt(s['pooled_cr'])} % "
+              f"[{_fmt(ci[0])}, {_fmt(ci[1])}])  failures {s['failures']}")
     summary = {
         "trials": total["trials"], "mean_gsr": total["mean_gsr"], "mean_cr": total["mean_cr"],
-        "mean_gsr_ci95": total["mean_gsr_ci95"], "mean_cr_ci95": total["mean_cr_ci95"],
+        "mean_gsr_ci95": total["mean_gsr_ci95"], "pooled_cr": total["pooled_cr"],
+        "pooled_cr_ci95": total["pooled_cr_ci95"],
         "inference_ms": total["inference_ms"], "pose_generation_ms": total["pose_generation_ms"],
         "gdps": {g: {"trials": s["trials"], "gsr": s["mean_gsr"], "gsr_ci95": s["mean_gsr_ci95"], "cr": s["mean_cr"],
-                     "cr_ci95": s["mean_cr_ci95"], "failures": s["failures"]} for g, s in per.items()},
+                     "pooled_cr": s["pooled_cr"], "pooled_cr_ci95": s["pooled_cr_ci95"], "failures": s["failures"]}
+                 for g, s in per.items()},
         "out": str(args.out),
     }
     _emit(args, summary)

@@ -45,7 +45,7 @@ def test_gsr_cr_and_means_by_hand():
 
 def test_all_failures_have_no_cr_at_all():
     s = summarise([rec("cube", "flat", False, False) for _ in range(3)])
-    assert s["mean_gsr"] == 0.0 and s["mean_cr"] is None and s["mean_cr_ci95"] == [None, None]
+    assert s["mean_gsr"] == 0.0 and s["mean_cr"] is None and s["pooled_cr_ci95"] == [None, None]
 
 
 def test_by_gdp_and_timings():

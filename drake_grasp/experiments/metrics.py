@@ -3,8 +3,12 @@
 Grasp Success Rate (GSR) = successful grasps / trials; Completion Rate (CR) = completed
 trajectories / successful grasps. Mean GSR and Mean CR average the per-(object, pose) rates
 (in percent). A group with no successful grasp has no CR: it is left out of the Mean CR and
-counted in `cr_undefined_groups` (an empty ratio is not a zero). The intervals of the means are
-Wilson intervals of the pooled counts (equal to the mean when every group has as many trials).
+counted in `cr_undefined_groups` (an empty ratio is not a zero).
+
+Intervals: Wilson 95 % intervals of the pooled counts. For GSR the pooled rate equals the mean
+(every group has as many trials). For CR the groups have different numbers of successful grasps,
+so the pooled CR (all completed / all successful) can differ from the Mean CR: both are reported,
+and `pooled_cr_ci95` is the interval of the pooled CR, not of the mean.
 """
 
 from __future__ import annotations
@@ -64,7 +68,8 @@ def summarise(records: list[dict]) -> dict:
         "mean_gsr": 100 * float(np.mean(gsrs)) if gsrs else None,
         "mean_gsr_ci95": [None if lo is None else 100 * lo, None if hi is None else 100 * hi],
         "mean_cr": 100 * float(np.mean(crs)) if crs else None,
-        "mean_cr_ci95": [None if clo is None else 100 * clo, None if chi is None else 100 * chi],
+        "pooled_cr": 100 * c / s if s else None,
+        "pooled_cr_ci95": [None if clo is None else 100 * clo, None if chi is None else 100 * chi],
         "cr_undefined_groups": sum(1 for g in groups.values() if g["cr"]["rate"] is None),
         "successes": s,
         "completed": c,

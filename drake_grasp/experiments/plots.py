@@ -89,7 +89,7 @@ def make_report(run_dir) -> dict:
         if name in summaries:
             s = summaries[name]
             rows.append({"gdp": name, "trials": s["trials"], "mean_gsr": s["mean_gsr"], "mean_gsr_ci95": s["mean_gsr_ci95"],
-                         "mean_cr": s["mean_cr"], "mean_cr_ci95": s["mean_cr_ci95"],
+                         "mean_cr": s["mean_cr"], "pooled_cr": s["pooled_cr"], "pooled_cr_ci95": s["pooled_cr_ci95"],
                          "source_gsr": SOURCE[name]["gsr"], "source_cr": SOURCE[name]["cr"]})
     t = summaries["all"]
     md = ["# Niryo GR-ConvNet protocol: results", ""]
@@ -97,7 +97,8 @@ def make_report(run_dir) -> dict:
         md += [f"## Table {i}: {r['gdp']} GDP ({r['trials']} trials)", "",
                "| metric | this simulation | 95 % CI | source (real robot) |", "|---|---|---|---|",
                f"| Grasp Success Rate | {_pct(r['mean_gsr'])} | {_ci(r['mean_gsr_ci95'])} | {r['source_gsr']:.0f} % |",
-               f"| Grasp Completion Rate | {_pct(r['mean_cr'])} | {_ci(r['mean_cr_ci95'])} | {r['source_cr']:.0f} % |", ""]
+               f"| Grasp Completion Rate (mean of scenes) | {_pct(r['mean_cr'])} | — | {r['source_cr']:.0f} % |",
+               f"| Grasp Completion Rate (pooled) | {_pct(r['pooled_cr'])} | {_ci(r['pooled_cr_ci95'])} | |", ""]
     inf, pg = t["inference_ms"], t["pose_generation_ms"]
     fmt = lambda v: "—" if v is None else f"{v / 1000:.3f}"  # noqa: E731
     md += ["## Table 3: execution times (s)", "", "| measure | mean | p95 | source (Jetson Nano) |", "|---|---|---|---|",
@@ -116,10 +117,11 @@ def make_report(run_dir) -> dict:
     (tables / "report.md").write_text("\n".join(md) + "\n")
     with open(tables / "summary.csv", "w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(["gdp", "trials", "mean_gsr", "gsr_ci_lo", "gsr_ci_hi", "mean_cr", "cr_ci_lo", "cr_ci_hi", "source_gsr", "source_cr"])
+        w.writerow(["gdp", "trials", "mean_gsr", "gsr_ci_lo", "gsr_ci_hi", "mean_cr", "pooled_cr", "pooled_cr_ci_lo",
+                    "pooled_cr_ci_hi", "source_gsr", "source_cr"])
         for r in rows:
-            w.writerow([r["gdp"], r["trials"], r["mean_gsr"], *r["mean_gsr_ci95"], r["mean_cr"], *r["mean_cr_ci95"],
-                        r["source_gsr"], r["source_cr"]])
+            w.writerow([r["gdp"], r["trials"], r["mean_gsr"], *r["mean_gsr_ci95"], r["mean_cr"], r["pooled_cr"],
+                        *r["pooled_cr_ci95"], r["source_gsr"], r["source_cr"]])
     with open(tables / "times.csv", "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["measure", "mean_ms", "p95_ms", "n", "source_s"])
