@@ -445,8 +445,8 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--gdps", nargs="+", default=["perpendicular", "right", "left"],
                    choices=["perpendicular", "right", "left"])
     e.add_argument("--trials", type=int, default=7, help="trials per scene and GDP")
-    e.add_argument("--approach", choices=["camera", "vertical"], default="camera",
-                   help="grasp approach: along the optical axis or straight down")
+    e.add_argument("--approach", choices=["camera", "vertical"], default="vertical",
+                   help="execute grasps straight down (default) or along the camera's optical axis")
     e.add_argument("--workers", type=int, default=2)
     e.add_argument("--seed", type=int, default=0)
     e.add_argument("--out", default="runs/niryo")

@@ -26,7 +26,7 @@ def trial_seed(seed: int, key: str) -> int:
     return zlib.crc32(f"{seed}:{key}".encode()) & 0x7FFFFFFF
 
 
-def niryo_specs(objects, poses: int, gdps, trials: int, seed: int, approach: str = "camera") -> list[TrialSpec]:
+def niryo_specs(objects, poses: int, gdps, trials: int, seed: int, approach: str = "vertical") -> list[TrialSpec]:
     from drake_grasp.objects import get_object
 
     specs = []

@@ -49,7 +49,7 @@ class TrialSpec:
     gdp: str
     trial: int
     seed: int
-    approach: str = "camera"
+    approach: str = "vertical"
 
     @property
     def key(self) -> str:
