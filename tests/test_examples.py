@@ -16,3 +16,8 @@ def load(name):
 def test_scripted_pick_example():
     outcome = load("scripted_pick").main(["--object", "cube"])
     assert outcome.success and outcome.completed
+
+
+def test_niryo_pipeline_example():
+    record = load("niryo_pipeline").main(["--object", "cube"])
+    assert record.success and record.completed, record
