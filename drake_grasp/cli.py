@@ -102,9 +102,12 @@ def cmd_demo(args) -> int:
     """The main job: one trial of the whole GR-ConvNet pipeline per object from the perpendicular GDP."""
     import shutil
 
-    from drake_grasp.experiments.campaign import niryo_specs, run_campaign
+    import dataclasses
+
+    from drake_grasp.experiments.campaign import CAMPAIGN, niryo_specs, run_campaign
     from drake_grasp.experiments.metrics import summarise
     from drake_grasp.experiments.niryo import run_niryo_trial
+    from drake_grasp.experiments.store import ResultsStore
     from drake_grasp.experiments.plots import make_report
     from drake_grasp.paths import DEFAULT_GRCONVNET
 
@@ -121,16 +124,24 @@ def cmd_demo(args) -> int:
     specs = niryo_specs(args.objects, 1, ["perpendicular"], 1, args.seed)
     print(f"demo: {len(specs)} trials of the full pipeline (ArUco calibration, GR-ConvNet, IK, pick, "
           f"stability sweep, place) from the perpendicular GDP -> {out}/", flush=True)
-    records = run_campaign(specs, out, workers=args.workers, config={"demo": True, "seed": args.seed}, images=True,
+    # The first trial runs here with a Meshcat recording (its replay) and goes into the store;
+    # the campaign then runs the others, so no trial is simulated twice.
+    config = {"demo": True, "seed": args.seed}
+    replay = out / f"replay_{specs[0].object}.html"
+    first = run_niryo_trial(specs[0], image_out=out / "images" / f"{specs[0].key.replace('/', '_')}.png",
+                            record_html=replay)
+    store = ResultsStore(out / "results.sqlite")
+    store.register(CAMPAIGN, config)
+    store.add(CAMPAIGN, first.key, dataclasses.asdict(specs[0]), first.to_dict())
+    store.close()
+    records = run_campaign(specs, out, workers=args.workers, resume=True, config=config, images=True,
                            progress=not args.json)
     print(f"{'object':<10}{'pose':<10}{'success':<9}{'completed':<11}{'failure':<22}{'inference ms':>13}{'6-DOF ms':>10}")
     for r in sorted(records, key=lambda r: args.objects.index(r["object"])):
         f = lambda v: "-" if v is None else f"{v:.0f}"  # noqa: E731
         print(f"{r['object']:<10}{r['pose']:<10}{str(r['success']):<9}{str(r['completed']):<11}"
               f"{str(r['failure'] or '-'):<22}{f(r.get('inference_ms')):>13}{f(r.get('pose_generation_ms')):>10}")
-    report = make_report(out)
-    replay = out / f"replay_{specs[0].object}.html"
-    run_niryo_trial(specs[0], record_html=replay)
+    make_report(out)
     s = summarise(records)
     print(f"{s['successes']}/{s['trials']} grasped, {s['completed']}/{s['trials']} completed; results in "
           f"{out / 'results.sqlite'}, images in {out / 'images'}, plots in {out / 'plots'}, replay {replay}")
@@ -373,7 +384,6 @@ def cmd_eval(args) -> int:
 
 def cmd_detect(args) -> int:
     import cv2
-    import numpy as np
     from pydrake.math import RollPitchYaw
 
     from drake_grasp.grasping.detector import detect, draw_grasps, grasp_pose

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
@@ -374,6 +374,3 @@ def get_object(name: str) -> ObjectModel:
     except KeyError:
         raise ValueError(f"unknown object {name!r}; the catalogue has {list(CATALOGUE)}") from None
 
-
-def with_changes(model: ObjectModel, **changes) -> ObjectModel:
-    return dataclasses.replace(model, **changes)

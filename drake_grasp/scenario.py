@@ -5,7 +5,6 @@ the wrist camera is. Every error names the file and the field: `ScenarioError`.
 """
 
 
-import dataclasses
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -269,6 +268,3 @@ def scenario_for_object(
     validate(s, f"object {name!r} pose {rest.name!r}")
     return s
 
-
-def replace(s: Scenario, **changes) -> Scenario:
-    return dataclasses.replace(s, **changes)

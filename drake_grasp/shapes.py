@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from drake_grasp.objects import CATALOGUE, GraspSite, ObjectModel, Primitive, RestPose
+from drake_grasp.objects import ObjectModel, Primitive, RestPose
 
 CATEGORIES = ("box", "cylinder", "capsule", "ellipsoid", "l_block", "t_block", "dumbbell", "arc")
 _COLOURS = (
@@ -97,14 +97,10 @@ def split_shapes(shapes: list[ObjectModel]) -> tuple[list[ObjectModel], list[Obj
     return train, held
 
 
-def catalogue_models() -> list[ObjectModel]:
-    return list(CATALOGUE.values())
-
-
 # ---- tessellation ------------------------------------------------------------------------------
 def _uv_sphere(a, b, c, n_u=24, n_v=12, z_offset=(0.0, 0.0)):
     """Ellipsoid (or sphere, or capsule halves via z_offset) with outward normals."""
-    V, N = [], []
+    V = []
     for j in range(n_v + 1):
         v = math.pi * j / n_v - math.pi / 2
         for i in range(n_u):

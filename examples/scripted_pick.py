@@ -8,8 +8,6 @@ object's known geometry; the outcome is judged by the OutcomeMonitor from the si
 
 import argparse
 
-from pydrake.systems.analysis import Simulator
-
 from drake_grasp.control.pick import build_pick_diagram, simulate_pick
 from drake_grasp.scenario import load_scenario
 

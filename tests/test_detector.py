@@ -4,7 +4,6 @@ import json
 import subprocess
 import sys
 
-import numpy as np
 import pytest
 
 from drake_grasp.grasping.detector import DEFAULT_WEIGHTS, GraspPoseEstimator, detect, grasp_pose
@@ -30,7 +29,6 @@ def top_grasp_on_object(model, name, pose=0, gdp="perpendicular"):
     assert det.grasps, "no grasp detected"
     G = grasp_pose(det.grasps[0], cap.camera, cal.X_WC)
     # is the grasp centre inside the object (grown by 5 mm), in the object's frame?
-    pl = s.objects[0]
     from drake_grasp.scenario import resolve_placements
     from pydrake.math import RigidTransform, RollPitchYaw
 

@@ -1,7 +1,5 @@
 """Metric functions against hand-computed tables (definitions 2.4-2.7) and Wilson intervals."""
 
-import math
-
 import pytest
 
 from drake_grasp.experiments.metrics import by_gdp, group_rates, summarise, wilson

@@ -1,11 +1,10 @@
 """OutcomeMonitor alone, inputs fixed from real plant states: a held object and a dropped one."""
 
-import numpy as np
 import pytest
 from pydrake.math import RigidTransform
 from pydrake.systems.analysis import Simulator
 
-from drake_grasp.control.outcome import OutcomeMonitor, body_contacts
+from drake_grasp.control.outcome import OutcomeMonitor
 from drake_grasp.control.planner import PickPhase
 from drake_grasp.station import make_station, set_initial_arm_positions
 

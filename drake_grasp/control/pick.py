@@ -136,7 +136,6 @@ def build_pick_diagram(
         raise ValueError(f"target {target!r} is not in the scenario (objects: {list(station.objects)})")
     builder = DiagramBuilder()
     builder.AddSystem(station.diagram)
-    sd = station.diagram
     planner, ik, control_plant, monitor = add_motion_and_judge(builder, station, PickPlanner(), target)
 
     if grasp is None:

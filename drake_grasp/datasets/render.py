@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from pydrake.geometry import MakeRenderEngineVtk, RenderEngineVtkParams
-from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
+from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.sensors import RgbdSensor

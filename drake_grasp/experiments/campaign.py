@@ -5,7 +5,6 @@ so the same trial gets the same seed in any order, after any interruption."""
 from __future__ import annotations
 
 import dataclasses
-import json
 import sys
 import time
 import traceback

@@ -36,6 +36,3 @@ class LocalPoolExecutor:
         self._pool.close()
         self._pool.join()
 
-
-def make_executor(workers: int, initializer=None) -> Executor:
-    return SerialExecutor() if workers <= 1 else LocalPoolExecutor(workers, initializer)

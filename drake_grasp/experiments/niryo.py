@@ -14,7 +14,6 @@ closed on nothing), slipped_on_lift, dropped_in_stability, timeout.
 
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path

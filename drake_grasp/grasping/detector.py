@@ -19,7 +19,6 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import cv2
 import numpy as np
@@ -35,6 +34,7 @@ from drake_grasp.grasping.rectangles import GraspRectangle
 from drake_grasp.nets.grconvnet import GRConvNet, load_model
 from drake_grasp.nets.preprocess import crop_transform, decode, invert_affine, network_input, transform_rect
 from drake_grasp.perception.camera import CameraModel, valid_depth
+from drake_grasp.triggers import run_once_when_triggered
 
 from drake_grasp.paths import DEFAULT_GRCONVNET as DEFAULT_WEIGHTS
 GRASP_DEPTH = 0.015  # how far past the nearest surface the TCP goes (m)
@@ -174,13 +174,7 @@ class GraspDetector(LeafSystem):
         state.get_mutable_abstract_state(int(self._state)).set_value(self._compute(context))
 
     def _triggered_update(self, context, state):
-        if context.get_abstract_state(int(self._state)).get_value().ran:
-            return
-        if self._trigger.Eval(context)[0] > 0.5:
-            t0 = time.perf_counter()
-            result = self._compute(context)
-            result.wall_s = (t0, time.perf_counter())
-            state.get_mutable_abstract_state(int(self._state)).set_value(result)
+        run_once_when_triggered(context, state, int(self._state), self._trigger, self._compute)
 
     def _calc_state(self, context, output):
         d = context.get_abstract_state(int(self._state)).get_value()

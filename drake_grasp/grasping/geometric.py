@@ -8,8 +8,6 @@ clear of the table.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from pydrake.math import RigidTransform, RotationMatrix
 

@@ -16,8 +16,6 @@ R_ArUco^world (R_ArUco^camera)^T, p_camera^world = p_ArUco^world + R_ArUco^world
 
 from __future__ import annotations
 
-import copy
-import time
 from dataclasses import dataclass, field
 
 import cv2
@@ -29,6 +27,7 @@ from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
 
 from drake_grasp import assets
 from drake_grasp.perception.camera import CameraModel, valid_depth
+from drake_grasp.triggers import run_once_when_triggered
 
 MIN_PLANE_PIXELS = 60
 
@@ -60,6 +59,7 @@ class CalibrationResult:
     reprojection_px: float | None = None
     corners_px: dict = field(default_factory=dict)  # id -> (4, 2) detected corners
     wall_s: tuple | None = None  # (start, end) perf_counter of the computation, when triggered
+    ran: bool = True  # False only for the placeholder before any calibration
 
     def __deepcopy__(self, memo):
         return self  # replaced, never mutated, in a context
@@ -210,7 +210,8 @@ class ArucoCalibrator(LeafSystem):
         self._depth = self.DeclareAbstractInputPort(
             "depth_image", AbstractValue.Make(ImageDepth32F(camera.width, camera.height))
         )
-        self._state = self.DeclareAbstractState(AbstractValue.Make(CalibrationResult(False, "not calibrated yet")))
+        self._state = self.DeclareAbstractState(
+            AbstractValue.Make(CalibrationResult(False, "not calibrated yet", ran=False)))
         if period:
             self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._update)
         self._trigger = None
@@ -234,17 +235,11 @@ class ArucoCalibrator(LeafSystem):
         state.get_mutable_abstract_state(int(self._state)).set_value(self._compute(context))
 
     def _triggered_update(self, context, state):
-        if self._result(context).method or self._result(context).reason != "not calibrated yet":
-            return  # already ran for this trial
-        if self._trigger.Eval(context)[0] > 0.5:
-            t0 = time.perf_counter()
-            result = self._compute(context)
-            result.wall_s = (t0, time.perf_counter())
-            state.get_mutable_abstract_state(int(self._state)).set_value(result)
+        run_once_when_triggered(context, state, int(self._state), self._trigger, self._compute)
 
     def _calc_state(self, context, output):
         r = self._result(context)
-        output.SetAtIndex(0, 1.0 if r.found else (0.0 if r.reason == "not calibrated yet" else -1.0))
+        output.SetAtIndex(0, 1.0 if r.found else (-1.0 if r.ran else 0.0))
 
     def calibrate_now(self, context) -> CalibrationResult:
         """Calibrates from the current images (context: this system's context) and stores it."""

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from pydrake.systems.framework import LeafSystem
-from pydrake.systems.sensors import ImageDepth32F, PixelType
+from pydrake.systems.sensors import ImageDepth32F
 from pydrake.common.value import AbstractValue
 
 

@@ -43,7 +43,7 @@ def gdp_positions(name: str) -> np.ndarray:
 
 def camera_pose_at(q) -> RigidTransform:
     """X_WC of the wrist camera at arm positions q (kinematics only)."""
-    from drake_grasp.station import X_GRIPPER_CAMERA, X_TOOL_GRIPPER, make_arm_control_plant
+    from drake_grasp.station import X_GRIPPER_CAMERA, X_TOOL_GRIPPER
 
     plant = _control_plant()
     ctx = plant.CreateDefaultContext()
