@@ -19,6 +19,7 @@ import sys
 from pathlib import Path
 
 from drake_grasp.objects import CATALOGUE
+from drake_grasp.paths import DEFAULT_GRCONVNET
 
 PICK_JITTER_M = 0.003
 PICK_JITTER_DEG = 3.0
@@ -152,6 +153,14 @@ def cmd_demo(args) -> int:
 
 
 def cmd_experiment(args) -> int:
+    if args.kind == "visuomotor":
+        from drake_grasp import cli_visuomotor
+
+        args.out = args.out or "runs/visuomotor"
+        args.trials = 400 if args.trials is None else args.trials
+        return cli_visuomotor.cmd_experiment(args)
+    args.out = args.out or "runs/niryo"
+    args.trials = 7 if args.trials is None else args.trials
     from drake_grasp.experiments.campaign import niryo_specs, run_campaign
     from drake_grasp.experiments.metrics import by_gdp, summarise
     from drake_grasp.experiments.store import StoreError
@@ -195,7 +204,27 @@ def _fmt(v):
     return "n/a" if v is None else f"{v:.1f}"
 
 
+def _has_visuomotor(run_dir) -> bool:
+    from drake_grasp.experiments.store import ResultsStore, StoreError
+
+    path = Path(run_dir) / "results.sqlite"
+    if not path.exists():
+        return False
+    try:
+        store = ResultsStore(path)
+    except StoreError:
+        return False
+    try:
+        return any(c.startswith("visuomotor/") for c in store.campaigns())
+    finally:
+        store.close()
+
+
 def cmd_plot(args) -> int:
+    if _has_visuomotor(args.run_dir):
+        from drake_grasp import cli_visuomotor
+
+        return cli_visuomotor.cmd_plot(args)
     from drake_grasp.experiments.plots import make_report
 
     try:
@@ -275,6 +304,10 @@ def cmd_capture(args) -> int:
 
 
 def cmd_dataset(args) -> int:
+    if args.kind == "visuomotor":
+        from drake_grasp import cli_visuomotor
+
+        return cli_visuomotor.cmd_dataset(args)
     if args.kind == "grconvnet":
         from drake_grasp.datasets.grconvnet import generate
 
@@ -301,6 +334,15 @@ def _grconvnet_sets(data, seed, val_fraction):
 
 
 def cmd_train(args) -> int:
+    if args.kind == "visuomotor":
+        from drake_grasp import cli_visuomotor
+        from drake_grasp.paths import DEFAULT_COSTTOGO
+
+        args.out = args.out or str(DEFAULT_COSTTOGO)
+        args.batch_size = args.batch_size or 256
+        return cli_visuomotor.cmd_train(args)
+    args.out = args.out or str(DEFAULT_GRCONVNET)
+    args.batch_size = args.batch_size or 8
     import torch
 
     from drake_grasp.nets.grconvnet import GRConvNetConfig, save_model
@@ -360,6 +402,13 @@ def cmd_train(args) -> int:
 
 
 def cmd_eval(args) -> int:
+    if args.kind == "visuomotor":
+        from drake_grasp import cli_visuomotor
+        from drake_grasp.paths import DEFAULT_COSTTOGO
+
+        args.weights = args.weights or str(DEFAULT_COSTTOGO)
+        return cli_visuomotor.cmd_eval(args)
+    args.weights = args.weights or str(DEFAULT_GRCONVNET)
     import torch
 
     from drake_grasp.nets.grconvnet import WeightsError, load_model
@@ -449,17 +498,23 @@ def build_parser() -> argparse.ArgumentParser:
     d.set_defaults(func=cmd_demo)
 
     e = sub.add_parser("experiment", help="run an experimental protocol")
-    e.add_argument("kind", choices=["niryo"])
+    e.add_argument("kind", choices=["niryo", "visuomotor"])
     e.add_argument("--objects", nargs="+", default=list(CATALOGUE))
     e.add_argument("--poses", type=int, default=3, help="catalogue poses per object")
     e.add_argument("--gdps", nargs="+", default=["perpendicular", "right", "left"],
                    choices=["perpendicular", "right", "left"])
-    e.add_argument("--trials", type=int, default=7, help="trials per scene and GDP")
+    e.add_argument("--trials", type=int, default=None, help="niryo: trials per scene and GDP (7); visuomotor: trials (400)")
     e.add_argument("--approach", choices=["camera", "vertical"], default="vertical",
                    help="execute grasps straight down (default) or along the camera's optical axis")
     e.add_argument("--workers", type=int, default=2)
     e.add_argument("--seed", type=int, default=0)
-    e.add_argument("--out", default="runs/niryo")
+    e.add_argument("--out", default=None, help="campaign folder (default runs/niryo or runs/visuomotor)")
+    e.add_argument("--scenario", default="single", choices=["single", "clutter", "clutter-moving"],
+                   help="visuomotor: the scene")
+    e.add_argument("--method", default="ctr", choices=["ctr", "reg", "reg+ctr", "gpd", "oracle"],
+                   help="visuomotor: the controller")
+    e.add_argument("--iterations", type=int, default=75, help="visuomotor: control iterations at most")
+    e.add_argument("--motion-noise", action="store_true", help="visuomotor: perturb every commanded motion")
     e.add_argument("--resume", action="store_true", help="skip the trials already in OUT/results.sqlite")
     e.add_argument("--images", action="store_true", help="save each trial's image with its chosen grasp")
     e.add_argument("--json", action="store_true")
@@ -491,7 +546,8 @@ def build_parser() -> argparse.ArgumentParser:
     cp.set_defaults(func=cmd_capture)
 
     ds = sub.add_parser("dataset", help="generate a training dataset")
-    ds.add_argument("kind", choices=["grconvnet"])
+    ds.add_argument("kind", choices=["grconvnet", "visuomotor"])
+    ds.add_argument("--images", type=int, default=100000, help="visuomotor: depth images to generate")
     ds.add_argument("--out", required=True)
     ds.add_argument("--scenes", type=int, default=3500)
     ds.add_argument("--seed", type=int, default=0)
@@ -502,13 +558,14 @@ def build_parser() -> argparse.ArgumentParser:
     from drake_grasp.paths import DEFAULT_GRCONVNET as DEFAULT_WEIGHTS
 
     tr = sub.add_parser("train", help="train a network")
-    tr.add_argument("kind", choices=["grconvnet"])
-    tr.add_argument("--data", required=True, help="Cornell-format folder (ours or the real Cornell set)")
-    tr.add_argument("--out", default=str(DEFAULT_WEIGHTS))
+    tr.add_argument("kind", choices=["grconvnet", "visuomotor"])
+    tr.add_argument("--data", required=True, help="grconvnet: a Cornell-format folder (ours or the real Cornell "
+                    "set); visuomotor: a `dataset visuomotor` folder")
+    tr.add_argument("--out", default=None, help=f"weights to write (default {DEFAULT_WEIGHTS} or models/costtogo.pt)")
     tr.add_argument("--channels", type=int, default=16)
     tr.add_argument("--modality", choices=["rgbd", "depth"], default="rgbd")
     tr.add_argument("--epochs", type=int, default=12)
-    tr.add_argument("--batch-size", type=int, default=8)
+    tr.add_argument("--batch-size", type=int, default=None, help="default 8 (grconvnet), 256 (visuomotor)")
     tr.add_argument("--lr", type=float, default=1e-3)
     tr.add_argument("--val-fraction", type=float, default=0.1)
     tr.add_argument("--max-minutes", type=float, default=None, help="stop before passing this budget")
@@ -520,9 +577,9 @@ def build_parser() -> argparse.ArgumentParser:
     tr.set_defaults(func=cmd_train)
 
     ev = sub.add_parser("eval", help="evaluate a network with the Cornell metric on held-out data")
-    ev.add_argument("kind", choices=["grconvnet"])
+    ev.add_argument("kind", choices=["grconvnet", "visuomotor"])
     ev.add_argument("--data", required=True)
-    ev.add_argument("--weights", default=str(DEFAULT_WEIGHTS))
+    ev.add_argument("--weights", default=None, help=f"default {DEFAULT_WEIGHTS} or models/costtogo.pt")
     ev.add_argument("--val-fraction", type=float, default=0.1)
     ev.add_argument("--threads", type=int, default=2)
     ev.add_argument("--seed", type=int, default=0)

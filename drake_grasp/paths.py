@@ -5,3 +5,4 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 MODELS_DIR = ROOT / "models"
 DEFAULT_GRCONVNET = MODELS_DIR / "grconvnet_c16_rgbd.pt"
+DEFAULT_COSTTOGO = MODELS_DIR / "costtogo.pt"

@@ -59,3 +59,61 @@ Re-measure: `drake-grasp eval grconvnet --data data/grconvnet --weights {weights
     card = weights.with_suffix(".md")
     card.write_text(text)
     return card
+
+
+COSTTOGO_DATA_COMMAND = "drake-grasp dataset visuomotor --out data/visuomotor --images 102400 --seed 0"
+
+
+def write_costtogo_card(weights, data_command: str = COSTTOGO_DATA_COMMAND) -> Path:
+    weights = Path(weights)
+    meta = json.loads(weights.with_suffix(".json").read_text())
+    cfg = meta["config"]
+    size_mb = weights.stat().st_size / 1e6
+    rows = "\n".join(f"| {h['epoch']} | {100 * h['train_l1_m']:.2f} | {100 * h['val_l1_m']:.2f} | {h['minutes']:.1f} |"
+                     for h in meta.get("history", []))
+
+    def cm(d):
+        return "n/a" if not d or d.get("l1_m") is None else f"{100 * d['l1_m']:.2f} cm"
+
+    def pct(d):
+        return "n/a" if not d or d.get("best_offset_within_1cm") is None else f"{100 * d['best_offset_within_1cm']:.1f} %"
+
+    img, obj = meta.get("image_wise", {}), meta.get("object_wise", {})
+    text = f"""# {weights.name}: CostToGoNet (visuomotor cost-to-go)
+
+Two convolutional ({cfg['conv1']} and {cfg['conv2']} 5x5 filters, ReLU, 2x2 max-pooling) and two fully
+connected layers ({cfg['hidden']} hidden units, then 1) as in `drake_grasp/nets/costtogo.py`; input a
+64x64 depth image and a hand-frame grasp offset (x, y, θ), output the distance (m) from the pose it
+leads to, to the closest true grasp (`drake_grasp/grasping/costtogo.py`: position + 0.03 m/rad x yaw,
+yaw modulo 180 degrees). {weights.name} is a state_dict ({size_mb:.1f} MB), its config is in
+{weights.with_suffix('.json').name}. Load with `drake_grasp.nets.costtogo.load_model`.
+
+## Data
+Simulated 64x64 wrist depth images only (RealSense-like noise), {meta.get('images')} images with 10
+labelled offsets each: 1 object or clutter of 2-6 (the five catalogue objects at three scales and
+procedural shapes in eight categories), camera 12-42 cm above an object; labels from antipodal grasps
+on the complete geometry, executable straight down.
+
+    {data_command}
+
+## Training
+    {meta.get('command', '(command not recorded)')}
+
+L1 loss, Adam with cosine decay, mirror augmentation (image and offsets mirrored together); best
+epoch {meta.get('best_epoch')} by L1 on a validation slice (5 %) of the training images.
+
+| epoch | train L1 (cm) | validation L1 (cm) | minutes |
+|---|---|---|---|
+{rows}
+
+## Held-out metrics (never trained on)
+| split | L1 of the predicted cost | lowest-predicted offset within 1 cm of the best | images |
+|---|---|---|---|
+| image-wise (held-out scenes of seen shapes) | {cm(img)} | {pct(img)} | {img.get('images')} |
+| object-wise (scenes of shapes never seen in training) | {cm(obj)} | {pct(obj)} | {obj.get('images')} |
+
+Re-measure: `drake-grasp eval visuomotor --data data/visuomotor --weights {weights} --json`
+"""
+    card = weights.with_suffix(".md")
+    card.write_text(text)
+    return card

@@ -1,0 +1,116 @@
+"""The visuomotor subcommands of `drake-grasp` (dataset / train / eval / experiment visuomotor,
+plot visuomotor); wired into the parser by drake_grasp.cli."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+
+def _emit(args, summary: dict) -> None:
+    if getattr(args, "json", False):
+        print(json.dumps(summary))
+
+
+def cmd_dataset(args) -> int:
+    from drake_grasp.datasets.visuomotor import generate
+
+    if args.images < 1:
+        print(f"error: --images must be >= 1, not {args.images}", file=sys.stderr)
+        return 2
+    s = generate(args.out, args.images, args.seed, args.workers)
+    print(f"{s['written']} images written to {args.out} in {s['wall_s']:.0f} s "
+          f"({s['images_per_s'] or 0:.1f} images/s); {s['images']} in the folder")
+    _emit(args, s)
+    return 0
+
+
+def cmd_train(args) -> int:
+    import torch
+
+    from drake_grasp.datasets.visuomotor import load
+    from drake_grasp.nets.costtogo import evaluate, save_model, train
+
+    torch.set_num_threads(args.threads)
+    try:
+        data = load(args.data)
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    model, info = train(data, epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
+                        max_minutes=args.max_minutes)
+    img = evaluate(model, data.subset(data.test & ~data.unseen))
+    obj = evaluate(model, data.subset(data.unseen))
+    extra = {"data": str(args.data), "images": len(data), "seed": args.seed, "image_wise": img, "object_wise": obj,
+             "best_epoch": info["best_epoch"], "history": info["history"],
+             "command": "drake-grasp " + " ".join(sys.argv[1:])}
+    save_model(model, args.out, extra)
+    from drake_grasp.nets.model_card import write_costtogo_card
+
+    card = write_costtogo_card(args.out)
+    print(f"saved {args.out} and {card}: held-out L1 {img['l1_m'] * 100:.2f} cm (seen shapes), "
+          f"{obj['l1_m'] * 100:.2f} cm (unseen shapes)")
+    _emit(args, {k: v for k, v in extra.items() if k != "history"})
+    return 0
+
+
+def cmd_eval(args) -> int:
+    from drake_grasp.datasets.visuomotor import load
+    from drake_grasp.nets.costtogo import evaluate, load_model
+    from drake_grasp.nets.grconvnet import WeightsError
+
+    try:
+        model = load_model(args.weights)
+        data = load(args.data)
+    except (WeightsError, ValueError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    img = evaluate(model, data.subset(data.test & ~data.unseen))
+    obj = evaluate(model, data.subset(data.unseen))
+    print(f"held-out L1: {_cm(img['l1_m'])} cm on {img['images']} images of seen shapes, "
+          f"{_cm(obj['l1_m'])} cm on {obj['images']} images of unseen shapes")
+    _emit(args, {"image_wise": img, "object_wise": obj, "weights": str(args.weights)})
+    return 0
+
+
+def _cm(v):
+    return "n/a" if v is None else f"{v * 100:.2f}"
+
+
+def cmd_experiment(args) -> int:
+    from drake_grasp.experiments.store import StoreError
+    from drake_grasp.experiments.visuomotor import run_campaign, summarise, visuomotor_specs
+
+    try:
+        specs = visuomotor_specs(args.scenario, args.method, args.trials, args.seed, args.iterations, args.motion_noise)
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print(f"visuomotor {args.scenario} / {args.method} / motion noise {'on' if args.motion_noise else 'off'}: "
+          f"{len(specs)} trials of up to {args.iterations} iterations -> {args.out}/results.sqlite", flush=True)
+    try:
+        records = run_campaign(specs, args.out, workers=args.workers, resume=args.resume)
+    except StoreError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    s = summarise(records)
+    lo, hi = s["success_rate_ci95"]
+    print(f"success {s['successes']}/{s['trials']} = {s['success_rate'] * 100:.1f} % [{lo * 100:.1f}, {hi * 100:.1f}]; "
+          f"mean distance to the closest true grasp {_cm(s['mean_init_distance_m'])} cm at the start, "
+          f"{_cm(s['mean_final_distance_m'])} cm at the end; {s['errors']} errors")
+    _emit(args, {"scenario": args.scenario, "method": args.method, "motion_noise": args.motion_noise, **s})
+    return 0 if s["errors"] == 0 else 1
+
+
+def cmd_plot(args) -> int:
+    from drake_grasp.experiments.visuomotor_plots import make_report
+
+    try:
+        out = make_report(args.run_dir)
+    except (ValueError, FileNotFoundError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print(f"wrote {', '.join(out['files'])}")
+    _emit(args, out)
+    return 0

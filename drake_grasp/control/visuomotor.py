@@ -1,0 +1,259 @@
+"""The closed-loop visuomotor controller (the poster's algorithm) and its one-shot baselines.
+
+    1  camera placed above the objects
+    2  while the object is farther than STOP_DISTANCE (12 cm) from the camera:
+    3      acquire a depth image
+    4      sample offsets (x, y, θ) near the image centre
+    5      select the one of minimum (predicted) cost
+    6      move the hand toward it (at most MAX_STEP_XY / MAX_STEP_THETA per iteration)
+    7      and a fixed step down in z (the start distance spread over 90 % of the iterations)
+    8  execute a fixed grasp motion: straight down to GRASP_DEPTH below the object top seen in the
+       last image, close, lift LIFT_HEIGHT
+    9  judge (physics: the object is lifted and touches both fingers) and measure the final hand
+       pose's distance to the closest true grasp (simulation ground truth)
+
+The controller keeps a *believed* hand pose: the integral of its own commands. With motion noise
+every commanded step is executed with an error (MotionNoise) the controller cannot measure, as a
+real arm's kinematic error; the closed loop sees it only through the camera. Policies:
+
+    ctr       the cost network over sampled offsets, every iteration
+    reg       the cost network once, on the first image, over a dense sample; then open loop
+    reg+ctr   reg for the first half of the iterations, then ctr
+    gpd       a one-shot point-cloud antipodal detector on the first image; then open loop
+    oracle    the true cost-to-go (tests: the loop itself reaches a true grasp)
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.math import RigidTransform
+from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.sensors import ImageDepth32F
+
+from drake_grasp import assets
+from drake_grasp.datasets.visuomotor import hand_rotation, offset_box
+from drake_grasp.grasping.costtogo import compose, relative, wrap_half_turn
+from drake_grasp.ur5e_station import CAMERA_BEHIND_TCP, IMAGE_SIZE
+
+STOP_DISTANCE = 0.12
+MAX_STEP_XY = 0.01
+MAX_STEP_THETA = math.radians(10)
+GAIN = 0.5
+GRASP_DEPTH = 0.02  # pads' centre below the top of the object seen last
+MIN_TCP_Z = 0.017  # fingertips (15 mm beyond the TCP) stay clear of the table
+LIFT_HEIGHT = 0.10
+PERIOD = 0.1  # one control iteration per 0.1 s of simulated time
+DESCEND_S, CLOSE_S, LIFT_S, HOLD_S = 1.0, 0.8, 1.0, 0.5
+CENTRAL_WINDOW = 12  # half-size (px) of the window whose near surface is "the object distance"
+GRASP_WINDOW = 4  # half-size (px) of the window under the TCP axis that sets the grasp height
+SAMPLES = 256  # offsets sampled per iteration (ctr)
+ONE_SHOT_SAMPLES = 4096  # offsets sampled once (reg)
+
+
+class Phase(enum.IntEnum):
+    APPROACH = 0
+    DESCEND = 1
+    CLOSE = 2
+    LIFT = 3
+    DONE = 4
+
+
+@dataclass
+class MotionNoise:
+    """Error of each executed step: translation scaled by (1 + N(0, scale)) per axis plus N(0, xy_m);
+    z gets N(0, z_m); yaw N(0, theta_rad)."""
+
+    scale: float = 0.25
+    xy_m: float = 0.002
+    z_m: float = 0.001
+    theta_rad: float = math.radians(2.0)
+
+    def perturb(self, rng, step: np.ndarray, dz: float) -> tuple[np.ndarray, float]:
+        s = np.array(step, dtype=float)
+        s[:2] = s[:2] * (1 + rng.normal(0, self.scale, 2)) + rng.normal(0, self.xy_m, 2)
+        s[2] = s[2] + rng.normal(0, self.theta_rad)
+        return s, dz + rng.normal(0, self.z_m)
+
+
+def object_distance(depth: np.ndarray, window: int = CENTRAL_WINDOW) -> float:
+    """Distance to the nearest surface in the image centre (5th percentile of valid depths)."""
+    c = IMAGE_SIZE // 2
+    d = np.asarray(depth, dtype=float)[c - window : c + window, c - window : c + window]
+    d = d[np.isfinite(d) & (d > 0)]
+    return float(np.percentile(d, 5)) if len(d) else float("inf")
+
+
+# ---- policies: (depth, believed hand (x, y, θ, tcp z), iteration) -> hand-frame offset to go toward ----
+class NetworkPolicy:
+    def __init__(self, model, rng, samples: int = SAMPLES):
+        self.model, self.rng, self.samples = model, rng, samples
+
+    def __call__(self, depth, hand, iteration):
+        lo, hi = offset_box()
+        o = self.rng.uniform(lo, hi, (self.samples, 3))
+        o[0] = 0.0  # staying put is always a candidate
+        return o[int(np.argmin(self.model.predict(depth, o)))]
+
+
+class OneShotPolicy:
+    """Chooses a world hand pose once, from the first image, then goes there with no more vision."""
+
+    def __init__(self, choose):
+        self.choose, self.goal = choose, None
+
+    def __call__(self, depth, hand, iteration):
+        if self.goal is None:
+            self.goal = self.choose(depth, hand)
+        return relative(hand[:3], self.goal[None])[0]
+
+
+def network_one_shot(model, rng, samples: int = ONE_SHOT_SAMPLES):
+    def choose(depth, hand):
+        lo, hi = offset_box()
+        o = rng.uniform(lo, hi, (samples, 3))
+        return compose(hand[:3], o[int(np.argmin(model.predict(depth, o)))][None])[0]
+
+    return choose
+
+
+class SwitchPolicy:
+    """`first` for the first `n` iterations, then `then`."""
+
+    def __init__(self, first, then, n: int):
+        self.first, self.then, self.n = first, then, n
+
+    def __call__(self, depth, hand, iteration):
+        return (self.first if iteration < self.n else self.then)(depth, hand, iteration)
+
+
+class OraclePolicy:
+    """The true cost-to-go: `true_poses()` returns the scene's true grasps now; the offsets lead
+    from the *actual* hand pose `actual()` (a perfect cost oracle)."""
+
+    def __init__(self, true_poses, actual, rng, samples: int = SAMPLES):
+        self.true_poses, self.actual, self.rng, self.samples = true_poses, actual, rng, samples
+
+    def __call__(self, depth, hand, iteration):
+        from drake_grasp.grasping.costtogo import cost_to_go
+
+        lo, hi = offset_box()
+        o = self.rng.uniform(lo, hi, (self.samples, 3))
+        o[0] = 0.0
+        return o[int(np.argmin(cost_to_go(compose(self.actual(), o), self.true_poses())))]
+
+
+@dataclass
+class ControllerState:
+    phase: Phase = Phase.APPROACH
+    iteration: int = 0
+    believed: np.ndarray = field(default_factory=lambda: np.zeros(4))  # x, y, θ, tcp z
+    executed: np.ndarray = field(default_factory=lambda: np.zeros(4))  # the target sent to the arm
+    z_step: float | None = None
+    last_distance: float = float("inf")
+    phase_start: float = 0.0
+    descend_from: float = 0.0
+    descend_to: float = 0.0
+    gripper: float = assets.GRIPPER_MAX_Q
+    hands: list = field(default_factory=list)  # believed hand per iteration
+    final_executed: np.ndarray | None = None
+    stop_reason: str = ""
+
+
+class VisuomotorController(LeafSystem):
+    """inputs depth_image (64x64 ImageDepth32F); outputs X_WE_desired (TCP target for the
+    differential IK), gripper_position (1), status (ControllerState)."""
+
+    def __init__(self, policy, start: np.ndarray, iterations: int = 75, motion_noise: MotionNoise | None = None,
+                 seed: int = 0, period: float = PERIOD):
+        super().__init__()
+        self._policy = policy
+        self._iterations = int(iterations)
+        self._noise = motion_noise
+        self._rng = np.random.default_rng([seed, 7])
+        self._period = period
+        s0 = ControllerState(believed=np.array(start, float), executed=np.array(start, float))
+        self._state = self.DeclareAbstractState(AbstractValue.Make(s0))
+        self.DeclareAbstractInputPort("depth_image", AbstractValue.Make(ImageDepth32F(IMAGE_SIZE, IMAGE_SIZE)))
+        self.DeclareAbstractOutputPort("X_WE_desired", lambda: AbstractValue.Make(RigidTransform()), self._calc_pose)
+        self.DeclareVectorOutputPort("gripper_position", 1, self._calc_gripper)
+        self.DeclareAbstractOutputPort("status", lambda: AbstractValue.Make(ControllerState()), self._calc_status)
+        self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._update)
+
+    def _update(self, context, state):
+        s: ControllerState = replace(context.get_abstract_state(self._state).get_value())
+        s.hands = list(s.hands)
+        t = context.get_time()
+        if s.phase == Phase.APPROACH:
+            depth = self.get_input_port(0).Eval(context).data[:, :, 0]
+            dist = object_distance(depth)
+            s.last_distance = dist
+            if s.z_step is None:
+                # spread the descent over 90 % of the iterations: the approach ends on distance,
+                # with a margin for the arm's lag and the noise
+                s.z_step = max(dist - STOP_DISTANCE, 0.0) / max(0.9 * self._iterations, 1) if np.isfinite(dist) else 0.0
+            if dist <= STOP_DISTANCE or s.iteration >= self._iterations:
+                s.stop_reason = "distance" if dist <= STOP_DISTANCE else "iterations"
+                s.final_executed = s.executed.copy()
+                # the grasp height from the surface right under the TCP axis (a neighbour in the
+                # wider window may stand taller)
+                near = object_distance(depth, GRASP_WINDOW)
+                near = near if np.isfinite(near) else dist
+                cam_z = s.believed[3] + CAMERA_BEHIND_TCP
+                top = cam_z - near if np.isfinite(near) else 0.0
+                s.phase, s.phase_start = Phase.DESCEND, t
+                s.descend_from = s.believed[3]
+                s.descend_to = max(top - GRASP_DEPTH, MIN_TCP_Z)
+            else:
+                hand = s.believed[:3]
+                off = np.asarray(self._policy(depth, s.believed.copy(), s.iteration), dtype=float)
+                step = GAIN * off
+                n = np.hypot(step[0], step[1])
+                if n > MAX_STEP_XY:
+                    step[:2] *= MAX_STEP_XY / n
+                step[2] = float(np.clip(step[2], -MAX_STEP_THETA, MAX_STEP_THETA))
+                dz = -min(s.z_step, max(dist - STOP_DISTANCE, 0.0))
+                s.believed = np.array([*compose(hand, step[None], wrap=False)[0], s.believed[3] + dz])
+                ex_step, ex_dz = (step, dz) if self._noise is None else self._noise.perturb(self._rng, step, dz)
+                s.executed = np.array([*compose(s.executed[:3], ex_step[None], wrap=False)[0], s.executed[3] + ex_dz])
+                s.hands.append(s.believed[:3].copy())
+                s.iteration += 1
+        elif s.phase == Phase.DESCEND:
+            a = min((t - s.phase_start) / DESCEND_S, 1.0)
+            z_believed = s.descend_from + a * (s.descend_to - s.descend_from)
+            s.executed = s.executed.copy()
+            s.executed[3] += z_believed - s.believed[3]
+            s.believed = s.believed.copy()
+            s.believed[3] = z_believed
+            if a >= 1.0:
+                s.phase, s.phase_start, s.gripper = Phase.CLOSE, t, 0.0
+        elif s.phase == Phase.CLOSE:
+            if t - s.phase_start >= CLOSE_S:
+                s.phase, s.phase_start, s.descend_from = Phase.LIFT, t, s.believed[3]
+        elif s.phase == Phase.LIFT:
+            a = min((t - s.phase_start) / LIFT_S, 1.0)
+            z = s.descend_from + a * LIFT_HEIGHT
+            s.executed = s.executed.copy()
+            s.executed[3] += z - s.believed[3]
+            s.believed = s.believed.copy()
+            s.believed[3] = z
+            if t - s.phase_start >= LIFT_S + HOLD_S:
+                s.phase = Phase.DONE
+        state.get_mutable_abstract_state(self._state).set_value(s)
+
+    def _status(self, context) -> ControllerState:
+        return context.get_abstract_state(self._state).get_value()
+
+    def _calc_pose(self, context, output):
+        e = self._status(context).executed
+        output.set_value(RigidTransform(hand_rotation(e[2]), [e[0], e[1], e[3]]))
+
+    def _calc_gripper(self, context, output: BasicVector):
+        output.SetFromVector([self._status(context).gripper])
+
+    def _calc_status(self, context, output):
+        output.set_value(self._status(context))

@@ -1,0 +1,377 @@
+"""The visuomotor experiments: one trial = a scene, a method, the arm really moving the camera,
+a physics-judged grasp; campaigns of trials in the same resumable results store as Niryo.
+
+Scenarios (the poster's): single (one object), clutter (5 objects), clutter-moving (5 objects; at a
+third of the iterations the object nearest the hand is pushed 3-5 cm and turned up to 30 degrees
+on the table: its pose in the plant state is changed, as a person moving it would). Motion noise
+(`MotionNoise`) is an option on any of them. Objects: the five catalogue objects and the held-out
+procedural shapes (never in the training data), drawn at random.
+
+A trial's record: success (physics: after the lift an object is >= 5 cm above where it was and
+touches both fingers), the initial and final distance of the hand to the closest true grasp (the
+final one taken when the approach ends, against the true grasps of the scene as it is then),
+iterations run, why the approach stopped, timing. Heights are measured against where each object
+is when the approach ends (after anything settled or was moved).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+import sys
+import time
+import traceback
+import zlib
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.math import RigidTransform
+from pydrake.multibody.math import SpatialVelocity
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import ConstantValueSource
+
+from drake_grasp.control.outcome import LIFT_SUCCESS_HEIGHT, body_contacts
+
+SCENARIOS = ("single", "clutter", "clutter-moving")
+METHODS = ("ctr", "reg", "reg+ctr", "gpd", "oracle")
+CLUTTER_OBJECTS = 5
+START_CAMERA_HEIGHT = 0.45  # camera above the table at the start
+MOVE_DISTANCE = (0.03, 0.05)
+MAX_SIM_S = 15.0
+
+
+@dataclass(frozen=True)
+class VisuomotorSpec:
+    scenario: str
+    method: str
+    trial: int
+    seed: int
+    iterations: int = 75
+    motion_noise: bool = False
+
+    @property
+    def key(self) -> str:
+        return f"{self.scenario}/{self.method}/{'noise' if self.motion_noise else 'clean'}/{self.trial:04d}"
+
+    def validate(self):
+        if self.scenario not in SCENARIOS:
+            raise ValueError(f"scenario {self.scenario!r}: choose one of {', '.join(SCENARIOS)}")
+        if self.method not in METHODS:
+            raise ValueError(f"method {self.method!r}: choose one of {', '.join(METHODS)}")
+        if self.iterations < 1:
+            raise ValueError(f"iterations must be >= 1, not {self.iterations}")
+
+
+def trial_pool():
+    from drake_grasp.objects import CATALOGUE
+    from drake_grasp.shapes import procedural_shapes, split_shapes
+
+    _, held = split_shapes(procedural_shapes())
+    pool = {f"{m.name}@1": m for m in CATALOGUE.values()}  # "@": placed in their catalogue rest poses
+    pool.update({m.name: m for m in held})
+    return pool
+
+
+def trial_scene(spec: VisuomotorSpec, pool=None):
+    """(placed objects, start hand (x, y, θ, tcp z), rng) of a trial, all from its seed."""
+    from drake_grasp.datasets.grconvnet import _place
+    from drake_grasp.ur5e_station import CAMERA_BEHIND_TCP, WORKSPACE_CENTER
+
+    pool = pool or trial_pool()
+    rng = np.random.default_rng([spec.seed, 11])
+    n = 1 if spec.scenario == "single" else CLUTTER_OBJECTS
+    placed = []
+    for _ in range(50):  # clutter: retry until all five fit
+        placed = _place(rng, sorted(pool), n, SimpleNamespace(pool=pool), WORKSPACE_CENTER, 0.03 if n == 1 else 0.09)
+        if len(placed) == n:
+            break
+    if len(placed) != n:
+        raise RuntimeError(f"could not place {n} objects without overlap (seed {spec.seed})")
+    centre = placed[0].X_WO[:2, 3] if n == 1 else np.asarray(WORKSPACE_CENTER)
+    xy = centre + rng.normal(0, 0.02, 2)
+    start = np.array([xy[0], xy[1], rng.uniform(-math.pi / 2, math.pi / 2), START_CAMERA_HEIGHT - CAMERA_BEHIND_TCP])
+    return placed, start, rng
+
+
+def _scene_now(station, context, placed):
+    plant_ctx = station.plant.GetMyContextFromRoot(context)
+    return [(p.model, station.plant.EvalBodyPoseInWorld(plant_ctx, station.object_body(p.key)).GetAsMatrix4())
+            for p in placed]
+
+
+def _actual_hand(station, context) -> np.ndarray:
+    from drake_grasp.grasping.costtogo import hand_pose_of
+
+    X = station.diagram.GetOutputPort("tcp.pose").Eval(station.diagram.GetMyContextFromRoot(context))
+    return hand_pose_of(X.rotation().matrix(), X.translation())
+
+
+def build_policy(spec: VisuomotorSpec, model, rng, station=None, context_ref=None, truth_ref=None):
+    from drake_grasp.control import visuomotor as vm
+
+    if spec.method == "ctr":
+        return vm.NetworkPolicy(model, rng)
+    if spec.method == "reg":
+        return vm.OneShotPolicy(vm.network_one_shot(model, rng))
+    if spec.method == "reg+ctr":
+        return vm.SwitchPolicy(vm.OneShotPolicy(vm.network_one_shot(model, rng)), vm.NetworkPolicy(model, rng),
+                               spec.iterations // 2)
+    if spec.method == "gpd":
+        return vm.OneShotPolicy(gpd_choose(station, rng))
+    if spec.method == "oracle":
+        return vm.OraclePolicy(lambda: truth_ref[0].poses, lambda: _actual_hand(station, context_ref[0]), rng)
+    raise ValueError(spec.method)
+
+
+def gpd_choose(station, rng):
+    from drake_grasp.datasets.visuomotor import hand_camera_pose
+    from drake_grasp.grasping.pointcloud import depth_to_world, detect_top_grasps
+    from drake_grasp.perception.camera import CameraModel
+
+    camera = CameraModel.from_sensor(station.camera)
+
+    def choose(depth, believed):
+        pts = depth_to_world(depth, camera, hand_camera_pose(believed[:3], believed[3]))
+        found = detect_top_grasps(pts, rng)
+        return found[0][0] if found else np.array(believed[:3])
+
+    return choose
+
+
+_MODEL = {}
+
+
+def default_model():
+    from drake_grasp.nets.costtogo import load_model
+    from drake_grasp.paths import DEFAULT_COSTTOGO
+
+    if "m" not in _MODEL:
+        _MODEL["m"] = load_model(DEFAULT_COSTTOGO)
+    return _MODEL["m"]
+
+
+def run_visuomotor_trial(spec: VisuomotorSpec, model=None, meshcat=None) -> dict:
+    """Builds and simulates one trial; returns its record (a dict)."""
+    from drake_grasp.control.pick import make_diff_ik
+    from drake_grasp.control.visuomotor import MotionNoise, Phase, VisuomotorController
+    from drake_grasp.datasets.render import footprint_radius
+    from drake_grasp.grasping.costtogo import cost_to_go, true_grasps
+    from drake_grasp.ur5e_station import (
+        UR5E_LOWER, UR5E_UPPER, UR5E_VELOCITY_LIMITS, make_ur5e_control_plant, make_ur5e_station,
+        set_arm_positions, solve_arm_for_tcp, visuomotor_scenario,
+    )
+    from drake_grasp.datasets.visuomotor import hand_rotation
+
+    spec.validate()
+    t_wall = time.perf_counter()
+    if model is None and spec.method in ("ctr", "reg", "reg+ctr"):
+        model = default_model()
+    placed, start, rng = trial_scene(spec)
+    station = make_ur5e_station(placed, visuomotor_scenario(seed=spec.seed), meshcat=meshcat)
+    builder = DiagramBuilder()
+    builder.AddSystem(station.diagram)
+    control_plant = make_ur5e_control_plant()
+    ik, _ = make_diff_ik(station.scenario.plant.time_step, station.scenario.initial_arm_positions, control_plant,
+                         UR5E_LOWER, UR5E_UPPER, UR5E_VELOCITY_LIMITS)
+    builder.AddSystem(ik)
+    context_ref, truth_ref = [None], [None]
+    policy = build_policy(spec, model, rng, station, context_ref, truth_ref)
+    ctrl = builder.AddSystem(VisuomotorController(policy, start, spec.iterations,
+                                                  MotionNoise() if spec.motion_noise else None, spec.seed))
+    ctrl.set_name("visuomotor_controller")
+    sd = station.diagram
+    builder.Connect(sd.GetOutputPort("camera.depth_image"), ctrl.GetInputPort("depth_image"))
+    builder.Connect(ctrl.GetOutputPort("X_WE_desired"), ik.GetInputPort("X_AE_desired"))
+    builder.Connect(sd.GetOutputPort("arm.state"), ik.GetInputPort("robot_state"))
+    false = builder.AddSystem(ConstantValueSource(AbstractValue.Make(False)))
+    builder.Connect(false.get_output_port(), ik.GetInputPort("use_robot_state"))
+    builder.Connect(ik.get_output_port(), sd.GetInputPort("arm.position"))
+    builder.Connect(ctrl.GetOutputPort("gripper_position"), sd.GetInputPort("gripper.position"))
+    diagram = builder.Build()
+    context = diagram.CreateDefaultContext()
+    context_ref[0] = context
+    q0 = solve_arm_for_tcp(RigidTransform(hand_rotation(start[2]), [start[0], start[1], start[3]]),
+                           control_plant=control_plant)
+    set_arm_positions(station, context, q0)
+    ik.SetPositions(ik.GetMyMutableContextFromRoot(context), q0)
+
+    scene0 = [(p.model, p.X_WO) for p in placed]
+    truth_ref[0] = true_grasps(scene0)
+    init_distance = float(cost_to_go(start[None, :3], truth_ref[0].poses)[0])
+    z0 = {p.key: p.X_WO[2, 3] for p in placed}
+
+    sim = Simulator(diagram, context)
+    sim.Initialize()
+    status_port = ctrl.GetOutputPort("status")
+    moved, move_info, final = False, None, None
+    move_at = spec.iterations // 3 if spec.scenario == "clutter-moving" else None
+    t_sim = time.perf_counter()
+    while context.get_time() < MAX_SIM_S:
+        sim.AdvanceTo(context.get_time() + 0.1)
+        st = status_port.Eval(ctrl.GetMyContextFromRoot(context))
+        if move_at is not None and not moved and st.phase == Phase.APPROACH and st.iteration >= move_at:
+            move_info = _move_target(station, context, placed, rng, footprint_radius)
+            truth_ref[0] = true_grasps(_scene_now(station, context, placed))
+            moved = True
+        if final is None and st.phase >= Phase.DESCEND:
+            hand = _actual_hand(station, context)
+            truth_now = true_grasps(_scene_now(station, context, placed)) if moved else truth_ref[0]
+            z0 = {p.key: station.plant.EvalBodyPoseInWorld(station.plant.GetMyContextFromRoot(context),
+                                                           station.object_body(p.key)).translation()[2] for p in placed}
+            if move_info is not None:
+                target = station.object_body(move_info["object"])
+                X_now = station.plant.EvalBodyPoseInWorld(station.plant.GetMyContextFromRoot(context), target)
+                X_start = next(p.X_WO for p in placed if p.key == move_info["object"])
+                move_info["displacement_in_plant_m"] = float(np.hypot(*(X_now.translation()[:2] - X_start[:2, 3])))
+            final = {"hand": hand, "distance": float(cost_to_go(hand[None], truth_now.poses)[0]),
+                     "iterations": st.iteration, "stop": st.stop_reason, "stop_distance_m": st.last_distance,
+                     "believed_error_m": float(np.hypot(*(st.believed[:2] - hand[:2])))}
+        if st.phase == Phase.DONE:
+            break
+    sim_wall = time.perf_counter() - t_sim
+    plant_ctx = station.plant.GetMyContextFromRoot(context)
+    contacts = sd.GetOutputPort("contact_results").Eval(sd.GetMyContextFromRoot(context))
+    inspector = station.scene_graph.model_inspector()
+    body_of = {gid: int(station.plant.GetBodyFromFrameId(inspector.GetFrameId(gid)).index())
+               for gid in inspector.GetAllGeometryIds()
+               if station.plant.GetBodyFromFrameId(inspector.GetFrameId(gid)) is not None}
+    fingers = station.finger_bodies()
+    held, lifts = None, {}
+    for p in placed:
+        body = station.object_body(p.key)
+        z = station.plant.EvalBodyPoseInWorld(plant_ctx, body).translation()[2]
+        touching = body_contacts(contacts, body_of, body.index())
+        n_fingers = sum(int(f.index()) in touching for f in fingers)
+        lifts[p.key] = {"rise_m": float(z - z0[p.key]), "fingers_touching": n_fingers}
+        if z - z0[p.key] >= LIFT_SUCCESS_HEIGHT and n_fingers == 2:
+            held = p.key
+    st = status_port.Eval(ctrl.GetMyContextFromRoot(context))
+    return {
+        "key": spec.key, **asdict(spec), "objects": [p.key for p in placed],
+        "success": held is not None, "held": held, "lifts": lifts,
+        "gripper_q": float(station.plant.GetPositions(plant_ctx, station.gripper)[0]),
+        "failure": None if held is not None else ("not_finished" if st.phase != Phase.DONE else "not_lifted"),
+        "init_distance_m": init_distance,
+        "final_distance_m": final["distance"] if final else None,
+        "iterations_run": final["iterations"] if final else st.iteration,
+        "stop": final["stop"] if final else "timeout",
+        "stop_distance_m": final["stop_distance_m"] if final else None,
+        "believed_error_m": final["believed_error_m"] if final else None,
+        "true_grasps": len(truth_ref[0]),
+        "moved": move_info,
+        "sim_s": float(context.get_time()), "sim_wall_s": sim_wall, "wall_s": time.perf_counter() - t_wall,
+    }
+
+
+def _move_target(station, context, placed, rng, footprint_radius):
+    """Pushes the object nearest the hand 3-5 cm across the table (and turns it), clear of the others."""
+    plant = station.plant
+    plant_ctx = plant.GetMyMutableContextFromRoot(context)
+    hand = _actual_hand(station, context)
+    poses = {p.key: plant.EvalBodyPoseInWorld(plant_ctx, station.object_body(p.key)) for p in placed}
+    target = min(placed, key=lambda p: np.hypot(*(poses[p.key].translation()[:2] - hand[:2])))
+    X = poses[target.key]
+    r = footprint_radius(target.model, X.GetAsMatrix4())
+    for _ in range(30):
+        ang = rng.uniform(-math.pi, math.pi)
+        dist = rng.uniform(*MOVE_DISTANCE)
+        xy = X.translation()[:2] + dist * np.array([math.cos(ang), math.sin(ang)])
+        if all(np.hypot(*(xy - poses[p.key].translation()[:2])) > r + footprint_radius(p.model, poses[p.key].GetAsMatrix4()) + 0.004
+               for p in placed if p.key != target.key):
+            from pydrake.math import RotationMatrix
+
+            yaw = rng.uniform(-math.radians(30), math.radians(30))
+            R = RotationMatrix.MakeZRotation(yaw) @ X.rotation()
+            plant.SetFreeBodyPose(plant_ctx, station.object_body(target.key),
+                                  RigidTransform(R, [xy[0], xy[1], X.translation()[2]]))
+            plant.SetFreeBodySpatialVelocity(plant_ctx, station.object_body(target.key), SpatialVelocity.Zero())
+            return {"object": target.key, "distance_m": float(dist), "yaw_deg": math.degrees(yaw),
+                    "at_s": float(context.get_time())}
+    return None
+
+
+# ---- campaigns ---------------------------------------------------------------------------------
+def trial_seed(seed: int, scenario: str, trial: int) -> int:
+    # The same scenes for every method and noise setting: methods are compared on equal ground.
+    return zlib.crc32(f"{seed}:{scenario}:{trial}".encode())
+
+
+def visuomotor_specs(scenario: str, method: str, trials: int, seed: int = 0, iterations: int = 75,
+                     motion_noise: bool = False) -> list[VisuomotorSpec]:
+    specs = [VisuomotorSpec(scenario, method, t, trial_seed(seed, scenario, t), iterations, motion_noise)
+             for t in range(trials)]
+    for s in specs[:1]:
+        s.validate()
+    return specs
+
+
+def _run_spec(spec: VisuomotorSpec):
+    import torch
+
+    torch.set_num_threads(1)
+    try:
+        rec = run_visuomotor_trial(spec)
+    except Exception as e:  # a bug, not an outcome: keep it visible in the results
+        rec = {"key": spec.key, **asdict(spec), "success": False, "failure": f"error: {type(e).__name__}: {e}",
+               "traceback": traceback.format_exc(limit=5)}
+    return asdict(spec), rec
+
+
+def campaign_name(scenario: str, method: str, motion_noise: bool) -> str:
+    return f"visuomotor/{scenario}/{method}/{'noise' if motion_noise else 'clean'}"
+
+
+def run_campaign(specs: list[VisuomotorSpec], out_dir, workers: int = 2, resume: bool = False,
+                 progress: bool = True) -> list[dict]:
+    from drake_grasp.experiments.executor import LocalPoolExecutor, SerialExecutor
+    from drake_grasp.experiments.store import ResultsStore, StoreError
+
+    s0 = specs[0]
+    name = campaign_name(s0.scenario, s0.method, s0.motion_noise)
+    config = {"scenario": s0.scenario, "method": s0.method, "motion_noise": s0.motion_noise,
+              "iterations": s0.iterations, "seeds": [s.seed for s in specs[:3]]}
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    store = ResultsStore(out / "results.sqlite")
+    try:
+        done = store.done_keys(name)
+        if done and not resume:
+            raise StoreError(f"{out}: campaign {name} has {len(done)} trials already; pass --resume to continue, "
+                             "or choose another --out")
+        store.register(name, config)
+        todo = [s for s in specs if s.key not in done]
+        ex = SerialExecutor() if workers <= 1 else LocalPoolExecutor(workers)
+        t0 = time.perf_counter()
+        for k, (spec, rec) in enumerate(ex.map_unordered(_run_spec, todo), 1):
+            store.add(name, rec["key"], spec, rec)
+            if progress:
+                el = time.perf_counter() - t0
+                sys.stderr.write(f"\r{name}: trials {len(done) + k}/{len(specs)} ({k / el:.2f}/s, "
+                                 f"eta {(len(todo) - k) * el / k:.0f} s)   ")
+                sys.stderr.flush()
+        ex.close()
+        if progress and todo:
+            sys.stderr.write("\n")
+        keys = {s.key for s in specs}
+        return [r for r in store.records(name) if r["key"] in keys]
+    finally:
+        store.close()
+
+
+def summarise(records: list[dict]) -> dict:
+    from drake_grasp.experiments.metrics import wilson
+
+    n = len(records)
+    k = sum(1 for r in records if r.get("success"))
+    lo, hi = wilson(k, n)
+    fd = [r["final_distance_m"] for r in records if r.get("final_distance_m") is not None]
+    idist = [r["init_distance_m"] for r in records if r.get("init_distance_m") is not None]
+    errors = sum(1 for r in records if str(r.get("failure", "")).startswith("error"))
+    return {"trials": n, "successes": k, "success_rate": k / n if n else None, "success_rate_ci95": [lo, hi],
+            "mean_final_distance_m": float(np.mean(fd)) if fd else None,
+            "mean_init_distance_m": float(np.mean(idist)) if idist else None, "errors": errors}

@@ -1,0 +1,111 @@
+"""Figures and tables of the visuomotor campaigns in a results folder (`drake-grasp plot DIR`).
+
+    distances_ctr_<scenario>.png   final distance to the closest true grasp: INIT, CTR without and with noise
+    distances_reg_<scenario>.png   REG vs REG+CTR (with noise when run, else without)
+    success.md, success.csv        success rate [95 % Wilson interval] per scenario, method and noise,
+                                   beside the source's CTR and GPD figures (UR5 robot experiments)
+"""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+
+SOURCE = {"single": (97.5, 97.5), "clutter": (88.89, 94.79), "clutter-moving": (77.33, 22.45)}  # CTR, GPD
+SCENARIO_ORDER = ("single", "clutter", "clutter-moving")
+METHOD_ORDER = ("ctr", "reg", "reg+ctr", "gpd", "oracle")
+
+
+def _load(run_dir) -> dict:
+    from drake_grasp.experiments.store import ResultsStore
+
+    path = Path(run_dir) / "results.sqlite"
+    if not path.exists():
+        raise FileNotFoundError(f"{path}: no results database (run `drake-grasp experiment visuomotor --out {run_dir}`)")
+    store = ResultsStore(path)
+    try:
+        out = {}
+        for c in store.campaigns():
+            if c.startswith("visuomotor/"):
+                _, scenario, method, noise = c.split("/")
+                out[(scenario, method, noise == "noise")] = store.records(c)
+        return out
+    finally:
+        store.close()
+
+
+def _hist(series: dict, title: str, path: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    vals = [np.asarray(v, float) * 100 for v in series.values() if len(v)]
+    top = max([float(np.percentile(v, 98)) for v in vals] + [1.0])
+    bins = np.linspace(0, top, 25)
+    fig, axes = plt.subplots(1, len(series), figsize=(4 * len(series), 3.2), sharey=True)
+    axes = np.atleast_1d(axes)
+    for ax, (name, v) in zip(axes, series.items()):
+        v = np.asarray(v, float) * 100
+        ax.hist(np.clip(v, 0, top), bins=bins, color="tab:blue")
+        ax.set_title(f"{name} (n={len(v)}, mean {v.mean():.1f} cm)" if len(v) else f"{name} (no trials)", fontsize=9)
+        ax.set_xlabel("distance to the closest true grasp (cm)")
+    axes[0].set_ylabel("trials")
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def make_report(run_dir) -> dict:
+    from drake_grasp.experiments.visuomotor import summarise
+
+    run_dir = Path(run_dir)
+    runs = _load(run_dir)
+    if not runs:
+        raise ValueError(f"{run_dir}: no visuomotor campaigns in results.sqlite")
+    files = []
+    fin = lambda recs: [r["final_distance_m"] for r in recs if r.get("final_distance_m") is not None]  # noqa: E731
+    for sc in SCENARIO_ORDER:
+        clean, noisy = runs.get((sc, "ctr", False)), runs.get((sc, "ctr", True))
+        if clean or noisy:
+            base = clean or noisy
+            series = {"INIT": [r["init_distance_m"] for r in base if r.get("init_distance_m") is not None]}
+            series["CTR, no noise"] = fin(clean or [])
+            series["CTR, with noise"] = fin(noisy or [])
+            files.append(str(_hist(series, f"{sc}: controller", run_dir / f"distances_ctr_{sc}.png")))
+        for noise in (True, False):
+            reg, regctr = runs.get((sc, "reg", noise)), runs.get((sc, "reg+ctr", noise))
+            if reg or regctr:
+                files.append(str(_hist({"REG": fin(reg or []), "REG+CTR": fin(regctr or [])},
+                                       f"{sc}: one-shot vs one-shot + closed loop ({'with' if noise else 'no'} noise)",
+                                       run_dir / f"distances_reg_{sc}.png")))
+                break
+    rows = []
+    for (sc, m, noise), recs in sorted(runs.items(), key=lambda kv: (SCENARIO_ORDER.index(kv[0][0]),
+                                                                       METHOD_ORDER.index(kv[0][1]), kv[0][2])):
+        s = summarise(recs)
+        src = SOURCE.get(sc, (None, None))
+        rows.append({"scenario": sc, "method": m, "motion_noise": noise, "trials": s["trials"],
+                     "success_rate": s["success_rate"], "ci95_low": s["success_rate_ci95"][0],
+                     "ci95_high": s["success_rate_ci95"][1], "mean_final_distance_m": s["mean_final_distance_m"],
+                     "source_ctr": src[0], "source_gpd": src[1]})
+    with open(run_dir / "success.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    md = ["| scenario | method | motion noise | trials | success [95 % CI] | mean final distance | source CTR | source GPD |",
+          "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        pct = lambda v: "n/a" if v is None else f"{100 * v:.1f}"  # noqa: E731
+        dist = "n/a" if r["mean_final_distance_m"] is None else f"{100 * r['mean_final_distance_m']:.1f} cm"
+        md.append(f"| {r['scenario']} | {r['method']} | {'yes' if r['motion_noise'] else 'no'} | {r['trials']} | "
+                  f"{pct(r['success_rate'])} % [{pct(r['ci95_low'])}, {pct(r['ci95_high'])}] | {dist} | "
+                  f"{r['source_ctr']} % | {r['source_gpd']} % |")
+    (run_dir / "success.md").write_text("\n".join(md) + "\n\nSource: the poster's UR5 robot experiments (CTR vs GPD), "
+                                        "not simulation; here every outcome is judged by the physics simulation.\n")
+    files += [str(run_dir / "success.md"), str(run_dir / "success.csv")]
+    return {"files": files, "rows": rows}

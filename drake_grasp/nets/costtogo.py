@@ -1,0 +1,197 @@
+"""CostToGoNet: the visuomotor controller's learned cost-to-go (Viereck, ten Pas, Platt).
+
+Two convolutional and two fully connected ("IP") layers. Input: a 64x64 depth image and a grasp
+offset (x, y, θ) in the hand frame; output: the predicted distance (metres) from the pose the
+offset leads to, to the closest true grasp. Trained with an L1 loss.
+
+The first fully connected layer acts on [image features, offset encoding]; it is split into an
+image part and an offset part so the convolutions and the image part run once per image and only
+the offsets are batched (`predict(depth, offsets)`).
+
+Offset encoding: x / OFFSET_XY, y / OFFSET_XY, cos 2θ, sin 2θ (a parallel-jaw grasp is symmetric
+under half a turn). Depth encoding: missing pixels (0) become FAR; (clip(d, NEAR, FAR) - 0.35) / 0.2.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from drake_grasp.nets.grconvnet import WeightsError
+
+NEAR, FAR = 0.05, 0.80
+OFFSET_XY = 0.05
+
+
+@dataclass
+class CostToGoConfig:
+    conv1: int = 16
+    conv2: int = 32
+    hidden: int = 128
+    size: int = 64
+
+
+def encode_depth(depth) -> np.ndarray:
+    d = np.asarray(depth, dtype=np.float32)
+    d = np.where(np.isfinite(d) & (d > 0), d, FAR)
+    return (np.clip(d, NEAR, FAR) - 0.35) / 0.2
+
+
+def encode_offsets(offsets) -> np.ndarray:
+    o = np.asarray(offsets, dtype=np.float32)
+    return np.stack([o[..., 0] / OFFSET_XY, o[..., 1] / OFFSET_XY, np.cos(2 * o[..., 2]), np.sin(2 * o[..., 2])], -1)
+
+
+class CostToGoNet(nn.Module):
+    def __init__(self, config: CostToGoConfig | None = None):
+        super().__init__()
+        self.config = config or CostToGoConfig()
+        c = self.config
+        self.conv = nn.Sequential(
+            nn.Conv2d(1, c.conv1, 5), nn.ReLU(), nn.MaxPool2d(2),
+            nn.Conv2d(c.conv1, c.conv2, 5), nn.ReLU(), nn.MaxPool2d(2),
+        )
+        n = c.conv2 * (((c.size - 4) // 2 - 4) // 2) ** 2
+        self.fc1_image = nn.Linear(n, c.hidden)
+        self.fc1_offset = nn.Linear(4, c.hidden, bias=False)
+        self.fc2 = nn.Linear(c.hidden, 1)
+
+    def image_features(self, depth: torch.Tensor) -> torch.Tensor:
+        """(B, 1, 64, 64) encoded depth -> (B, hidden) image part of the first FC layer."""
+        return self.fc1_image(self.conv(depth).flatten(1))
+
+    def head(self, features: torch.Tensor, offsets: torch.Tensor) -> torch.Tensor:
+        """features (B, hidden), encoded offsets (B, K, 4) -> predicted cost (B, K), metres."""
+        h = torch.relu(features[:, None, :] + self.fc1_offset(offsets))
+        return self.fc2(h).squeeze(-1)
+
+    def forward(self, depth: torch.Tensor, offsets: torch.Tensor) -> torch.Tensor:
+        return self.head(self.image_features(depth), offsets)
+
+    @torch.no_grad()
+    def predict(self, depth, offsets) -> np.ndarray:
+        """One raw depth image (64, 64, metres) and K offsets (K, 3) -> predicted costs (K,)."""
+        self.eval()
+        x = torch.from_numpy(encode_depth(depth))[None, None]
+        o = torch.from_numpy(encode_offsets(offsets))[None]
+        return self.forward(x, o)[0].numpy()
+
+
+def count_parameters(model: nn.Module) -> int:
+    return sum(p.numel() for p in model.parameters())
+
+
+def save_model(model: CostToGoNet, path, extra: dict | None = None) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    torch.save(model.state_dict(), path)
+    meta = {"architecture": "CostToGoNet", "config": asdict(model.config), **(extra or {})}
+    path.with_suffix(".json").write_text(json.dumps(meta, indent=2))
+
+
+def load_model(path) -> CostToGoNet:
+    """Weights (state_dict) + config (same name, .json); WeightsError names what is wrong."""
+    path = Path(path)
+    meta_path = path.with_suffix(".json")
+    if not path.exists():
+        raise WeightsError(f"{path}: weights file not found (train with `drake-grasp train visuomotor`)")
+    try:
+        meta = json.loads(meta_path.read_text())
+        cfg = CostToGoConfig(**meta["config"])
+    except FileNotFoundError:
+        raise WeightsError(f"{meta_path}: config file not found next to the weights") from None
+    except (ValueError, KeyError, TypeError) as e:
+        raise WeightsError(f"{meta_path}: not a CostToGoNet config ({e})") from None
+    if meta.get("architecture") != "CostToGoNet":
+        raise WeightsError(f"{meta_path}: architecture is {meta.get('architecture')!r}, not 'CostToGoNet'")
+    model = CostToGoNet(cfg)
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+        model.load_state_dict(state)
+    except Exception as e:  # corrupt file, wrong shapes
+        raise WeightsError(f"{path}: cannot load CostToGoNet weights ({type(e).__name__}: {e})") from None
+    model.eval()
+    return model
+
+
+def train(data, epochs: int = 10, batch_size: int = 256, lr: float = 1e-3, seed: int = 0, max_minutes=None,
+          log=print, config: CostToGoConfig | None = None):
+    """L1 regression on (image, offset) -> cost. data: datasets.visuomotor.CostToGoData.
+    Returns (model, info): validation is a slice (5 %) of the training images, by scene."""
+    import sys
+    import time
+
+    torch.manual_seed(seed)
+    rng = np.random.default_rng(seed)
+    train_set = data.subset(~data.test & ~data.unseen)
+    n_val = max(1, len(train_set) // 20)
+    val, train_set = train_set.subset(np.arange(len(train_set)) >= len(train_set) - n_val), \
+        train_set.subset(np.arange(len(train_set)) < len(train_set) - n_val)
+    model = CostToGoNet(config)
+    opt = torch.optim.Adam(model.parameters(), lr=lr)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, max(epochs, 1))
+    X = torch.from_numpy(encode_depth(train_set.depth.astype(np.float32)))[:, None]
+    O = torch.from_numpy(encode_offsets(train_set.offsets))
+    Y = torch.from_numpy(train_set.cost.astype(np.float32))
+    log(f"CostToGoNet: {count_parameters(model):,} parameters; {len(train_set)} training images "
+        f"({Y.numel()} pairs), {len(val)} validation")
+    best, history, t0 = (float("inf"), None), [], time.perf_counter()
+    for epoch in range(1, epochs + 1):
+        model.train()
+        order = torch.from_numpy(rng.permutation(len(Y)))
+        losses = []
+        for b in range(0, len(order), batch_size):
+            i = order[b : b + batch_size]
+            x = X[i]
+            if rng.random() < 0.5:  # a mirror image with mirrored offsets has the same costs
+                x = torch.flip(x, dims=[3])
+                o = O[i].clone()
+                o[..., 0] = -o[..., 0]  # image u is the hand's x
+                o[..., 3] = -o[..., 3]  # θ -> -θ
+            else:
+                o = O[i]
+            loss = (model(x, o) - Y[i]).abs().mean()
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            losses.append(float(loss))
+            if (b // batch_size) % 20 == 0:
+                sys.stderr.write(f"\repoch {epoch}: {b}/{len(order)} L1 {np.mean(losses[-20:]) * 100:.2f} cm   ")
+        sched.step()
+        v = evaluate(model, val)
+        el = (time.perf_counter() - t0) / 60
+        history.append({"epoch": epoch, "train_l1_m": float(np.mean(losses)), "val_l1_m": v["l1_m"], "minutes": el})
+        sys.stderr.write("\n")
+        log(f"epoch {epoch}: train L1 {np.mean(losses) * 100:.2f} cm, validation L1 {v['l1_m'] * 100:.2f} cm, {el:.1f} min")
+        if v["l1_m"] < best[0]:
+            best = (v["l1_m"], {k: t.clone() for k, t in model.state_dict().items()}, epoch)
+        if max_minutes and el * (epoch + 1) / epoch > max_minutes:
+            log(f"stopping: the next epoch would pass the {max_minutes} min budget")
+            break
+    model.load_state_dict(best[1])
+    model.eval()
+    return model, {"history": history, "best_epoch": best[2], "best_val_l1_m": best[0]}
+
+
+@torch.no_grad()
+def evaluate(model: CostToGoNet, data) -> dict:
+    """Mean L1 error (m) of the predicted cost, and how often the lowest predicted of each image's
+    offsets is also within 1 cm of its lowest true cost."""
+    model.eval()
+    errs, hits = [], []
+    for b in range(0, len(data), 512):
+        x = torch.from_numpy(encode_depth(data.depth[b : b + 512].astype(np.float32)))[:, None]
+        o = torch.from_numpy(encode_offsets(data.offsets[b : b + 512]))
+        y = data.cost[b : b + 512]
+        p = model(x, o).numpy()
+        errs.append(np.abs(p - y).mean(axis=1))
+        hits.append(y[np.arange(len(y)), p.argmin(axis=1)] <= y.min(axis=1) + 0.01)
+    if not errs:
+        return {"l1_m": None, "images": 0}
+    return {"l1_m": float(np.concatenate(errs).mean()), "best_offset_within_1cm": float(np.concatenate(hits).mean()),
+            "images": len(data)}

@@ -1,0 +1,153 @@
+"""Visuomotor ground truth, data labels, the cost network and the GPD-style detector (no physics)."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from drake_grasp.grasping.costtogo import (
+    ANGLE_WEIGHT,
+    NO_GRASP_COST,
+    compose,
+    cost_to_go,
+    hand_distance,
+    hand_pose_of,
+    relative,
+    true_grasps,
+    wrap_half_turn,
+)
+from drake_grasp.nets.costtogo import CostToGoNet, load_model, save_model
+from drake_grasp.nets.grconvnet import WeightsError
+from drake_grasp.objects import get_object
+
+
+def test_distance_cases():
+    g = np.array([[0.0, 0.0, 0.0]])
+    assert hand_distance([[0.01, 0.0, 0.0]], g)[0, 0] == pytest.approx(0.01)
+    assert hand_distance([[0.03, 0.04, 0.0]], g)[0, 0] == pytest.approx(0.05)
+    # a parallel-jaw grasp turned half a turn is the same grasp
+    assert hand_distance([[0.0, 0.0, math.pi]], g)[0, 0] == pytest.approx(0.0, abs=1e-12)
+    # the largest angular difference is a quarter turn
+    assert hand_distance([[0.0, 0.0, math.pi / 2]], g)[0, 0] == pytest.approx(ANGLE_WEIGHT * math.pi / 2)
+    assert hand_distance([[0.0, 0.0, -0.1]], [[0.0, 0.0, math.pi - 0.1]])[0, 0] == pytest.approx(0.0, abs=1e-12)
+    assert hand_distance([[0.0, 0.0, 0.2]], g)[0, 0] == pytest.approx(ANGLE_WEIGHT * 0.2)
+    # closest of several; none at all -> the documented large cost
+    assert cost_to_go([[0.0, 0.0, 0.0]], np.array([[0.1, 0, 0], [0.02, 0, 0]]))[0] == pytest.approx(0.02)
+    assert cost_to_go([[0.0, 0.0, 0.0]], np.zeros((0, 3)))[0] == NO_GRASP_COST
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.floats(-0.5, 0.5), st.floats(-0.5, 0.5), st.floats(-3.1, 3.1),
+       st.floats(-0.05, 0.05), st.floats(-0.05, 0.05), st.floats(-1.5, 1.5))
+def test_compose_and_relative_are_inverse(x, y, th, ox, oy, oth):
+    hand = np.array([x, y, th])
+    p = compose(hand, [[ox, oy, oth]])
+    back = relative(hand, p)[0]
+    assert np.allclose(back, [ox, oy, oth], atol=1e-9)
+    # an offset's length in the hand frame is its length in the world
+    assert math.hypot(*(p[0, :2] - hand[:2])) == pytest.approx(math.hypot(ox, oy), abs=1e-12)
+
+
+def test_offsets_follow_the_hand_axes():
+    """Offset y runs along the closing axis, whose yaw is θ; hand_pose_of reads θ back."""
+    from drake_grasp.datasets.visuomotor import hand_rotation
+
+    th = 0.7
+    R = hand_rotation(th).matrix()
+    assert np.allclose(R[:, 2], [0, 0, -1])
+    p = compose([0.0, 0.0, th], [[0.0, 0.02, 0.0], [0.02, 0.0, 0.0]])
+    assert np.allclose(p[0, :2], 0.02 * R[:2, 1])
+    assert np.allclose(p[1, :2], 0.02 * R[:2, 0])
+    assert hand_pose_of(R, np.zeros(3))[2] == pytest.approx(th)
+
+
+def test_true_grasps_of_a_cube_straddle_it():
+    from drake_grasp.datasets.render import resting_pose
+
+    cube = get_object("cube")
+    X = resting_pose(cube, (0, 0, 0), 0.3, (0.47, 0.13))
+    g = true_grasps([(cube, X)])
+    assert len(g) > 10
+    assert np.all(np.hypot(g.poses[:, 0] - 0.47, g.poses[:, 1] - 0.13) < 0.03)
+    # the closing axis is across a pair of faces: yaw 0.3 or 0.3 + 90 degrees (mod 180)
+    d = np.minimum(np.abs(wrap_half_turn(g.poses[:, 2] - 0.3)), np.abs(wrap_half_turn(g.poses[:, 2] - 0.3 - math.pi / 2)))
+    assert np.all(d < math.radians(16))
+    assert np.all(g.z <= 0.05)
+
+
+def test_dataset_labels_match_brute_force():
+    from drake_grasp.datasets import visuomotor as vd
+    from drake_grasp.datasets.render import Placed, SceneRenderer, resting_pose
+    from drake_grasp.ur5e_station import visuomotor_scenario
+
+    cube, cyl = get_object("cube"), get_object("cylinder")
+    placed = [Placed(cube, "cube", resting_pose(cube, (0, 0, 0), 0.2, (0.45, 0.12))),
+              Placed(cyl, "cylinder", resting_pose(cyl, (0, 0, 0), 0.0, (0.52, 0.15)))]
+    r = SceneRenderer({"cube": cube, "cylinder": cyl}, visuomotor_scenario())
+    grasps = true_grasps([(p.model, p.X_WO) for p in placed])
+    data = vd.scene_images(np.random.default_rng(3), placed, r, grasps, 4)
+    assert data["depth"].shape == (4, 64, 64)
+    for hand, offs, costs in zip(data["hand"], data["offsets"], data["cost"]):
+        for o, c in zip(offs, costs):
+            # the pose the offset leads to, by hand: x along the hand's x axis (y x z), y along y
+            th = hand[2]
+            x_axis = np.array([-math.sin(th), math.cos(th)])
+            y_axis = np.array([math.cos(th), math.sin(th)])
+            p = hand[:2] + o[0] * x_axis + o[1] * y_axis
+            best = min(math.hypot(*(p - g[:2])) + ANGLE_WEIGHT * abs((th + o[2] - g[2] + math.pi / 2) % math.pi - math.pi / 2)
+                       for g in grasps.poses)
+            assert c == pytest.approx(best, abs=1e-5)
+    # half the offsets are drawn near true grasps: their costs are small
+    assert np.median(data["cost"][:, 5:]) < 0.02
+    # the camera sees the objects: the nearest surface is between 12 and 42 cm (+ noise)
+    d = data["depth"].astype(float)
+    near = np.array([np.min(x[x > 0]) for x in d])
+    assert np.all((near > 0.10) & (near < 0.45))
+
+
+def test_network_batches_offsets_per_image():
+    net = CostToGoNet().eval()
+    depth = np.random.default_rng(0).uniform(0.2, 0.4, (64, 64)).astype(np.float32)
+    offs = np.random.default_rng(1).uniform(-0.05, 0.05, (7, 3))
+    batched = net.predict(depth, offs)
+    one_by_one = np.array([net.predict(depth, o[None])[0] for o in offs])
+    assert batched.shape == (7,)
+    assert np.allclose(batched, one_by_one, atol=1e-6)
+    # two convolutions and two fully connected layers
+    assert sum(isinstance(m, torch.nn.Conv2d) for m in net.modules()) == 2
+    assert sum(isinstance(m, torch.nn.Linear) for m in net.modules()) == 3  # fc1 split in image/offset parts + fc2
+
+
+def test_weights_round_trip_and_errors(tmp_path):
+    net = CostToGoNet()
+    save_model(net, tmp_path / "c.pt", {"note": "test"})
+    back = load_model(tmp_path / "c.pt")
+    d = np.full((64, 64), 0.3, np.float32)
+    o = np.zeros((3, 3))
+    assert np.allclose(back.predict(d, o), net.predict(d, o))
+    with pytest.raises(WeightsError, match="not found"):
+        load_model(tmp_path / "missing.pt")
+    (tmp_path / "c.pt").write_bytes(b"garbage")
+    with pytest.raises(WeightsError, match="cannot load"):
+        load_model(tmp_path / "c.pt")
+
+
+def test_gpd_detector_grasps_a_box_across_its_short_side():
+    from drake_grasp.grasping.pointcloud import detect_top_grasps
+
+    rng = np.random.default_rng(0)
+    # a 3 x 8 x 4 cm box (short side along world x) on the table, seen from above: its top face
+    # and the table around it
+    top = np.column_stack([rng.uniform(-0.015, 0.015, 800), rng.uniform(-0.04, 0.04, 800), np.full(800, 0.04)])
+    table = rng.uniform(-0.15, 0.15, (4000, 2))
+    table = table[(np.abs(table[:, 0]) > 0.016) | (np.abs(table[:, 1]) > 0.041)]
+    pts = np.vstack([top, np.column_stack([table, np.zeros(len(table))])]) + [0.5, 0.1, 0.0]
+    found = detect_top_grasps(pts, rng)
+    assert found
+    (x, y, th), _ = found[0]
+    assert abs(x - 0.5) < 0.005  # centred across the short side
+    assert abs(y - 0.1) < 0.03  # the 2 cm pads fully on the 8 cm long top
+    assert abs(wrap_half_turn(th)) < math.radians(20)  # closing along x, across the 3 cm side

@@ -1,0 +1,74 @@
+"""The visuomotor cell and closed loop in physics: camera, stop distance, oracle, noise, movement."""
+
+import math
+
+import numpy as np
+import pytest
+from pydrake.math import RigidTransform
+
+from drake_grasp.control.visuomotor import STOP_DISTANCE, object_distance
+from drake_grasp.datasets.visuomotor import hand_rotation
+from drake_grasp.experiments.visuomotor import VisuomotorSpec, run_visuomotor_trial, visuomotor_specs
+from drake_grasp.ur5e_station import (
+    CAMERA_BEHIND_TCP,
+    make_ur5e_station,
+    set_arm_positions,
+    solve_arm_for_tcp,
+    visuomotor_scenario,
+)
+
+
+def test_wrist_camera_sees_the_table_not_the_gripper():
+    station = make_ur5e_station([], visuomotor_scenario(depth_noise=False))
+    ctx = station.diagram.CreateDefaultContext()
+    X = RigidTransform(hand_rotation(0.4), [0.32, 0.10, 0.20])  # the whole view on the table
+    q = solve_arm_for_tcp(X)
+    set_arm_positions(station, ctx, q)
+    tcp = station.diagram.GetOutputPort("tcp.pose").Eval(ctx)
+    assert np.allclose(tcp.translation(), X.translation(), atol=2e-3)
+    depth = station.diagram.GetOutputPort("camera.depth_image").Eval(ctx).data[:, :, 0]
+    # every pixel sees the table (the fingers are not rendered), the centre straight below
+    assert np.all(np.isfinite(depth))
+    assert depth[32, 32] == pytest.approx(0.20 + CAMERA_BEHIND_TCP, abs=2e-3)
+
+
+def test_bad_spec_is_refused():
+    with pytest.raises(ValueError, match="scenario 'tabletop'"):
+        VisuomotorSpec("tabletop", "ctr", 0, 1).validate()
+    with pytest.raises(ValueError, match="method 'dex'"):
+        visuomotor_specs("single", "dex", 2)
+
+
+def test_object_distance_ignores_missing_pixels():
+    d = np.full((64, 64), 0.3, np.float32)
+    d[30:34, 30:34] = 0.0
+    d[24:30, 24:30] = 0.2  # 36 px: more than 5 % of the central window
+    assert object_distance(d) == pytest.approx(0.2)
+    assert math.isinf(object_distance(np.zeros((64, 64))))
+
+
+@pytest.mark.slow
+def test_oracle_closed_loop_reaches_a_true_grasp_and_stops_at_12_cm():
+    rec = run_visuomotor_trial(visuomotor_specs("single", "oracle", 1, seed=3)[0])
+    assert rec["stop"] == "distance"
+    assert STOP_DISTANCE - 0.02 < rec["stop_distance_m"] <= STOP_DISTANCE
+    assert rec["final_distance_m"] < 0.01 < rec["init_distance_m"] or rec["final_distance_m"] < 0.005
+    assert rec["success"], rec["lifts"]
+    assert rec["believed_error_m"] < 0.002  # no noise: the arm is where the controller thinks
+
+
+@pytest.mark.slow
+def test_motion_noise_moves_the_arm_away_from_its_belief():
+    clean = run_visuomotor_trial(visuomotor_specs("single", "gpd", 1, seed=5)[0])
+    noisy = run_visuomotor_trial(visuomotor_specs("single", "gpd", 1, seed=5, motion_noise=True)[0])
+    # measured on the plant: the TCP's actual pose against the integral of the commands
+    assert clean["believed_error_m"] < 0.002
+    assert noisy["believed_error_m"] > 0.004
+
+
+@pytest.mark.slow
+def test_clutter_moving_moves_the_target_in_the_plant():
+    rec = run_visuomotor_trial(visuomotor_specs("clutter-moving", "oracle", 1, seed=2)[0])
+    assert len(rec["objects"]) == 5
+    assert rec["moved"] is not None
+    assert rec["moved"]["displacement_in_plant_m"] > 0.025
