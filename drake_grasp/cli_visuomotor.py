@@ -38,8 +38,11 @@ def cmd_train(args) -> int:
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    from drake_grasp.nets.costtogo import CostToGoConfig
+
+    cfg = CostToGoConfig(conv1=args.conv1, conv2=args.conv2, hidden=args.hidden, pool2=args.pool2)
     model, info = train(data, epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
-                        max_minutes=args.max_minutes)
+                        max_minutes=args.max_minutes, config=cfg)
     img = evaluate(model, data.subset(data.test & ~data.unseen))
     obj = evaluate(model, data.subset(data.unseen))
     extra = {"data": str(args.data), "images": len(data), "seed": args.seed, "image_wise": img, "object_wise": obj,

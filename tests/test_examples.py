@@ -21,3 +21,10 @@ def test_scripted_pick_example():
 def test_niryo_pipeline_example():
     record = load("niryo_pipeline").main(["--object", "cube"])
     assert record.success and record.completed, record
+
+
+def test_visuomotor_example():
+    # the oracle cost: the example runs without trained weights and must reach a true grasp
+    record = load("visuomotor_grasp").main(["--method", "oracle", "--seed", "1"])
+    assert record["success"], record["lifts"]
+    assert record["stop"] == "distance"

@@ -6,7 +6,7 @@
     4      sample offsets (x, y, θ) near the image centre
     5      select the one of minimum (predicted) cost
     6      move the hand toward it (at most MAX_STEP_XY / MAX_STEP_THETA per iteration)
-    7      and a fixed step down in z (the start distance spread over 90 % of the iterations)
+    7      and a fixed step down in z (the start distance spread over 80 % of the iterations)
     8  execute a fixed grasp motion: straight down to GRASP_DEPTH below the object top seen in the
        last image, close, lift LIFT_HEIGHT
     9  judge (physics: the object is lifted and touches both fingers) and measure the final hand
@@ -89,6 +89,18 @@ def object_distance(depth: np.ndarray, window: int = CENTRAL_WINDOW) -> float:
 
 
 # ---- policies: (depth, believed hand (x, y, θ, tcp z), iteration) -> hand-frame offset to go toward ----
+def refine(cost_fn, o: np.ndarray, rng, keep: int = 8, around: int = 16) -> np.ndarray:
+    """Coarse to fine: the `keep` best of the offsets `o`, `around` more about each (5 mm, 5 deg),
+    and the best of all. One batched cost evaluation per stage."""
+    lo, hi = offset_box()
+    c = cost_fn(o)
+    best = o[np.argsort(c)[:keep]]
+    near = np.repeat(best, around, axis=0) + rng.normal(0, 1, (keep * around, 3)) * [0.005, 0.005, math.radians(5)]
+    near = np.clip(near, lo, hi)
+    allo = np.vstack([o, near])
+    return allo[int(np.argmin(np.concatenate([c, cost_fn(near)])))]
+
+
 class NetworkPolicy:
     def __init__(self, model, rng, samples: int = SAMPLES):
         self.model, self.rng, self.samples = model, rng, samples
@@ -97,7 +109,7 @@ class NetworkPolicy:
         lo, hi = offset_box()
         o = self.rng.uniform(lo, hi, (self.samples, 3))
         o[0] = 0.0  # staying put is always a candidate
-        return o[int(np.argmin(self.model.predict(depth, o)))]
+        return refine(lambda x: self.model.predict(depth, x), o, self.rng)
 
 
 class OneShotPolicy:
@@ -116,7 +128,7 @@ def network_one_shot(model, rng, samples: int = ONE_SHOT_SAMPLES):
     def choose(depth, hand):
         lo, hi = offset_box()
         o = rng.uniform(lo, hi, (samples, 3))
-        return compose(hand[:3], o[int(np.argmin(model.predict(depth, o)))][None])[0]
+        return compose(hand[:3], refine(lambda x: model.predict(depth, x), o, rng)[None])[0]
 
     return choose
 
@@ -193,9 +205,9 @@ class VisuomotorController(LeafSystem):
             dist = object_distance(depth)
             s.last_distance = dist
             if s.z_step is None:
-                # spread the descent over 90 % of the iterations: the approach ends on distance,
+                # spread the descent over 80 % of the iterations: the approach ends on distance,
                 # with a margin for the arm's lag and the noise
-                s.z_step = max(dist - STOP_DISTANCE, 0.0) / max(0.9 * self._iterations, 1) if np.isfinite(dist) else 0.0
+                s.z_step = max(dist - STOP_DISTANCE, 0.0) / max(0.8 * self._iterations, 1) if np.isfinite(dist) else 0.0
             if dist <= STOP_DISTANCE or s.iteration >= self._iterations:
                 s.stop_reason = "distance" if dist <= STOP_DISTANCE else "iterations"
                 s.final_executed = s.executed.copy()

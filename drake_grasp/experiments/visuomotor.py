@@ -155,20 +155,39 @@ def default_model():
     return _MODEL["m"]
 
 
-def run_visuomotor_trial(spec: VisuomotorSpec, model=None, meshcat=None) -> dict:
-    """Builds and simulates one trial; returns its record (a dict)."""
+@dataclass
+class VisuomotorSystem:
+    """A built trial: the diagram and its parts, the scene and the start, and a context ready to run."""
+
+    diagram: object
+    context: object
+    station: object
+    controller: object
+    diff_ik: object
+    placed: list
+    start: np.ndarray
+    rng: np.random.Generator
+    truth_ref: list  # [TrueGrasps of the scene as the policies may see it]
+
+
+def build_visuomotor_diagram(spec: VisuomotorSpec, model=None, meshcat=None) -> VisuomotorSystem:
+    """station (UR5e + gripper + wrist depth camera + objects) <- differential IK <- controller:
+
+        camera.depth_image -> VisuomotorController.depth_image
+        VisuomotorController.X_WE_desired -> DifferentialInverseKinematicsIntegrator -> arm.position
+        VisuomotorController.gripper_position -> gripper.position
+
+    The arm starts with the camera above the objects (joint positions from IK on the start pose)."""
     from drake_grasp.control.pick import make_diff_ik
-    from drake_grasp.control.visuomotor import MotionNoise, Phase, VisuomotorController
-    from drake_grasp.datasets.render import footprint_radius
-    from drake_grasp.grasping.costtogo import cost_to_go, true_grasps
+    from drake_grasp.control.visuomotor import MotionNoise, VisuomotorController
+    from drake_grasp.datasets.visuomotor import hand_rotation
+    from drake_grasp.grasping.costtogo import true_grasps
     from drake_grasp.ur5e_station import (
         UR5E_LOWER, UR5E_UPPER, UR5E_VELOCITY_LIMITS, make_ur5e_control_plant, make_ur5e_station,
         set_arm_positions, solve_arm_for_tcp, visuomotor_scenario,
     )
-    from drake_grasp.datasets.visuomotor import hand_rotation
 
     spec.validate()
-    t_wall = time.perf_counter()
     if model is None and spec.method in ("ctr", "reg", "reg+ctr"):
         model = default_model()
     placed, start, rng = trial_scene(spec)
@@ -178,8 +197,9 @@ def run_visuomotor_trial(spec: VisuomotorSpec, model=None, meshcat=None) -> dict
     control_plant = make_ur5e_control_plant()
     ik, _ = make_diff_ik(station.scenario.plant.time_step, station.scenario.initial_arm_positions, control_plant,
                          UR5E_LOWER, UR5E_UPPER, UR5E_VELOCITY_LIMITS)
+    ik.set_name("diff_ik")
     builder.AddSystem(ik)
-    context_ref, truth_ref = [None], [None]
+    context_ref, truth_ref = [None], [true_grasps([(p.model, p.X_WO) for p in placed])]
     policy = build_policy(spec, model, rng, station, context_ref, truth_ref)
     ctrl = builder.AddSystem(VisuomotorController(policy, start, spec.iterations,
                                                   MotionNoise() if spec.motion_noise else None, spec.seed))
@@ -193,15 +213,27 @@ def run_visuomotor_trial(spec: VisuomotorSpec, model=None, meshcat=None) -> dict
     builder.Connect(ik.get_output_port(), sd.GetInputPort("arm.position"))
     builder.Connect(ctrl.GetOutputPort("gripper_position"), sd.GetInputPort("gripper.position"))
     diagram = builder.Build()
+    diagram.set_name("visuomotor_trial")
     context = diagram.CreateDefaultContext()
     context_ref[0] = context
     q0 = solve_arm_for_tcp(RigidTransform(hand_rotation(start[2]), [start[0], start[1], start[3]]),
                            control_plant=control_plant)
     set_arm_positions(station, context, q0)
     ik.SetPositions(ik.GetMyMutableContextFromRoot(context), q0)
+    return VisuomotorSystem(diagram, context, station, ctrl, ik, placed, start, rng, truth_ref)
 
-    scene0 = [(p.model, p.X_WO) for p in placed]
-    truth_ref[0] = true_grasps(scene0)
+
+def run_visuomotor_trial(spec: VisuomotorSpec, model=None, meshcat=None) -> dict:
+    """Builds and simulates one trial; returns its record (a dict)."""
+    from drake_grasp.control.visuomotor import Phase
+    from drake_grasp.datasets.render import footprint_radius
+    from drake_grasp.grasping.costtogo import cost_to_go, true_grasps
+
+    t_wall = time.perf_counter()
+    system = build_visuomotor_diagram(spec, model, meshcat)
+    diagram, context, station, ctrl = system.diagram, system.context, system.station, system.controller
+    placed, start, rng, truth_ref = system.placed, system.start, system.rng, system.truth_ref
+    sd = station.diagram
     init_distance = float(cost_to_go(start[None, :3], truth_ref[0].poses)[0])
     z0 = {p.key: p.X_WO[2, 3] for p in placed}
 

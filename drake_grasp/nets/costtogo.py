@@ -30,10 +30,11 @@ OFFSET_XY = 0.05
 
 @dataclass
 class CostToGoConfig:
-    conv1: int = 16
-    conv2: int = 32
-    hidden: int = 128
+    conv1: int = 32
+    conv2: int = 64
+    hidden: int = 512
     size: int = 64
+    pool2: int = 4  # max-pooling after the second convolution
 
 
 def encode_depth(depth) -> np.ndarray:
@@ -54,9 +55,9 @@ class CostToGoNet(nn.Module):
         c = self.config
         self.conv = nn.Sequential(
             nn.Conv2d(1, c.conv1, 5), nn.ReLU(), nn.MaxPool2d(2),
-            nn.Conv2d(c.conv1, c.conv2, 5), nn.ReLU(), nn.MaxPool2d(2),
+            nn.Conv2d(c.conv1, c.conv2, 5), nn.ReLU(), nn.MaxPool2d(c.pool2),
         )
-        n = c.conv2 * (((c.size - 4) // 2 - 4) // 2) ** 2
+        n = c.conv2 * (((c.size - 4) // 2 - 4) // c.pool2) ** 2
         self.fc1_image = nn.Linear(n, c.hidden)
         self.fc1_offset = nn.Linear(4, c.hidden, bias=False)
         self.fc2 = nn.Linear(c.hidden, 1)
