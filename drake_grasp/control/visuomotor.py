@@ -43,7 +43,7 @@ from drake_grasp.ur5e_station import CAMERA_BEHIND_TCP, IMAGE_SIZE
 STOP_DISTANCE = 0.12
 MAX_STEP_XY = 0.01
 MAX_STEP_THETA = math.radians(10)
-GAIN = 0.5
+GAIN = 0.2
 GRASP_DEPTH = 0.02  # pads' centre below the top of the object seen last
 MIN_TCP_Z = 0.017  # fingertips (15 mm beyond the TCP) stay clear of the table
 LIFT_HEIGHT = 0.10

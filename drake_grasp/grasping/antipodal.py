@@ -133,16 +133,27 @@ def sample_antipodal(
     return AntipodalGrasps(np.array(centers), np.array(axes), np.array(widths))
 
 
+_FINGER_GRID: dict = {}
+
+
+def _finger_grid(n: int) -> np.ndarray:
+    """(side, across-thickness, along-width, along-approach) coefficients of the finger samples."""
+    if n not in _FINGER_GRID:
+        g = np.array([(side, da, db, dz)
+                      for side in (-1.0, 1.0)
+                      for da in np.linspace(0, FINGER_THICKNESS, 3)
+                      for db in np.linspace(-FINGER_WIDTH / 2, FINGER_WIDTH / 2, n)
+                      for dz in np.linspace(-PALM_BEHIND_TCP * 0.5, FINGERTIP_BEYOND_TCP, n + 1)])
+        _FINGER_GRID[n] = g
+    return _FINGER_GRID[n]
+
+
 def finger_points(center, axis, approach, half_open: float, n: int = 4) -> np.ndarray:
     """Sample points filling both finger boxes for a grasp (world frame)."""
     b = np.cross(approach, axis)
-    pts = []
-    for side in (-1.0, 1.0):
-        for da in np.linspace(0, FINGER_THICKNESS, 3):
-            for db in np.linspace(-FINGER_WIDTH / 2, FINGER_WIDTH / 2, n):
-                for dz in np.linspace(-PALM_BEHIND_TCP * 0.5, FINGERTIP_BEYOND_TCP, n + 1):
-                    pts.append(center + side * (half_open + da) * axis + db * b + dz * approach)
-    return np.array(pts)
+    g = _finger_grid(n)
+    return (np.asarray(center) + (g[:, :1] * (half_open + g[:, 1:2])) * axis + g[:, 2:3] * b
+            + g[:, 3:4] * np.asarray(approach))
 
 
 def grasps_in_world(
@@ -159,30 +170,41 @@ def grasps_in_world(
     d = approach_of(grasps_W.center)
     tilt = np.abs(np.einsum("ij,ij->i", grasps_W.axis, d))
     ok = tilt <= math.sin(math.radians(max_axis_tilt_deg))
+    idx = np.nonzero(ok)[0]
+    if len(idx) == 0:
+        return np.zeros(0, dtype=int)
     inv = [(m, np.linalg.inv(X)) for m, X in scene]
-    keep = []
-    for i in np.nonzero(ok)[0]:
-        c, a = grasps_W.center[i], grasps_W.axis[i]
-        a = a - (a @ d[i]) * d[i]
-        a /= np.linalg.norm(a)
-        # The pads span +-15 mm about the TCP: the TCP may stop up to 12 mm short of the contact
-        # centre along the approach (thin objects lying on the table need that).
-        for shift in TCP_SHIFTS:
-            if _fingers_free(c - shift * d[i], a, d[i], grasps_W.width[i], inv, table_z):
-                keep.append(i)
-                break
-    return np.array(keep, dtype=int)
+    dd = d[idx]
+    a = grasps_W.axis[idx] - np.einsum("ij,ij->i", grasps_W.axis[idx], dd)[:, None] * dd
+    a /= np.linalg.norm(a, axis=1, keepdims=True)
+    free = np.zeros(len(idx), dtype=bool)
+    # The pads span +-15 mm about the TCP: the TCP may stop up to 12 mm short of the contact
+    # centre along the approach (thin objects lying on the table need that).
+    for shift in TCP_SHIFTS:
+        todo = ~free
+        if not todo.any():
+            break
+        tcp = grasps_W.center[idx[todo]] - shift * dd[todo]
+        free[np.nonzero(todo)[0][_fingers_free_batch(tcp, a[todo], dd[todo], grasps_W.width[idx[todo]], inv, table_z)]] = True
+    return idx[free]
 
 
 TCP_SHIFTS = (0.0, 0.006, 0.012)
 
 
-def _fingers_free(tcp, a, d, width, inv, table_z) -> bool:
-    for half_open in (width / 2 + 0.003, width / 2 + 0.012):
-        P = finger_points(tcp, a, d, half_open)
-        if np.any(P[:, 2] < table_z + 0.001):
-            return False
+def _fingers_free_batch(tcp, a, d, width, inv, table_z) -> np.ndarray:
+    """(N,) whether the open and the closing fingers of each grasp are clear (vectorised)."""
+    g = _finger_grid(4)
+    b = np.cross(d, a)
+    ok = np.ones(len(tcp), dtype=bool)
+    for extra in (0.003, 0.012):
+        half_open = width / 2 + extra
+        # (N, M, 3): every finger sample of every grasp
+        P = (tcp[:, None, :] + (g[None, :, 0] * (half_open[:, None] + g[None, :, 1]))[..., None] * a[:, None, :]
+             + g[None, :, 2, None] * b[:, None, :] + g[None, :, 3, None] * d[:, None, :])
+        ok &= ~np.any(P[..., 2] < table_z + 0.001, axis=1)
+        flat = P.reshape(-1, 3)
         for m, Xinv in inv:
-            if np.any(m.contains(P @ Xinv[:3, :3].T + Xinv[:3, 3])):
-                return False
-    return True
+            inside = m.contains(flat @ Xinv[:3, :3].T + Xinv[:3, 3]).reshape(P.shape[:2])
+            ok &= ~inside.any(axis=1)
+    return ok
