@@ -340,9 +340,11 @@ def cmd_train(args) -> int:
 
         args.out = args.out or str(DEFAULT_COSTTOGO)
         args.batch_size = args.batch_size or 256
+        args.lr = args.lr or 3e-4
         return cli_visuomotor.cmd_train(args)
     args.out = args.out or str(DEFAULT_GRCONVNET)
     args.batch_size = args.batch_size or 8
+    args.lr = args.lr or 1e-3
     import torch
 
     from drake_grasp.nets.grconvnet import GRConvNetConfig, save_model
@@ -566,16 +568,16 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--modality", choices=["rgbd", "depth"], default="rgbd")
     tr.add_argument("--epochs", type=int, default=12)
     tr.add_argument("--batch-size", type=int, default=None, help="default 8 (grconvnet), 256 (visuomotor)")
-    tr.add_argument("--lr", type=float, default=1e-3)
+    tr.add_argument("--lr", type=float, default=None, help="default 1e-3 (grconvnet), 3e-4 (visuomotor)")
     tr.add_argument("--val-fraction", type=float, default=0.1)
     tr.add_argument("--max-minutes", type=float, default=None, help="stop before passing this budget")
     tr.add_argument("--threads", type=int, default=2)
     tr.add_argument("--fp32", action="store_true", help="no bfloat16 autocast in training (slower)")
     tr.add_argument("--init", help="continue training from these weights (their config is kept)")
     tr.add_argument("--conv1", type=int, default=32, help="visuomotor: filters of the first convolution")
-    tr.add_argument("--conv2", type=int, default=64, help="visuomotor: filters of the second convolution")
-    tr.add_argument("--hidden", type=int, default=512, help="visuomotor: units of the first fully connected layer")
-    tr.add_argument("--pool2", type=int, default=4, help="visuomotor: max-pooling after the second convolution")
+    tr.add_argument("--conv2", type=int, default=32, help="visuomotor: filters of the second convolution")
+    tr.add_argument("--hidden", type=int, default=256, help="visuomotor: units of the first fully connected layer")
+    tr.add_argument("--pool2", type=int, default=2, help="visuomotor: max-pooling after the second convolution")
     tr.add_argument("--seed", type=int, default=0)
     tr.add_argument("--json", action="store_true")
     tr.set_defaults(func=cmd_train)

@@ -45,7 +45,8 @@ def cmd_train(args) -> int:
                         max_minutes=args.max_minutes, config=cfg)
     img = evaluate(model, data.subset(data.test & ~data.unseen))
     obj = evaluate(model, data.subset(data.unseen))
-    extra = {"data": str(args.data), "images": len(data), "seed": args.seed, "image_wise": img, "object_wise": obj,
+    extra = {"data": str(args.data), "images": len(data), "seed": args.seed, "lr": args.lr, "batch_size": args.batch_size,
+             "epochs": args.epochs, "image_wise": img, "object_wise": obj,
              "best_epoch": info["best_epoch"], "history": info["history"],
              "command": "drake-grasp " + " ".join(sys.argv[1:])}
     save_model(model, args.out, extra)

@@ -72,3 +72,33 @@ def test_clutter_moving_moves_the_target_in_the_plant():
     assert len(rec["objects"]) == 5
     assert rec["moved"] is not None
     assert rec["moved"]["displacement_in_plant_m"] > 0.025
+
+
+def test_cli_names_bad_input(tmp_path, capsys):
+    from drake_grasp.cli import main
+
+    assert main(["experiment", "visuomotor", "--iterations", "0", "--trials", "2", "--out", str(tmp_path)]) == 2
+    assert "iterations must be >= 1" in capsys.readouterr().err
+    assert main(["train", "visuomotor", "--data", str(tmp_path / "none")]) == 2
+    assert "no chunk_*.npz files" in capsys.readouterr().err
+    assert main(["eval", "visuomotor", "--data", str(tmp_path), "--weights", str(tmp_path / "w.pt")]) == 2
+    assert "weights file not found" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_campaign_is_resumable_and_plots(tmp_path):
+    from drake_grasp.experiments.store import StoreError
+    from drake_grasp.experiments.visuomotor import run_campaign, summarise
+    from drake_grasp.experiments.visuomotor_plots import make_report
+
+    specs = visuomotor_specs("single", "oracle", 2, seed=7)
+    first = run_campaign(specs[:1], tmp_path, workers=1, progress=False)
+    with pytest.raises(StoreError, match="--resume"):
+        run_campaign(specs, tmp_path, workers=1, progress=False)
+    both = run_campaign(specs, tmp_path, workers=1, resume=True, progress=False)
+    assert [r["key"] for r in both] == [s.key for s in specs]
+    assert both[0] == first[0]  # the finished trial was kept, not rerun
+    s = summarise(both)
+    assert s["trials"] == 2 and s["errors"] == 0
+    rep = make_report(tmp_path)
+    assert (tmp_path / "success.md").exists() and rep["rows"][0]["trials"] == 2

@@ -354,6 +354,11 @@ def _run_spec(spec: VisuomotorSpec):
     return asdict(spec), rec
 
 
+def trial_seed_of(specs) -> int | None:
+    first = [s for s in specs if s.trial == 0]
+    return first[0].seed if first else None
+
+
 def campaign_name(scenario: str, method: str, motion_noise: bool) -> str:
     return f"visuomotor/{scenario}/{method}/{'noise' if motion_noise else 'clean'}"
 
@@ -366,7 +371,9 @@ def run_campaign(specs: list[VisuomotorSpec], out_dir, workers: int = 2, resume:
     s0 = specs[0]
     name = campaign_name(s0.scenario, s0.method, s0.motion_noise)
     config = {"scenario": s0.scenario, "method": s0.method, "motion_noise": s0.motion_noise,
-              "iterations": s0.iterations, "seeds": [s.seed for s in specs[:3]]}
+              # trial seeds derive from (seed, scenario, trial): trial 0's identifies the campaign's
+              # seed, and a campaign may grow (more trials) on resume
+              "iterations": s0.iterations, "trial0_seed": trial_seed_of(specs)}
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     store = ResultsStore(out / "results.sqlite")

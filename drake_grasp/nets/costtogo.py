@@ -31,10 +31,10 @@ OFFSET_XY = 0.05
 @dataclass
 class CostToGoConfig:
     conv1: int = 32
-    conv2: int = 64
-    hidden: int = 512
+    conv2: int = 32
+    hidden: int = 256
     size: int = 64
-    pool2: int = 4  # max-pooling after the second convolution
+    pool2: int = 2  # max-pooling after the second convolution
 
 
 def encode_depth(depth) -> np.ndarray:
@@ -120,7 +120,7 @@ def load_model(path) -> CostToGoNet:
     return model
 
 
-def train(data, epochs: int = 10, batch_size: int = 256, lr: float = 1e-3, seed: int = 0, max_minutes=None,
+def train(data, epochs: int = 10, batch_size: int = 256, lr: float = 3e-4, seed: int = 0, max_minutes=None,
           log=print, config: CostToGoConfig | None = None):
     """L1 regression on (image, offset) -> cost. data: datasets.visuomotor.CostToGoData.
     Returns (model, info): validation is a slice (5 %) of the training images, by scene."""

@@ -99,7 +99,8 @@ on the complete geometry, executable straight down.
 ## Training
     {meta.get('command', '(command not recorded)')}
 
-L1 loss, Adam with cosine decay, mirror augmentation (image and offsets mirrored together); best
+L1 loss, Adam (lr {meta.get('lr')}, batch {meta.get('batch_size')} images x 10 offsets) with cosine decay
+over {meta.get('epochs')} epochs, mirror augmentation (image and offsets mirrored together); best
 epoch {meta.get('best_epoch')} by L1 on a validation slice (5 %) of the training images.
 
 | epoch | train L1 (cm) | validation L1 (cm) | minutes |
