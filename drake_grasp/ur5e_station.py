@@ -24,11 +24,12 @@ from pydrake.geometry import (
     MakeRenderEngineVtk,
     MeshcatVisualizer,
     MeshcatVisualizerParams,
+    HalfSpace,
     RenderEngineVtkParams,
     Role,
 )
 from pydrake.math import RigidTransform, RotationMatrix
-from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlant, MultibodyPlantConfig
+from pydrake.multibody.plant import AddMultibodyPlant, CoulombFriction, MultibodyPlant, MultibodyPlantConfig
 from pydrake.multibody.tree import FixedOffsetFrame, PdControllerGains
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import StateInterpolatorWithDiscreteDerivative
@@ -66,6 +67,7 @@ _F = IMAGE_SIZE / 2 / math.tan(math.radians(FOV_DEG / 2))
 VISUOMOTOR_CAMERA = CameraConfig(width=IMAGE_SIZE, height=IMAGE_SIZE, fx=_F, fy=_F, cx=(IMAGE_SIZE - 1) / 2,
                                  cy=(IMAGE_SIZE - 1) / 2, depth_min=0.05, depth_max=1.5, depth_noise=True)
 WORKSPACE_CENTER = (0.47, 0.13)  # objects are placed around here (under the home pose)
+FLOOR_Z = -0.75
 
 
 def ur5e_urdf() -> str:
@@ -107,6 +109,11 @@ def make_ur5e_station(placed: list[Placed], scenario: Scenario | None = None, me
     gripper = parser.AddModels(str(SDF_DIR / "parallel_jaw_gripper.sdf"))[0]
     plant.WeldFrames(plant.GetFrameByName("tool0", arm), plant.GetFrameByName("base", gripper))
     parser.AddModels(str(SDF_DIR / "table.sdf"))
+    # A floor FLOOR_Z below the table top catches an object that tips off the table (the edge is
+    # 13 cm beyond the workspace); it has no perception role, so the camera's images are those
+    # the network was trained on (beyond 0.8 m every depth encodes as far anyway).
+    plant.RegisterCollisionGeometry(plant.world_body(), RigidTransform([0.0, 0.0, FLOOR_Z]), HalfSpace(), "floor",
+                                    CoulombFriction(0.5, 0.5))
     instances = {}
     for p in placed:
         if p.key in instances:
