@@ -207,29 +207,7 @@ def make_station(scenario: Scenario, meshcat: Meshcat | None = None, name: str =
     robot_set = plant.CollectRegisteredGeometries(robot_bodies)
     scene_graph.collision_filter_manager().Apply(CollisionFilterDeclaration().ExcludeWithin(robot_set))
 
-    # Commands in.
-    arm_interp = builder.AddSystem(
-        StateInterpolatorWithDiscreteDerivative(6, scenario.plant.time_step, suppress_initial_transient=True)
-    )
-    arm_interp.set_name("arm_interpolator")
-    builder.Connect(arm_interp.get_output_port(), plant.get_desired_state_input_port(arm))
-    builder.ExportInput(arm_interp.get_input_port(), "arm.position")
-    grip = builder.AddSystem(GripperDesiredState())
-    grip.set_name("gripper_command")
-    builder.Connect(grip.get_output_port(), plant.get_desired_state_input_port(gripper))
-    builder.ExportInput(grip.get_input_port(), "gripper.position")
-
-    # Measurements out.
-    builder.ExportOutput(plant.get_state_output_port(arm), "arm.state")
-    builder.ExportOutput(plant.get_state_output_port(gripper), "gripper.state")
-    builder.ExportOutput(plant.get_state_output_port(), "plant.state")
-    builder.ExportOutput(plant.get_body_poses_output_port(), "body_poses")
-    builder.ExportOutput(plant.get_contact_results_output_port(), "contact_results")
-    builder.ExportOutput(scene_graph.get_query_output_port(), "query_object")
-    tcp = builder.AddSystem(FramePose(plant, plant.GetFrameByName("tcp", gripper)))
-    tcp.set_name("tcp_pose")
-    builder.Connect(plant.get_body_poses_output_port(), tcp.get_input_port())
-    builder.ExportOutput(tcp.get_output_port(), "tcp.pose")
+    export_robot_ports(builder, plant, scene_graph, arm, gripper, scenario.plant.time_step)
 
     camera = None
     if scenario.camera.enabled:
@@ -262,6 +240,31 @@ def make_station(scenario: Scenario, meshcat: Meshcat | None = None, name: str =
     diagram.set_name(name)
     station = Station(diagram, plant, scene_graph, scenario, arm, gripper, instances, placements, camera, meshcat, visualizer)
     return station
+
+
+def export_robot_ports(builder: DiagramBuilder, plant: MultibodyPlant, scene_graph: SceneGraph, arm, gripper,
+                       time_step: float) -> None:
+    """The station ports every cell shares: arm.position, gripper.position in (through the command
+    interpolator and the coupled-finger command); arm.state, gripper.state, plant.state,
+    body_poses, contact_results, query_object, tcp.pose out."""
+    arm_interp = builder.AddSystem(StateInterpolatorWithDiscreteDerivative(6, time_step, suppress_initial_transient=True))
+    arm_interp.set_name("arm_interpolator")
+    builder.Connect(arm_interp.get_output_port(), plant.get_desired_state_input_port(arm))
+    builder.ExportInput(arm_interp.get_input_port(), "arm.position")
+    grip = builder.AddSystem(GripperDesiredState())
+    grip.set_name("gripper_command")
+    builder.Connect(grip.get_output_port(), plant.get_desired_state_input_port(gripper))
+    builder.ExportInput(grip.get_input_port(), "gripper.position")
+    builder.ExportOutput(plant.get_state_output_port(arm), "arm.state")
+    builder.ExportOutput(plant.get_state_output_port(gripper), "gripper.state")
+    builder.ExportOutput(plant.get_state_output_port(), "plant.state")
+    builder.ExportOutput(plant.get_body_poses_output_port(), "body_poses")
+    builder.ExportOutput(plant.get_contact_results_output_port(), "contact_results")
+    builder.ExportOutput(scene_graph.get_query_output_port(), "query_object")
+    tcp = builder.AddSystem(FramePose(plant, plant.GetFrameByName("tcp", gripper)))
+    tcp.set_name("tcp_pose")
+    builder.Connect(plant.get_body_poses_output_port(), tcp.get_input_port())
+    builder.ExportOutput(tcp.get_output_port(), "tcp.pose")
 
 
 def marker_pose(marker) -> RigidTransform:

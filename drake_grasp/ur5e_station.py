@@ -32,20 +32,12 @@ from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.plant import AddMultibodyPlant, CoulombFriction, MultibodyPlant, MultibodyPlantConfig
 from pydrake.multibody.tree import FixedOffsetFrame, PdControllerGains
 from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import StateInterpolatorWithDiscreteDerivative
 from pydrake.systems.sensors import RgbdSensor
 
 from drake_grasp import assets
 from drake_grasp.datasets.render import Placed
 from drake_grasp.scenario import CameraConfig, PlantConfig, Scenario
-from drake_grasp.station import (
-    SDF_DIR,
-    FramePose,
-    GripperDesiredState,
-    Station,
-    camera_models,
-    make_parser,
-)
+from drake_grasp.station import SDF_DIR, Station, camera_models, export_robot_ports, make_parser
 
 UR5E_JOINTS = ("shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_joint", "wrist_2_joint",
                "wrist_3_joint")
@@ -148,29 +140,10 @@ def make_ur5e_station(placed: list[Placed], scenario: Scenario | None = None, me
         for gid in inspector.GetGeometries(plant.GetBodyFrameIdOrThrow(body.index()), Role.kPerception):
             scene_graph.RemoveRole(plant.get_source_id(), gid, Role.kPerception)
 
-    arm_interp = builder.AddSystem(
-        StateInterpolatorWithDiscreteDerivative(6, scenario.plant.time_step, suppress_initial_transient=True))
-    arm_interp.set_name("arm_interpolator")
-    builder.Connect(arm_interp.get_output_port(), plant.get_desired_state_input_port(arm))
-    builder.ExportInput(arm_interp.get_input_port(), "arm.position")
-    grip = builder.AddSystem(GripperDesiredState())
-    grip.set_name("gripper_command")
-    builder.Connect(grip.get_output_port(), plant.get_desired_state_input_port(gripper))
-    builder.ExportInput(grip.get_input_port(), "gripper.position")
-    builder.ExportOutput(plant.get_state_output_port(arm), "arm.state")
-    builder.ExportOutput(plant.get_state_output_port(gripper), "gripper.state")
-    builder.ExportOutput(plant.get_state_output_port(), "plant.state")
-    builder.ExportOutput(plant.get_body_poses_output_port(), "body_poses")
-    builder.ExportOutput(plant.get_contact_results_output_port(), "contact_results")
-    builder.ExportOutput(scene_graph.get_query_output_port(), "query_object")
-    tcp = builder.AddSystem(FramePose(plant, plant.GetFrameByName("tcp", gripper)))
-    tcp.set_name("tcp_pose")
-    builder.Connect(plant.get_body_poses_output_port(), tcp.get_input_port())
-    builder.ExportOutput(tcp.get_output_port(), "tcp.pose")
+    export_robot_ports(builder, plant, scene_graph, arm, gripper, scenario.plant.time_step)
 
     scene_graph.AddRenderer("vtk", MakeRenderEngineVtk(RenderEngineVtkParams(backend="EGL")))
-    _, depth = camera_models(scenario.camera)
-    color, _ = camera_models(scenario.camera)
+    color, depth = camera_models(scenario.camera)
     base = plant.GetBodyByName("base", gripper)
     camera = builder.AddSystem(RgbdSensor(plant.GetBodyFrameIdOrThrow(base.index()), X_GRIPPER_CAMERA, color, depth))
     camera.set_name("wrist_depth_camera")
