@@ -3,14 +3,11 @@ plot visuomotor); wired into the parser by drake_grasp.cli."""
 
 from __future__ import annotations
 
-import json
 import sys
 from pathlib import Path
 
 
-def _emit(args, summary: dict) -> None:
-    if getattr(args, "json", False):
-        print(json.dumps(summary))
+from drake_grasp.cli import _emit  # noqa: E402  (this module is imported lazily by cli)
 
 
 def cmd_dataset(args) -> int:

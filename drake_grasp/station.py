@@ -188,18 +188,7 @@ def make_station(scenario: Scenario, meshcat: Meshcat | None = None, name: str =
         body = plant.GetBodyByName("body", inst)
         plant.SetDefaultFloatingBaseBodyPose(body, RigidTransform(RollPitchYaw(pl.rpy), pl.xyz))
 
-    plant.set_gravity_enabled(arm, False)
-    plant.set_gravity_enabled(gripper, False)
-    for i, jname in enumerate(ARM_JOINTS):
-        act = plant.GetJointActuatorByName(jname, arm)
-        plant.get_mutable_joint_actuator(act.index()).set_controller_gains(PdControllerGains(p=float(ARM_KP[i]), d=float(ARM_KD[i])))
-    left = plant.GetJointByName("left_finger_slider", gripper)
-    right = plant.GetJointByName("right_finger_slider", gripper)
-    for jname in ("left_finger_slider", "right_finger_slider"):
-        act = plant.GetJointActuatorByName(jname, gripper)
-        plant.get_mutable_joint_actuator(act.index()).set_controller_gains(PdControllerGains(p=GRIPPER_KP, d=GRIPPER_KD))
-    # Fingers move together (a real parallel gripper's linkage); without it a held object drifts.
-    plant.AddCouplerConstraint(left, right, 1.0, 0.0)
+    configure_robot(plant, arm, gripper, ARM_JOINTS, ARM_KP, ARM_KD)
     plant.Finalize()
 
     # The robot does not collide with itself (arm links and gripper are one rigid chain here).
@@ -240,6 +229,22 @@ def make_station(scenario: Scenario, meshcat: Meshcat | None = None, name: str =
     diagram.set_name(name)
     station = Station(diagram, plant, scene_graph, scenario, arm, gripper, instances, placements, camera, meshcat, visualizer)
     return station
+
+
+def configure_robot(plant: MultibodyPlant, arm, gripper, arm_actuators, kp, kd) -> None:
+    """Before Finalize: the robot's own weight compensated ideally (gravity off on its instances),
+    PD gains on the arm's actuators (by name) and the fingers, and the fingers coupled."""
+    plant.set_gravity_enabled(arm, False)
+    plant.set_gravity_enabled(gripper, False)
+    for i, name in enumerate(arm_actuators):
+        act = plant.GetJointActuatorByName(name, arm)
+        plant.get_mutable_joint_actuator(act.index()).set_controller_gains(PdControllerGains(p=float(kp[i]), d=float(kd[i])))
+    for jname in ("left_finger_slider", "right_finger_slider"):
+        act = plant.GetJointActuatorByName(jname, gripper)
+        plant.get_mutable_joint_actuator(act.index()).set_controller_gains(PdControllerGains(p=GRIPPER_KP, d=GRIPPER_KD))
+    # Fingers move together (a real parallel gripper's linkage); without it a held object drifts.
+    plant.AddCouplerConstraint(plant.GetJointByName("left_finger_slider", gripper),
+                               plant.GetJointByName("right_finger_slider", gripper), 1.0, 0.0)
 
 
 def export_robot_ports(builder: DiagramBuilder, plant: MultibodyPlant, scene_graph: SceneGraph, arm, gripper,

@@ -30,14 +30,14 @@ from pydrake.geometry import (
 )
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.plant import AddMultibodyPlant, CoulombFriction, MultibodyPlant, MultibodyPlantConfig
-from pydrake.multibody.tree import FixedOffsetFrame, PdControllerGains
+from pydrake.multibody.tree import FixedOffsetFrame
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.sensors import RgbdSensor
 
 from drake_grasp import assets
 from drake_grasp.datasets.render import Placed
 from drake_grasp.scenario import CameraConfig, PlantConfig, Scenario
-from drake_grasp.station import SDF_DIR, Station, camera_models, export_robot_ports, make_parser
+from drake_grasp.station import SDF_DIR, Station, camera_models, configure_robot, export_robot_ports, make_parser
 
 UR5E_JOINTS = ("shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_joint", "wrist_2_joint",
                "wrist_3_joint")
@@ -115,20 +115,8 @@ def make_ur5e_station(placed: list[Placed], scenario: Scenario | None = None, me
         instances[p.key] = inst
         plant.SetDefaultFloatingBaseBodyPose(plant.GetBodyByName("body", inst), RigidTransform(p.X_WO))
 
-    plant.set_gravity_enabled(arm, False)
-    plant.set_gravity_enabled(gripper, False)
-    for i, jname in enumerate(UR5E_JOINTS):
-        act = plant.GetJointActuatorByName(jname.replace("_joint", "_motor"), arm)  # the URDF's transmissions
-        plant.get_mutable_joint_actuator(act.index()).set_controller_gains(
-            PdControllerGains(p=float(UR5E_KP[i]), d=float(UR5E_KD[i])))
-    left = plant.GetJointByName("left_finger_slider", gripper)
-    right = plant.GetJointByName("right_finger_slider", gripper)
-    from drake_grasp.station import GRIPPER_KD, GRIPPER_KP
-
-    for jname in ("left_finger_slider", "right_finger_slider"):
-        act = plant.GetJointActuatorByName(jname, gripper)
-        plant.get_mutable_joint_actuator(act.index()).set_controller_gains(PdControllerGains(p=GRIPPER_KP, d=GRIPPER_KD))
-    plant.AddCouplerConstraint(left, right, 1.0, 0.0)
+    # the URDF's transmissions name the actuators <joint>_motor
+    configure_robot(plant, arm, gripper, [j.replace("_joint", "_motor") for j in UR5E_JOINTS], UR5E_KP, UR5E_KD)
     plant.Finalize()
 
     robot_bodies = [plant.get_body(i) for inst in (arm, gripper) for i in plant.GetBodyIndices(inst)]

@@ -5,17 +5,13 @@ so the same trial gets the same seed in any order, after any interruption."""
 from __future__ import annotations
 
 import dataclasses
-import sys
-import time
+import functools
 import traceback
 import zlib
 from pathlib import Path
 
-import functools
-
-from drake_grasp.experiments.executor import LocalPoolExecutor, SerialExecutor
 from drake_grasp.experiments.niryo import TrialSpec
-from drake_grasp.experiments.store import ResultsStore, StoreError
+from drake_grasp.experiments.store import run_stored_campaign
 
 CAMPAIGN = "niryo"
 GDPS = ("perpendicular", "right", "left")
@@ -67,36 +63,10 @@ def run_spec(spec: TrialSpec) -> tuple[dict, dict]:
 
 def run_campaign(specs: list[TrialSpec], out_dir, workers: int = 2, resume: bool = False, config: dict | None = None,
                  images: bool = False, progress: bool = True) -> list[dict]:
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    store = ResultsStore(out / "results.sqlite")
-    try:
-        done = store.done_keys(CAMPAIGN)
-        if done and not resume:
-            raise StoreError(f"{out}: {len(done)} trials already recorded; pass --resume to continue, "
-                             "or choose another --out")
-        store.register(CAMPAIGN, config or {})
-        todo = [s for s in specs if s.key not in done]
-        images_dir = str(out / "images") if images else None
-        if workers <= 1:
-            _init_worker(images_dir)
-            ex, fn = SerialExecutor(), run_spec
-        else:
-            ex, fn = LocalPoolExecutor(workers), functools.partial(_run_with_images, images_dir)
-        t0 = time.perf_counter()
-        for k, (spec, rec) in enumerate(ex.map_unordered(fn, todo), 1):
-            store.add(CAMPAIGN, rec["key"], spec, rec)
-            if progress:
-                el = time.perf_counter() - t0
-                sys.stderr.write(f"\rtrials {len(done) + k}/{len(specs)}  ({k / el:.2f}/s, eta {(len(todo) - k) * el / k:.0f} s)   ")
-                sys.stderr.flush()
-        ex.close()
-        if progress and todo:
-            sys.stderr.write("\n")
-        keys = {s.key for s in specs}
-        return [r for r in store.records(CAMPAIGN) if r["key"] in keys]
-    finally:
-        store.close()
+    images_dir = str(Path(out_dir) / "images") if images else None
+    fn = run_spec if workers <= 1 else functools.partial(_run_with_images, images_dir)
+    return run_stored_campaign(out_dir, CAMPAIGN, config or {}, specs, fn, workers, resume, progress,
+                               serial_init=lambda: _init_worker(images_dir))
 
 
 def _run_with_images(images_dir, spec):

@@ -72,3 +72,47 @@ class ResultsStore:
 
     def campaigns(self) -> list[str]:
         return [r[0] for r in self._db.execute("SELECT campaign FROM campaigns ORDER BY created_at")]
+
+
+def run_stored_campaign(out_dir, name: str, config: dict, specs: list, fn, workers: int = 2, resume: bool = False,
+                        progress: bool = True, serial_init=None) -> list[dict]:
+    """Runs the specs (each with a .key) not yet in OUT/results.sqlite under campaign `name` through
+    `fn(spec) -> (spec dict, record dict)`, storing each record as it finishes; returns the records
+    of `specs`. Refuses a folder that already holds trials of the campaign unless `resume`, and a
+    resume with another config. serial_init: called once before a serial (workers <= 1) run."""
+    import sys
+    import time
+
+    from drake_grasp.experiments.executor import LocalPoolExecutor, SerialExecutor
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    store = ResultsStore(out / "results.sqlite")
+    try:
+        done = store.done_keys(name)
+        if done and not resume:
+            raise StoreError(f"{out}: campaign {name} has {len(done)} trials already; pass --resume to continue, "
+                             "or choose another --out")
+        store.register(name, config)
+        todo = [s for s in specs if s.key not in done]
+        if workers <= 1:
+            if serial_init:
+                serial_init()
+            ex = SerialExecutor()
+        else:
+            ex = LocalPoolExecutor(workers)
+        t0 = time.perf_counter()
+        for k, (spec, rec) in enumerate(ex.map_unordered(fn, todo), 1):
+            store.add(name, rec["key"], spec, rec)
+            if progress:
+                el = time.perf_counter() - t0
+                sys.stderr.write(f"\r{name}: trials {len(done) + k}/{len(specs)} ({k / el:.2f}/s, "
+                                 f"eta {(len(todo) - k) * el / k:.0f} s)   ")
+                sys.stderr.flush()
+        ex.close()
+        if progress and todo:
+            sys.stderr.write("\n")
+        keys = {s.key for s in specs}
+        return [r for r in store.records(name) if r["key"] in keys]
+    finally:
+        store.close()

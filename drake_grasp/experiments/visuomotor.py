@@ -16,10 +16,7 @@ is when the approach ends (after anything settled or was moved).
 
 from __future__ import annotations
 
-import dataclasses
-import functools
 import math
-import sys
 import time
 import traceback
 import zlib
@@ -365,41 +362,15 @@ def campaign_name(scenario: str, method: str, motion_noise: bool) -> str:
 
 def run_campaign(specs: list[VisuomotorSpec], out_dir, workers: int = 2, resume: bool = False,
                  progress: bool = True) -> list[dict]:
-    from drake_grasp.experiments.executor import LocalPoolExecutor, SerialExecutor
-    from drake_grasp.experiments.store import ResultsStore, StoreError
+    from drake_grasp.experiments.store import run_stored_campaign
 
     s0 = specs[0]
-    name = campaign_name(s0.scenario, s0.method, s0.motion_noise)
     config = {"scenario": s0.scenario, "method": s0.method, "motion_noise": s0.motion_noise,
               # trial seeds derive from (seed, scenario, trial): trial 0's identifies the campaign's
               # seed, and a campaign may grow (more trials) on resume
               "iterations": s0.iterations, "trial0_seed": trial_seed_of(specs)}
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    store = ResultsStore(out / "results.sqlite")
-    try:
-        done = store.done_keys(name)
-        if done and not resume:
-            raise StoreError(f"{out}: campaign {name} has {len(done)} trials already; pass --resume to continue, "
-                             "or choose another --out")
-        store.register(name, config)
-        todo = [s for s in specs if s.key not in done]
-        ex = SerialExecutor() if workers <= 1 else LocalPoolExecutor(workers)
-        t0 = time.perf_counter()
-        for k, (spec, rec) in enumerate(ex.map_unordered(_run_spec, todo), 1):
-            store.add(name, rec["key"], spec, rec)
-            if progress:
-                el = time.perf_counter() - t0
-                sys.stderr.write(f"\r{name}: trials {len(done) + k}/{len(specs)} ({k / el:.2f}/s, "
-                                 f"eta {(len(todo) - k) * el / k:.0f} s)   ")
-                sys.stderr.flush()
-        ex.close()
-        if progress and todo:
-            sys.stderr.write("\n")
-        keys = {s.key for s in specs}
-        return [r for r in store.records(name) if r["key"] in keys]
-    finally:
-        store.close()
+    return run_stored_campaign(out_dir, campaign_name(s0.scenario, s0.method, s0.motion_noise), config, specs,
+                               _run_spec, workers, resume, progress)
 
 
 def summarise(records: list[dict]) -> dict:
