@@ -308,6 +308,18 @@ def cmd_dataset(args) -> int:
         from drake_grasp import cli_visuomotor
 
         return cli_visuomotor.cmd_dataset(args)
+    if args.kind == "grconvnet" and args.relabel:
+        from drake_grasp.datasets.grconvnet import RelabelError, relabel
+
+        try:
+            summary = relabel(args.out, args.seed, args.workers)
+        except RelabelError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
+        print(f"{summary['relabelled']} scenes of {args.out} relabelled in {summary['wall_s']:.0f} s; "
+              f"{summary['mean_positives']:.1f} positive rectangles per scene, {summary['empty_scenes']} without any")
+        _emit(args, summary)
+        return 0
     if args.kind == "grconvnet":
         from drake_grasp.datasets.grconvnet import generate
 
@@ -554,6 +566,8 @@ def build_parser() -> argparse.ArgumentParser:
     ds.add_argument("--scenes", type=int, default=3500)
     ds.add_argument("--seed", type=int, default=0)
     ds.add_argument("--workers", type=int, default=2)
+    ds.add_argument("--relabel", action="store_true", help="grconvnet: rewrite the ground-truth rectangles of "
+                    "the dataset in --out (every executable grasp) from its saved depth images, without rendering")
     ds.add_argument("--json", action="store_true")
     ds.set_defaults(func=cmd_dataset)
 

@@ -28,7 +28,15 @@ import numpy as np
 
 from drake_grasp.grasping.rectangles import GraspRectangle, angle_difference, read_cornell, write_cornell
 
-MAX_POSITIVES_PER_OBJECT = 30
+# Every executable antipodal grasp becomes a rectangle (None = no cap). The first dataset capped
+# them at 30 per object: the other true grasps were then missing both from the training targets
+# (taught as "no grasp") and from the Cornell metric (a correct grasp scored wrong); `relabel`
+# rewrites an existing dataset's labels without rendering it again.
+MAX_POSITIVES_PER_OBJECT = None
+# Surface samples per object for its antipodal grasps. Only grasps whose closing axis is within 15
+# degrees of perpendicular to the viewing ray are executable in a view, so sparse sampling (the
+# first dataset used 300) leaves whole graspable stretches of a banana or a bar without a label.
+GT_SURFACE_SAMPLES = 3000
 SCALES = (0.85, 1.0, 1.15)
 PLACEMENT_HALF = 0.05
 
@@ -62,7 +70,8 @@ def _grasps_O(key):
 
     cache = _WORKER["grasps"]
     if key not in cache:
-        cache[key] = sample_antipodal(_WORKER["renderer"].pool[key], 300, np.random.default_rng(zlib.crc32(key.encode())))
+        cache[key] = sample_antipodal(_WORKER["renderer"].pool[key], GT_SURFACE_SAMPLES,
+                                      np.random.default_rng(zlib.crc32(key.encode())))
     return cache[key]
 
 
@@ -104,7 +113,7 @@ def rectangles_for_scene(placed, grasps_of, X_WC, camera, depth, rng, max_per_ob
     for p in placed:
         gW = grasps_of(p.key).transformed(p.X_WO)
         keep = grasps_in_world(gW, lambda c: (c - eye) / np.linalg.norm(c - eye, axis=1, keepdims=True), scene)
-        if len(keep) > max_per_object:
+        if max_per_object is not None and len(keep) > max_per_object:
             keep = rng.choice(keep, max_per_object, replace=False)
         for i in keep:
             c, a, w = gW.center[i], gW.axis[i], gW.width[i]
@@ -162,9 +171,8 @@ def sample_path(out: Path, i: int, suffix: str) -> Path:
     return out / f"{i // 100 + 1:02d}" / f"pcd{i:04d}{suffix}"
 
 
-def _generate_one(args):
-    out, i, seed, unseen_fraction = args
-    r = _WORKER["renderer"]
+def _scene(r, seed: int, i: int, unseen_fraction: float):
+    """Scene i of a dataset: (rng, unseen, placed objects, X_WC, tilt), drawn before rendering."""
     sc = r.scenario
     rng = np.random.default_rng([seed, i])
     unseen = rng.random() < unseen_fraction
@@ -172,6 +180,14 @@ def _generate_one(args):
     # within +-5 cm of the workspace centre: what a 224 px crop sees at these distances
     placed = _place(rng, keys, int(rng.integers(1, 4)), r, sc.workspace.center, PLACEMENT_HALF)
     X_WC, tilt = _sample_camera(rng, sc.workspace.center)
+    return rng, unseen, placed, X_WC, tilt
+
+
+def _generate_one(args):
+    out, i, seed, unseen_fraction = args
+    r = _WORKER["renderer"]
+    sc = r.scenario
+    rng, unseen, placed, X_WC, tilt = _scene(r, seed, i, unseen_fraction)
     rgb, depth = r.render(placed, X_WC, rng, noise=True)
     rects = rectangles_for_scene(placed, _grasps_O, X_WC, r.camera, depth, rng)
     centre_px = r.camera.project(X_WC.inverse() @ np.array([*sc.workspace.center, 0.0]))
@@ -225,6 +241,80 @@ def generate(out_dir, scenes: int, seed: int = 0, workers: int = 2, unseen_fract
             "scenes_per_s": len(jobs) / wall if wall > 0 else None,
             "mean_positives": float(np.mean(positives)) if positives else None,
             "empty_scenes": int(sum(1 for p in positives if p == 0))}
+
+
+class RelabelError(ValueError):
+    pass
+
+
+def _relabel_init():
+    import types
+
+    from drake_grasp.scenario import Scenario
+
+    seen, unseen = _pools()
+    _WORKER["seen"], _WORKER["unseen"] = list(seen), list(unseen)
+    _WORKER["renderer"] = types.SimpleNamespace(pool={**seen, **unseen}, scenario=Scenario())
+    _WORKER["grasps"] = {}
+
+
+def _relabel_one(args):
+    from drake_grasp.perception.camera import CameraModel
+
+    out, i, seed, unseen_fraction, max_per_object = args
+    out = Path(out)
+    cam_path = sample_path(out, i, "camera.json")
+    meta = json.loads(cam_path.read_text())
+    _rng, _unseen, placed, X_WC, _tilt = _scene(_WORKER["renderer"], seed, i, unseen_fraction)
+    if [p.key for p in placed] != meta.get("objects") or not np.allclose(X_WC.GetAsMatrix4(), meta.get("X_WC"), atol=1e-9):
+        raise RelabelError(f"{cam_path}: the scene replayed with seed {seed} is not the one saved (objects "
+                           f"{[p.key for p in placed]} vs {meta.get('objects')}); wrong --seed, or the dataset was "
+                           "written by another version of the generator")
+    depth = cv2.imread(str(sample_path(out, i, "d.tiff")), cv2.IMREAD_UNCHANGED)
+    if depth is None:
+        raise RelabelError(f"{sample_path(out, i, 'd.tiff')}: not a readable depth TIFF")
+    camera = CameraModel(**meta["camera"])
+    rng = np.random.default_rng([seed, i, 1])
+    rects = rectangles_for_scene(placed, _grasps_O, X_WC, camera, depth, rng, max_per_object)
+    write_cornell(sample_path(out, i, "cpos.txt"), rects)
+    write_cornell(sample_path(out, i, "cneg.txt"), negatives_for(rects, camera, meta["workspace_center_px"], rng))
+    return i, len(rects)
+
+
+def relabel(out_dir, seed: int = 0, workers: int = 2, unseen_fraction: float = 0.15,
+            max_per_object=MAX_POSITIVES_PER_OBJECT, progress: bool = True) -> dict:
+    """Rewrites the ground-truth rectangles (cpos/cneg) of a dataset this generator wrote, from its
+    saved depth images and the scenes replayed from `seed` (no rendering). Raises RelabelError when a
+    replayed scene differs from the saved one (objects or camera pose)."""
+    out = Path(out_dir)
+    idx = sorted(int(p.name[3:-11]) for p in out.rglob("pcd*camera.json"))
+    if not idx:
+        raise RelabelError(f"{out}: no pcdNNNNcamera.json files (only datasets written by `drake-grasp dataset "
+                           "grconvnet` can be relabelled)")
+    jobs = [(str(out), i, seed, unseen_fraction, max_per_object) for i in idx]
+    t0 = time.perf_counter()
+    counts = []
+    if workers <= 1:
+        _relabel_init()
+        results = map(_relabel_one, jobs)
+        pool = None
+    else:
+        pool = mp.get_context("forkserver").Pool(workers, initializer=_relabel_init)
+        results = pool.imap_unordered(_relabel_one, jobs, chunksize=8)
+    try:
+        for k, (_, n) in enumerate(results, 1):
+            counts.append(n)
+            if progress and (k % 50 == 0 or k == len(jobs)):
+                sys.stderr.write(f"\rrelabel: {k}/{len(jobs)} scenes, {k / (time.perf_counter() - t0):.1f}/s   ")
+                sys.stderr.flush()
+    finally:
+        if pool is not None:
+            pool.close()
+            pool.join()
+    if progress:
+        sys.stderr.write("\n")
+    return {"out": str(out), "relabelled": len(counts), "wall_s": time.perf_counter() - t0,
+            "mean_positives": float(np.mean(counts)), "empty_scenes": int(sum(1 for n in counts if n == 0))}
 
 
 # ---- loading ---------------------------------------------------------------------------------

@@ -106,7 +106,10 @@ def sample_antipodal(
     pts, faces = pts[keep][:n_samples], faces[keep][:n_samples]
     n1 = normals[faces]
     dirs = -n1
-    t = _ray_hits(pts + dirs * 1e-5, dirs, tri)
+    # in chunks of rays: R x T intermediate arrays stay small for dense sampling of big meshes
+    step = max(1, 2_000_000 // max(len(tri), 1))
+    t = np.concatenate([_ray_hits(pts[k : k + step] + dirs[k : k + step] * 1e-5, dirs[k : k + step], tri)
+                        for k in range(0, len(pts), step)]) if len(pts) else np.zeros((0, len(tri)))
     # an exit hit: the face normal points along the ray and the hit is on the outer surface
     exits = np.einsum("tk,rk->rt", normals, dirs) > 0
     t = np.where(exits, t, np.inf)
