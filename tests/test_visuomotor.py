@@ -102,3 +102,33 @@ def test_campaign_is_resumable_and_plots(tmp_path):
     assert s["trials"] == 2 and s["errors"] == 0
     rep = make_report(tmp_path)
     assert (tmp_path / "success.md").exists() and rep["rows"][0]["trials"] == 2
+
+
+def test_clutter_scene_settles_before_the_trial():
+    """A shape drawn balanced on its tip falls over before the trial, and the trial then starts
+    from a scene at rest (asserted on the plant: a further second of physics moves nothing)."""
+    from pydrake.systems.analysis import Simulator
+
+    from drake_grasp.assets import GRIPPER_MAX_Q
+    from drake_grasp.experiments.visuomotor import build_visuomotor_diagram, trial_scene
+
+    spec = VisuomotorSpec("clutter", "oracle", 0, seed=3554505612)  # an ellipsoid drawn standing on its tip
+    drawn = {p.key: p.X_WO for p in trial_scene(spec)[0]}
+    system = build_visuomotor_diagram(spec)
+    settled = {p.key: p.X_WO for p in system.placed}
+    assert drawn["ellipsoid_04"][2, 3] - settled["ellipsoid_04"][2, 3] > 0.005  # it lay down
+    station = system.station
+    sd = station.diagram
+    ctx = sd.CreateDefaultContext()
+    plant_ctx = sd.GetMutableSubsystemContext(station.plant, ctx)
+    trial_plant_ctx = station.plant.GetMyContextFromRoot(system.context)
+    station.plant.SetPositions(plant_ctx, station.plant.GetPositions(trial_plant_ctx))
+    interp = sd.GetSubsystemByName("arm_interpolator")
+    q_arm = station.plant.GetPositions(trial_plant_ctx, station.arm)
+    interp.set_initial_position(sd.GetMutableSubsystemContext(interp, ctx), q_arm)
+    sd.GetInputPort("arm.position").FixValue(ctx, q_arm)
+    sd.GetInputPort("gripper.position").FixValue(ctx, [GRIPPER_MAX_Q])
+    Simulator(sd, ctx).AdvanceTo(1.0)
+    for key, X in settled.items():
+        now = station.plant.EvalBodyPoseInWorld(plant_ctx, station.object_body(key)).translation()
+        assert np.linalg.norm(now - X[:3, 3]) < 0.003, key

@@ -3,7 +3,9 @@ a physics-judged grasp; campaigns of trials in the same resumable results store 
 
 Scenarios (the poster's): single (one object), clutter (5 objects), clutter-moving (5 objects; at a
 third of the iterations the object nearest the hand is pushed 3-5 cm and turned up to 30 degrees
-on the table: its pose in the plant state is changed, as a person moving it would). Motion noise
+on the table: its pose in the plant state is changed, as a person moving it would). Every scene
+first settles under physics with the arm held above it (a shape drawn balanced on a tip
+falls over then, not during the approach). Motion noise
 (`MotionNoise`) is an option on any of them. Objects: the five catalogue objects and the held-out
 procedural shapes (never in the training data), drawn at random.
 
@@ -32,6 +34,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantValueSource
 
+from drake_grasp import assets
 from drake_grasp.control.outcome import LIFT_SUCCESS_HEIGHT, body_contacts
 
 SCENARIOS = ("single", "clutter", "clutter-moving")
@@ -40,6 +43,12 @@ CLUTTER_OBJECTS = 5
 START_CAMERA_HEIGHT = 0.45  # camera above the table at the start
 MOVE_DISTANCE = (0.03, 0.05)
 MAX_SIM_S = 15.0
+# physics before a trial, so that it starts from a scene at rest: at least SETTLE_MIN_S, then until
+# every object is still (SETTLE_SPEED m/s, SETTLE_RATE rad/s), at most SETTLE_MAX_S
+SETTLE_MIN_S, SETTLE_MAX_S = 1.0, 4.0
+SETTLE_SPEED, SETTLE_RATE = 0.005, 0.1
+SETTLE_NUDGE_RAD_S, SETTLE_NUDGE_S = 0.6, 0.5  # the nudge, and when every object is stopped again
+SCENE_ATTEMPTS = 5  # scenes re-drawn when an object rolls off the table while settling
 
 
 @dataclass(frozen=True)
@@ -74,13 +83,15 @@ def trial_pool():
     return pool
 
 
-def trial_scene(spec: VisuomotorSpec, pool=None):
-    """(placed objects, start hand (x, y, θ, tcp z), rng) of a trial, all from its seed."""
+def trial_scene(spec: VisuomotorSpec, pool=None, attempt: int = 0):
+    """(placed objects, start hand (x, y, θ, tcp z), rng) of a trial, all from its seed (and the
+    attempt number: a scene whose objects leave the table while settling is drawn again). The
+    poses are as drawn, before settling (`build_visuomotor_diagram` settles them)."""
     from drake_grasp.datasets.grconvnet import _place
     from drake_grasp.ur5e_station import CAMERA_BEHIND_TCP, WORKSPACE_CENTER
 
     pool = pool or trial_pool()
-    rng = np.random.default_rng([spec.seed, 11])
+    rng = np.random.default_rng([spec.seed, 11] if attempt == 0 else [spec.seed, 11, attempt])
     n = 1 if spec.scenario == "single" else CLUTTER_OBJECTS
     placed = []
     for _ in range(50):  # clutter: retry until all five fit
@@ -165,6 +176,8 @@ class VisuomotorSystem:
     start: np.ndarray
     rng: np.random.Generator
     truth_ref: list  # [TrueGrasps of the scene as the policies may see it]
+    scene_attempt: int = 0  # how many drawn scenes had an object roll off the table first
+    settle_s: float = 0.0  # physics simulated for the scene to come to rest
 
 
 def build_visuomotor_diagram(spec: VisuomotorSpec, model=None, meshcat=None) -> VisuomotorSystem:
@@ -187,11 +200,20 @@ def build_visuomotor_diagram(spec: VisuomotorSpec, model=None, meshcat=None) -> 
     spec.validate()
     if model is None and spec.method in ("ctr", "reg", "reg+ctr"):
         model = default_model()
-    placed, start, rng = trial_scene(spec)
-    station = make_ur5e_station(placed, visuomotor_scenario(seed=spec.seed), meshcat=meshcat)
+    control_plant = make_ur5e_control_plant()
+    for attempt in range(SCENE_ATTEMPTS):
+        placed, start, rng = trial_scene(spec, attempt=attempt)
+        station = make_ur5e_station(placed, visuomotor_scenario(seed=spec.seed), meshcat=meshcat)
+        q0 = solve_arm_for_tcp(RigidTransform(hand_rotation(start[2]), [start[0], start[1], start[3]]),
+                               control_plant=control_plant)
+        try:
+            placed, settle_s = settle_objects(station, q0, placed, np.random.default_rng([spec.seed, 13, attempt]))
+            break
+        except SceneLeftTable:
+            if attempt == SCENE_ATTEMPTS - 1:
+                raise
     builder = DiagramBuilder()
     builder.AddSystem(station.diagram)
-    control_plant = make_ur5e_control_plant()
     ik, _ = make_diff_ik(station.scenario.plant.time_step, station.scenario.initial_arm_positions, control_plant,
                          UR5E_LOWER, UR5E_UPPER, UR5E_VELOCITY_LIMITS)
     ik.set_name("diff_ik")
@@ -213,11 +235,65 @@ def build_visuomotor_diagram(spec: VisuomotorSpec, model=None, meshcat=None) -> 
     diagram.set_name("visuomotor_trial")
     context = diagram.CreateDefaultContext()
     context_ref[0] = context
-    q0 = solve_arm_for_tcp(RigidTransform(hand_rotation(start[2]), [start[0], start[1], start[3]]),
-                           control_plant=control_plant)
     set_arm_positions(station, context, q0)
     ik.SetPositions(ik.GetMyMutableContextFromRoot(context), q0)
-    return VisuomotorSystem(diagram, context, station, ctrl, ik, placed, start, rng, truth_ref)
+    plant_ctx = station.plant.GetMyMutableContextFromRoot(context)
+    for p in placed:
+        station.plant.SetFreeBodyPose(plant_ctx, station.object_body(p.key), RigidTransform(p.X_WO))
+    return VisuomotorSystem(diagram, context, station, ctrl, ik, placed, start, rng, truth_ref, attempt, settle_s)
+
+
+class SceneLeftTable(RuntimeError):
+    pass
+
+
+def settle_objects(station, q_arm, placed, rng) -> tuple[list, float]:
+    """The objects' poses after `duration` s of physics with the arm held at q_arm (well above
+    them): a procedural shape drawn standing on a tip or an end falls over here, before the trial,
+    and not under the camera during the approach (then the truth the trial is judged against
+    would be stale). Returns (new Placed objects, seconds simulated); raises SceneLeftTable if one
+    leaves the table."""
+    from dataclasses import replace as dc_replace
+
+    sd = station.diagram  # simulated alone here, with its own context (it is a subsystem of the trial)
+    ctx = sd.CreateDefaultContext()
+    q_arm = np.asarray(q_arm, dtype=float)
+    plant_ctx = sd.GetMutableSubsystemContext(station.plant, ctx)
+    station.plant.SetPositions(plant_ctx, station.arm, q_arm)
+    station.plant.SetPositions(plant_ctx, station.gripper, [assets.GRIPPER_MAX_Q] * 2)
+    interp = sd.GetSubsystemByName("arm_interpolator")
+    interp.set_initial_position(sd.GetMutableSubsystemContext(interp, ctx), q_arm)
+    sd.GetInputPort("arm.position").FixValue(ctx, q_arm)
+    sd.GetInputPort("gripper.position").FixValue(ctx, [assets.GRIPPER_MAX_Q])
+    for p in placed:
+        body = station.object_body(p.key)
+        station.plant.SetFreeBodyPose(plant_ctx, body, RigidTransform(p.X_WO))
+        # a nudge about a horizontal axis: a pose balanced on a tip topples within the settling
+        # time instead of standing in its unstable equilibrium for seconds; a stable one rocks back
+        w = np.array([*rng.normal(0.0, 1.0, 2), 0.0])
+        w *= SETTLE_NUDGE_RAD_S / max(np.linalg.norm(w), 1e-9)
+        station.plant.SetFreeBodySpatialVelocity(plant_ctx, body, SpatialVelocity(w, np.zeros(3)))
+    sim = Simulator(sd, ctx)
+    bodies = [station.object_body(p.key) for p in placed]
+    # stopped again after the nudge: an object lying on a round side would otherwise roll away
+    # from it; one already toppling from a tip keeps falling under gravity
+    sim.AdvanceTo(SETTLE_NUDGE_S)
+    for b in bodies:
+        station.plant.SetFreeBodySpatialVelocity(plant_ctx, b, SpatialVelocity.Zero())
+    while ctx.get_time() < SETTLE_MAX_S:
+        sim.AdvanceTo(ctx.get_time() + 0.25)
+        if ctx.get_time() < SETTLE_MIN_S:
+            continue
+        V = [station.plant.EvalBodySpatialVelocityInWorld(plant_ctx, b) for b in bodies]
+        if all(np.linalg.norm(v.translational()) < SETTLE_SPEED and np.linalg.norm(v.rotational()) < SETTLE_RATE for v in V):
+            break
+    out = []
+    for p, body in zip(placed, bodies):
+        X = station.plant.EvalBodyPoseInWorld(plant_ctx, body).GetAsMatrix4()
+        if X[2, 3] < -0.01:
+            raise SceneLeftTable(f"object {p.key} fell off the table while the scene settled")
+        out.append(dc_replace(p, X_WO=X))
+    return out, float(ctx.get_time())
 
 
 def run_visuomotor_trial(spec: VisuomotorSpec, model=None, meshcat=None) -> dict:
@@ -249,7 +325,9 @@ def run_visuomotor_trial(spec: VisuomotorSpec, model=None, meshcat=None) -> dict
             moved = True
         if final is None and st.phase >= Phase.DESCEND:
             hand = _actual_hand(station, context)
-            truth_now = true_grasps(_scene_now(station, context, placed)) if moved else truth_ref[0]
+            # the scene as it is when the approach ends (an object may have been pushed by the
+            # fingers or moved by the scenario)
+            truth_now = true_grasps(_scene_now(station, context, placed))
             z0 = {p.key: station.plant.EvalBodyPoseInWorld(station.plant.GetMyContextFromRoot(context),
                                                            station.object_body(p.key)).translation()[2] for p in placed}
             if move_info is not None:
@@ -292,6 +370,7 @@ def run_visuomotor_trial(spec: VisuomotorSpec, model=None, meshcat=None) -> dict
         "stop_distance_m": final["stop_distance_m"] if final else None,
         "believed_error_m": final["believed_error_m"] if final else None,
         "true_grasps": len(truth_ref[0]),
+        "scene_attempt": system.scene_attempt, "settle_s": system.settle_s,
         "moved": move_info,
         "sim_s": float(context.get_time()), "sim_wall_s": sim_wall, "wall_s": time.perf_counter() - t_wall,
     }

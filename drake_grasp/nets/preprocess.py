@@ -86,14 +86,13 @@ def grasp_targets(rects: list[GraspRectangle], config: GRConvNetConfig) -> np.nd
     sin = np.zeros((s, s), np.float32)
     w = np.zeros((s, s), np.float32)
     for r in sorted(rects, key=lambda r: -abs(r.angle)):
-        core = GraspRectangle(r.x, r.y, r.angle, r.width / 3.0, r.jaw)
-        mask = np.zeros((s, s), np.uint8)
-        cv2.fillConvexPoly(mask, np.round(core.corners()).astype(np.int32), 1)
-        m = mask.astype(bool)
-        q[m] = 1.0
-        cos[m] = math.cos(2 * r.angle)
-        sin[m] = math.sin(2 * r.angle)
-        w[m] = min(r.width / config.width_norm, 1.0)
+        core = np.round(GraspRectangle(r.x, r.y, r.angle, r.width / 3.0, r.jaw).corners()).astype(np.int32)
+        # drawn straight into each map: only the polygon's pixels are touched (hundreds of
+        # rectangles per image with the complete ground truth)
+        cv2.fillConvexPoly(q, core, 1.0)
+        cv2.fillConvexPoly(cos, core, math.cos(2 * r.angle))
+        cv2.fillConvexPoly(sin, core, math.sin(2 * r.angle))
+        cv2.fillConvexPoly(w, core, min(r.width / config.width_norm, 1.0))
     return np.stack([q, cos, sin, w])
 
 
