@@ -368,14 +368,6 @@ def cmd_train(args) -> int:
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    # Model selection uses a validation slice of the training images, never the held-out test set.
-    n_val = max(1, len(train_s) // 10)
-    val_s, train_s = train_s[:n_val], train_s[n_val:]
-    print(f"preparing {len(train_s)} training, {len(val_s)} validation and {len(test_s)} held-out test images ...",
-          flush=True)
-    train_p = [prepare(s) for s in train_s]
-    val_p = [prepare(s) for s in val_s]
-    test_p = [prepare(s) for s in test_s]
     cfg = GRConvNetConfig(channels=args.channels, modality=args.modality)
     init = None
     if args.init:
@@ -387,6 +379,14 @@ def cmd_train(args) -> int:
             print(f"error: --init: {e}", file=sys.stderr)
             return 2
         cfg = init.config
+    # Model selection uses a validation slice of the training images, never the held-out test set.
+    n_val = max(1, len(train_s) // 10)
+    val_s, train_s = train_s[:n_val], train_s[n_val:]
+    print(f"preparing {len(train_s)} training, {len(val_s)} validation and {len(test_s)} held-out test images ...",
+          flush=True)
+    train_p = [prepare(s) for s in train_s]
+    val_p = [prepare(s) for s in val_s]
+    test_p = [prepare(s) for s in test_s]
     model, info = train(train_p, val_p, cfg, epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
                         seed=args.seed, max_minutes=args.max_minutes, out_path=args.out, bf16=not args.fp32,
                         init=init)
@@ -405,6 +405,8 @@ def cmd_train(args) -> int:
         "history": info["history"],
         "command": "drake-grasp " + " ".join(sys.argv[1:]),
     }
+    if init is not None:
+        _continue_rounds(extra, Path(args.init).with_suffix(".json"))
     save_model(model, args.out, extra)
     from drake_grasp.nets.model_card import write_grconvnet_card
 
@@ -413,6 +415,21 @@ def cmd_train(args) -> int:
           f"object-wise {res_obj['accuracy']}")
     _emit(args, {k: v for k, v in extra.items() if k != "history"})
     return 0
+
+
+def _continue_rounds(extra: dict, init_json: Path) -> None:
+    """Training continued from --init weights: their rounds and history come first, this run is
+    the next round (epochs numbered round.epoch)."""
+    from drake_grasp.nets.model_card import GROUND_TRUTH
+
+    prev = json.loads(init_json.read_text()) if init_json.exists() else {}
+    rounds = prev.get("training_rounds") or [{"command": c.strip()} for c in prev.get("command", "").split("\n") if c.strip()]
+    r = len(rounds) + 1
+    hist = [dict(h, epoch=f"{r}.{h['epoch']}") for h in extra["history"]]
+    extra["history"] = prev.get("history", []) + hist
+    extra["best_epoch"] = f"{r}.{extra['best_epoch']}"
+    extra["epochs_run"] = len(extra["history"])
+    extra["training_rounds"] = rounds + [{"command": extra["command"], "labels": f"labels: {GROUND_TRUTH}"}]
 
 
 def cmd_eval(args) -> int:

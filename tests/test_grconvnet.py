@@ -115,3 +115,25 @@ def test_weights_round_trip_and_clear_errors(tmp_path):
     (tmp_path / "x.json").write_text(json.dumps({"config": {"channels": 8}}))
     with pytest.raises(WeightsError, match="do not fit"):
         load_model(tmp_path / "x.pt")
+
+
+def test_continued_training_keeps_its_rounds_and_the_card_shows_them(tmp_path):
+    from drake_grasp.cli import _continue_rounds
+    from drake_grasp.nets.model_card import write_grconvnet_card
+
+    init = tmp_path / "init.json"
+    init.write_text(json.dumps({"command": "drake-grasp train grconvnet --a\n    drake-grasp train grconvnet --b",
+                                "history": [{"epoch": "1.1", "loss": 0.5, "val_accuracy": 0.4, "minutes": 3.0}]}))
+    extra = {"command": "drake-grasp train grconvnet --c", "best_epoch": 2,
+             "history": [{"epoch": 1, "loss": 0.3, "val_accuracy": 0.8, "minutes": 3.0},
+                         {"epoch": 2, "loss": 0.2, "val_accuracy": 0.9, "minutes": 6.0}]}
+    _continue_rounds(extra, init)
+    assert [r["command"] for r in extra["training_rounds"]] == [
+        "drake-grasp train grconvnet --a", "drake-grasp train grconvnet --b", "drake-grasp train grconvnet --c"]
+    assert [h["epoch"] for h in extra["history"]] == ["1.1", "3.1", "3.2"] and extra["best_epoch"] == "3.2"
+    extra.update(image_wise_accuracy=0.95, object_wise_accuracy=0.9, notes=["a caveat"],
+                 metrics_by_ground_truth=[{"ground_truth": "older labels", "image_wise_accuracy": 0.8}])
+    p = save_model(GRConvNet(GRConvNetConfig(channels=4)), tmp_path / "w.pt", extra)
+    card = write_grconvnet_card(p).read_text()
+    assert "drake-grasp train grconvnet --c" in card and "| 3.2 | 0.2000 | 0.900 | 6.0 |" in card
+    assert "| older labels | 80.0 % | n/a |" in card and "- a caveat" in card and "95.0 %" in card

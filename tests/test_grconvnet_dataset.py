@@ -24,3 +24,14 @@ def test_relabel_reproduces_the_generators_labels_and_refuses_a_wrong_seed(tmp_p
     with pytest.raises(RelabelError, match="no pcdNNNNcamera.json"):
         (tmp_path / "empty").mkdir()
         relabel(tmp_path / "empty", seed=3, workers=1, progress=False)
+
+
+def test_unknown_approach_is_refused():
+    import numpy as np
+    from pydrake.math import RigidTransform
+
+    from drake_grasp.datasets.grconvnet import rectangles_for_scene
+
+    with pytest.raises(ValueError, match="approaches.*sideways"):
+        rectangles_for_scene([], None, RigidTransform(), None, np.zeros((4, 4)), np.random.default_rng(0),
+                             approaches=("ray", "sideways"))

@@ -3,8 +3,9 @@
 Each scene: 1-3 objects at random on the table (catalogue objects at 0.85/1/1.15 scale, and the
 procedural shapes), seen from a camera 0.32-0.45 m away, tilted 0-40 degrees from vertical, at a
 random azimuth and roll, with the RealSense-like depth noise. Ground truth comes from complete
-geometry: antipodal grasps of every object that a gripper approaching along the viewing ray can
-execute (fingers clear of the table and of the other objects), projected to grasp rectangles.
+geometry: every antipodal grasp of every object (3000 surface samples per object) that a gripper
+approaching straight down or along the viewing ray can execute (fingers clear of the table and of
+the other objects), projected to grasp rectangles.
 About 15 % of scenes use only held-out procedural shapes ("unseen", the object-wise test set).
 
 Files per sample, in folders 01, 02, ... of 100 samples (Cornell's layout):
@@ -37,6 +38,11 @@ MAX_POSITIVES_PER_OBJECT = None
 # degrees of perpendicular to the viewing ray are executable in a view, so sparse sampling (the
 # first dataset used 300) leaves whole graspable stretches of a banana or a bar without a label.
 GT_SURFACE_SAMPLES = 3000
+# A grasp is true when the pipeline can execute it: straight down through the detected point (the
+# Niryo experiment's default, `--approach vertical`) or along the camera's optical axis
+# (`--approach camera`). The first dataset labelled only the second; on tilted views that leaves
+# unlabelled, for example, the half of a lying banana whose closing axis lies in the tilt plane.
+APPROACHES = ("ray", "down")
 SCALES = (0.85, 1.0, 1.15)
 PLACEMENT_HALF = 0.05
 
@@ -101,18 +107,25 @@ def _place(rng, keys, n, renderer, ws_center, ws_half):
     return placed
 
 
-def rectangles_for_scene(placed, grasps_of, X_WC, camera, depth, rng, max_per_object=MAX_POSITIVES_PER_OBJECT):
-    """Ground-truth rectangles: executable antipodal grasps along the viewing rays, projected."""
+def rectangles_for_scene(placed, grasps_of, X_WC, camera, depth, rng, max_per_object=MAX_POSITIVES_PER_OBJECT,
+                         approaches=APPROACHES):
+    """Ground-truth rectangles: antipodal grasps executable along one of `approaches` ("ray": the
+    camera's viewing ray through the grasp; "down": straight down), projected into the image."""
     from drake_grasp.grasping.antipodal import FINGER_WIDTH, grasps_in_world
 
+    unknown = set(approaches) - {"ray", "down"}
+    if unknown or not approaches:
+        raise ValueError(f"approaches {approaches!r}: use 'ray' and/or 'down'")
     eye = X_WC.translation()
     X_CW = X_WC.inverse()
     R_CW, t_CW = X_CW.rotation().matrix(), X_CW.translation()
     scene = [(p.model, p.X_WO) for p in placed]
+    directions = {"ray": lambda c: (c - eye) / np.linalg.norm(c - eye, axis=1, keepdims=True),
+                  "down": lambda c: np.tile([0.0, 0.0, -1.0], (len(c), 1))}
     rects = []
     for p in placed:
         gW = grasps_of(p.key).transformed(p.X_WO)
-        keep = grasps_in_world(gW, lambda c: (c - eye) / np.linalg.norm(c - eye, axis=1, keepdims=True), scene)
+        keep = np.unique(np.concatenate([grasps_in_world(gW, directions[a], scene) for a in approaches])).astype(int)
         if max_per_object is not None and len(keep) > max_per_object:
             keep = rng.choice(keep, max_per_object, replace=False)
         for i in keep:

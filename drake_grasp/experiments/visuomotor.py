@@ -49,6 +49,7 @@ SETTLE_MIN_S, SETTLE_MAX_S = 1.0, 4.0
 SETTLE_SPEED, SETTLE_RATE = 0.005, 0.1
 SETTLE_NUDGE_RAD_S, SETTLE_NUDGE_S = 0.6, 0.5  # the nudge, and when every object is stopped again
 SCENE_ATTEMPTS = 5  # scenes re-drawn when an object rolls off the table while settling
+SCENE_VERSION = 2  # 2: scenes settle before the trial; recorded in each campaign's config
 
 
 @dataclass(frozen=True)
@@ -447,7 +448,9 @@ def run_campaign(specs: list[VisuomotorSpec], out_dir, workers: int = 2, resume:
     config = {"scenario": s0.scenario, "method": s0.method, "motion_noise": s0.motion_noise,
               # trial seeds derive from (seed, scenario, trial): trial 0's identifies the campaign's
               # seed, and a campaign may grow (more trials) on resume
-              "iterations": s0.iterations, "trial0_seed": trial_seed_of(specs)}
+              "iterations": s0.iterations, "trial0_seed": trial_seed_of(specs),
+              # trials of scenes that did not settle first (before SCENE_VERSION 2) are not comparable
+              "scene_version": SCENE_VERSION}
     return run_stored_campaign(out_dir, campaign_name(s0.scenario, s0.method, s0.motion_noise), config, specs,
                                _run_spec, workers, resume, progress)
 

@@ -9,7 +9,15 @@ from pathlib import Path
 DATA_COMMAND = "drake-grasp dataset grconvnet --out data/grconvnet --scenes 3500 --seed 0"
 
 
+GROUND_TRUTH = ("every antipodal grasp on the complete geometry (3000 surface samples per object) "
+                "that a gripper approaching straight down or along the viewing ray executes with its "
+                "fingers clear of the table and the other objects")
+
+
 def write_grconvnet_card(weights, data_command: str = DATA_COMMAND) -> Path:
+    """The card of GR-ConvNet weights, from their JSON: config, history, held-out metrics, and when
+    present `training_rounds` (commands and the labels each used), `metrics_by_ground_truth` (the
+    same weights scored against earlier label versions) and `notes`."""
     weights = Path(weights)
     meta = json.loads(weights.with_suffix(".json").read_text())
     cfg = meta["config"]
@@ -20,6 +28,19 @@ def write_grconvnet_card(weights, data_command: str = DATA_COMMAND) -> Path:
     def pct(v):
         return "n/a" if v is None else f"{100 * v:.1f} %"
 
+    rounds = meta.get("training_rounds")
+    if rounds:
+        training = "\n".join(f"    {r['command']}" for r in rounds) + "\n\n" + "\n".join(
+            f"- round {k}: {r.get('labels', '')}" for k, r in enumerate(rounds, 1))
+    else:
+        training = f"    {meta.get('command', '(command not recorded)')}"
+    earlier = "".join(
+        f"| {m['ground_truth']} | {pct(m.get('image_wise_accuracy'))} | {pct(m.get('object_wise_accuracy'))} |\n"
+        for m in meta.get("metrics_by_ground_truth", []))
+    earlier = ("\nThe same weights against earlier ground truth (stricter: fewer true grasps labelled):\n\n"
+               "| ground truth | image-wise | object-wise |\n|---|---|---|\n" + earlier) if earlier else ""
+    notes = "".join(f"- {n}\n" for n in meta.get("notes", []))
+    notes = f"\n## Status and caveats\n{notes}" if notes else ""
     text = f"""# {weights.name}: GR-ConvNet, C = {cfg['channels']}, {cfg['modality'].upper()}
 
 Generative residual grasp network (Kumra et al. 2020) as in `drake_grasp/nets/grconvnet.py`;
@@ -29,16 +50,16 @@ Load with `drake_grasp.nets.grconvnet.load_model`.
 ## Data
 Synthetic RGB-D scenes rendered by this project (no Cornell, no downloaded weights): 1-3 objects
 (the five catalogue objects at 0.85/1/1.15 scale and procedural shapes in eight categories),
-camera 0.32-0.45 m away, tilted 0-40 degrees, RealSense-like depth noise; ground truth from
-antipodal grasps on the complete geometry, executable along the viewing ray.
+camera 0.32-0.45 m away, tilted 0-40 degrees, RealSense-like depth noise; ground truth:
+{meta.get('ground_truth', GROUND_TRUTH)}.
 
     {data_command}
 
 ## Training
-    {meta.get('command', '(command not recorded)')}
+{training}
 
-Adam, lr 1e-3 with cosine decay, batch 8, bfloat16 autocast on the CPU, random rotation and
-0.7-1.0 zoom; best epoch {meta.get('best_epoch')} of {meta.get('epochs_run')}, chosen by
+Adam with cosine decay, batch 8, bfloat16 autocast on the CPU, random rotation and 0.7-1.0 zoom;
+best epoch {meta.get('best_epoch')} of {meta.get('epochs_run')}, chosen by
 {meta.get('selection', 'accuracy on the held-out image-wise set itself (so that figure is slightly optimistic)')}.
 Input: 224x224 crop around the workspace-centre pixel; depth clip((d - median) / {cfg['depth_scale']}, -1, 1),
 RGB in [0, 1] minus its mean; width map = width_px / {cfg['width_norm']:g}.
@@ -55,7 +76,7 @@ RGB in [0, 1] minus its mean; width map = width_px / {cfg['width_norm']:g}.
 
 Re-measure: `drake-grasp eval grconvnet --data data/grconvnet --weights {weights} --json`
 (scenes whose crop holds no ground-truth rectangle are not counted).
-"""
+{earlier}{notes}"""
     card = weights.with_suffix(".md")
     card.write_text(text)
     return card
