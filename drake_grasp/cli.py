@@ -448,7 +448,15 @@ def cmd_eval(args) -> int:
     torch.set_num_threads(args.threads)
     try:
         model = load_model(args.weights)
-        _, test_s, unseen = _grconvnet_sets(args.data, args.seed, args.val_fraction)
+        if args.all:
+            # a folder generated only for testing: every seen-shape scene is image-wise test data
+            from drake_grasp.datasets.grconvnet import find_samples
+
+            samples = find_samples(args.data)
+            test_s = [s for s in samples if s.meta.get("split", "seen") == "seen"]
+            unseen = [s for s in samples if s.meta.get("split") == "unseen"]
+        else:
+            _, test_s, unseen = _grconvnet_sets(args.data, args.seed, args.val_fraction)
     except (WeightsError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -618,6 +626,8 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--data", required=True)
     ev.add_argument("--weights", default=None, help=f"default {DEFAULT_WEIGHTS} or models/costtogo.pt")
     ev.add_argument("--val-fraction", type=float, default=0.1)
+    ev.add_argument("--all", action="store_true", help="grconvnet: every image of --data is test data (a folder "
+                    "generated with another --seed after training, never trained on)")
     ev.add_argument("--threads", type=int, default=2)
     ev.add_argument("--seed", type=int, default=0)
     ev.add_argument("--json", action="store_true")
