@@ -156,11 +156,24 @@ def make_ur5e_station(placed: list[Placed], scenario: Scenario | None = None, me
 
 def set_arm_positions(station: Station, root_context, q) -> None:
     """Arm at q and the gripper open; the command interpolator starts at q too."""
-    plant_context = station.plant.GetMyMutableContextFromRoot(root_context)
-    station.plant.SetPositions(plant_context, station.arm, np.asarray(q, dtype=float))
+    _set_arm(station, station.diagram.GetMyMutableContextFromRoot(root_context), q)
+
+
+def _set_arm(station: Station, station_context, q) -> None:
+    sd, q = station.diagram, np.asarray(q, dtype=float)
+    plant_context = sd.GetMutableSubsystemContext(station.plant, station_context)
+    station.plant.SetPositions(plant_context, station.arm, q)
     station.plant.SetPositions(plant_context, station.gripper, [assets.GRIPPER_MAX_Q] * 2)
-    interp = station.diagram.GetSubsystemByName("arm_interpolator")
-    interp.set_initial_position(interp.GetMyMutableContextFromRoot(root_context), np.asarray(q, dtype=float))
+    interp = sd.GetSubsystemByName("arm_interpolator")
+    interp.set_initial_position(sd.GetMutableSubsystemContext(interp, station_context), q)
+
+
+def hold_arm(station: Station, station_context, q) -> None:
+    """For the station diagram simulated on its own (`station_context` its own context, also when
+    it is a subsystem of a bigger diagram): the arm at q and commanded to stay, the gripper open."""
+    _set_arm(station, station_context, q)
+    station.diagram.GetInputPort("arm.position").FixValue(station_context, np.asarray(q, dtype=float))
+    station.diagram.GetInputPort("gripper.position").FixValue(station_context, [assets.GRIPPER_MAX_Q])
 
 
 def solve_arm_for_tcp(X_WT: RigidTransform, q_seed=UR5E_HOME, control_plant: MultibodyPlant | None = None) -> np.ndarray:

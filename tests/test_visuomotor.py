@@ -109,8 +109,8 @@ def test_clutter_scene_settles_before_the_trial():
     from a scene at rest (asserted on the plant: a further second of physics moves nothing)."""
     from pydrake.systems.analysis import Simulator
 
-    from drake_grasp.assets import GRIPPER_MAX_Q
     from drake_grasp.experiments.visuomotor import build_visuomotor_diagram, trial_scene
+    from drake_grasp.ur5e_station import hold_arm
 
     spec = VisuomotorSpec("clutter", "oracle", 0, seed=3554505612)  # an ellipsoid drawn standing on its tip
     drawn = {p.key: p.X_WO for p in trial_scene(spec)[0]}
@@ -123,11 +123,7 @@ def test_clutter_scene_settles_before_the_trial():
     plant_ctx = sd.GetMutableSubsystemContext(station.plant, ctx)
     trial_plant_ctx = station.plant.GetMyContextFromRoot(system.context)
     station.plant.SetPositions(plant_ctx, station.plant.GetPositions(trial_plant_ctx))
-    interp = sd.GetSubsystemByName("arm_interpolator")
-    q_arm = station.plant.GetPositions(trial_plant_ctx, station.arm)
-    interp.set_initial_position(sd.GetMutableSubsystemContext(interp, ctx), q_arm)
-    sd.GetInputPort("arm.position").FixValue(ctx, q_arm)
-    sd.GetInputPort("gripper.position").FixValue(ctx, [GRIPPER_MAX_Q])
+    hold_arm(station, ctx, station.plant.GetPositions(trial_plant_ctx, station.arm))
     Simulator(sd, ctx).AdvanceTo(1.0)
     for key, X in settled.items():
         now = station.plant.EvalBodyPoseInWorld(plant_ctx, station.object_body(key)).translation()

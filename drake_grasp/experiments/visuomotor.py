@@ -34,7 +34,6 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantValueSource
 
-from drake_grasp import assets
 from drake_grasp.control.outcome import LIFT_SUCCESS_HEIGHT, body_contacts
 
 SCENARIOS = ("single", "clutter", "clutter-moving")
@@ -249,23 +248,19 @@ class SceneLeftTable(RuntimeError):
 
 
 def settle_objects(station, q_arm, placed, rng) -> tuple[list, float]:
-    """The objects' poses after `duration` s of physics with the arm held at q_arm (well above
-    them): a procedural shape drawn standing on a tip or an end falls over here, before the trial,
+    """The objects' poses once at rest under physics with the arm held at q_arm (well above
+    them; SETTLE_* bound the time): a procedural shape drawn standing on a tip or an end falls over here, before the trial,
     and not under the camera during the approach (then the truth the trial is judged against
     would be stale). Returns (new Placed objects, seconds simulated); raises SceneLeftTable if one
     leaves the table."""
     from dataclasses import replace as dc_replace
 
+    from drake_grasp.ur5e_station import hold_arm
+
     sd = station.diagram  # simulated alone here, with its own context (it is a subsystem of the trial)
     ctx = sd.CreateDefaultContext()
-    q_arm = np.asarray(q_arm, dtype=float)
+    hold_arm(station, ctx, q_arm)
     plant_ctx = sd.GetMutableSubsystemContext(station.plant, ctx)
-    station.plant.SetPositions(plant_ctx, station.arm, q_arm)
-    station.plant.SetPositions(plant_ctx, station.gripper, [assets.GRIPPER_MAX_Q] * 2)
-    interp = sd.GetSubsystemByName("arm_interpolator")
-    interp.set_initial_position(sd.GetMutableSubsystemContext(interp, ctx), q_arm)
-    sd.GetInputPort("arm.position").FixValue(ctx, q_arm)
-    sd.GetInputPort("gripper.position").FixValue(ctx, [assets.GRIPPER_MAX_Q])
     for p in placed:
         body = station.object_body(p.key)
         station.plant.SetFreeBodyPose(plant_ctx, body, RigidTransform(p.X_WO))
