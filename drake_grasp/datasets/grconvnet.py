@@ -223,6 +223,21 @@ def _generate_one(args):
     return i, len(rects)
 
 
+def _map_scenes(fn, init, jobs, workers: int, chunksize: int):
+    """Results of fn over jobs (unordered), in this process or a pool of `workers` initialised by
+    `init`; the pool is closed when the results are exhausted or the caller stops early."""
+    if workers <= 1:
+        init()
+        yield from map(fn, jobs)
+        return
+    pool = mp.get_context("forkserver").Pool(workers, initializer=init)
+    try:
+        yield from pool.imap_unordered(fn, jobs, chunksize=chunksize)
+    finally:
+        pool.close()
+        pool.join()
+
+
 def generate(out_dir, scenes: int, seed: int = 0, workers: int = 2, unseen_fraction: float = 0.15,
              progress: bool = True) -> dict:
     """Writes `scenes` samples; resumable (existing complete samples are kept). Returns a summary."""
@@ -232,21 +247,12 @@ def generate(out_dir, scenes: int, seed: int = 0, workers: int = 2, unseen_fract
     t0 = time.perf_counter()
     positives = []
     jobs = [(str(out), i, seed, unseen_fraction) for i in todo]
-    if workers <= 1:
-        _worker_init()
-        results = map(_generate_one, jobs)
-    else:
-        pool = mp.get_context("forkserver").Pool(workers, initializer=_worker_init)
-        results = pool.imap_unordered(_generate_one, jobs, chunksize=4)
-    for k, (_, npos) in enumerate(results, 1):
+    for k, (_, npos) in enumerate(_map_scenes(_generate_one, _worker_init, jobs, workers, 4), 1):
         positives.append(npos)
         if progress and (k % 10 == 0 or k == len(jobs)):
             rate = k / (time.perf_counter() - t0)
             sys.stderr.write(f"\rdataset: {k}/{len(jobs)} scenes, {rate:.1f}/s, eta {(len(jobs) - k) / rate:.0f} s   ")
             sys.stderr.flush()
-    if workers > 1:
-        pool.close()
-        pool.join()
     if progress and jobs:
         sys.stderr.write("\n")
     wall = time.perf_counter() - t0
@@ -307,23 +313,11 @@ def relabel(out_dir, seed: int = 0, workers: int = 2, unseen_fraction: float = 0
     jobs = [(str(out), i, seed, unseen_fraction, max_per_object) for i in idx]
     t0 = time.perf_counter()
     counts = []
-    if workers <= 1:
-        _relabel_init()
-        results = map(_relabel_one, jobs)
-        pool = None
-    else:
-        pool = mp.get_context("forkserver").Pool(workers, initializer=_relabel_init)
-        results = pool.imap_unordered(_relabel_one, jobs, chunksize=8)
-    try:
-        for k, (_, n) in enumerate(results, 1):
-            counts.append(n)
-            if progress and (k % 50 == 0 or k == len(jobs)):
-                sys.stderr.write(f"\rrelabel: {k}/{len(jobs)} scenes, {k / (time.perf_counter() - t0):.1f}/s   ")
-                sys.stderr.flush()
-    finally:
-        if pool is not None:
-            pool.close()
-            pool.join()
+    for k, (_, n) in enumerate(_map_scenes(_relabel_one, _relabel_init, jobs, workers, 8), 1):
+        counts.append(n)
+        if progress and (k % 50 == 0 or k == len(jobs)):
+            sys.stderr.write(f"\rrelabel: {k}/{len(jobs)} scenes, {k / (time.perf_counter() - t0):.1f}/s   ")
+            sys.stderr.flush()
     if progress:
         sys.stderr.write("\n")
     return {"out": str(out), "relabelled": len(counts), "wall_s": time.perf_counter() - t0,
