@@ -321,9 +321,13 @@ def cmd_dataset(args) -> int:
         _emit(args, summary)
         return 0
     if args.kind == "grconvnet":
-        from drake_grasp.datasets.grconvnet import generate
+        from drake_grasp.datasets.grconvnet import DatasetError, generate
 
-        summary = generate(args.out, args.scenes, args.seed, args.workers)
+        try:
+            summary = generate(args.out, args.scenes, args.seed, args.workers)
+        except DatasetError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
         print(f"{summary['written']} scenes written to {args.out} in {summary['wall_s']:.0f} s "
               f"({summary['scenes_per_s'] or 0:.1f}/s); {summary['mean_positives'] or 0:.1f} positive rectangles "
               f"per scene, {summary['empty_scenes']} scenes without any")
@@ -353,6 +357,9 @@ def cmd_train(args) -> int:
         args.out = args.out or str(DEFAULT_COSTTOGO)
         args.batch_size = args.batch_size or 256
         args.lr = args.lr or 3e-4
+        if args.extra_data:
+            print("error: --extra-data is for grconvnet training only", file=sys.stderr)
+            return 2
         return cli_visuomotor.cmd_train(args)
     args.out = args.out or str(DEFAULT_GRCONVNET)
     args.batch_size = args.batch_size or 8
@@ -382,6 +389,11 @@ def cmd_train(args) -> int:
     # Model selection uses a validation slice of the training images, never the held-out test set.
     n_val = max(1, len(train_s) // 10)
     val_s, train_s = train_s[:n_val], train_s[n_val:]
+    try:
+        extra_data = _extra_training_data(args.extra_data, args.data, train_s)
+    except ValueError as e:
+        print(f"error: --extra-data: {e}", file=sys.stderr)
+        return 2
     print(f"preparing {len(train_s)} training, {len(val_s)} validation and {len(test_s)} held-out test images ...",
           flush=True)
     train_p = [prepare(s) for s in train_s]
@@ -394,6 +406,7 @@ def cmd_train(args) -> int:
     res_obj = evaluate(model, [prepare(s) for s in unseen]) if unseen else {"accuracy": None, "images": 0}
     extra = {
         "data": str(args.data),
+        "extra_data": extra_data,
         "seed": args.seed,
         "image_wise_accuracy": res_img["accuracy"],
         "image_wise_images": res_img["images"],
@@ -417,6 +430,22 @@ def cmd_train(args) -> int:
     return 0
 
 
+def _extra_training_data(folders, data, train_s) -> list[dict]:
+    """Appends the seen-shape scenes of each --extra-data folder to train_s (training only: the
+    held-out and validation images stay those of --data, so rounds stay comparable and no image the
+    model trained on becomes test data). Returns what was added, for the weights' metadata."""
+    from drake_grasp.datasets.grconvnet import data_command, find_samples
+
+    added = []
+    for folder in folders or []:
+        if Path(folder).resolve() == Path(data).resolve():
+            raise ValueError(f"{folder} is --data itself; its held-out images would be trained on")
+        seen = [s for s in find_samples(folder) if s.meta.get("split", "seen") == "seen"]
+        train_s.extend(seen)
+        added.append({"path": str(folder), "images": len(seen), "command": data_command(folder)})
+    return added
+
+
 def _continue_rounds(extra: dict, init_json: Path) -> None:
     """Training continued from --init weights: their rounds and history come first, this run is
     the next round (epochs numbered round.epoch)."""
@@ -429,7 +458,8 @@ def _continue_rounds(extra: dict, init_json: Path) -> None:
     extra["history"] = prev.get("history", []) + hist
     extra["best_epoch"] = f"{r}.{extra['best_epoch']}"
     extra["epochs_run"] = len(extra["history"])
-    extra["training_rounds"] = rounds + [{"command": extra["command"], "labels": f"labels: {GROUND_TRUTH}"}]
+    extra["training_rounds"] = rounds + [{"command": extra["command"], "labels": f"labels: {GROUND_TRUTH}",
+                                          "extra_data": extra.get("extra_data", [])}]
 
 
 def cmd_eval(args) -> int:
@@ -613,6 +643,9 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--threads", type=int, default=2)
     tr.add_argument("--fp32", action="store_true", help="no bfloat16 autocast in training (slower)")
     tr.add_argument("--init", help="continue training from these weights (their config is kept)")
+    tr.add_argument("--extra-data", action="append", default=[], metavar="DIR",
+                    help="grconvnet: another Cornell-format folder whose seen-shape scenes are added to the "
+                    "training images only (repeatable; validation and held-out images stay those of --data)")
     tr.add_argument("--conv1", type=int, default=32, help="visuomotor: filters of the first convolution")
     tr.add_argument("--conv2", type=int, default=32, help="visuomotor: filters of the second convolution")
     tr.add_argument("--hidden", type=int, default=256, help="visuomotor: units of the first fully connected layer")

@@ -137,3 +137,22 @@ def test_continued_training_keeps_its_rounds_and_the_card_shows_them(tmp_path):
     card = write_grconvnet_card(p).read_text()
     assert "drake-grasp train grconvnet --c" in card and "| 3.2 | 0.2000 | 0.900 | 6.0 |" in card
     assert "| older labels | 80.0 % | n/a |" in card and "- a caveat" in card and "95.0 %" in card
+
+
+def test_extra_data_joins_training_only_and_the_card_names_it(tmp_path):
+    from drake_grasp.cli import _extra_training_data
+    from drake_grasp.nets.model_card import write_grconvnet_card
+
+    write_tiny_cornell(tmp_path / "main", with_meta=True)
+    write_tiny_cornell(tmp_path / "more", with_meta=True)
+    (tmp_path / "more" / "dataset.json").write_text(json.dumps({"seed": 3, "scenes": 6, "unseen_fraction": 0.15}))
+    train_s = []
+    added = _extra_training_data([tmp_path / "more"], tmp_path / "main", train_s)
+    # the unseen-shape scene (pcd0105) stays out of training
+    assert [s.name for s in train_s] == [f"pcd{100 + i:04d}" for i in range(5)]
+    assert added == [{"path": str(tmp_path / "more"), "images": 5,
+                      "command": f"drake-grasp dataset grconvnet --out {tmp_path / 'more'} --scenes 6 --seed 3"}]
+    with pytest.raises(ValueError, match="is --data itself"):
+        _extra_training_data([tmp_path / "main"], tmp_path / "main", [])
+    p = save_model(GRConvNet(GRConvNetConfig(channels=4)), tmp_path / "w.pt", {"extra_data": added})
+    assert f"--scenes 6 --seed 3   # training only: its 5 seen-shape images" in write_grconvnet_card(p).read_text()

@@ -2,7 +2,8 @@
 
 import pytest
 
-from drake_grasp.datasets.grconvnet import RelabelError, find_samples, generate, relabel, sample_path
+from drake_grasp.datasets.grconvnet import (DatasetError, RelabelError, data_command, find_samples, generate, relabel,
+                                             sample_path)
 from drake_grasp.grasping.rectangles import read_cornell
 
 
@@ -24,6 +25,11 @@ def test_relabel_reproduces_the_generators_labels_and_refuses_a_wrong_seed(tmp_p
     with pytest.raises(RelabelError, match="no pcdNNNNcamera.json"):
         (tmp_path / "empty").mkdir()
         relabel(tmp_path / "empty", seed=3, workers=1, progress=False)
+    # the folder remembers its seed: resuming it with another one is refused, nothing is written
+    assert data_command(out) == f"drake-grasp dataset grconvnet --out {out} --scenes 2 --seed 3"
+    with pytest.raises(DatasetError, match="dataset.json.*seed = 3, not 5"):
+        generate(out, 4, seed=5, workers=1, progress=False)
+    assert len(find_samples(out)) == 2
 
 
 def test_unknown_approach_is_refused():

@@ -238,11 +238,52 @@ def _map_scenes(fn, init, jobs, workers: int, chunksize: int):
         pool.join()
 
 
+class DatasetError(ValueError):
+    pass
+
+
+def dataset_info(out_dir) -> dict | None:
+    """The folder's dataset.json (generator, seed, unseen_fraction, scenes), or None when it has none
+    (folders written before it existed, or a real Cornell copy)."""
+    path = Path(out_dir) / "dataset.json"
+    if not path.exists():
+        return None
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+        raise DatasetError(f"{path}: not valid JSON ({e})") from e
+
+
+def data_command(out_dir) -> str | None:
+    """The command that writes this folder again, from its dataset.json."""
+    info = dataset_info(out_dir)
+    if not info:
+        return None
+    return f"drake-grasp dataset grconvnet --out {out_dir} --scenes {info['scenes']} --seed {info['seed']}"
+
+
+def _record_dataset(out: Path, scenes: int, seed: int, unseen_fraction: float) -> None:
+    """Writes dataset.json; refuses to resume a folder begun with another seed or unseen fraction
+    (the scenes would mix two datasets and `relabel` could not replay them)."""
+    info = dataset_info(out)
+    if info is not None:
+        for field_, value in (("seed", seed), ("unseen_fraction", unseen_fraction)):
+            if info.get(field_) != value:
+                raise DatasetError(f"{out / 'dataset.json'}: this folder was begun with {field_} = "
+                                   f"{info.get(field_)!r}, not {value!r}; resume it with the same value or use another --out")
+        scenes = max(scenes, int(info.get("scenes", 0)))
+    (out / "dataset.json").write_text(json.dumps(
+        {"generator": "drake-grasp dataset grconvnet", "seed": seed, "unseen_fraction": unseen_fraction,
+         "scenes": scenes}))
+
+
 def generate(out_dir, scenes: int, seed: int = 0, workers: int = 2, unseen_fraction: float = 0.15,
              progress: bool = True) -> dict:
-    """Writes `scenes` samples; resumable (existing complete samples are kept). Returns a summary."""
+    """Writes `scenes` samples; resumable (existing complete samples are kept; a folder begun with
+    another seed is refused with DatasetError). Returns a summary."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    _record_dataset(out, scenes, seed, unseen_fraction)
     todo = [i for i in range(scenes) if not sample_path(out, i, "camera.json").exists()]
     t0 = time.perf_counter()
     positives = []

@@ -39,6 +39,13 @@ def write_grconvnet_card(weights, data_command: str = DATA_COMMAND) -> Path:
         for m in meta.get("metrics_by_ground_truth", []))
     earlier = ("\nThe same weights against earlier ground truth (stricter: fewer true grasps labelled):\n\n"
                "| ground truth | image-wise | object-wise |\n|---|---|---|\n" + earlier) if earlier else ""
+    extras = [e for r in (rounds or []) for e in r.get("extra_data", [])] + list(meta.get("extra_data") or [])
+    extra_lines = []
+    for e in extras:
+        line = f"    {e.get('command') or e['path']}   # training only: its {e['images']} seen-shape images"
+        if line not in extra_lines:
+            extra_lines.append(line)
+    data_commands = "\n".join([f"    {data_command}"] + extra_lines)
     notes = "".join(f"- {n}\n" for n in meta.get("notes", []))
     notes = f"\n## Status and caveats\n{notes}" if notes else ""
     text = f"""# {weights.name}: GR-ConvNet, C = {cfg['channels']}, {cfg['modality'].upper()}
@@ -53,7 +60,7 @@ Synthetic RGB-D scenes rendered by this project (no Cornell, no downloaded weigh
 camera 0.32-0.45 m away, tilted 0-40 degrees, RealSense-like depth noise; ground truth:
 {meta.get('ground_truth', GROUND_TRUTH)}.
 
-    {data_command}
+{data_commands}
 
 ## Training
 {training}
