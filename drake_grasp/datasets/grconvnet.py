@@ -226,6 +226,8 @@ def _generate_one(args):
 def _map_scenes(fn, init, jobs, workers: int, chunksize: int):
     """Results of fn over jobs (unordered), in this process or a pool of `workers` initialised by
     `init`; the pool is closed when the results are exhausted or the caller stops early."""
+    if not jobs:
+        return
     if workers <= 1:
         init()
         yield from map(fn, jobs)
