@@ -151,3 +151,49 @@ def test_gpd_detector_grasps_a_box_across_its_short_side():
     assert abs(x - 0.5) < 0.005  # centred across the short side
     assert abs(y - 0.1) < 0.03  # the 2 cm pads fully on the 8 cm long top
     assert abs(wrap_half_turn(th)) < math.radians(20)  # closing along x, across the 3 cm side
+
+
+def _labelled_views(n_images=12, n_offsets=256):
+    """Rendered wrist depth images of a cube-and-cylinder scene with dense offsets and their true costs."""
+    from drake_grasp.datasets import visuomotor as vd
+    from drake_grasp.datasets.render import Placed, SceneRenderer, resting_pose
+    from drake_grasp.ur5e_station import visuomotor_scenario
+
+    cube, cyl = get_object("cube"), get_object("cylinder")
+    placed = [Placed(cube, "cube", resting_pose(cube, (0, 0, 0), 0.2, (0.45, 0.12))),
+              Placed(cyl, "cylinder", resting_pose(cyl, (0, 0, 0), 0.0, (0.52, 0.15)))]
+    r = SceneRenderer({"cube": cube, "cylinder": cyl}, visuomotor_scenario())
+    grasps = true_grasps([(p.model, p.X_WO) for p in placed])
+    rng = np.random.default_rng(4)
+    data = vd.scene_images(rng, placed, r, grasps, n_images)
+    offs = [vd.sample_offsets(rng, n_offsets) for _ in range(n_images)]
+    truth = [cost_to_go(compose(h, o), grasps.poses) for h, o in zip(data["hand"], offs)]
+    return data["depth"].astype(np.float32), offs, truth
+
+
+def test_symmetric_prediction_maps_offsets_with_the_image():
+    """The four views' offsets are mapped as the image is (a wrong pairing would average four
+    different scenes' costs): with the shipped weights, the symmetric mean is no worse than one view,
+    each mirrored view alone agrees with the truth about as well as the plain one, and pairing the
+    u mirror with y -> -y instead of x -> -x is clearly worse."""
+    from drake_grasp.paths import DEFAULT_COSTTOGO
+
+    net = load_model(DEFAULT_COSTTOGO)
+    depths, offs, truth = _labelled_views()
+    views = {"u mirror": (np.s_[:, ::-1], [-1, 1, -1]), "v mirror": (np.s_[::-1, :], [1, -1, -1]),
+             "half turn": (np.s_[::-1, ::-1], [-1, -1, 1]), "u mirror, wrong pairing": (np.s_[:, ::-1], [1, -1, -1])}
+    err = {k: [] for k in ["plain", "symmetric", *views]}
+    for d, o, t in zip(depths, offs, truth):
+        err["plain"].append(np.abs(net.predict(d, o) - t).mean())
+        err["symmetric"].append(np.abs(net.predict(d, o, symmetric=True) - t).mean())
+        for k, (view, sign) in views.items():
+            err[k].append(np.abs(net.predict(d[view].copy(), o * sign) - t).mean())
+    e = {k: float(np.mean(v)) for k, v in err.items()}
+    assert e["symmetric"] <= 1.05 * e["plain"], e
+    for k in ("u mirror", "v mirror", "half turn"):
+        assert e[k] < 1.4 * e["plain"], (k, e)
+    assert e["u mirror, wrong pairing"] > 2 * e["u mirror"], e
+    # and the mean is the same whichever of the four views it is given
+    d, o = depths[0], offs[0]
+    assert np.allclose(net.predict(d[::-1, ::-1].copy(), o * [-1, -1, 1], symmetric=True),
+                       net.predict(d, o, symmetric=True), atol=1e-5)

@@ -128,3 +128,52 @@ def test_clutter_scene_settles_before_the_trial():
     for key, X in settled.items():
         now = station.plant.EvalBodyPoseInWorld(plant_ctx, station.object_body(key)).translation()
         assert np.linalg.norm(now - X[:3, 3]) < 0.003, key
+
+
+class _TwoGrasps:
+    """A stand-in cost network: the distance to the nearer of two world grasps A and B, B's made
+    `bias` dearer (set by the test per image); A may be taken away."""
+
+    def __init__(self, hand, A, B):
+        self.hand, self.A, self.B, self.bias, self.A_gone = np.asarray(hand), np.asarray(A), np.asarray(B), 0.0, False
+
+    def predict(self, depth, offsets, symmetric=False):
+        from drake_grasp.grasping.costtogo import compose, hand_distance
+
+        p = compose(self.hand[:3], offsets)
+        a = hand_distance(p, self.A[None])[:, 0] + (0.2 if self.A_gone else 0.0)
+        return np.minimum(a, hand_distance(p, self.B[None])[:, 0] + self.bias)
+
+
+def _goals(policy, model, depth, biases, gone_after=None):
+    from drake_grasp.grasping.costtogo import compose
+
+    out = []
+    for k, b in enumerate(biases):
+        model.bias, model.A_gone = b, gone_after is not None and k >= gone_after
+        out.append(compose(model.hand[:3], policy(depth, model.hand, k)[None])[0])
+    return np.array(out)
+
+
+def test_network_policy_commits_to_a_goal_and_gives_it_up_when_it_goes():
+    from drake_grasp.control.visuomotor import LATE_SWITCH, SWITCH_MARGIN, NetworkPolicy
+
+    hand = np.array([0.0, 0.0, 0.0, 0.3])
+    A, B = [0.03, 0.0, 0.0], [-0.03, 0.0, 0.0]
+    model = _TwoGrasps(hand, A, B)
+    far = np.full((64, 64), STOP_DISTANCE + LATE_SWITCH + 0.1, np.float32)
+    # A and B win in turn by less than the margin: the pure argmin flips, the policy does not
+    flip = [-0.4 * SWITCH_MARGIN, 0.4 * SWITCH_MARGIN] * 5
+    plain = _goals(NetworkPolicy(model, np.random.default_rng(0), switch_margin=0.0), model, far, flip)
+    assert len({int(g[0] > 0) for g in plain}) == 2
+    committed = _goals(NetworkPolicy(model, np.random.default_rng(0)), model, far, flip)
+    assert np.all(np.abs(committed[:, 0] - committed[0, 0]) < 0.01), committed
+    # committed to A (B dearer at first), then A is taken away (its cost rises by far more than
+    # the margin): the policy jumps to B with the first image after
+    first_a = [0.4 * SWITCH_MARGIN] * 3 + [0.0] * 3
+    gone = _goals(NetworkPolicy(model, np.random.default_rng(0)), model, far, first_a, gone_after=3)
+    assert gone[2, 0] > 0.02 and gone[3, 0] < -0.02, gone
+    # near the stop there is no jump: the goal is only refined about where it was
+    near = np.full((64, 64), STOP_DISTANCE + LATE_SWITCH - 0.01, np.float32)
+    late = _goals(NetworkPolicy(model, np.random.default_rng(0)), model, near, first_a, gone_after=3)
+    assert late[2, 0] > 0.02 and late[3, 0] > 0.015, late

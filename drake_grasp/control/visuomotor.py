@@ -4,7 +4,8 @@
     2  while the object is farther than STOP_DISTANCE (12 cm) from the camera:
     3      acquire a depth image
     4      sample offsets (x, y, θ) near the image centre
-    5      select the one of minimum (predicted) cost
+    5      select the one of minimum (predicted) cost, committed to: a new goal must be predicted
+           cheaper than the old one by SWITCH_MARGIN, and none is taken near the stop
     6      move the hand toward it (at most MAX_STEP_XY / MAX_STEP_THETA per iteration)
     7      and a fixed step down in z (the start distance spread over 80 % of the iterations)
     8  execute a fixed grasp motion: straight down to GRASP_DEPTH below the object top seen in the
@@ -14,9 +15,11 @@
 
 The controller keeps a *believed* hand pose: the integral of its own commands. With motion noise
 every commanded step is executed with an error (MotionNoise) the controller cannot measure, as a
-real arm's kinematic error; the closed loop sees it only through the camera. Policies:
+real arm's kinematic error; the closed loop sees it only through the camera. The network
+methods average each prediction over the image's four symmetric views
+(`CostToGoNet.predict(symmetric=True)`). Policies:
 
-    ctr       the cost network over sampled offsets, every iteration
+    ctr       the cost network over sampled offsets, every iteration (committed goal)
     reg       the cost network once, on the first image, over a dense sample; then open loop
     reg+ctr   reg for the first half of the iterations, then ctr
     gpd       a one-shot point-cloud antipodal detector on the first image; then open loop
@@ -53,6 +56,9 @@ CENTRAL_WINDOW = 12  # half-size (px) of the window whose near surface is "the o
 GRASP_WINDOW = 4  # half-size (px) of the window under the TCP axis that sets the grasp height
 SAMPLES = 256  # offsets sampled per iteration (ctr)
 ONE_SHOT_SAMPLES = 4096  # offsets sampled once (reg)
+GOAL_SAMPLES = 32  # offsets sampled about the committed goal (ctr)
+LATE_SWITCH = 0.06  # m: closer than STOP_DISTANCE + this, the committed goal is only refined
+SWITCH_MARGIN = 0.01  # m: predicted cost a new goal must save to replace the committed one
 
 
 class Phase(enum.IntEnum):
@@ -102,14 +108,35 @@ def refine(cost_fn, o: np.ndarray, rng, keep: int = 8, around: int = 16) -> np.n
 
 
 class NetworkPolicy:
-    def __init__(self, model, rng, samples: int = SAMPLES):
-        self.model, self.rng, self.samples = model, rng, samples
+    """The closed loop's choice: the minimum predicted cost over offsets sampled in the action box,
+    committed to. The chosen pose (the goal, kept in the believed world frame) is re-found in every
+    new image among offsets near it; the loop switches to the best pose of the whole box only when
+    that is predicted cheaper by more than `switch_margin`. Without the commitment, two grasps of
+    near-equal predicted cost on two neighbouring objects win in turn and the proportional steps
+    toward them average out between the objects (clutter); a goal whose object has moved away costs
+    more in the new image and is given up."""
+
+    def __init__(self, model, rng, samples: int = SAMPLES, switch_margin: float = SWITCH_MARGIN):
+        self.model, self.rng, self.samples, self.switch_margin = model, rng, samples, switch_margin
+        self.goal = None  # world (x, y, θ)
 
     def __call__(self, depth, hand, iteration):
         lo, hi = offset_box()
         o = self.rng.uniform(lo, hi, (self.samples, 3))
         o[0] = 0.0  # staying put is always a candidate
-        return refine(lambda x: self.model.predict(depth, x), o, self.rng)
+        cost = lambda x: self.model.predict(depth, x, symmetric=True)
+        best = refine(cost, o, self.rng)
+        if self.goal is not None:
+            g = relative(hand[:3], self.goal[None])[0]
+            near = g + self.rng.normal(0, 1, (GOAL_SAMPLES, 3)) * [0.005, 0.005, math.radians(5)]
+            near = np.clip(np.vstack([g[None], near]), lo, hi)
+            c = cost(np.vstack([best[None], near]))
+            # near the stop a switch could not be followed through: the goal is only refined then
+            late = object_distance(depth) < STOP_DISTANCE + LATE_SWITCH
+            if late or c[0] >= np.min(c[1:]) - self.switch_margin:
+                best = near[int(np.argmin(c[1:]))]
+        self.goal = compose(hand[:3], best[None])[0]
+        return best
 
 
 class OneShotPolicy:
@@ -128,7 +155,7 @@ def network_one_shot(model, rng, samples: int = ONE_SHOT_SAMPLES):
     def choose(depth, hand):
         lo, hi = offset_box()
         o = rng.uniform(lo, hi, (samples, 3))
-        return compose(hand[:3], refine(lambda x: model.predict(depth, x), o, rng)[None])[0]
+        return compose(hand[:3], refine(lambda x: model.predict(depth, x, symmetric=True), o, rng)[None])[0]
 
     return choose
 

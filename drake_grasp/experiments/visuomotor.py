@@ -152,6 +152,21 @@ def gpd_choose(station, rng):
 
 
 _MODEL = {}
+NETWORK_METHODS = ("ctr", "reg", "reg+ctr")
+# 2: ctr commits to a goal (switch margin, no switch near the stop) and every network method
+# averages the prediction over the image's symmetric views (`CostToGoNet.predict(symmetric=True)`)
+NETWORK_POLICY_VERSION = 2
+
+
+def network_identity(path=None) -> dict:
+    """What a network campaign's results depend on beyond the scenes: the weights (SHA-256 of the
+    state_dict file) and the version of the policies that use them."""
+    import hashlib
+
+    from drake_grasp.paths import DEFAULT_COSTTOGO
+
+    data = Path(path or DEFAULT_COSTTOGO).read_bytes()
+    return {"weights_sha256": hashlib.sha256(data).hexdigest()[:16], "policy_version": NETWORK_POLICY_VERSION}
 
 
 def default_model():
@@ -198,7 +213,7 @@ def build_visuomotor_diagram(spec: VisuomotorSpec, model=None, meshcat=None) -> 
     )
 
     spec.validate()
-    if model is None and spec.method in ("ctr", "reg", "reg+ctr"):
+    if model is None and spec.method in NETWORK_METHODS:
         model = default_model()
     control_plant = make_ur5e_control_plant()
     for attempt in range(SCENE_ATTEMPTS):
@@ -446,6 +461,9 @@ def run_campaign(specs: list[VisuomotorSpec], out_dir, workers: int = 2, resume:
               "iterations": s0.iterations, "trial0_seed": trial_seed_of(specs),
               # trials of scenes that did not settle first (before SCENE_VERSION 2) are not comparable
               "scene_version": SCENE_VERSION}
+    if s0.method in NETWORK_METHODS:
+        # trials of other weights or of another way of using them are not comparable either
+        config["network"] = network_identity()
     return run_stored_campaign(out_dir, campaign_name(s0.scenario, s0.method, s0.motion_noise), config, specs,
                                _run_spec, workers, resume, progress)
 

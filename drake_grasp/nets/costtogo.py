@@ -75,12 +75,22 @@ class CostToGoNet(nn.Module):
         return self.head(self.image_features(depth), offsets)
 
     @torch.no_grad()
-    def predict(self, depth, offsets) -> np.ndarray:
-        """One raw depth image (64, 64, metres) and K offsets (K, 3) -> predicted costs (K,)."""
+    def predict(self, depth, offsets, symmetric: bool = False) -> np.ndarray:
+        """One raw depth image (64, 64, metres) and K offsets (K, 3) -> predicted costs (K,).
+
+        symmetric: the mean prediction over the image's four symmetric views (as it is, mirrored
+        in u, mirrored in v, turned half a turn), each with its offsets mapped alike; the true cost
+        is the same in all four (a mirror maps x -> -x or y -> -y and θ -> -θ; half a turn of a
+        parallel-jaw hand is the same hand), so the mean only averages out the network's error."""
         self.eval()
-        x = torch.from_numpy(encode_depth(depth))[None, None]
-        o = torch.from_numpy(encode_offsets(offsets))[None]
-        return self.forward(x, o)[0].numpy()
+        d = encode_depth(depth)
+        o = np.asarray(offsets, dtype=np.float32)
+        if not symmetric:
+            return self.forward(torch.from_numpy(d)[None, None], torch.from_numpy(encode_offsets(o))[None])[0].numpy()
+        views = np.stack([d, d[:, ::-1], d[::-1, :], d[::-1, ::-1]])[:, None]
+        signs = np.array([[1, 1, 1], [-1, 1, -1], [1, -1, -1], [-1, -1, 1]], np.float32)
+        offs = np.stack([encode_offsets(o * k) for k in signs])
+        return self.forward(torch.from_numpy(views.copy()), torch.from_numpy(offs)).mean(0).numpy()
 
 
 def count_parameters(model: nn.Module) -> int:
