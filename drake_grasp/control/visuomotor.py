@@ -107,24 +107,27 @@ def refine(cost_fn, o: np.ndarray, rng, keep: int = 8, around: int = 16) -> np.n
     return allo[int(np.argmin(np.concatenate([c, cost_fn(near)])))]
 
 
-class NetworkPolicy:
-    """The closed loop's choice: the minimum predicted cost over offsets sampled in the action box,
-    committed to. The chosen pose (the goal, kept in the believed world frame) is re-found in every
-    new image among offsets near it; the loop switches to the best pose of the whole box only when
-    that is predicted cheaper by more than `switch_margin`. Without the commitment, two grasps of
-    near-equal predicted cost on two neighbouring objects win in turn and the proportional steps
+class CommittedPolicy:
+    """The closed loop's choice: the minimum cost over offsets sampled in the action box, committed
+    to. The chosen pose (the goal, kept in the believed world frame) is re-found in every new image
+    among offsets near it; the loop switches to the best pose of the whole box only when that costs
+    less by more than `switch_margin`, and not at all near the stop. Without the commitment, two
+    grasps of near-equal cost on two neighbouring objects win in turn and the proportional steps
     toward them average out between the objects (clutter); a goal whose object has moved away costs
-    more in the new image and is given up."""
+    more in the new image and is given up. `cost_fn(depth, hand)` returns the cost of offsets."""
 
-    def __init__(self, model, rng, samples: int = SAMPLES, switch_margin: float = SWITCH_MARGIN):
-        self.model, self.rng, self.samples, self.switch_margin = model, rng, samples, switch_margin
+    def __init__(self, rng, samples: int = SAMPLES, switch_margin: float = SWITCH_MARGIN):
+        self.rng, self.samples, self.switch_margin = rng, samples, switch_margin
         self.goal = None  # world (x, y, θ)
+
+    def cost_fn(self, depth, hand):
+        raise NotImplementedError
 
     def __call__(self, depth, hand, iteration):
         lo, hi = offset_box()
         o = self.rng.uniform(lo, hi, (self.samples, 3))
         o[0] = 0.0  # staying put is always a candidate
-        cost = lambda x: self.model.predict(depth, x, symmetric=True)
+        cost = self.cost_fn(depth, hand)
         best = refine(cost, o, self.rng)
         if self.goal is not None:
             g = relative(hand[:3], self.goal[None])[0]
@@ -137,6 +140,17 @@ class NetworkPolicy:
                 best = near[int(np.argmin(c[1:]))]
         self.goal = compose(hand[:3], best[None])[0]
         return best
+
+
+class NetworkPolicy(CommittedPolicy):
+    """ctr: the cost network's prediction (averaged over the image's symmetric views)."""
+
+    def __init__(self, model, rng, samples: int = SAMPLES, switch_margin: float = SWITCH_MARGIN):
+        super().__init__(rng, samples, switch_margin)
+        self.model = model
+
+    def cost_fn(self, depth, hand):
+        return lambda x: self.model.predict(depth, x, symmetric=True)
 
 
 class OneShotPolicy:
@@ -170,20 +184,20 @@ class SwitchPolicy:
         return (self.first if iteration < self.n else self.then)(depth, hand, iteration)
 
 
-class OraclePolicy:
-    """The true cost-to-go: `true_poses()` returns the scene's true grasps now; the offsets lead
-    from the *actual* hand pose `actual()` (a perfect cost oracle)."""
+class OraclePolicy(CommittedPolicy):
+    """The true cost-to-go in place of the network, with the same commitment: `true_poses()` returns
+    the scene's true grasps now; the offsets' costs are those of the poses they lead to from the
+    *actual* hand pose `actual()` (a perfect cost oracle: a test of the loop itself)."""
 
-    def __init__(self, true_poses, actual, rng, samples: int = SAMPLES):
-        self.true_poses, self.actual, self.rng, self.samples = true_poses, actual, rng, samples
+    def __init__(self, true_poses, actual, rng, samples: int = SAMPLES, switch_margin: float = SWITCH_MARGIN):
+        super().__init__(rng, samples, switch_margin)
+        self.true_poses, self.actual = true_poses, actual
 
-    def __call__(self, depth, hand, iteration):
+    def cost_fn(self, depth, hand):
         from drake_grasp.grasping.costtogo import cost_to_go
 
-        lo, hi = offset_box()
-        o = self.rng.uniform(lo, hi, (self.samples, 3))
-        o[0] = 0.0
-        return o[int(np.argmin(cost_to_go(compose(self.actual(), o), self.true_poses())))]
+        actual, truth = self.actual(), self.true_poses()
+        return lambda x: cost_to_go(compose(actual, x), truth)
 
 
 @dataclass
