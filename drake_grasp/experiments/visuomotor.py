@@ -153,8 +153,9 @@ def gpd_choose(station, rng):
 
 _MODEL = {}
 NETWORK_METHODS = ("ctr", "reg", "reg+ctr")
-# 2: ctr commits to a goal (switch margin, no switch near the stop) and every network method
-# averages the prediction over the image's symmetric views (`CostToGoNet.predict(symmetric=True)`)
+# 2: ctr (and the oracle) commit to a goal (switch margin, no switch near the stop) and every
+# network method averages the prediction over the image's symmetric views
+# (`CostToGoNet.predict(symmetric=True)`)
 NETWORK_POLICY_VERSION = 2
 
 
@@ -464,6 +465,8 @@ def run_campaign(specs: list[VisuomotorSpec], out_dir, workers: int = 2, resume:
     if s0.method in NETWORK_METHODS:
         # trials of other weights or of another way of using them are not comparable either
         config["network"] = network_identity()
+    elif s0.method == "oracle":
+        config["policy_version"] = NETWORK_POLICY_VERSION  # the oracle commits to its goal as ctr does
     return run_stored_campaign(out_dir, campaign_name(s0.scenario, s0.method, s0.motion_noise), config, specs,
                                _run_spec, workers, resume, progress)
 
