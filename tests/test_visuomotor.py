@@ -177,3 +177,24 @@ def test_network_policy_commits_to_a_goal_and_gives_it_up_when_it_goes():
     near = np.full((64, 64), STOP_DISTANCE + LATE_SWITCH - 0.01, np.float32)
     late = _goals(NetworkPolicy(model, np.random.default_rng(0)), model, near, first_a, gone_after=3)
     assert late[2, 0] > 0.02 and late[3, 0] > 0.015, late
+
+
+def test_network_campaigns_are_tied_to_their_weights(tmp_path):
+    from drake_grasp.experiments.store import ResultsStore, StoreError
+    from drake_grasp.experiments.visuomotor import campaign_config
+    from drake_grasp.nets.costtogo import CostToGoNet, save_model
+
+    import torch
+
+    torch.manual_seed(0)
+    save_model(CostToGoNet(), tmp_path / "a.pt")
+    save_model(CostToGoNet(), tmp_path / "b.pt")  # other random weights
+    ctr = visuomotor_specs("clutter", "ctr", 3)
+    a, b = campaign_config(ctr, tmp_path / "a.pt"), campaign_config(ctr, tmp_path / "b.pt")
+    assert a["network"]["weights_sha256"] != b["network"]["weights_sha256"]
+    assert "network" not in campaign_config(visuomotor_specs("clutter", "gpd", 3))
+    store = ResultsStore(tmp_path / "results.sqlite")
+    store.register("visuomotor/clutter/ctr/clean", a)
+    with pytest.raises(StoreError, match="another configuration"):
+        store.register("visuomotor/clutter/ctr/clean", b)
+    store.close()

@@ -451,10 +451,8 @@ def campaign_name(scenario: str, method: str, motion_noise: bool) -> str:
     return f"visuomotor/{scenario}/{method}/{'noise' if motion_noise else 'clean'}"
 
 
-def run_campaign(specs: list[VisuomotorSpec], out_dir, workers: int = 2, resume: bool = False,
-                 progress: bool = True) -> list[dict]:
-    from drake_grasp.experiments.store import run_stored_campaign
-
+def campaign_config(specs: list[VisuomotorSpec], weights=None) -> dict:
+    """What a campaign's trials depend on; resuming a campaign with another config is refused."""
     s0 = specs[0]
     config = {"scenario": s0.scenario, "method": s0.method, "motion_noise": s0.motion_noise,
               # trial seeds derive from (seed, scenario, trial): trial 0's identifies the campaign's
@@ -464,11 +462,19 @@ def run_campaign(specs: list[VisuomotorSpec], out_dir, workers: int = 2, resume:
               "scene_version": SCENE_VERSION}
     if s0.method in NETWORK_METHODS:
         # trials of other weights or of another way of using them are not comparable either
-        config["network"] = network_identity()
+        config["network"] = network_identity(weights)
     elif s0.method == "oracle":
         config["policy_version"] = NETWORK_POLICY_VERSION  # the oracle commits to its goal as ctr does
-    return run_stored_campaign(out_dir, campaign_name(s0.scenario, s0.method, s0.motion_noise), config, specs,
-                               _run_spec, workers, resume, progress)
+    return config
+
+
+def run_campaign(specs: list[VisuomotorSpec], out_dir, workers: int = 2, resume: bool = False,
+                 progress: bool = True) -> list[dict]:
+    from drake_grasp.experiments.store import run_stored_campaign
+
+    s0 = specs[0]
+    return run_stored_campaign(out_dir, campaign_name(s0.scenario, s0.method, s0.motion_noise), campaign_config(specs),
+                               specs, _run_spec, workers, resume, progress)
 
 
 def summarise(records: list[dict]) -> dict:
