@@ -198,3 +198,35 @@ def test_network_campaigns_are_tied_to_their_weights(tmp_path):
     with pytest.raises(StoreError, match="another configuration"):
         store.register("visuomotor/clutter/ctr/clean", b)
     store.close()
+
+
+class _ViewRelativeYaw:
+    """A stand-in cost network that, whatever the scene, prefers grasps turned 40 degrees either way
+    from the current view (by 0.5 cm; a symmetric object seen by an imperfect network) and the
+    hand's own xy."""
+
+    def predict(self, depth, offsets, symmetric=False):
+        o = np.atleast_2d(offsets)
+        off40 = np.minimum(np.abs(o[:, 2] - 0.7), np.abs(o[:, 2] + 0.7))
+        return np.hypot(o[:, 0], o[:, 1]) + 0.005 * np.minimum(off40 / 0.7, 1.0) ** 2
+
+
+def test_closed_loop_does_not_chase_a_view_relative_yaw():
+    from drake_grasp.control.visuomotor import GAIN, NetworkPolicy
+
+    far = np.full((64, 64), 0.4, np.float32)
+
+    def turned(turn_cost):
+        import drake_grasp.control.visuomotor as vm
+
+        old, vm.TURN_COST = vm.TURN_COST, turn_cost
+        try:
+            policy, hand = NetworkPolicy(_ViewRelativeYaw(), np.random.default_rng(0)), np.array([0.0, 0.0, 0.0, 0.3])
+            for k in range(40):
+                hand[2] += GAIN * policy(far, hand.copy(), k)[2]  # the hand turns as the controller steps
+            return abs(hand[2])
+        finally:
+            vm.TURN_COST = old
+
+    assert turned(0.0) > math.radians(120)  # without a cost for turning it winds round
+    assert turned(0.01) < math.radians(20)

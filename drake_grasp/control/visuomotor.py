@@ -59,6 +59,7 @@ ONE_SHOT_SAMPLES = 4096  # offsets sampled once (reg)
 GOAL_SAMPLES = 32  # offsets sampled about the committed goal (ctr)
 LATE_SWITCH = 0.06  # m: closer than STOP_DISTANCE + this, the committed goal is only refined
 SWITCH_MARGIN = 0.01  # m: predicted cost a new goal must save to replace the committed one
+TURN_COST = 0.01  # m/rad added to an offset's cost for its yaw (a third of the metric's 0.03 m/rad)
 
 
 class Phase(enum.IntEnum):
@@ -127,7 +128,11 @@ class CommittedPolicy:
         lo, hi = offset_box()
         o = self.rng.uniform(lo, hi, (self.samples, 3))
         o[0] = 0.0  # staying put is always a candidate
-        cost = self.cost_fn(depth, hand)
+        raw = self.cost_fn(depth, hand)
+        # turning costs a little: where the cost hardly depends on the yaw (a standing cylinder,
+        # a sphere) the least turn wins, instead of a yaw the network happens to prefer relative
+        # to the view, which moves with the hand and would be chased round and round
+        cost = lambda x: raw(x) + TURN_COST * np.abs(x[:, 2])
         best = refine(cost, o, self.rng)
         if self.goal is not None:
             g = relative(hand[:3], self.goal[None])[0]

@@ -156,7 +156,8 @@ NETWORK_METHODS = ("ctr", "reg", "reg+ctr")
 # 2: ctr (and the oracle) commit to a goal (switch margin, no switch near the stop) and every
 # network method averages the prediction over the image's symmetric views
 # (`CostToGoNet.predict(symmetric=True)`)
-NETWORK_POLICY_VERSION = 2
+# 3: and they pay TURN_COST for turning (version 2 chased a yaw preferred relative to the view)
+NETWORK_POLICY_VERSION = 3
 
 
 def network_identity(path=None) -> dict:
