@@ -436,10 +436,13 @@ def _extra_training_data(folders, data, train_s) -> list[dict]:
     model trained on becomes test data). Returns what was added, for the weights' metadata."""
     from drake_grasp.datasets.grconvnet import data_command, find_samples
 
-    added = []
+    added, seen_folders = [], set()
     for folder in folders or []:
         if Path(folder).resolve() == Path(data).resolve():
             raise ValueError(f"{folder} is --data itself; its held-out images would be trained on")
+        if Path(folder).resolve() in seen_folders:
+            raise ValueError(f"--extra-data {folder} is given twice; its images would count twice")
+        seen_folders.add(Path(folder).resolve())
         seen = [s for s in find_samples(folder) if s.meta.get("split", "seen") == "seen"]
         train_s.extend(seen)
         added.append({"path": str(folder), "images": len(seen), "command": data_command(folder)})

@@ -154,5 +154,13 @@ def test_extra_data_joins_training_only_and_the_card_names_it(tmp_path):
                       "command": f"drake-grasp dataset grconvnet --out {tmp_path / 'more'} --scenes 6 --seed 3"}]
     with pytest.raises(ValueError, match="is --data itself"):
         _extra_training_data([tmp_path / "main"], tmp_path / "main", [])
+    with pytest.raises(ValueError, match="given twice"):
+        _extra_training_data([tmp_path / "more", tmp_path / "x" / ".." / "more"], tmp_path / "main", [])
+    from drake_grasp.datasets.grconvnet import DatasetError
+
+    (tmp_path / "more" / "dataset.json").write_text(json.dumps({"seed": 3}))
+    with pytest.raises(DatasetError, match="dataset.json: no scenes field"):
+        _extra_training_data([tmp_path / "more"], tmp_path / "main", [])
+    (tmp_path / "more" / "dataset.json").write_text(json.dumps({"seed": 3, "scenes": 6, "unseen_fraction": 0.15}))
     p = save_model(GRConvNet(GRConvNetConfig(channels=4)), tmp_path / "w.pt", {"extra_data": added})
     assert f"--scenes 6 --seed 3   # training only: its 5 seen-shape images" in write_grconvnet_card(p).read_text()

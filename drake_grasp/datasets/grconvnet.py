@@ -261,6 +261,10 @@ def data_command(out_dir) -> str | None:
     info = dataset_info(out_dir)
     if not info:
         return None
+    missing = [k for k in ("scenes", "seed") if k not in info]
+    if missing:
+        raise DatasetError(f"{Path(out_dir) / 'dataset.json'}: no {' or '.join(missing)} field (the file was not "
+                           "written by `drake-grasp dataset grconvnet`; delete it or write the folder again)")
     return f"drake-grasp dataset grconvnet --out {out_dir} --scenes {info['scenes']} --seed {info['seed']}"
 
 
