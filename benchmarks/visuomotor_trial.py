@@ -4,8 +4,9 @@ comparison does not depend on the machine's load that day).
 
     python benchmarks/visuomotor_trial.py [--scenario single] [--trials 3] [--threads 1]
 
-Prints per trial: wall time, physics wall time (Simulator.AdvanceTo), renders and network calls
-per trial with their mean cost, and the projected wall time of 400 trials on 2 workers.
+Prints per trial: wall time, physics wall time (Simulator.AdvanceTo), the policy's choices per
+trial (one per image: network or detector) with their mean cost, a render's cost, and the
+projected wall time of 400 trials on 2 workers.
 """
 
 import argparse
@@ -31,21 +32,24 @@ def main(argv=None):
     from drake_grasp.control import visuomotor as vm
 
     calls = {"net": [], "render": []}
-    orig_refine = vm.refine
+    # a policy call is the controller's whole choice for one image: the network's image part (once
+    # per image) and all its offset batches, or the point-cloud detector's work
+    originals = {cls: cls.__call__ for cls in (vm.CommittedPolicy, vm.OneShotPolicy)}
 
-    def timed_refine(cost_fn, o, rng, **kw):
-        def f(x):
+    def timed(call):
+        def f(self, *a):
             t0 = time.perf_counter()
-            out = cost_fn(x)
+            out = call(self, *a)
             calls["net"].append(time.perf_counter() - t0)
             return out
 
-        return orig_refine(f, o, rng, **kw)
+        return f
 
-    vm.refine = timed_refine
+    for cls, call in originals.items():
+        cls.__call__ = timed(call)
     walls = []
     print(f"{args.scenario} / {args.method}, {args.trials} trials, torch {args.threads} thread(s)")
-    print(f"{'trial':>5}{'wall s':>8}{'physics s':>11}{'net calls':>10}{'net ms':>8}{'render ms':>10}{'net/physics':>12}")
+    print(f"{'trial':>5}{'wall s':>8}{'physics s':>11}{'choices':>10}{'choice ms':>10}{'render ms':>10}{'choice/physics':>16}")
     for spec in E.visuomotor_specs(args.scenario, args.method, args.trials, seed=0):
         calls["net"].clear()
         system = E.build_visuomotor_diagram(spec, model)
@@ -62,9 +66,10 @@ def main(argv=None):
         net_s = float(np.sum(calls["net"]))
         walls.append(rec["wall_s"])
         print(f"{spec.trial:>5}{rec['wall_s']:>8.2f}{rec['sim_wall_s']:>11.2f}{len(calls['net']):>10}"
-              f"{1000 * np.mean(calls['net'] or [0]):>8.2f}{1000 * np.median(r):>10.2f}"
-              f"{net_s / rec['sim_wall_s']:>12.3f}", flush=True)
-    vm.refine = orig_refine
+              f"{1000 * np.mean(calls['net'] or [0]):>10.2f}{1000 * np.median(r):>10.2f}"
+              f"{net_s / rec['sim_wall_s']:>16.3f}", flush=True)
+    for cls, call in originals.items():
+        cls.__call__ = call
     print(f"projected: 400 trials on 2 workers = {400 * np.mean(walls) / 2 / 60:.1f} min "
           f"(mean {np.mean(walls):.2f} s per trial)")
 

@@ -116,6 +116,10 @@ def test_network_batches_offsets_per_image():
     one_by_one = np.array([net.predict(depth, o[None])[0] for o in offs])
     assert batched.shape == (7,)
     assert np.allclose(batched, one_by_one, atol=1e-6)
+    # the image part computed once serves every later batch of offsets of that image
+    for symmetric in (False, True):
+        f = net.predictor(depth, symmetric)
+        assert np.allclose(np.concatenate([f(offs[:3]), f(offs[3:])]), net.predict(depth, offs, symmetric), atol=1e-6)
     # two convolutions and two fully connected layers
     assert sum(isinstance(m, torch.nn.Conv2d) for m in net.modules()) == 2
     assert sum(isinstance(m, torch.nn.Linear) for m in net.modules()) == 3  # fc1 split in image/offset parts + fc2

@@ -144,6 +144,9 @@ class _TwoGrasps:
         a = hand_distance(p, self.A[None])[:, 0] + (0.2 if self.A_gone else 0.0)
         return np.minimum(a, hand_distance(p, self.B[None])[:, 0] + self.bias)
 
+    def predictor(self, depth, symmetric=False):
+        return lambda offsets: self.predict(depth, offsets, symmetric)
+
 
 def _goals(policy, model, depth, biases, gone_after=None):
     from drake_grasp.grasping.costtogo import compose
@@ -209,6 +212,9 @@ class _ViewRelativeYaw:
         o = np.atleast_2d(offsets)
         off40 = np.minimum(np.abs(o[:, 2] - 0.7), np.abs(o[:, 2] + 0.7))
         return np.hypot(o[:, 0], o[:, 1]) + 0.005 * np.minimum(off40 / 0.7, 1.0) ** 2
+
+    def predictor(self, depth, symmetric=False):
+        return lambda offsets: self.predict(depth, offsets, symmetric)
 
 
 def test_closed_loop_does_not_chase_a_view_relative_yaw():

@@ -155,7 +155,7 @@ class NetworkPolicy(CommittedPolicy):
         self.model = model
 
     def cost_fn(self, depth, hand):
-        return lambda x: self.model.predict(depth, x, symmetric=True)
+        return self.model.predictor(depth, symmetric=True)  # the convolutions once per image
 
 
 class OneShotPolicy:
@@ -174,7 +174,7 @@ def network_one_shot(model, rng, samples: int = ONE_SHOT_SAMPLES):
     def choose(depth, hand):
         lo, hi = offset_box()
         o = rng.uniform(lo, hi, (samples, 3))
-        return compose(hand[:3], refine(lambda x: model.predict(depth, x, symmetric=True), o, rng)[None])[0]
+        return compose(hand[:3], refine(model.predictor(depth, symmetric=True), o, rng)[None])[0]
 
     return choose
 

@@ -25,6 +25,9 @@ from torch import nn
 from drake_grasp.nets.grconvnet import WeightsError
 
 NEAR, FAR = 0.05, 0.80
+# offset signs (x, y, θ) of the image's symmetric views: as it is, mirrored in u (the hand's x),
+# mirrored in v (its y), turned half a turn
+SYMMETRY_SIGNS = np.array([[1, 1, 1], [-1, 1, -1], [1, -1, -1], [-1, -1, 1]], np.float32)
 OFFSET_XY = 0.05
 
 
@@ -75,8 +78,9 @@ class CostToGoNet(nn.Module):
         return self.head(self.image_features(depth), offsets)
 
     @torch.no_grad()
-    def predict(self, depth, offsets, symmetric: bool = False) -> np.ndarray:
-        """One raw depth image (64, 64, metres) and K offsets (K, 3) -> predicted costs (K,).
+    def predictor(self, depth, symmetric: bool = False):
+        """The image part of one raw depth image (64, 64, metres), computed once; returns a function
+        offsets (K, 3) -> predicted costs (K,) (a controller scores several batches per image).
 
         symmetric: the mean prediction over the image's four symmetric views (as it is, mirrored
         in u, mirrored in v, turned half a turn), each with its offsets mapped alike; the true cost
@@ -84,13 +88,24 @@ class CostToGoNet(nn.Module):
         parallel-jaw hand is the same hand), so the mean only averages out the network's error."""
         self.eval()
         d = encode_depth(depth)
-        o = np.asarray(offsets, dtype=np.float32)
-        if not symmetric:
-            return self.forward(torch.from_numpy(d)[None, None], torch.from_numpy(encode_offsets(o))[None])[0].numpy()
-        views = np.stack([d, d[:, ::-1], d[::-1, :], d[::-1, ::-1]])[:, None]
-        signs = np.array([[1, 1, 1], [-1, 1, -1], [1, -1, -1], [-1, -1, 1]], np.float32)
-        offs = np.stack([encode_offsets(o * k) for k in signs])
-        return self.forward(torch.from_numpy(views.copy()), torch.from_numpy(offs)).mean(0).numpy()
+        if symmetric:
+            views, signs = np.stack([d, d[:, ::-1], d[::-1, :], d[::-1, ::-1]])[:, None], SYMMETRY_SIGNS
+        else:
+            views, signs = d[None, None], SYMMETRY_SIGNS[:1]
+        features = self.image_features(torch.from_numpy(views.copy()))
+
+        def costs(offsets) -> np.ndarray:
+            o = np.asarray(offsets, dtype=np.float32)
+            enc = torch.from_numpy(np.stack([encode_offsets(o * k) for k in signs]))
+            with torch.no_grad():
+                return self.head(features, enc).mean(0).numpy()
+
+        return costs
+
+    def predict(self, depth, offsets, symmetric: bool = False) -> np.ndarray:
+        """One raw depth image (64, 64, metres) and K offsets (K, 3) -> predicted costs (K,);
+        symmetric as in `predictor`."""
+        return self.predictor(depth, symmetric)(offsets)
 
 
 def count_parameters(model: nn.Module) -> int:
