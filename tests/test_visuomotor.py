@@ -130,7 +130,14 @@ def test_clutter_scene_settles_before_the_trial():
         assert np.linalg.norm(now - X[:3, 3]) < 0.003, key
 
 
-class _TwoGrasps:
+class _StandIn:
+    """A stand-in cost network: `predict(depth, offsets, symmetric)`; `predictor` as the real one's."""
+
+    def predictor(self, depth, symmetric=False):
+        return lambda offsets: self.predict(depth, offsets, symmetric)
+
+
+class _TwoGrasps(_StandIn):
     """A stand-in cost network: the distance to the nearer of two world grasps A and B, B's made
     `bias` dearer (set by the test per image); A may be taken away."""
 
@@ -143,9 +150,6 @@ class _TwoGrasps:
         p = compose(self.hand[:3], offsets)
         a = hand_distance(p, self.A[None])[:, 0] + (0.2 if self.A_gone else 0.0)
         return np.minimum(a, hand_distance(p, self.B[None])[:, 0] + self.bias)
-
-    def predictor(self, depth, symmetric=False):
-        return lambda offsets: self.predict(depth, offsets, symmetric)
 
 
 def _goals(policy, model, depth, biases, gone_after=None):
@@ -203,7 +207,7 @@ def test_network_campaigns_are_tied_to_their_weights(tmp_path):
     store.close()
 
 
-class _ViewRelativeYaw:
+class _ViewRelativeYaw(_StandIn):
     """A stand-in cost network that, whatever the scene, prefers grasps turned 40 degrees either way
     from the current view (by 0.5 cm; a symmetric object seen by an imperfect network) and the
     hand's own xy."""
@@ -213,26 +217,18 @@ class _ViewRelativeYaw:
         off40 = np.minimum(np.abs(o[:, 2] - 0.7), np.abs(o[:, 2] + 0.7))
         return np.hypot(o[:, 0], o[:, 1]) + 0.005 * np.minimum(off40 / 0.7, 1.0) ** 2
 
-    def predictor(self, depth, symmetric=False):
-        return lambda offsets: self.predict(depth, offsets, symmetric)
 
-
-def test_closed_loop_does_not_chase_a_view_relative_yaw():
-    from drake_grasp.control.visuomotor import GAIN, NetworkPolicy
+def test_closed_loop_does_not_chase_a_view_relative_yaw(monkeypatch):
+    import drake_grasp.control.visuomotor as vm
 
     far = np.full((64, 64), 0.4, np.float32)
 
     def turned(turn_cost):
-        import drake_grasp.control.visuomotor as vm
-
-        old, vm.TURN_COST = vm.TURN_COST, turn_cost
-        try:
-            policy, hand = NetworkPolicy(_ViewRelativeYaw(), np.random.default_rng(0)), np.array([0.0, 0.0, 0.0, 0.3])
-            for k in range(40):
-                hand[2] += GAIN * policy(far, hand.copy(), k)[2]  # the hand turns as the controller steps
-            return abs(hand[2])
-        finally:
-            vm.TURN_COST = old
+        monkeypatch.setattr(vm, "TURN_COST", turn_cost)
+        policy, hand = vm.NetworkPolicy(_ViewRelativeYaw(), np.random.default_rng(0)), np.array([0.0, 0.0, 0.0, 0.3])
+        for k in range(40):
+            hand[2] += vm.GAIN * policy(far, hand.copy(), k)[2]  # the hand turns as the controller steps
+        return abs(hand[2])
 
     assert turned(0.0) > math.radians(120)  # without a cost for turning it winds round
     assert turned(0.01) < math.radians(20)
