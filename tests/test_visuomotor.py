@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from pydrake.math import RigidTransform
 
-from drake_grasp.control.visuomotor import STOP_DISTANCE, object_distance
+from drake_grasp.control.visuomotor import STOP_DISTANCE, object_distance, table_distance
 from drake_grasp.datasets.visuomotor import hand_rotation
 from drake_grasp.experiments.visuomotor import VisuomotorSpec, run_visuomotor_trial, visuomotor_specs
 from drake_grasp.ur5e_station import (
@@ -45,6 +45,19 @@ def test_object_distance_ignores_missing_pixels():
     d[24:30, 24:30] = 0.2  # 36 px: more than 5 % of the central window
     assert object_distance(d) == pytest.approx(0.2)
     assert math.isinf(object_distance(np.zeros((64, 64))))
+
+
+def test_table_distance_is_the_far_plane_near_where_the_table_is_believed():
+    d = np.full((64, 64), 0.200, np.float32)  # the table, 20 cm below the camera
+    d[10:50, 10:50] = 0.185  # a low object (1.5 cm) over 40 % of the view
+    d[20:30, 20:30] = 0.10  # and a tall one
+    d[0:4, :] = 0.0  # missing pixels
+    # the believed pose off by 2 cm either way: the table is found where it is
+    for believed in (0.18, 0.20, 0.22):
+        assert table_distance(d, believed) == pytest.approx(0.200, abs=1e-4)
+    # nothing in the band (the view covered by an object): the believed distance is kept
+    assert table_distance(np.full((64, 64), 0.10, np.float32), 0.20) == pytest.approx(0.20)
+    assert table_distance(np.zeros((64, 64), np.float32), 0.20) == pytest.approx(0.20)
 
 
 @pytest.mark.slow

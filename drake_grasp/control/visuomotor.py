@@ -9,7 +9,7 @@
     6      move the hand toward it (at most MAX_STEP_XY / MAX_STEP_THETA per iteration)
     7      and a fixed step down in z (the start distance spread over 80 % of the iterations)
     8  execute a fixed grasp motion: straight down to GRASP_DEPTH below the object top seen in the
-       last image, close, lift LIFT_HEIGHT
+       last image (but the TCP MIN_TCP_Z above the table seen in it), close, lift LIFT_HEIGHT
     9  judge (physics: the object is lifted and touches both fingers) and measure the final hand
        pose's distance to the closest true grasp (simulation ground truth)
 
@@ -48,7 +48,10 @@ MAX_STEP_XY = 0.01
 MAX_STEP_THETA = math.radians(10)
 GAIN = 0.2
 GRASP_DEPTH = 0.02  # pads' centre below the top of the object seen last
-MIN_TCP_Z = 0.017  # fingertips (15 mm beyond the TCP) stay clear of the table
+MIN_TCP_Z = 0.017  # fingertips (15 mm beyond the TCP) stay clear of the table (TCP this high above it)
+# the table seen in the last image: the far end (TABLE_PERCENTILE) of the depths within TABLE_BAND_M
+# of where the believed pose puts the table, if at least TABLE_MIN_FRACTION of the image is there
+TABLE_BAND_M, TABLE_PERCENTILE, TABLE_MIN_FRACTION = 0.03, 90, 0.05
 LIFT_HEIGHT = 0.10
 PERIOD = 0.1  # one control iteration per 0.1 s of simulated time
 DESCEND_S, CLOSE_S, LIFT_S, HOLD_S = 1.0, 0.8, 1.0, 0.5
@@ -60,6 +63,12 @@ GOAL_SAMPLES = 32  # offsets sampled about the committed goal (ctr)
 LATE_SWITCH = 0.06  # m: closer than STOP_DISTANCE + this, the committed goal is only refined
 SWITCH_MARGIN = 0.01  # m: predicted cost a new goal must save to replace the committed one
 TURN_COST = 0.01  # m/rad added to an offset's cost for its yaw (a third of the metric's 0.03 m/rad)
+
+
+# the version of the grasp motion and its stop, recorded in every visuomotor campaign's config:
+# 2: the fingers' clearance above the table measured in the last image (version 1 counted it from
+#    the believed pose, which drifts under motion noise)
+CONTROLLER_VERSION = 2
 
 
 class Phase(enum.IntEnum):
@@ -85,6 +94,20 @@ class MotionNoise:
         s[:2] = s[:2] * (1 + rng.normal(0, self.scale, 2)) + rng.normal(0, self.xy_m, 2)
         s[2] = s[2] + rng.normal(0, self.theta_rad)
         return s, dz + rng.normal(0, self.z_m)
+
+
+def table_distance(depth: np.ndarray, expected: float) -> float:
+    """Distance to the table in a downward image, `expected` where the believed hand pose puts it:
+    the far end (TABLE_PERCENTILE) of the depths within TABLE_BAND_M of `expected` (the believed pose
+    drifts under motion noise, by centimetres over an approach, but less than that; low objects in
+    the band lie above the table, and the far end is the table). `expected` when too little of the
+    image lies in the band (the view covered by an object)."""
+    d = np.asarray(depth, dtype=float)
+    d = d[np.isfinite(d) & (d > 0)]
+    band = d[np.abs(d - expected) <= TABLE_BAND_M]
+    if not len(d) or len(band) < TABLE_MIN_FRACTION * len(d):
+        return float(expected)
+    return float(np.percentile(band, TABLE_PERCENTILE))
 
 
 def object_distance(depth: np.ndarray, window: int = CENTRAL_WINDOW) -> float:
@@ -263,9 +286,13 @@ class VisuomotorController(LeafSystem):
                 near = near if np.isfinite(near) else dist
                 cam_z = s.believed[3] + CAMERA_BEHIND_TCP
                 top = cam_z - near if np.isfinite(near) else 0.0
+                # the table's height from the same image: with motion noise the believed height
+                # drifts (centimetres over an approach), and a clearance counted from where the
+                # believed pose puts the table would stop the fingers above a low object
+                table = cam_z - table_distance(depth, cam_z)  # the table is at z = 0 in the world
                 s.phase, s.phase_start = Phase.DESCEND, t
                 s.descend_from = s.believed[3]
-                s.descend_to = max(top - GRASP_DEPTH, MIN_TCP_Z)
+                s.descend_to = max(top - GRASP_DEPTH, table + MIN_TCP_Z)
             else:
                 hand = s.believed[:3]
                 off = np.asarray(self._policy(depth, s.believed.copy(), s.iteration), dtype=float)

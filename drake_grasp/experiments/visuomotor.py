@@ -35,6 +35,7 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantValueSource
 
 from drake_grasp.control.outcome import LIFT_SUCCESS_HEIGHT, body_contacts
+from drake_grasp.control.visuomotor import CONTROLLER_VERSION
 
 SCENARIOS = ("single", "clutter", "clutter-moving")
 METHODS = ("ctr", "reg", "reg+ctr", "gpd", "oracle")
@@ -460,7 +461,9 @@ def campaign_config(specs: list[VisuomotorSpec], weights=None) -> dict:
               # seed, and a campaign may grow (more trials) on resume
               "iterations": s0.iterations, "trial0_seed": trial_seed_of(specs),
               # trials of scenes that did not settle first (before SCENE_VERSION 2) are not comparable
-              "scene_version": SCENE_VERSION}
+              "scene_version": SCENE_VERSION,
+              # the stop and the grasp motion, shared by every method
+              "controller_version": CONTROLLER_VERSION}
     if s0.method in NETWORK_METHODS:
         # trials of other weights or of another way of using them are not comparable either
         config["network"] = network_identity(weights)
