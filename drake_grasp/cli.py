@@ -308,6 +308,9 @@ def cmd_dataset(args) -> int:
         from drake_grasp import cli_visuomotor
 
         return cli_visuomotor.cmd_dataset(args)
+    if args.on_policy:
+        print("error: --on-policy is for visuomotor data only", file=sys.stderr)
+        return 2
     if args.kind == "grconvnet" and args.relabel:
         from drake_grasp.datasets.grconvnet import RelabelError, relabel
 
@@ -357,9 +360,6 @@ def cmd_train(args) -> int:
         args.out = args.out or str(DEFAULT_COSTTOGO)
         args.batch_size = args.batch_size or 256
         args.lr = args.lr or 3e-4
-        if args.extra_data:
-            print("error: --extra-data is for grconvnet training only", file=sys.stderr)
-            return 2
         return cli_visuomotor.cmd_train(args)
     args.out = args.out or str(DEFAULT_GRCONVNET)
     args.batch_size = args.batch_size or 8
@@ -626,6 +626,11 @@ def build_parser() -> argparse.ArgumentParser:
     ds.add_argument("--workers", type=int, default=2)
     ds.add_argument("--relabel", action="store_true", help="grconvnet: rewrite the ground-truth rectangles of "
                     "the dataset in --out (every executable grasp) from its saved depth images, without rendering")
+    ds.add_argument("--on-policy", action="store_true", help="visuomotor: images of the closed loop driven by "
+                    "--weights in physics trials on training shapes, labelled (a DAgger round)")
+    ds.add_argument("--weights", default=None, help="visuomotor --on-policy: the cost network driving the loop "
+                    "(default models/costtogo.pt)")
+    ds.add_argument("--trials", type=int, default=400, help="visuomotor --on-policy: closed-loop approaches")
     ds.add_argument("--json", action="store_true")
     ds.set_defaults(func=cmd_dataset)
 
@@ -647,8 +652,10 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--fp32", action="store_true", help="no bfloat16 autocast in training (slower)")
     tr.add_argument("--init", help="continue training from these weights (their config is kept)")
     tr.add_argument("--extra-data", action="append", default=[], metavar="DIR",
-                    help="grconvnet: another Cornell-format folder whose seen-shape scenes are added to the "
-                    "training images only (repeatable; validation and held-out images stay those of --data)")
+                    help="another folder whose seen-shape scenes are added to the training images only "
+                    "(repeatable): grconvnet, a Cornell-format folder (validation and held-out images stay those "
+                    "of --data); visuomotor, a `dataset visuomotor --on-policy` folder (5 %% of its training "
+                    "images join the validation slice, its held-out trials are reported)")
     tr.add_argument("--conv1", type=int, default=32, help="visuomotor: filters of the first convolution")
     tr.add_argument("--conv2", type=int, default=32, help="visuomotor: filters of the second convolution")
     tr.add_argument("--hidden", type=int, default=256, help="visuomotor: units of the first fully connected layer")

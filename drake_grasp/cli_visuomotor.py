@@ -13,6 +13,8 @@ from drake_grasp.cli import _emit  # noqa: E402  (this module is imported lazily
 def cmd_dataset(args) -> int:
     from drake_grasp.datasets.visuomotor import generate
 
+    if args.on_policy:
+        return _cmd_on_policy(args)
     if args.images < 1:
         print(f"error: --images must be >= 1, not {args.images}", file=sys.stderr)
         return 2
@@ -23,35 +25,73 @@ def cmd_dataset(args) -> int:
     return 0
 
 
+def _cmd_on_policy(args) -> int:
+    from drake_grasp.datasets.visuomotor_onpolicy import CollectionError, collect
+    from drake_grasp.paths import DEFAULT_COSTTOGO
+
+    weights = args.weights or str(DEFAULT_COSTTOGO)
+    try:
+        s = collect(args.out, args.trials, weights, args.seed, args.workers)
+    except CollectionError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print(f"{s['written']} on-policy images written to {args.out} in {s['wall_s']:.0f} s "
+          f"({s['images_per_s'] or 0:.1f} images/s) from {s['trials']} closed-loop approaches driven by {weights}; "
+          f"their mean final distance to the closest true grasp {_cm(s['mean_final_distance_m'])} cm")
+    _emit(args, s)
+    return 0
+
+
 def cmd_train(args) -> int:
     import torch
 
     from drake_grasp.datasets.visuomotor import load
     from drake_grasp.nets.costtogo import evaluate, save_model, train
 
+    from drake_grasp.nets.costtogo import CostToGoConfig, load_model
+    from drake_grasp.nets.grconvnet import WeightsError
+
     torch.set_num_threads(args.threads)
+    dirs = [str(Path(d).resolve()) for d in [args.data, *args.extra_data]]
+    if len(set(dirs)) < len(dirs):
+        print("error: a data folder is given twice (--data / --extra-data): its images would count twice",
+              file=sys.stderr)
+        return 2
     try:
         data = load(args.data)
+        extra_sets = [load(d) for d in args.extra_data]
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    from drake_grasp.nets.costtogo import CostToGoConfig
-
+    init = None
+    if args.init:
+        try:
+            init = load_model(args.init)
+        except WeightsError as e:
+            print(f"error: --init: {e}", file=sys.stderr)
+            return 2
     cfg = CostToGoConfig(conv1=args.conv1, conv2=args.conv2, hidden=args.hidden, pool2=args.pool2)
     model, info = train(data, epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
-                        max_minutes=args.max_minutes, config=cfg)
+                        max_minutes=args.max_minutes, config=cfg, extra=extra_sets, init=init)
     img = evaluate(model, data.subset(data.test & ~data.unseen))
     obj = evaluate(model, data.subset(data.unseen))
     extra = {"data": str(args.data), "images": len(data), "seed": args.seed, "lr": args.lr, "batch_size": args.batch_size,
              "epochs": args.epochs, "image_wise": img, "object_wise": obj,
              "best_epoch": info["best_epoch"], "history": info["history"],
              "command": "drake-grasp " + " ".join(sys.argv[1:])}
+    if init is not None:
+        extra["init"] = str(args.init)
+    if extra_sets:
+        extra["extra_data"] = [{"data": str(d), "images": len(e), "on_policy": evaluate(model, e.subset(e.test))}
+                               for d, e in zip(args.extra_data, extra_sets)]
     save_model(model, args.out, extra)
     from drake_grasp.nets.model_card import write_costtogo_card
 
     card = write_costtogo_card(args.out)
-    print(f"saved {args.out} and {card}: held-out L1 {img['l1_m'] * 100:.2f} cm (seen shapes), "
-          f"{obj['l1_m'] * 100:.2f} cm (unseen shapes)")
+    onp = "".join(f", {_cm(e['on_policy']['l1_m'])} cm (held-out on-policy trials of {e['data']})"
+                  for e in extra.get("extra_data", []))
+    print(f"saved {args.out} and {card}: held-out L1 {_cm(img['l1_m'])} cm (seen shapes), "
+          f"{_cm(obj['l1_m'])} cm (unseen shapes){onp}")
     _emit(args, {k: v for k, v in extra.items() if k != "history"})
     return 0
 

@@ -201,3 +201,50 @@ def test_symmetric_prediction_maps_offsets_with_the_image():
     d, o = depths[0], offs[0]
     assert np.allclose(net.predict(d[::-1, ::-1].copy(), o * [-1, -1, 1], symmetric=True),
                        net.predict(d, o, symmetric=True), atol=1e-5)
+
+
+def test_on_policy_collection_and_training_on_it(tmp_path, monkeypatch, capsys):
+    """A DAgger round in small: closed-loop approaches on training shapes give labelled images taken
+    from the actual hand (the table in each image lies at the recorded camera height), a folder is
+    tied to the weights that drove it, and training continues from weights on both data sets."""
+    import json
+
+    from drake_grasp.cli import main
+    from drake_grasp.datasets import visuomotor_onpolicy as onp
+    from drake_grasp.datasets.visuomotor import generate, load
+    from drake_grasp.experiments.visuomotor import trial_pool
+    from drake_grasp.paths import DEFAULT_COSTTOGO
+
+    # the experiments' held-out shapes never drive a collection
+    held_out = {k for k in trial_pool() if "@" not in k}
+    assert held_out and not held_out & set(onp.training_pool())
+    monkeypatch.setattr(onp, "TRIALS_PER_CHUNK", 1)
+    monkeypatch.setattr(onp, "ITERATIONS", 6)
+    out = tmp_path / "onp"
+    s = onp.collect(out, 2, DEFAULT_COSTTOGO, seed=3, workers=1, progress=False)
+    assert s["trials"] == 2 and s["written"] == 12  # every image of 6 iterations x 2 approaches
+    z = np.load(out / "chunk_00000.npz")
+    assert z["depth"].shape == (6, 64, 64) and z["cost"].shape == (6, 10) and not z["unseen"].any()
+    for d, h in zip(z["depth"].astype(np.float32), z["camera_height"]):
+        table = np.percentile(d[d > 0], 95)  # the far plane: the table (z = 0) under the actual camera
+        assert table == pytest.approx(h, abs=0.006)
+    assert np.all(z["cost"] >= 0) and np.any(z["cost"] < 0.03)  # offsets near true grasps among them
+    with pytest.raises(onp.CollectionError, match="seed"):
+        onp.collect(out, 2, DEFAULT_COSTTOGO, seed=4, workers=1, progress=False)
+    assert load(out).depth.shape[0] == 12
+
+    offline = tmp_path / "off"
+    generate(offline, 128, seed=2, workers=1, progress=False)
+    w = tmp_path / "c.pt"
+    assert main(["train", "visuomotor", "--data", str(offline), "--extra-data", str(out), "--extra-data", str(out),
+                 "--out", str(w)]) == 2
+    assert "given twice" in capsys.readouterr().err
+    assert main(["train", "visuomotor", "--data", str(offline), "--extra-data", str(out), "--init", str(DEFAULT_COSTTOGO),
+                 "--epochs", "1", "--lr", "1e-5", "--out", str(w), "--threads", "1"]) == 0
+    meta = json.loads(w.with_suffix(".json").read_text())
+    assert meta["init"] == str(DEFAULT_COSTTOGO) and meta["extra_data"][0]["images"] == 12
+    card = w.with_suffix(".md").read_text()
+    assert "on-policy" in card and "--on-policy --weights" in card and "Continued from" in card
+    # continued, not restarted: at a tiny learning rate the weights stay near the initial ones
+    a, b = load_model(DEFAULT_COSTTOGO).state_dict(), load_model(w).state_dict()
+    assert all(torch.allclose(a[k], b[k], atol=1e-2) for k in a)

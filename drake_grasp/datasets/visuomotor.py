@@ -207,6 +207,11 @@ class CostToGoData:
     def __len__(self):
         return len(self.cost)
 
+    @staticmethod
+    def concat(parts: list["CostToGoData"]) -> "CostToGoData":
+        return CostToGoData(*(np.concatenate([getattr(p, k) for p in parts])
+                              for k in ("depth", "offsets", "cost", "unseen", "test", "camera_height")))
+
 
 def load(data_dir) -> CostToGoData:
     d = Path(data_dir)

@@ -198,14 +198,18 @@ class VisuomotorSystem:
     settle_s: float = 0.0  # physics simulated for the scene to come to rest
 
 
-def build_visuomotor_diagram(spec: VisuomotorSpec, model=None, meshcat=None) -> VisuomotorSystem:
+def build_visuomotor_diagram(spec: VisuomotorSpec, model=None, meshcat=None, pool=None, observe=None) -> VisuomotorSystem:
     """station (UR5e + gripper + wrist depth camera + objects) <- differential IK <- controller:
 
         camera.depth_image -> VisuomotorController.depth_image
         VisuomotorController.X_WE_desired -> DifferentialInverseKinematicsIntegrator -> arm.position
         VisuomotorController.gripper_position -> gripper.position
 
-    The arm starts with the camera above the objects (joint positions from IK on the start pose)."""
+    The arm starts with the camera above the objects (joint positions from IK on the start pose).
+    `pool` (key -> ObjectModel): the objects scenes are drawn from (default `trial_pool()`, the
+    held-out shapes); `observe(depth, believed, system)`, if given, is called before every choice
+    of the policy with the image it is given, the believed hand and this VisuomotorSystem (its
+    context then at the time of the image)."""
     from drake_grasp.control.pick import make_diff_ik
     from drake_grasp.control.visuomotor import MotionNoise, VisuomotorController
     from drake_grasp.datasets.visuomotor import hand_rotation
@@ -220,7 +224,7 @@ def build_visuomotor_diagram(spec: VisuomotorSpec, model=None, meshcat=None) -> 
         model = default_model()
     control_plant = make_ur5e_control_plant()
     for attempt in range(SCENE_ATTEMPTS):
-        placed, start, rng = trial_scene(spec, attempt=attempt)
+        placed, start, rng = trial_scene(spec, pool, attempt=attempt)
         station = make_ur5e_station(placed, visuomotor_scenario(seed=spec.seed), meshcat=meshcat)
         q0 = solve_arm_for_tcp(RigidTransform(hand_rotation(start[2]), [start[0], start[1], start[3]]),
                                control_plant=control_plant)
@@ -238,6 +242,8 @@ def build_visuomotor_diagram(spec: VisuomotorSpec, model=None, meshcat=None) -> 
     builder.AddSystem(ik)
     context_ref, truth_ref = [None], [true_grasps([(p.model, p.X_WO) for p in placed])]
     policy = build_policy(spec, model, rng, station, context_ref, truth_ref)
+    if observe is not None:
+        policy = _Observed(policy, observe)
     ctrl = builder.AddSystem(VisuomotorController(policy, start, spec.iterations,
                                                   MotionNoise() if spec.motion_noise else None, spec.seed))
     ctrl.set_name("visuomotor_controller")
@@ -258,7 +264,21 @@ def build_visuomotor_diagram(spec: VisuomotorSpec, model=None, meshcat=None) -> 
     plant_ctx = station.plant.GetMyMutableContextFromRoot(context)
     for p in placed:
         station.plant.SetFreeBodyPose(plant_ctx, station.object_body(p.key), RigidTransform(p.X_WO))
-    return VisuomotorSystem(diagram, context, station, ctrl, ik, placed, start, rng, truth_ref, attempt, settle_s)
+    system = VisuomotorSystem(diagram, context, station, ctrl, ik, placed, start, rng, truth_ref, attempt, settle_s)
+    if observe is not None:
+        policy.system = system
+    return system
+
+
+class _Observed:
+    """A policy that first shows each image to `observe` (with the built trial, `system`)."""
+
+    def __init__(self, policy, observe):
+        self.policy, self.observe, self.system = policy, observe, None
+
+    def __call__(self, depth, hand, iteration):
+        self.observe(depth, hand, self.system)
+        return self.policy(depth, hand, iteration)
 
 
 class SceneLeftTable(RuntimeError):
@@ -310,14 +330,16 @@ def settle_objects(station, q_arm, placed, rng) -> tuple[list, float]:
     return out, float(ctx.get_time())
 
 
-def run_visuomotor_trial(spec: VisuomotorSpec, model=None, meshcat=None) -> dict:
-    """Builds and simulates one trial; returns its record (a dict)."""
+def run_visuomotor_trial(spec: VisuomotorSpec, model=None, meshcat=None, pool=None, observe=None,
+                         approach_only: bool = False) -> dict:
+    """Builds and simulates one trial; returns its record (a dict). `pool`, `observe`: as in
+    `build_visuomotor_diagram`; `approach_only`: end when the approach does (no grasp, success None)."""
     from drake_grasp.control.visuomotor import Phase
     from drake_grasp.datasets.render import footprint_radius
     from drake_grasp.grasping.costtogo import cost_to_go, true_grasps
 
     t_wall = time.perf_counter()
-    system = build_visuomotor_diagram(spec, model, meshcat)
+    system = build_visuomotor_diagram(spec, model, meshcat, pool, observe)
     diagram, context, station, ctrl = system.diagram, system.context, system.station, system.controller
     placed, start, rng, truth_ref = system.placed, system.start, system.rng, system.truth_ref
     sd = station.diagram
@@ -352,7 +374,7 @@ def run_visuomotor_trial(spec: VisuomotorSpec, model=None, meshcat=None) -> dict
             final = {"hand": hand, "distance": float(cost_to_go(hand[None], truth_now.poses)[0]),
                      "iterations": st.iteration, "stop": st.stop_reason, "stop_distance_m": st.last_distance,
                      "believed_error_m": float(np.hypot(*(st.believed[:2] - hand[:2])))}
-        if st.phase == Phase.DONE:
+        if st.phase == Phase.DONE or (approach_only and final is not None):
             break
     sim_wall = time.perf_counter() - t_sim
     plant_ctx = station.plant.GetMyContextFromRoot(context)
@@ -374,9 +396,10 @@ def run_visuomotor_trial(spec: VisuomotorSpec, model=None, meshcat=None) -> dict
     st = status_port.Eval(ctrl.GetMyContextFromRoot(context))
     return {
         "key": spec.key, **asdict(spec), "objects": [p.key for p in placed],
-        "success": held is not None, "held": held, "lifts": lifts,
+        "success": None if approach_only else held is not None, "held": held, "lifts": lifts,
         "gripper_q": float(station.plant.GetPositions(plant_ctx, station.gripper)[0]),
-        "failure": None if held is not None else ("not_finished" if st.phase != Phase.DONE else "not_lifted"),
+        "failure": ("approach_only" if approach_only else None if held is not None
+                    else "not_finished" if st.phase != Phase.DONE else "not_lifted"),
         "init_distance_m": init_distance,
         "final_distance_m": final["distance"] if final else None,
         "iterations_run": final["iterations"] if final else st.iteration,

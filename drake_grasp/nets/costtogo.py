@@ -146,19 +146,28 @@ def load_model(path) -> CostToGoNet:
 
 
 def train(data, epochs: int = 10, batch_size: int = 256, lr: float = 3e-4, seed: int = 0, max_minutes=None,
-          log=print, config: CostToGoConfig | None = None):
-    """L1 regression on (image, offset) -> cost. data: datasets.visuomotor.CostToGoData.
-    Returns (model, info): validation is a slice (5 %) of the training images, by scene."""
+          log=print, config: CostToGoConfig | None = None, extra=(), init: "CostToGoNet | None" = None):
+    """L1 regression on (image, offset) -> cost. data: datasets.visuomotor.CostToGoData; `extra`:
+    more of them (on-policy data) whose training images are added; `init`: a model to continue
+    from (its config is kept). Returns (model, info): validation is the last 5 % (by scene) of the
+    training images of `data` and of each of `extra`; held-out images (test, unseen) are never used."""
     import sys
     import time
 
+    from drake_grasp.datasets.visuomotor import CostToGoData
+
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
-    train_set = data.subset(~data.test & ~data.unseen)
-    n_val = max(1, len(train_set) // 20)
-    val, train_set = train_set.subset(np.arange(len(train_set)) >= len(train_set) - n_val), \
-        train_set.subset(np.arange(len(train_set)) < len(train_set) - n_val)
-    model = CostToGoNet(config)
+    trains, vals = [], []
+    for d in [data, *extra]:
+        t = d.subset(~d.test & ~d.unseen)
+        n_val = max(1, len(t) // 20)
+        vals.append(t.subset(np.arange(len(t)) >= len(t) - n_val))
+        trains.append(t.subset(np.arange(len(t)) < len(t) - n_val))
+    train_set, val = CostToGoData.concat(trains), CostToGoData.concat(vals)
+    model = CostToGoNet(init.config if init is not None else config)
+    if init is not None:
+        model.load_state_dict(init.state_dict())
     opt = torch.optim.Adam(model.parameters(), lr=lr)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, max(epochs, 1))
     X = torch.from_numpy(encode_depth(train_set.depth.astype(np.float32)))[:, None]
@@ -185,7 +194,7 @@ def train(data, epochs: int = 10, batch_size: int = 256, lr: float = 3e-4, seed:
             opt.zero_grad()
             loss.backward()
             opt.step()
-            losses.append(float(loss))
+            losses.append(loss.item())
             if (b // batch_size) % 20 == 0:
                 sys.stderr.write(f"\repoch {epoch}: {b}/{len(order)} L1 {np.mean(losses[-20:]) * 100:.2f} cm   ")
         sched.step()

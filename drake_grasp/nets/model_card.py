@@ -89,6 +89,13 @@ Re-measure: `drake-grasp eval grconvnet --data data/grconvnet --weights {weights
     return card
 
 
+def _collection(data_dir) -> dict:
+    try:
+        return json.loads((Path(data_dir) / "collection.json").read_text())
+    except (OSError, ValueError):
+        return {}
+
+
 COSTTOGO_DATA_COMMAND = "drake-grasp dataset visuomotor --out data/visuomotor --images 102400 --seed 0"
 
 
@@ -107,6 +114,22 @@ def write_costtogo_card(weights, data_command: str = COSTTOGO_DATA_COMMAND) -> P
         return "n/a" if not d or d.get("best_offset_within_1cm") is None else f"{100 * d['best_offset_within_1cm']:.1f} %"
 
     img, obj = meta.get("image_wise", {}), meta.get("object_wise", {})
+    onpolicy_data, onpolicy_rows, init = "", "", ""
+    for e in meta.get("extra_data", []):
+        c = _collection(e["data"])
+        onpolicy_data += f"""
+Plus {e['images']} on-policy images (a DAgger round, `drake_grasp/datasets/visuomotor_onpolicy.py`): every
+image the closed loop (ctr) was given in {c.get('trials', '?')} physics approaches on scenes of training shapes
+(clutter, clutter-moving, single; motion noise on half), the loop driven by the weights of
+sha256 {c.get('weights_sha256', '?')}, labelled from the actual hand pose:
+
+    drake-grasp dataset visuomotor --on-policy --weights {c.get('weights', '?')} --trials {c.get('trials', '?')} --seed {c.get('seed', '?')} --out {e['data']}
+"""
+        d = e.get("on_policy", {})
+        onpolicy_rows += (f"| on-policy (held-out closed-loop trials, {e['data']}) | {cm(d)} | {pct(d)} | "
+                          f"{d.get('images')} |\n")
+    if meta.get("init"):
+        init = (f"Continued from {meta['init']} (see its card), on its data and the on-policy images: ")
     text = f"""# {weights.name}: CostToGoNet (visuomotor cost-to-go)
 
 Two convolutional ({cfg['conv1']} and {cfg['conv2']} 5x5 filters, ReLU, 2x2 max-pooling) and two fully
@@ -123,11 +146,11 @@ procedural shapes in eight categories), camera 12-42 cm above an object; labels 
 on the complete geometry, executable straight down.
 
     {data_command}
-
+{onpolicy_data}
 ## Training
     {meta.get('command', '(command not recorded)')}
 
-L1 loss, Adam (lr {meta.get('lr')}, batch {meta.get('batch_size')} images x 10 offsets) with cosine decay
+{init}L1 loss, Adam (lr {meta.get('lr')}, batch {meta.get('batch_size')} images x 10 offsets) with cosine decay
 over {meta.get('epochs')} epochs, mirror augmentation (image and offsets mirrored together); best
 epoch {meta.get('best_epoch')} by L1 on a validation slice (5 %) of the training images.
 
@@ -140,7 +163,7 @@ epoch {meta.get('best_epoch')} by L1 on a validation slice (5 %) of the training
 |---|---|---|---|
 | image-wise (held-out scenes of seen shapes) | {cm(img)} | {pct(img)} | {img.get('images')} |
 | object-wise (scenes of shapes never seen in training) | {cm(obj)} | {pct(obj)} | {obj.get('images')} |
-
+{onpolicy_rows}
 Re-measure: `drake-grasp eval visuomotor --data data/visuomotor --weights {weights} --json`
 """
     card = weights.with_suffix(".md")
