@@ -101,6 +101,8 @@ COSTTOGO_DATA_COMMAND = "drake-grasp dataset visuomotor --out data/visuomotor --
 
 def write_costtogo_card(weights, data_command: str = COSTTOGO_DATA_COMMAND) -> Path:
     weights = Path(weights)
+    if weights.is_absolute() and weights.is_relative_to(Path.cwd()):
+        weights = weights.relative_to(Path.cwd())  # the card names it as a command run here would
     meta = json.loads(weights.with_suffix(".json").read_text())
     cfg = meta["config"]
     size_mb = weights.stat().st_size / 1e6
@@ -138,7 +140,7 @@ connected layers ({cfg['hidden']} hidden units, then 1) as in `drake_grasp/nets/
 leads to, to the closest true grasp (`drake_grasp/grasping/costtogo.py`: position + 0.03 m/rad x yaw,
 yaw modulo 180 degrees). {weights.name} is a state_dict ({size_mb:.1f} MB), its config is in
 {weights.with_suffix('.json').name}. Load with `drake_grasp.nets.costtogo.load_model`.
-
+{chr(10) + meta['note'] + chr(10) if meta.get('note') else ''}
 ## Data
 Simulated 64x64 wrist depth images only (RealSense-like noise), {meta.get('images')} images with 10
 labelled offsets each: 1 object or clutter of 2-6 (the five catalogue objects at three scales and
