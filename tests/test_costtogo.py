@@ -201,6 +201,12 @@ def test_symmetric_prediction_maps_offsets_with_the_image():
     d, o = depths[0], offs[0]
     assert np.allclose(net.predict(d[::-1, ::-1].copy(), o * [-1, -1, 1], symmetric=True),
                        net.predict(d, o, symmetric=True), atol=1e-5)
+    # the pessimistic cost: the four views' mean plus `spread` of their sample standard deviation
+    four = np.stack([net.predict(d, o)] + [net.predict(d[view].copy(), o * sign)
+                                           for view, sign in list(views.values())[:3]])
+    assert np.allclose(net.predictor(d, symmetric=True, spread=1.5)(o), four.mean(0) + 1.5 * four.std(0, ddof=1),
+                       atol=1e-5)
+    assert np.allclose(net.predictor(d, symmetric=True, spread=0.0)(o), four.mean(0), atol=1e-5)
 
 
 def test_on_policy_collection_and_training_on_it(tmp_path, monkeypatch, capsys):

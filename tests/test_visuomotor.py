@@ -146,7 +146,7 @@ def test_clutter_scene_settles_before_the_trial():
 class _StandIn:
     """A stand-in cost network: `predict(depth, offsets, symmetric)`; `predictor` as the real one's."""
 
-    def predictor(self, depth, symmetric=False):
+    def predictor(self, depth, symmetric=False, spread=0.0):  # views agree: no spread
         return lambda offsets: self.predict(depth, offsets, symmetric)
 
 

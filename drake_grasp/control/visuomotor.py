@@ -16,8 +16,9 @@
 The controller keeps a *believed* hand pose: the integral of its own commands. With motion noise
 every commanded step is executed with an error (MotionNoise) the controller cannot measure, as a
 real arm's kinematic error; the closed loop sees it only through the camera. The network
-methods average each prediction over the image's four symmetric views
-(`CostToGoNet.predict(symmetric=True)`). Policies:
+methods average each prediction over the image's four symmetric views and add VIEW_SPREAD of
+their standard deviation (`CostToGoNet.predictor(symmetric=True, spread=...)`): the minimum over
+hundreds of offsets otherwise favours those the network is most wrong about. Policies:
 
     ctr       the cost network over sampled offsets, every iteration (committed goal)
     reg       the cost network once, on the first image, over a dense sample; then open loop
@@ -63,6 +64,7 @@ GOAL_SAMPLES = 32  # offsets sampled about the committed goal (ctr)
 LATE_SWITCH = 0.06  # m: closer than STOP_DISTANCE + this, the committed goal is only refined
 SWITCH_MARGIN = 0.01  # m: predicted cost a new goal must save to replace the committed one
 TURN_COST = 0.01  # m/rad added to an offset's cost for its yaw (a third of the metric's 0.03 m/rad)
+VIEW_SPREAD = 1.0  # the network's cost: mean + this many standard deviations over the symmetric views
 
 
 # the version of the grasp motion and its stop, recorded in every visuomotor campaign's config:
@@ -178,7 +180,7 @@ class NetworkPolicy(CommittedPolicy):
         self.model = model
 
     def cost_fn(self, depth, hand):
-        return self.model.predictor(depth, symmetric=True)  # the convolutions once per image
+        return self.model.predictor(depth, symmetric=True, spread=VIEW_SPREAD)  # convolutions once per image
 
 
 class OneShotPolicy:
@@ -197,7 +199,7 @@ def network_one_shot(model, rng, samples: int = ONE_SHOT_SAMPLES):
     def choose(depth, hand):
         lo, hi = offset_box()
         o = rng.uniform(lo, hi, (samples, 3))
-        return compose(hand[:3], refine(model.predictor(depth, symmetric=True), o, rng)[None])[0]
+        return compose(hand[:3], refine(model.predictor(depth, symmetric=True, spread=VIEW_SPREAD), o, rng)[None])[0]
 
     return choose
 

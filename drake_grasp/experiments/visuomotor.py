@@ -158,7 +158,8 @@ NETWORK_METHODS = ("ctr", "reg", "reg+ctr")
 # network method averages the prediction over the image's symmetric views
 # (`CostToGoNet.predict(symmetric=True)`)
 # 3: and they pay TURN_COST for turning (version 2 chased a yaw preferred relative to the view)
-NETWORK_POLICY_VERSION = 3
+# 4: and the cost is pessimistic where the views disagree (mean + VIEW_SPREAD x their spread)
+NETWORK_POLICY_VERSION = 4
 
 
 def network_identity(path=None) -> dict:
