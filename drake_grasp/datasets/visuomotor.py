@@ -158,6 +158,21 @@ def _chunk(args):
     return c, len(data["cost"])
 
 
+def run_chunks(fn, jobs, workers: int, init, initargs=()):
+    """fn(job) for every job, in this process (workers <= 1) or in a pool whose workers first run
+    init(*initargs); yields the results as they come and closes the pool after the last."""
+    if workers <= 1:
+        init(*initargs)
+        yield from map(fn, jobs)
+        return
+    pool = mp.get_context("forkserver").Pool(workers, initializer=init, initargs=initargs)
+    try:
+        yield from pool.imap_unordered(fn, jobs)
+    finally:
+        pool.close()
+        pool.join()
+
+
 def generate(out_dir, images: int, seed: int = 0, workers: int = 2, progress: bool = True) -> dict:
     """Writes at least `images` images (whole chunks); resumable. Returns a summary with images/s."""
     out = Path(out_dir)
@@ -167,23 +182,14 @@ def generate(out_dir, images: int, seed: int = 0, workers: int = 2, progress: bo
     todo = [c for c in range(chunks) if not (out / f"chunk_{c:05d}.npz").exists()]
     jobs = [(str(out), c, seed) for c in todo]
     t0 = time.perf_counter()
-    if workers <= 1:
-        _init()
-        results = map(_chunk, jobs)
-    else:
-        pool = mp.get_context("forkserver").Pool(workers, initializer=_init)
-        results = pool.imap_unordered(_chunk, jobs)
     written = 0
-    for k, (_, n) in enumerate(results, 1):
+    for k, (_, n) in enumerate(run_chunks(_chunk, jobs, workers, _init), 1):
         written += n
         if progress:
             rate = written / (time.perf_counter() - t0)
             sys.stderr.write(f"\rdataset visuomotor: {k}/{len(jobs)} chunks, {written} images, {rate:.0f} images/s, "
                              f"eta {(len(jobs) - k) * per_chunk / rate:.0f} s   ")
             sys.stderr.flush()
-    if workers > 1:
-        pool.close()
-        pool.join()
     if progress and jobs:
         sys.stderr.write("\n")
     wall = time.perf_counter() - t0

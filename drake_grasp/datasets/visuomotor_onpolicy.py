@@ -25,7 +25,6 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import multiprocessing as mp
 import sys
 import time
 import zlib
@@ -33,7 +32,9 @@ from pathlib import Path
 
 import numpy as np
 
-from drake_grasp.datasets.visuomotor import OFFSETS_PER_IMAGE, TEST_FRACTION, offsets_near_grasps, sample_offsets
+from drake_grasp.datasets.visuomotor import (
+    OFFSETS_PER_IMAGE, TEST_FRACTION, offsets_near_grasps, run_chunks, sample_offsets,
+)
 
 SCENARIO_MIX = (("clutter", 0.5), ("clutter-moving", 0.25), ("single", 0.25))
 NOISE_FRACTION = 0.5
@@ -87,7 +88,8 @@ def collect_trial(seed: int, trial: int, model, pool) -> dict:
     K = OFFSETS_PER_IMAGE
 
     def observe(depth, believed, system):
-        X = system.station.diagram.GetOutputPort("tcp.pose").Eval(system.station.diagram.GetMyContextFromRoot(system.context))
+        sd = system.station.diagram
+        X = sd.GetOutputPort("tcp.pose").Eval(sd.GetMyContextFromRoot(system.context))
         hand = _actual_hand(system.station, system.context)
         truth = system.truth_ref[0].poses
         o = np.vstack([sample_offsets(rng, K // 2), offsets_near_grasps(rng, hand, truth, K - K // 2)])
@@ -118,6 +120,8 @@ def _chunk(args):
         test = (zlib.crc32(f"onpolicy:{seed}:{t}".encode()) % 1000) < TEST_FRACTION * 1000
         part.update(scene=np.full(m, t, np.int32), unseen=np.zeros(m, bool), test=np.full(m, test))
         parts.append(part)
+    if not parts:
+        raise RuntimeError(f"on-policy chunk {c}: none of its approaches gave an image (each starts 45 cm above)")
     data = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
     tmp = Path(out) / f".chunk_{c:05d}.tmp.npz"
     np.savez_compressed(tmp, **data)
@@ -156,26 +160,15 @@ def collect(out_dir, trials: int, weights, seed: int = 0, workers: int = 2, prog
     todo = [c for c in range(chunks) if not (out / f"chunk_{c:05d}.npz").exists()]
     jobs = [(str(out), c, seed) for c in todo]
     t0 = time.perf_counter()
-    if workers <= 1:
-        _init(weights)
-        results = map(_chunk, jobs)
-    else:
-        pool = mp.get_context("forkserver").Pool(workers, initializer=_init, initargs=(str(weights),))
-        results = pool.imap_unordered(_chunk, jobs)
     written, finals = 0, []
-    try:
-        for k, (_, n, f) in enumerate(results, 1):
-            written += n
-            finals += [x for x in f if x is not None]
-            if progress:
-                el = time.perf_counter() - t0
-                sys.stderr.write(f"\rdataset visuomotor --on-policy: {k}/{len(jobs)} chunks, {written} images, "
-                                 f"{written / el:.1f} images/s, eta {(len(jobs) - k) * el / k:.0f} s   ")
-                sys.stderr.flush()
-    finally:
-        if workers > 1:
-            pool.close()
-            pool.join()
+    for k, (_, n, f) in enumerate(run_chunks(_chunk, jobs, workers, _init, (str(weights),)), 1):
+        written += n
+        finals += [x for x in f if x is not None]
+        if progress:
+            el = time.perf_counter() - t0
+            sys.stderr.write(f"\rdataset visuomotor --on-policy: {k}/{len(jobs)} chunks, {written} images, "
+                             f"{written / el:.1f} images/s, eta {(len(jobs) - k) * el / k:.0f} s   ")
+            sys.stderr.flush()
     if progress and jobs:
         sys.stderr.write("\n")
     wall = time.perf_counter() - t0
