@@ -16,9 +16,9 @@
 The controller keeps a *believed* hand pose: the integral of its own commands. With motion noise
 every commanded step is executed with an error (MotionNoise) the controller cannot measure, as a
 real arm's kinematic error; the closed loop sees it only through the camera. The network
-methods average each prediction over the image's four symmetric views and add VIEW_SPREAD of
-their standard deviation (`CostToGoNet.predictor(symmetric=True, spread=...)`): the minimum over
-hundreds of offsets otherwise favours those the network is most wrong about. Policies:
+methods average each prediction over the image's four symmetric views
+(`CostToGoNet.predictor(symmetric=True, spread=VIEW_SPREAD)`; a spread > 0 adds that many
+standard deviations of the four, a pessimistic cost where they disagree). Policies:
 
     ctr       the cost network over sampled offsets, every iteration (committed goal)
     reg       the cost network once, on the first image, over a dense sample; then open loop
@@ -64,7 +64,11 @@ GOAL_SAMPLES = 32  # offsets sampled about the committed goal (ctr)
 LATE_SWITCH = 0.06  # m: closer than STOP_DISTANCE + this, the committed goal is only refined
 SWITCH_MARGIN = 0.01  # m: predicted cost a new goal must save to replace the committed one
 TURN_COST = 0.01  # m/rad added to an offset's cost for its yaw (a third of the metric's 0.03 m/rad)
-VIEW_SPREAD = 1.0  # the network's cost: mean + this many standard deviations over the symmetric views
+# the network's cost: mean + VIEW_SPREAD standard deviations over the symmetric views. 0: the mean.
+# Static clutter, ctr, the same 100 scenes: 90 successes at 1.0 with the shipped weights (92 at 0,
+# controller version 1); 91 at 0, 93 at 1.0 and 93 at 2.0 with models/costtogo_dagger1.pt: no gain
+# beyond the noise of 100 trials
+VIEW_SPREAD = 0.0
 
 
 # the version of the grasp motion and its stop, recorded in every visuomotor campaign's config:

@@ -158,8 +158,7 @@ NETWORK_METHODS = ("ctr", "reg", "reg+ctr")
 # network method averages the prediction over the image's symmetric views
 # (`CostToGoNet.predict(symmetric=True)`)
 # 3: and they pay TURN_COST for turning (version 2 chased a yaw preferred relative to the view)
-# 4: and the cost is pessimistic where the views disagree (mean + VIEW_SPREAD x their spread)
-NETWORK_POLICY_VERSION = 4
+NETWORK_POLICY_VERSION = 3  # and the campaign config records VIEW_SPREAD beside it
 
 
 def network_identity(path=None) -> dict:
@@ -170,7 +169,10 @@ def network_identity(path=None) -> dict:
     from drake_grasp.paths import DEFAULT_COSTTOGO
 
     data = Path(path or DEFAULT_COSTTOGO).read_bytes()
-    return {"weights_sha256": hashlib.sha256(data).hexdigest()[:16], "policy_version": NETWORK_POLICY_VERSION}
+    from drake_grasp.control.visuomotor import VIEW_SPREAD
+
+    return {"weights_sha256": hashlib.sha256(data).hexdigest()[:16], "policy_version": NETWORK_POLICY_VERSION,
+            "view_spread": VIEW_SPREAD}
 
 
 def default_model():
