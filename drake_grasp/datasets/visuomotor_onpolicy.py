@@ -22,7 +22,6 @@ finished chunks are kept, and a folder collected with other weights or seed is r
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import sys
@@ -77,8 +76,8 @@ def _init(weights):
 
 def collect_trial(seed: int, trial: int, model, pool) -> dict:
     """Runs one closed-loop approach; returns its labelled images (arrays as in the offline data)."""
-    from drake_grasp.experiments.visuomotor import VisuomotorSpec, _actual_hand, run_visuomotor_trial, trial_seed
-    from drake_grasp.grasping.costtogo import compose, cost_to_go
+    from drake_grasp.experiments.visuomotor import VisuomotorSpec, run_visuomotor_trial, trial_seed
+    from drake_grasp.grasping.costtogo import compose, cost_to_go, hand_pose_of
     from drake_grasp.ur5e_station import CAMERA_BEHIND_TCP
 
     scenario, noise = trial_plan(seed, trial)
@@ -90,7 +89,7 @@ def collect_trial(seed: int, trial: int, model, pool) -> dict:
     def observe(depth, believed, system):
         sd = system.station.diagram
         X = sd.GetOutputPort("tcp.pose").Eval(sd.GetMyContextFromRoot(system.context))
-        hand = _actual_hand(system.station, system.context)
+        hand = hand_pose_of(X.rotation().matrix(), X.translation())  # the actual hand, as _actual_hand
         truth = system.truth_ref[0].poses
         o = np.vstack([sample_offsets(rng, K // 2), offsets_near_grasps(rng, hand, truth, K - K // 2)])
         rows.append((np.where(np.isfinite(depth) & (depth > 0), depth, 0.0).astype(np.float16), o.astype(np.float32),
@@ -129,20 +128,18 @@ def _chunk(args):
     return c, len(data["cost"]), finals
 
 
-def weights_identity(weights) -> str:
-    return hashlib.sha256(Path(weights).read_bytes()).hexdigest()[:16]
-
-
 def collect(out_dir, trials: int, weights, seed: int = 0, workers: int = 2, progress: bool = True) -> dict:
     """Runs `trials` closed-loop approaches (whole chunks) driven by `weights`; resumable. Returns a
     summary with images/s and the approaches' mean final distance to the closest true grasp."""
     if trials < 1:
         raise CollectionError(f"trials must be >= 1, not {trials}")
+    from drake_grasp.experiments.visuomotor import weights_sha256
+
     if not Path(weights).is_file():
         raise CollectionError(f"weights file not found: {weights}")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    meta = {"kind": "visuomotor on-policy", "weights": str(weights), "weights_sha256": weights_identity(weights),
+    meta = {"kind": "visuomotor on-policy", "weights": str(weights), "weights_sha256": weights_sha256(weights),
             "seed": seed, "iterations": ITERATIONS, "scenario_mix": dict(SCENARIO_MIX), "noise_fraction": NOISE_FRACTION}
     mf = out / "collection.json"
     old = {}

@@ -161,17 +161,20 @@ NETWORK_METHODS = ("ctr", "reg", "reg+ctr")
 NETWORK_POLICY_VERSION = 3  # and the campaign config records VIEW_SPREAD beside it
 
 
+def weights_sha256(path) -> str:
+    """The first 16 hex digits of the SHA-256 of a weights file: what results driven by it cite."""
+    import hashlib
+
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
+
+
 def network_identity(path=None) -> dict:
     """What a network campaign's results depend on beyond the scenes: the weights (SHA-256 of the
     state_dict file) and the version of the policies that use them."""
-    import hashlib
-
+    from drake_grasp.control.visuomotor import VIEW_SPREAD
     from drake_grasp.paths import DEFAULT_COSTTOGO
 
-    data = Path(path or DEFAULT_COSTTOGO).read_bytes()
-    from drake_grasp.control.visuomotor import VIEW_SPREAD
-
-    return {"weights_sha256": hashlib.sha256(data).hexdigest()[:16], "policy_version": NETWORK_POLICY_VERSION,
+    return {"weights_sha256": weights_sha256(path or DEFAULT_COSTTOGO), "policy_version": NETWORK_POLICY_VERSION,
             "view_spread": VIEW_SPREAD}
 
 
