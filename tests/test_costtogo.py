@@ -254,3 +254,70 @@ def test_on_policy_collection_and_training_on_it(tmp_path, monkeypatch, capsys):
     # continued, not restarted: at a tiny learning rate the weights stay near the initial ones
     a, b = load_model(DEFAULT_COSTTOGO).state_dict(), load_model(w).state_dict()
     assert all(torch.allclose(a[k], b[k], atol=1e-2) for k in a)
+
+
+def test_grasp_clearance_cases():
+    from drake_grasp.grasping.pointcloud import HALF_OPEN, grasp_clearance
+
+    rng = np.random.default_rng(1)
+
+    def box_top(cx, cy, hx, hy, z, n=600):
+        return np.column_stack([rng.uniform(cx - hx, cx + hx, n), rng.uniform(cy - hy, cy + hy, n), np.full(n, z)])
+
+    target = box_top(0.0, 0.0, 0.015, 0.03, 0.04)  # a 3 x 6 cm box, 4 cm tall
+    across = np.array([[0.0, 0.0, 0.0]])  # closing along x, across the 3 cm side
+    assert grasp_clearance(target, across)[0]
+    # nothing between the pads: the hand over the bare table beside the box
+    assert not grasp_clearance(target, np.array([[0.12, 0.0, 0.0]]))[0]
+    # closing along y: the 6 cm side fits the 9 cm stroke
+    assert grasp_clearance(target, np.array([[0.0, 0.0, math.pi / 2]]))[0]
+    # a neighbour standing where a finger comes down blocks the grasp; low enough, it does not
+    # (the pads stop 2 cm below the target's top)
+    finger = HALF_OPEN + 0.005
+    tall = np.vstack([target, box_top(finger, 0.0, 0.004, 0.03, 0.03)])
+    low = np.vstack([target, box_top(finger, 0.0, 0.004, 0.03, 0.003)])
+    assert not grasp_clearance(tall, across)[0]
+    assert grasp_clearance(low, across)[0]
+    # the same neighbour along the other axis is out of the fingers' way
+    assert grasp_clearance(tall, np.array([[0.0, 0.0, math.pi / 2]]))[0]
+    # no points above the table: nothing is clear
+    assert not grasp_clearance(np.zeros((0, 3)), across).any()
+
+
+def test_veto_keeps_true_grasps_and_blocks_empty_ones():
+    """In rendered views of a cube and a cylinder, the grasp motion at the true grasps is mostly
+    clear and at offsets far from any object never; the veto adds exactly its cost where blocked."""
+    from drake_grasp.control import visuomotor as vm
+    from drake_grasp.datasets import visuomotor as vd
+    from drake_grasp.datasets.render import Placed, SceneRenderer, resting_pose
+    from drake_grasp.ur5e_station import CAMERA_BEHIND_TCP, visuomotor_scenario
+
+    cube, cyl = get_object("cube"), get_object("cylinder")
+    placed = [Placed(cube, "cube", resting_pose(cube, (0, 0, 0), 0.2, (0.45, 0.12))),
+              Placed(cyl, "cylinder", resting_pose(cyl, (0, 0, 0), 0.0, (0.52, 0.15)))]
+    r = SceneRenderer({"cube": cube, "cylinder": cyl}, visuomotor_scenario())
+    grasps = true_grasps([(p.model, p.X_WO) for p in placed])
+    rng = np.random.default_rng(5)
+    data = vd.scene_images(rng, placed, r, grasps, 6)
+    near_clear, far_clear = [], []
+    for depth, hand, cam_z in zip(data["depth"], data["hand"], data["camera_height"]):
+        believed = np.array([*hand, cam_z - CAMERA_BEHIND_TCP], dtype=float)
+        clear = vm.clearance_fn(depth.astype(float), believed)
+        from drake_grasp.grasping.costtogo import relative
+
+        rel = relative(hand, grasps.poses)
+        lo, hi = vd.offset_box()
+        rel = rel[np.all((rel >= lo) & (rel <= hi), axis=1)]
+        if len(rel):
+            near_clear.extend(clear(rel))
+        o = vd.sample_offsets(rng, 256)
+        far = cost_to_go(compose(hand, o), grasps.poses) > 0.06
+        if far.any():
+            far_clear.extend(clear(o[far]))
+        raw = lambda x: np.zeros(len(x))
+        model = type("M", (), {"predictor": lambda self, d, symmetric, spread: raw})()
+        cost = vm.network_cost(model, depth.astype(float), believed, veto=0.02)(o)
+        assert set(np.round(cost, 6)) <= {0.0, 0.02}
+        assert np.array_equal(cost > 0, ~clear(o))
+    assert len(near_clear) > 20 and np.mean(near_clear) > 0.8
+    assert len(far_clear) > 20 and np.mean(far_clear) < 0.1

@@ -69,6 +69,14 @@ TURN_COST = 0.01  # m/rad added to an offset's cost for its yaw (a third of the 
 # controller version 1); 91 at 0, 93 at 1.0 and 93 at 2.0 with models/costtogo_dagger1.pt: no gain
 # beyond the noise of 100 trials
 VIEW_SPREAD = 0.0
+# the geometric veto of the network methods: an offset whose fixed grasp motion the current image
+# shows blocked (a finger coming down on something, or nothing between the pads:
+# `grasp_clearance`) costs VETO_COST more than the network predicts. 0: off. Measured with the
+# shipped weights, static clutter, ctr, the same 100 scenes: 91 successes at 0.02 (mean final
+# distance 1.39 cm), 91 at 0 (1.51 cm): it turned 6 failures into successes (grasps on gaps that
+# close on nothing) and 6 others into failures (the hand 2-3 cm off an object whose edge lies
+# between the pads, or pads set too high by a taller neighbour), so it is off
+VETO_COST = 0.0
 
 
 # the version of the grasp motion and its stop, recorded in every visuomotor campaign's config:
@@ -176,15 +184,56 @@ class CommittedPolicy:
         return best
 
 
-class NetworkPolicy(CommittedPolicy):
-    """ctr: the cost network's prediction (averaged over the image's symmetric views)."""
+def clearance_fn(depth, hand):
+    """offsets (K, 3) -> (K,) bool: whether the grasp motion at the pose each leads to from the
+    believed hand (x, y, θ, tcp z) is clear in this image (`grasp_clearance`, in the believed frame:
+    a drift of the belief moves the cloud and the poses together)."""
+    from drake_grasp.datasets.visuomotor import hand_camera_pose
+    from drake_grasp.grasping.pointcloud import HALF_OPEN, depth_to_world, grasp_clearance
 
-    def __init__(self, model, rng, samples: int = SAMPLES, switch_margin: float = SWITCH_MARGIN):
+    hand = np.asarray(hand, dtype=float)
+    cam_z = hand[3] + CAMERA_BEHIND_TCP
+    table = cam_z - table_distance(depth, cam_z)
+    pts = depth_to_world(depth, _camera(), hand_camera_pose(hand[:3], hand[3]))
+    lo, hi = offset_box()
+    reach = math.hypot(hi[0], hi[1]) + HALF_OPEN + 0.02
+    pts = pts[(pts[:, 2] > table + 0.005) & (np.hypot(pts[:, 0] - hand[0], pts[:, 1] - hand[1]) < reach)]
+    return lambda x: grasp_clearance(pts, compose(hand[:3], x), table, GRASP_DEPTH, MIN_TCP_Z)
+
+
+_CAMERA = []
+
+
+def _camera():
+    if not _CAMERA:
+        from drake_grasp.perception.camera import CameraModel
+        from drake_grasp.ur5e_station import VISUOMOTOR_CAMERA
+
+        _CAMERA.append(CameraModel.from_config(VISUOMOTOR_CAMERA))
+    return _CAMERA[0]
+
+
+def network_cost(model, depth, hand, veto: float = VETO_COST):
+    """The network methods' cost of offsets in this image: the prediction over the symmetric views
+    (convolutions once per image) plus `veto` where the image shows the grasp motion blocked."""
+    raw = model.predictor(depth, symmetric=True, spread=VIEW_SPREAD)
+    if not veto:
+        return raw
+    clear = clearance_fn(depth, hand)
+    return lambda x: raw(x) + veto * ~clear(x)
+
+
+class NetworkPolicy(CommittedPolicy):
+    """ctr: the cost network's prediction (averaged over the image's symmetric views), with the
+    geometric veto if `veto` > 0."""
+
+    def __init__(self, model, rng, samples: int = SAMPLES, switch_margin: float = SWITCH_MARGIN,
+                 veto: float = VETO_COST):
         super().__init__(rng, samples, switch_margin)
-        self.model = model
+        self.model, self.veto = model, veto
 
     def cost_fn(self, depth, hand):
-        return self.model.predictor(depth, symmetric=True, spread=VIEW_SPREAD)  # convolutions once per image
+        return network_cost(self.model, depth, hand, self.veto)
 
 
 class OneShotPolicy:
@@ -199,11 +248,11 @@ class OneShotPolicy:
         return relative(hand[:3], self.goal[None])[0]
 
 
-def network_one_shot(model, rng, samples: int = ONE_SHOT_SAMPLES):
+def network_one_shot(model, rng, samples: int = ONE_SHOT_SAMPLES, veto: float = VETO_COST):
     def choose(depth, hand):
         lo, hi = offset_box()
         o = rng.uniform(lo, hi, (samples, 3))
-        return compose(hand[:3], refine(model.predictor(depth, symmetric=True, spread=VIEW_SPREAD), o, rng)[None])[0]
+        return compose(hand[:3], refine(network_cost(model, depth, hand, veto), o, rng)[None])[0]
 
     return choose
 

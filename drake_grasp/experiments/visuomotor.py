@@ -158,7 +158,7 @@ NETWORK_METHODS = ("ctr", "reg", "reg+ctr")
 # network method averages the prediction over the image's symmetric views
 # (`CostToGoNet.predict(symmetric=True)`)
 # 3: and they pay TURN_COST for turning (version 2 chased a yaw preferred relative to the view)
-NETWORK_POLICY_VERSION = 3  # and the campaign config records VIEW_SPREAD beside it
+NETWORK_POLICY_VERSION = 3  # and the campaign config records VIEW_SPREAD (and VETO_COST if not 0) beside it
 
 
 def weights_sha256(path) -> str:
@@ -171,11 +171,14 @@ def weights_sha256(path) -> str:
 def network_identity(path=None) -> dict:
     """What a network campaign's results depend on beyond the scenes: the weights (SHA-256 of the
     state_dict file) and the version of the policies that use them."""
-    from drake_grasp.control.visuomotor import VIEW_SPREAD
+    from drake_grasp.control.visuomotor import VETO_COST, VIEW_SPREAD
     from drake_grasp.paths import DEFAULT_COSTTOGO
 
-    return {"weights_sha256": weights_sha256(path or DEFAULT_COSTTOGO), "policy_version": NETWORK_POLICY_VERSION,
-            "view_spread": VIEW_SPREAD}
+    identity = {"weights_sha256": weights_sha256(path or DEFAULT_COSTTOGO), "policy_version": NETWORK_POLICY_VERSION,
+                "view_spread": VIEW_SPREAD}
+    if VETO_COST:  # the geometric veto, off by default (campaigns before it carry no such key)
+        identity["veto_cost"] = VETO_COST
+    return identity
 
 
 def default_model():

@@ -84,3 +84,31 @@ def detect_top_grasps(points_W: np.ndarray, rng, table_z: float = 0.0, candidate
             out.append((np.array([centre[0], centre[1], float(wrap_half_turn(th))]), float(score)))
     out.sort(key=lambda x: -x[1])
     return out
+
+
+def grasp_clearance(points_W: np.ndarray, poses: np.ndarray, table_z: float = 0.0, grasp_depth: float = 0.02,
+                    min_tcp_z: float = 0.017, min_inner: int = 5) -> np.ndarray:
+    """Whether the fixed top-down grasp motion at each hand pose (N, 3) of (x, y, θ) is clear in
+    the cloud: the pads go down to `grasp_depth` below the highest point under the TCP axis (the
+    TCP `min_tcp_z` above the table where nothing is there), at least `min_inner` points stand
+    between the open pads at that height, and none where either open finger comes down. (N,) bool.
+    Points outside the view count as free: the test vetoes only what the image shows."""
+    poses = np.atleast_2d(np.asarray(poses, dtype=float))
+    P = np.asarray(points_W, dtype=float)
+    P = P[P[:, 2] > table_z + 0.005]
+    if len(P) == 0:
+        return np.zeros(len(poses), dtype=bool)
+    reach = HALF_OPEN + FINGER_THICKNESS  # the open fingers' outer faces
+    a = np.column_stack([np.cos(poses[:, 2]), np.sin(poses[:, 2])])  # closing axis
+    dx = P[None, :, 0] - poses[:, None, 0]
+    dy = P[None, :, 1] - poses[:, None, 1]
+    s = dx * a[:, :1] + dy * a[:, 1:]
+    t = dy * a[:, :1] - dx * a[:, 1:]
+    slab = (np.abs(t) < FINGER_WIDTH / 2) & (np.abs(s) < reach)
+    z = np.broadcast_to(P[None, :, 2], s.shape)
+    top = np.where(slab & (np.abs(s) < 0.01), z, -np.inf).max(axis=1)
+    tcp_z = np.maximum(top - grasp_depth, table_z + min_tcp_z)
+    solid = slab & (z > (tcp_z - PAD_HALF_HEIGHT)[:, None])
+    inner = (solid & (np.abs(s) < HALF_OPEN - 0.002)).sum(axis=1)
+    fingers = (solid & (np.abs(s) >= HALF_OPEN - 0.002)).any(axis=1)
+    return (inner >= min_inner) & ~fingers
