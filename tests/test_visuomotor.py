@@ -245,3 +245,26 @@ def test_closed_loop_does_not_chase_a_view_relative_yaw(monkeypatch):
 
     assert turned(0.0) > math.radians(120)  # without a cost for turning it winds round
     assert turned(0.01) < math.radians(20)
+
+
+def test_comparison_table_puts_methods_side_by_side(tmp_path):
+    from drake_grasp.experiments.store import ResultsStore
+    from drake_grasp.experiments.visuomotor_plots import make_report
+
+    store = ResultsStore(tmp_path / "results.sqlite")
+    for method, version, wins in (("ctr", 2, 9), ("gpd", 1, 3)):
+        name = f"visuomotor/clutter/{method}/noise"
+        store.register(name, {"controller_version": version})
+        for i in range(10):
+            store.add(name, f"{name}/{i}", {}, {"success": i < wins, "final_distance_m": 0.01, "init_distance_m": 0.03,
+                                                "failure": None if i < wins else "not_lifted"})
+    store.close()
+    make_report(tmp_path)
+    text = (tmp_path / "comparison.md").read_text()
+    header, _, row = text.splitlines()[:3]
+    assert header.split(" | ")[2:4] == ["CTR", "GPD-style"]
+    cells = row.split(" | ")
+    assert cells[:2] == ["| clutter", "yes"]
+    assert cells[2].startswith("90.0 % [") and cells[2].endswith("(10)")  # 9 of 10
+    assert cells[3].startswith("30.0 % [") and cells[3].endswith("(10) (v1)")  # an older controller, marked
+    assert "controller version N" in text

@@ -70,6 +70,10 @@ class ResultsStore:
         q = "SELECT record FROM trials" + (" WHERE campaign = ?" if campaign else "") + " ORDER BY key"
         return [json.loads(r[0]) for r in self._db.execute(q, (campaign,) if campaign else ())]
 
+    def config(self, campaign: str) -> dict | None:
+        row = self._db.execute("SELECT config FROM campaigns WHERE campaign = ?", (campaign,)).fetchone()
+        return None if row is None else json.loads(row[0])
+
     def campaigns(self) -> list[str]:
         return [r[0] for r in self._db.execute("SELECT campaign FROM campaigns ORDER BY created_at")]
 

@@ -4,6 +4,9 @@
     distances_reg_<scenario>.png   REG vs REG+CTR (with noise when run, else without)
     success.md, success.csv        success rate [95 % Wilson interval] per scenario, method and noise,
                                    beside the source's CTR and GPD figures (UR5 robot experiments)
+    comparison.md                  the same side by side: one row per scenario and noise, one column
+                                   per method, the source's CTR / GPD last; a campaign run under
+                                   another controller version than the folder's latest is marked
 """
 
 from __future__ import annotations
@@ -18,7 +21,9 @@ SCENARIO_ORDER = ("single", "clutter", "clutter-moving")
 METHOD_ORDER = ("ctr", "reg", "reg+ctr", "gpd", "oracle")
 
 
-def _load(run_dir) -> dict:
+def _load(run_dir, configs: dict | None = None) -> dict:
+    """{(scenario, method, noisy): records} of the folder's visuomotor campaigns (and their configs
+    into `configs`, if given)."""
     from drake_grasp.experiments.store import ResultsStore
 
     path = Path(run_dir) / "results.sqlite"
@@ -31,6 +36,8 @@ def _load(run_dir) -> dict:
             if c.startswith("visuomotor/"):
                 _, scenario, method, noise = c.split("/")
                 out[(scenario, method, noise == "noise")] = store.records(c)
+                if configs is not None:
+                    configs[(scenario, method, noise == "noise")] = store.config(c) or {}
         return out
     finally:
         store.close()
@@ -64,7 +71,8 @@ def make_report(run_dir) -> dict:
     from drake_grasp.experiments.visuomotor import summarise
 
     run_dir = Path(run_dir)
-    runs = _load(run_dir)
+    configs = {}
+    runs = _load(run_dir, configs)
     if not runs:
         raise ValueError(f"{run_dir}: no visuomotor campaigns in results.sqlite")
     files = []
@@ -107,5 +115,42 @@ def make_report(run_dir) -> dict:
                   f"{r['source_ctr']} % | {r['source_gpd']} % |")
     (run_dir / "success.md").write_text("\n".join(md) + "\n\nSource: the poster's UR5 robot experiments (CTR vs GPD), "
                                         "not simulation; here every outcome is judged by the physics simulation.\n")
-    files += [str(run_dir / "success.md"), str(run_dir / "success.csv")]
+    (run_dir / "comparison.md").write_text(_comparison(rows, configs))
+    files += [str(run_dir / "success.md"), str(run_dir / "success.csv"), str(run_dir / "comparison.md")]
     return {"files": files, "rows": rows}
+
+
+def _comparison(rows: list[dict], configs: dict) -> str:
+    """CTR beside the baselines, one row per scenario and noise: success [95 % Wilson] (trials)."""
+    versions = {k: c.get("controller_version") for k, c in configs.items()}
+    latest = max((v for v in versions.values() if v is not None), default=None)
+    methods = [m for m in METHOD_ORDER if any(r["method"] == m for r in rows)]
+    cell = {(r["scenario"], r["motion_noise"], r["method"]): r for r in rows}
+    names = {"ctr": "CTR", "reg": "REG", "reg+ctr": "REG+CTR", "gpd": "GPD-style", "oracle": "oracle"}
+    md = ["| scenario | motion noise | " + " | ".join(names[m] for m in methods) + " | source CTR / GPD |",
+          "|---|---|" + "---|" * len(methods) + "---|"]
+    old = set()
+    for sc in SCENARIO_ORDER:
+        for noise in (False, True):
+            if not any((sc, noise, m) in cell for m in methods):
+                continue
+            cells = []
+            for m in methods:
+                r = cell.get((sc, noise, m))
+                if r is None or r["success_rate"] is None:
+                    cells.append("")
+                    continue
+                v = versions.get((sc, m, noise))
+                mark = f" (v{v})" if v != latest else ""
+                if mark:
+                    old.add(v)
+                cells.append(f"{100 * r['success_rate']:.1f} % [{100 * r['ci95_low']:.1f}, {100 * r['ci95_high']:.1f}] "
+                             f"({r['trials']}){mark}")
+            src = SOURCE.get(sc)
+            md.append(f"| {sc} | {'yes' if noise else 'no'} | " + " | ".join(cells)
+                      + f" | {'' if src is None or noise else f'{src[0]} / {src[1]}'} |")
+    notes = ["", "Success [95 % Wilson interval] (trials); every outcome judged by the physics simulation. "
+             "Source: the poster's UR5 robot experiments (no motion-noise condition)."]
+    if old:
+        notes.append(f"(vN): run under controller version N, not this folder's latest ({latest}).")
+    return "\n".join(md + notes) + "\n"
