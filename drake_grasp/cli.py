@@ -361,6 +361,9 @@ def cmd_train(args) -> int:
         args.batch_size = args.batch_size or 256
         args.lr = args.lr or 3e-4
         return cli_visuomotor.cmd_train(args)
+    if args.device != "cpu":
+        print("error: --device is for visuomotor training (grconvnet trains on the CPU)", file=sys.stderr)
+        return 2
     args.out = args.out or str(DEFAULT_GRCONVNET)
     args.batch_size = args.batch_size or 8
     args.lr = args.lr or 1e-3
@@ -649,6 +652,8 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--val-fraction", type=float, default=0.1)
     tr.add_argument("--max-minutes", type=float, default=None, help="stop before passing this budget")
     tr.add_argument("--threads", type=int, default=2)
+    tr.add_argument("--device", default="cpu", help="visuomotor: the torch device to train on (cpu, cuda, cuda:1); "
+                    "the result is the same network on the CPU")
     tr.add_argument("--fp32", action="store_true", help="no bfloat16 autocast in training (slower)")
     tr.add_argument("--init", help="continue training from these weights (their config is kept)")
     tr.add_argument("--extra-data", action="append", default=[], metavar="DIR",

@@ -71,13 +71,19 @@ def cmd_train(args) -> int:
             print(f"error: --init: {e}", file=sys.stderr)
             return 2
     cfg = CostToGoConfig(conv1=args.conv1, conv2=args.conv2, hidden=args.hidden, pool2=args.pool2)
-    model, info = train(data, epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
-                        max_minutes=args.max_minutes, config=cfg, extra=extra_sets, init=init)
+    try:
+        model, info = train(data, epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
+                            max_minutes=args.max_minutes, config=cfg, extra=extra_sets, init=init, device=args.device)
+    except (ValueError, RuntimeError) as e:
+        if "device" not in str(e).lower() and "cuda" not in str(e).lower():
+            raise
+        print(f"error: --device {args.device}: {e}", file=sys.stderr)
+        return 2
     img = evaluate(model, data.subset(data.test & ~data.unseen))
     obj = evaluate(model, data.subset(data.unseen))
     extra = {"data": str(args.data), "images": len(data), "seed": args.seed, "lr": args.lr, "batch_size": args.batch_size,
              "epochs": args.epochs, "image_wise": img, "object_wise": obj,
-             "best_epoch": info["best_epoch"], "history": info["history"],
+             "best_epoch": info["best_epoch"], "history": info["history"], "device": info["device"],
              "command": "drake-grasp " + " ".join(sys.argv[1:])}
     if init is not None:
         extra["init"] = str(args.init)

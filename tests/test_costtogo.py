@@ -254,6 +254,13 @@ def test_on_policy_collection_and_training_on_it(tmp_path, monkeypatch, capsys):
     # continued, not restarted: at a tiny learning rate the weights stay near the initial ones
     a, b = load_model(DEFAULT_COSTTOGO).state_dict(), load_model(w).state_dict()
     assert all(torch.allclose(a[k], b[k], atol=1e-2) for k in a)
+    assert meta["device"] == "cpu"
+    if not torch.cuda.is_available():  # a device that is not there: a clear error, nothing written
+        capsys.readouterr()
+        w2 = tmp_path / "gpu.pt"
+        assert main(["train", "visuomotor", "--data", str(offline), "--epochs", "1", "--out", str(w2),
+                     "--device", "cuda"]) == 2
+        assert "no CUDA device" in capsys.readouterr().err and not w2.exists()
 
 
 def test_grasp_clearance_cases():

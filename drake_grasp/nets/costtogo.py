@@ -152,11 +152,14 @@ def load_model(path) -> CostToGoNet:
 
 
 def train(data, epochs: int = 10, batch_size: int = 256, lr: float = 3e-4, seed: int = 0, max_minutes=None,
-          log=print, config: CostToGoConfig | None = None, extra=(), init: "CostToGoNet | None" = None):
+          log=print, config: CostToGoConfig | None = None, extra=(), init: "CostToGoNet | None" = None,
+          device: str = "cpu"):
     """L1 regression on (image, offset) -> cost. data: datasets.visuomotor.CostToGoData; `extra`:
     more of them (on-policy data) whose training images are added; `init`: a model to continue
-    from (its config is kept). Returns (model, info): validation is the last 5 % (by scene) of the
-    training images of `data` and of each of `extra`; held-out images (test, unseen) are never used."""
+    from (its config is kept); `device`: where the network trains (a torch device name; the
+    images stay in host memory, a batch at a time goes over). Returns (model, info), the model on
+    the CPU: validation is the last 5 % (by scene) of the training images of `data` and of each
+    of `extra`; held-out images (test, unseen) are never used."""
     import sys
     import time
 
@@ -174,6 +177,10 @@ def train(data, epochs: int = 10, batch_size: int = 256, lr: float = 3e-4, seed:
     model = CostToGoNet(init.config if init is not None else config)
     if init is not None:
         model.load_state_dict(init.state_dict())
+    dev = torch.device(device)
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"device {device!r}: torch finds no CUDA device here")
+    model.to(dev)
     opt = torch.optim.Adam(model.parameters(), lr=lr)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, max(epochs, 1))
     X = torch.from_numpy(encode_depth(train_set.depth.astype(np.float32)))[:, None]
@@ -188,15 +195,13 @@ def train(data, epochs: int = 10, batch_size: int = 256, lr: float = 3e-4, seed:
         losses = []
         for b in range(0, len(order), batch_size):
             i = order[b : b + batch_size]
-            x = X[i]
+            x = X[i].to(dev)
+            o = O[i].to(dev)
             if rng.random() < 0.5:  # a mirror image with mirrored offsets has the same costs
                 x = torch.flip(x, dims=[3])
-                o = O[i].clone()
                 o[..., 0] = -o[..., 0]  # image u is the hand's x
                 o[..., 3] = -o[..., 3]  # θ -> -θ
-            else:
-                o = O[i]
-            loss = (model(x, o) - Y[i]).abs().mean()
+            loss = (model(x, o) - Y[i].to(dev)).abs().mean()
             opt.zero_grad()
             loss.backward()
             opt.step()
@@ -215,8 +220,9 @@ def train(data, epochs: int = 10, batch_size: int = 256, lr: float = 3e-4, seed:
             log(f"stopping: the next epoch would pass the {max_minutes} min budget")
             break
     model.load_state_dict(best[1])
+    model.to("cpu")
     model.eval()
-    return model, {"history": history, "best_epoch": best[2], "best_val_l1_m": best[0]}
+    return model, {"history": history, "best_epoch": best[2], "best_val_l1_m": best[0], "device": str(dev)}
 
 
 @torch.no_grad()
@@ -224,12 +230,13 @@ def evaluate(model: CostToGoNet, data) -> dict:
     """Mean L1 error (m) of the predicted cost, and how often the lowest predicted of each image's
     offsets is also within 1 cm of its lowest true cost."""
     model.eval()
+    dev = next(model.parameters()).device
     errs, hits = [], []
     for b in range(0, len(data), 512):
-        x = torch.from_numpy(encode_depth(data.depth[b : b + 512].astype(np.float32)))[:, None]
-        o = torch.from_numpy(encode_offsets(data.offsets[b : b + 512]))
+        x = torch.from_numpy(encode_depth(data.depth[b : b + 512].astype(np.float32)))[:, None].to(dev)
+        o = torch.from_numpy(encode_offsets(data.offsets[b : b + 512])).to(dev)
         y = data.cost[b : b + 512]
-        p = model(x, o).numpy()
+        p = model(x, o).cpu().numpy()
         errs.append(np.abs(p - y).mean(axis=1))
         hits.append(y[np.arange(len(y)), p.argmin(axis=1)] <= y.min(axis=1) + 0.01)
     if not errs:
