@@ -157,8 +157,8 @@ def test_gpd_detector_grasps_a_box_across_its_short_side():
     assert abs(wrap_half_turn(th)) < math.radians(20)  # closing along x, across the 3 cm side
 
 
-def _labelled_views(n_images=12, n_offsets=256):
-    """Rendered wrist depth images of a cube-and-cylinder scene with dense offsets and their true costs."""
+def _cube_and_cylinder_views(rng, n_images):
+    """Rendered wrist views (`scene_images`) of a cube beside a cylinder, and the scene's true grasps."""
     from drake_grasp.datasets import visuomotor as vd
     from drake_grasp.datasets.render import Placed, SceneRenderer, resting_pose
     from drake_grasp.ur5e_station import visuomotor_scenario
@@ -168,8 +168,15 @@ def _labelled_views(n_images=12, n_offsets=256):
               Placed(cyl, "cylinder", resting_pose(cyl, (0, 0, 0), 0.0, (0.52, 0.15)))]
     r = SceneRenderer({"cube": cube, "cylinder": cyl}, visuomotor_scenario())
     grasps = true_grasps([(p.model, p.X_WO) for p in placed])
+    return vd.scene_images(rng, placed, r, grasps, n_images), grasps
+
+
+def _labelled_views(n_images=12, n_offsets=256):
+    """Rendered wrist depth images of a cube-and-cylinder scene with dense offsets and their true costs."""
+    from drake_grasp.datasets import visuomotor as vd
+
     rng = np.random.default_rng(4)
-    data = vd.scene_images(rng, placed, r, grasps, n_images)
+    data, grasps = _cube_and_cylinder_views(rng, n_images)
     offs = [vd.sample_offsets(rng, n_offsets) for _ in range(n_images)]
     truth = [cost_to_go(compose(h, o), grasps.poses) for h, o in zip(data["hand"], offs)]
     return data["depth"].astype(np.float32), offs, truth
@@ -296,22 +303,15 @@ def test_veto_keeps_true_grasps_and_blocks_empty_ones():
     clear and at offsets far from any object never; the veto adds exactly its cost where blocked."""
     from drake_grasp.control import visuomotor as vm
     from drake_grasp.datasets import visuomotor as vd
-    from drake_grasp.datasets.render import Placed, SceneRenderer, resting_pose
-    from drake_grasp.ur5e_station import CAMERA_BEHIND_TCP, visuomotor_scenario
+    from drake_grasp.grasping.costtogo import relative
+    from drake_grasp.ur5e_station import CAMERA_BEHIND_TCP
 
-    cube, cyl = get_object("cube"), get_object("cylinder")
-    placed = [Placed(cube, "cube", resting_pose(cube, (0, 0, 0), 0.2, (0.45, 0.12))),
-              Placed(cyl, "cylinder", resting_pose(cyl, (0, 0, 0), 0.0, (0.52, 0.15)))]
-    r = SceneRenderer({"cube": cube, "cylinder": cyl}, visuomotor_scenario())
-    grasps = true_grasps([(p.model, p.X_WO) for p in placed])
     rng = np.random.default_rng(5)
-    data = vd.scene_images(rng, placed, r, grasps, 6)
+    data, grasps = _cube_and_cylinder_views(rng, 6)
     near_clear, far_clear = [], []
     for depth, hand, cam_z in zip(data["depth"], data["hand"], data["camera_height"]):
         believed = np.array([*hand, cam_z - CAMERA_BEHIND_TCP], dtype=float)
         clear = vm.clearance_fn(depth.astype(float), believed)
-        from drake_grasp.grasping.costtogo import relative
-
         rel = relative(hand, grasps.poses)
         lo, hi = vd.offset_box()
         rel = rel[np.all((rel >= lo) & (rel <= hi), axis=1)]
