@@ -213,10 +213,12 @@ def _camera():
     return _CAMERA[0]
 
 
-def network_cost(model, depth, hand, veto: float = VETO_COST):
+def network_cost(model, depth, hand, veto: float | None = None):
     """The network methods' cost of offsets in this image: the prediction over the symmetric views
-    (convolutions once per image) plus `veto` where the image shows the grasp motion blocked."""
+    (convolutions once per image) plus `veto` (None: VETO_COST, read when called, as campaign
+    configs record it) where the image shows the grasp motion blocked."""
     raw = model.predictor(depth, symmetric=True, spread=VIEW_SPREAD)
+    veto = VETO_COST if veto is None else veto
     if not veto:
         return raw
     clear = clearance_fn(depth, hand)
@@ -228,7 +230,7 @@ class NetworkPolicy(CommittedPolicy):
     geometric veto if `veto` > 0."""
 
     def __init__(self, model, rng, samples: int = SAMPLES, switch_margin: float = SWITCH_MARGIN,
-                 veto: float = VETO_COST):
+                 veto: float | None = None):
         super().__init__(rng, samples, switch_margin)
         self.model, self.veto = model, veto
 
@@ -248,7 +250,7 @@ class OneShotPolicy:
         return relative(hand[:3], self.goal[None])[0]
 
 
-def network_one_shot(model, rng, samples: int = ONE_SHOT_SAMPLES, veto: float = VETO_COST):
+def network_one_shot(model, rng, samples: int = ONE_SHOT_SAMPLES, veto: float | None = None):
     def choose(depth, hand):
         lo, hi = offset_box()
         o = rng.uniform(lo, hi, (samples, 3))
