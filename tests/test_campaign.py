@@ -92,3 +92,13 @@ def test_two_real_trials_end_to_end(tmp_path):
     assert (tmp_path / "run" / "images").is_dir()
     rows = sqlite3.connect(tmp_path / "run" / "results.sqlite").execute("SELECT COUNT(*) FROM trials").fetchone()
     assert rows[0] == 2
+
+
+def test_pool_workers_are_replaced_against_the_pydrake_leak():
+    from drake_grasp.experiments.executor import TASKS_PER_WORKER, LocalPoolExecutor
+
+    ex = LocalPoolExecutor(1)
+    try:
+        assert ex._pool._maxtasksperchild == TASKS_PER_WORKER > 0
+    finally:
+        ex.close()

@@ -83,7 +83,9 @@ def run_stored_campaign(out_dir, name: str, config: dict, specs: list, fn, worke
     """Runs the specs (each with a .key) not yet in OUT/results.sqlite under campaign `name` through
     `fn(spec) -> (spec dict, record dict)`, storing each record as it finishes; returns the records
     of `specs`. Refuses a folder that already holds trials of the campaign unless `resume`, and a
-    resume with another config. serial_init: called once before a serial (workers <= 1) run."""
+    resume with another config. serial_init: called once before a serial (workers <= 1) run.
+    A serial run is in this process (tests, debugging): pydrake's leak (executor.TASKS_PER_WORKER)
+    makes it grow by about 12 MB a visuomotor trial; long campaigns want the pool (workers >= 2)."""
     import sys
     import time
 
