@@ -48,10 +48,15 @@ def cmd_train(args) -> int:
     from drake_grasp.datasets.visuomotor import load
     from drake_grasp.nets.costtogo import evaluate, save_model, train
 
-    from drake_grasp.nets.costtogo import CostToGoConfig, load_model
+    from drake_grasp.nets.costtogo import CostToGoConfig, load_model, training_device
     from drake_grasp.nets.grconvnet import WeightsError
 
     torch.set_num_threads(args.threads)
+    try:  # before the data is loaded
+        training_device(args.device)
+    except ValueError as e:
+        print(f"error: --device: {e}", file=sys.stderr)
+        return 2
     dirs = [str(Path(d).resolve()) for d in [args.data, *args.extra_data]]
     if len(set(dirs)) < len(dirs):
         print("error: a data folder is given twice (--data / --extra-data): its images would count twice",
@@ -71,14 +76,8 @@ def cmd_train(args) -> int:
             print(f"error: --init: {e}", file=sys.stderr)
             return 2
     cfg = CostToGoConfig(conv1=args.conv1, conv2=args.conv2, hidden=args.hidden, pool2=args.pool2)
-    try:
-        model, info = train(data, epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
-                            max_minutes=args.max_minutes, config=cfg, extra=extra_sets, init=init, device=args.device)
-    except (ValueError, RuntimeError) as e:
-        if "device" not in str(e).lower() and "cuda" not in str(e).lower():
-            raise
-        print(f"error: --device {args.device}: {e}", file=sys.stderr)
-        return 2
+    model, info = train(data, epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
+                        max_minutes=args.max_minutes, config=cfg, extra=extra_sets, init=init, device=args.device)
     img = evaluate(model, data.subset(data.test & ~data.unseen))
     obj = evaluate(model, data.subset(data.unseen))
     extra = {"data": str(args.data), "images": len(data), "seed": args.seed, "lr": args.lr, "batch_size": args.batch_size,

@@ -129,7 +129,7 @@ def _comparison(rows: list[dict], configs: dict) -> str:
     names = {"ctr": "CTR", "reg": "REG", "reg+ctr": "REG+CTR", "gpd": "GPD-style", "oracle": "oracle"}
     md = ["| scenario | motion noise | " + " | ".join(names[m] for m in methods) + " | source CTR / GPD |",
           "|---|---|" + "---|" * len(methods) + "---|"]
-    old = set()
+    marked = False
     for sc in SCENARIO_ORDER:
         for noise in (False, True):
             if not any((sc, noise, m) in cell for m in methods):
@@ -142,8 +142,7 @@ def _comparison(rows: list[dict], configs: dict) -> str:
                     continue
                 v = versions.get((sc, m, noise))
                 mark = f" (v{v})" if v != latest else ""
-                if mark:
-                    old.add(v)
+                marked = marked or bool(mark)
                 cells.append(f"{100 * r['success_rate']:.1f} % [{100 * r['ci95_low']:.1f}, {100 * r['ci95_high']:.1f}] "
                              f"({r['trials']}){mark}")
             src = SOURCE.get(sc)
@@ -151,6 +150,6 @@ def _comparison(rows: list[dict], configs: dict) -> str:
                       + f" | {'' if src is None or noise else f'{src[0]} / {src[1]}'} |")
     notes = ["", "Success [95 % Wilson interval] (trials); every outcome judged by the physics simulation. "
              "Source: the poster's UR5 robot experiments (no motion-noise condition)."]
-    if old:
+    if marked:
         notes.append(f"(vN): run under controller version N, not this folder's latest ({latest}).")
     return "\n".join(md + notes) + "\n"

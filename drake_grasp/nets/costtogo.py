@@ -151,6 +151,17 @@ def load_model(path) -> CostToGoNet:
     return model
 
 
+def training_device(name: str):
+    """The torch device `name` names, if this machine has it; ValueError naming the problem if not."""
+    try:
+        dev = torch.device(name)
+    except RuntimeError as e:
+        raise ValueError(f"device {name!r}: not a torch device name ({e})") from None
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"device {name!r}: torch finds no CUDA device here")
+    return dev
+
+
 def train(data, epochs: int = 10, batch_size: int = 256, lr: float = 3e-4, seed: int = 0, max_minutes=None,
           log=print, config: CostToGoConfig | None = None, extra=(), init: "CostToGoNet | None" = None,
           device: str = "cpu"):
@@ -177,9 +188,7 @@ def train(data, epochs: int = 10, batch_size: int = 256, lr: float = 3e-4, seed:
     model = CostToGoNet(init.config if init is not None else config)
     if init is not None:
         model.load_state_dict(init.state_dict())
-    dev = torch.device(device)
-    if dev.type == "cuda" and not torch.cuda.is_available():
-        raise ValueError(f"device {device!r}: torch finds no CUDA device here")
+    dev = training_device(device)
     model.to(dev)
     opt = torch.optim.Adam(model.parameters(), lr=lr)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, max(epochs, 1))
