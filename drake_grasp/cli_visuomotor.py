@@ -18,7 +18,11 @@ def cmd_dataset(args) -> int:
     if args.images < 1:
         print(f"error: --images must be >= 1, not {args.images}", file=sys.stderr)
         return 2
-    s = generate(args.out, args.images, args.seed, args.workers)
+    try:
+        s = generate(args.out, args.images, args.seed, args.workers)
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     print(f"{s['written']} images written to {args.out} in {s['wall_s']:.0f} s "
           f"({s['images_per_s'] or 0:.1f} images/s); {s['images']} in the folder")
     _emit(args, s)
@@ -87,13 +91,13 @@ def cmd_train(args) -> int:
     if init is not None:
         extra["init"] = str(args.init)
     if extra_sets:
-        extra["extra_data"] = [{"data": str(d), "images": len(e), "on_policy": evaluate(model, e.subset(e.test))}
+        extra["extra_data"] = [{"data": str(d), "images": len(e), "held_out": evaluate(model, e.subset(e.test))}
                                for d, e in zip(args.extra_data, extra_sets)]
     save_model(model, args.out, extra)
     from drake_grasp.nets.model_card import write_costtogo_card
 
     card = write_costtogo_card(args.out)
-    onp = "".join(f", {_cm(e['on_policy']['l1_m'])} cm (held-out on-policy trials of {e['data']})"
+    onp = "".join(f", {_cm(e['held_out']['l1_m'])} cm (held-out images of {e['data']})"
                   for e in extra.get("extra_data", []))
     print(f"saved {args.out} and {card}: held-out L1 {_cm(img['l1_m'])} cm (seen shapes), "
           f"{_cm(obj['l1_m'])} cm (unseen shapes){onp}")

@@ -328,3 +328,30 @@ def test_veto_keeps_true_grasps_and_blocks_empty_ones():
         assert np.array_equal(cost > 0, ~clear(o))
     assert len(near_clear) > 20 and np.mean(near_clear) > 0.8
     assert len(far_clear) > 20 and np.mean(far_clear) < 0.1
+
+
+def test_offline_data_records_its_seed_and_cards_cite_extra_data(tmp_path, capsys):
+    """A generated folder records the command that made it; resuming it with another seed is an
+    error that writes nothing; a second generated folder trained on as --extra-data is cited in
+    the model card with its own command and held-out figure."""
+    import json
+
+    from drake_grasp.cli import main
+    from drake_grasp.datasets.visuomotor import generate
+
+    a, b = tmp_path / "a", tmp_path / "b"
+    generate(a, 128, seed=2, workers=1, progress=False)
+    meta = json.loads((a / "collection.json").read_text())
+    assert meta["seed"] == 2 and meta["images"] == 128 and "--seed 2" in meta["command"]
+    with pytest.raises(ValueError, match="seed 2"):
+        generate(a, 256, seed=3, workers=1, progress=False)
+    assert sorted(p.name for p in a.glob("chunk_*.npz")) == ["chunk_00000.npz"]
+    generate(b, 128, seed=3, workers=1, progress=False)
+    w = tmp_path / "c.pt"
+    assert main(["train", "visuomotor", "--data", str(a), "--extra-data", str(b), "--epochs", "1",
+                 "--out", str(w), "--threads", "1"]) == 0
+    card = w.with_suffix(".md").read_text()
+    assert f"--out {a} --images 128 --seed 2" in card and f"--out {b} --images 128 --seed 3" in card
+    assert "on-policy" not in card and f"| image-wise ({b}, held-out scenes of seen shapes)" in card
+    assert main(["dataset", "visuomotor", "--out", str(a), "--images", "128", "--seed", "5"]) == 2
+    assert "collection.json" in capsys.readouterr().err

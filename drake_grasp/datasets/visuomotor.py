@@ -17,6 +17,7 @@ Generation is seeded per chunk and resumable: finished chunks are kept.
 
 from __future__ import annotations
 
+import json
 import math
 import multiprocessing as mp
 import sys
@@ -174,11 +175,27 @@ def run_chunks(fn, jobs, workers: int, init, initargs=()):
 
 
 def generate(out_dir, images: int, seed: int = 0, workers: int = 2, progress: bool = True) -> dict:
-    """Writes at least `images` images (whole chunks); resumable. Returns a summary with images/s."""
+    """Writes at least `images` images (whole chunks) and DIR/collection.json (seed, images: what
+    model cards cite); resumable, with the same seed only (ValueError naming the folder otherwise).
+    Returns a summary with images/s."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     per_chunk = SCENES_PER_CHUNK * IMAGES_PER_SCENE
     chunks = math.ceil(images / per_chunk)
+    mf = out / "collection.json"
+    old = {}
+    if mf.exists():
+        try:
+            old = json.loads(mf.read_text())
+        except json.JSONDecodeError as e:
+            raise ValueError(f"{mf}: not JSON ({e})") from None
+        if old.get("kind") != OFFLINE_KIND or old.get("seed") != seed:
+            raise ValueError(f"{mf}: {old.get('kind')!r} data of seed {old.get('seed')!r}, not {OFFLINE_KIND!r} "
+                             f"of seed {seed}; use another --out")
+    n_images = max(chunks * per_chunk, int(old.get("images", 0)))
+    meta = {"kind": OFFLINE_KIND, "seed": seed, "images": n_images,
+            "command": f"drake-grasp dataset visuomotor --out {out_dir} --images {n_images} --seed {seed}"}
+    mf.write_text(json.dumps(meta, indent=1) + "\n")
     todo = [c for c in range(chunks) if not (out / f"chunk_{c:05d}.npz").exists()]
     jobs = [(str(out), c, seed) for c in todo]
     t0 = time.perf_counter()
@@ -195,6 +212,9 @@ def generate(out_dir, images: int, seed: int = 0, workers: int = 2, progress: bo
     wall = time.perf_counter() - t0
     return {"out": str(out), "images": chunks * per_chunk, "written": written, "wall_s": wall,
             "images_per_s": written / wall if wall > 0 and written else None, "seed": seed}
+
+
+OFFLINE_KIND = "visuomotor offline"
 
 
 @dataclass

@@ -100,6 +100,9 @@ COSTTOGO_DATA_COMMAND = "drake-grasp dataset visuomotor --out data/visuomotor --
 
 
 def write_costtogo_card(weights, data_command: str = COSTTOGO_DATA_COMMAND) -> Path:
+    """models/X.md from X.json; `data_command` names the data where its folder has no collection.json."""
+    from drake_grasp.datasets.visuomotor import OFFLINE_KIND
+
     weights = Path(weights)
     if weights.is_absolute() and weights.is_relative_to(Path.cwd()):
         weights = weights.relative_to(Path.cwd())  # the card names it as a command run here would
@@ -117,8 +120,19 @@ def write_costtogo_card(weights, data_command: str = COSTTOGO_DATA_COMMAND) -> P
 
     img, obj = meta.get("image_wise", {}), meta.get("object_wise", {})
     onpolicy_data, onpolicy_rows, init = "", "", ""
+    data_command = _collection(meta.get("data", "")).get("command") or data_command
     for e in meta.get("extra_data", []):
         c = _collection(e["data"])
+        d = e.get("held_out") or e.get("on_policy") or {}
+        if c.get("kind") == OFFLINE_KIND:
+            onpolicy_data += f"""
+Plus the training images (seen shapes, not held out) of {c['images']} more generated the same way:
+
+    {c['command']}
+"""
+            onpolicy_rows += (f"| image-wise ({e['data']}, held-out scenes of seen shapes) | {cm(d)} | {pct(d)} | "
+                              f"{d.get('images')} |\n")
+            continue
         onpolicy_data += f"""
 Plus {e['images']} on-policy images (a DAgger round, `drake_grasp/datasets/visuomotor_onpolicy.py`): every
 image the closed loop (ctr) was given in {c.get('trials', '?')} physics approaches on scenes of training shapes
@@ -127,7 +141,6 @@ sha256 {c.get('weights_sha256', '?')}, labelled from the actual hand pose:
 
     drake-grasp dataset visuomotor --on-policy --weights {c.get('weights', '?')} --trials {c.get('trials', '?')} --seed {c.get('seed', '?')} --out {e['data']}
 """
-        d = e.get("on_policy", {})
         onpolicy_rows += (f"| on-policy (held-out closed-loop trials, {e['data']}) | {cm(d)} | {pct(d)} | "
                           f"{d.get('images')} |\n")
     if meta.get("init"):
