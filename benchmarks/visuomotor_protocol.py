@@ -24,11 +24,13 @@ def main(argv=None):
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default="runs/visuomotor")
+    ap.add_argument("--weights", default=None, help="the network methods' weights (default models/costtogo.pt)")
     args = ap.parse_args(argv)
     for sc in args.scenarios:
         for noise in args.noise:
             for m in args.methods:
-                specs = E.visuomotor_specs(sc, m, args.trials, args.seed, args.iterations, noise == "on")
+                specs = E.visuomotor_specs(sc, m, args.trials, args.seed, args.iterations, noise == "on",
+                                           args.weights if m in E.NETWORK_METHODS else None)
                 t0 = time.perf_counter()
                 recs = E.run_campaign(specs, args.out, workers=args.workers, resume=True)
                 s = E.summarise(recs)

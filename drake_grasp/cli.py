@@ -159,6 +159,9 @@ def cmd_experiment(args) -> int:
         args.out = args.out or "runs/visuomotor"
         args.trials = 400 if args.trials is None else args.trials
         return cli_visuomotor.cmd_experiment(args)
+    if args.weights is not None:
+        print("error: --weights is for the visuomotor experiment's network methods", file=sys.stderr)
+        return 2
     args.out = args.out or "runs/niryo"
     args.trials = 7 if args.trials is None else args.trials
     from drake_grasp.experiments.campaign import niryo_specs, run_campaign
@@ -590,6 +593,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="visuomotor: the controller")
     e.add_argument("--iterations", type=int, default=75, help="visuomotor: control iterations at most")
     e.add_argument("--motion-noise", action="store_true", help="visuomotor: perturb every commanded motion")
+    e.add_argument("--weights", default=None,
+                   help="visuomotor ctr/reg/reg+ctr: the cost network's weights (default models/costtogo.pt); "
+                        "a campaign is tied to its weights' SHA-256, so other weights need another --out")
     e.add_argument("--resume", action="store_true", help="skip the trials already in OUT/results.sqlite")
     e.add_argument("--images", action="store_true", help="save each trial's image with its chosen grasp")
     e.add_argument("--json", action="store_true")

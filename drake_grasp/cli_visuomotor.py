@@ -133,7 +133,8 @@ def cmd_experiment(args) -> int:
     from drake_grasp.experiments.visuomotor import run_campaign, summarise, visuomotor_specs
 
     try:
-        specs = visuomotor_specs(args.scenario, args.method, args.trials, args.seed, args.iterations, args.motion_noise)
+        specs = visuomotor_specs(args.scenario, args.method, args.trials, args.seed, args.iterations, args.motion_noise,
+                                  args.weights)
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

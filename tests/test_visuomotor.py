@@ -213,6 +213,20 @@ def test_network_campaigns_are_tied_to_their_weights(tmp_path):
     a, b = campaign_config(ctr, tmp_path / "a.pt"), campaign_config(ctr, tmp_path / "b.pt")
     assert a["network"]["weights_sha256"] != b["network"]["weights_sha256"]
     assert "network" not in campaign_config(visuomotor_specs("clutter", "gpd", 3))
+    # --weights: every spec carries the file, the config its SHA-256, a worker loads it by path
+    from drake_grasp.experiments.visuomotor import default_model
+
+    with_b = visuomotor_specs("clutter", "ctr", 3, weights=tmp_path / "b.pt")
+    assert {s.weights for s in with_b} == {str(tmp_path / "b.pt")}
+    assert campaign_config(with_b, with_b[0].weights) == b
+    wb = CostToGoNet()
+    wb.load_state_dict(torch.load(tmp_path / "b.pt", weights_only=True))
+    got = default_model(with_b[0].weights).state_dict()
+    assert all(torch.equal(got[k], v) for k, v in wb.state_dict().items())
+    with pytest.raises(ValueError, match="not found"):
+        visuomotor_specs("clutter", "ctr", 3, weights=tmp_path / "c.pt")
+    with pytest.raises(ValueError, match="network methods"):
+        visuomotor_specs("clutter", "gpd", 3, weights=tmp_path / "a.pt")
     store = ResultsStore(tmp_path / "results.sqlite")
     store.register("visuomotor/clutter/ctr/clean", a)
     with pytest.raises(StoreError, match="another configuration"):

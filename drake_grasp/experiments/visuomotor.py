@@ -60,6 +60,7 @@ class VisuomotorSpec:
     seed: int
     iterations: int = 75
     motion_noise: bool = False
+    weights: str | None = None  # the network methods' cost network (a state_dict); None: models/costtogo.pt
 
     @property
     def key(self) -> str:
@@ -72,6 +73,12 @@ class VisuomotorSpec:
             raise ValueError(f"method {self.method!r}: choose one of {', '.join(METHODS)}")
         if self.iterations < 1:
             raise ValueError(f"iterations must be >= 1, not {self.iterations}")
+        if self.weights is not None:
+            if self.method not in NETWORK_METHODS:
+                raise ValueError(f"weights are for the network methods ({', '.join(NETWORK_METHODS)}), "
+                                 f"not {self.method!r}")
+            if not Path(self.weights).is_file():
+                raise ValueError(f"weights file not found: {self.weights}")
 
 
 def trial_pool():
@@ -181,13 +188,15 @@ def network_identity(path=None) -> dict:
     return identity
 
 
-def default_model():
+def default_model(weights=None):
+    """The cost network of `weights` (None: models/costtogo.pt), loaded once per process."""
     from drake_grasp.nets.costtogo import load_model
     from drake_grasp.paths import DEFAULT_COSTTOGO
 
-    if "m" not in _MODEL:
-        _MODEL["m"] = load_model(DEFAULT_COSTTOGO)
-    return _MODEL["m"]
+    path = str(weights or DEFAULT_COSTTOGO)
+    if path not in _MODEL:
+        _MODEL[path] = load_model(path)
+    return _MODEL[path]
 
 
 @dataclass
@@ -230,7 +239,7 @@ def build_visuomotor_diagram(spec: VisuomotorSpec, model=None, meshcat=None, poo
 
     spec.validate()
     if model is None and spec.method in NETWORK_METHODS:
-        model = default_model()
+        model = default_model(spec.weights)
     control_plant = make_ur5e_control_plant()
     for attempt in range(SCENE_ATTEMPTS):
         placed, start, rng = trial_scene(spec, pool, attempt=attempt)
@@ -456,8 +465,11 @@ def trial_seed(seed: int, scenario: str, trial: int) -> int:
 
 
 def visuomotor_specs(scenario: str, method: str, trials: int, seed: int = 0, iterations: int = 75,
-                     motion_noise: bool = False) -> list[VisuomotorSpec]:
-    specs = [VisuomotorSpec(scenario, method, t, trial_seed(seed, scenario, t), iterations, motion_noise)
+                     motion_noise: bool = False, weights=None) -> list[VisuomotorSpec]:
+    """`weights` (network methods only; None: models/costtogo.pt) is recorded in each spec, and
+    its SHA-256 in the campaign's config."""
+    weights = None if weights is None else str(weights)
+    specs = [VisuomotorSpec(scenario, method, t, trial_seed(seed, scenario, t), iterations, motion_noise, weights)
              for t in range(trials)]
     for s in specs[:1]:
         s.validate()
@@ -509,7 +521,7 @@ def run_campaign(specs: list[VisuomotorSpec], out_dir, workers: int = 2, resume:
     from drake_grasp.experiments.store import run_stored_campaign
 
     s0 = specs[0]
-    return run_stored_campaign(out_dir, campaign_name(s0.scenario, s0.method, s0.motion_noise), campaign_config(specs),
+    return run_stored_campaign(out_dir, campaign_name(s0.scenario, s0.method, s0.motion_noise), campaign_config(specs, s0.weights),
                                specs, _run_spec, workers, resume, progress)
 
 
