@@ -24,7 +24,8 @@ def main(argv=None):
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default="runs/visuomotor")
-    ap.add_argument("--weights", default=None, help="the network methods' weights (default models/costtogo.pt)")
+    ap.add_argument("--weights", nargs="+", default=None,
+                    help="the network methods' weights (default models/costtogo.pt; several: their mean prediction)")
     args = ap.parse_args(argv)
     for sc in args.scenarios:
         for noise in args.noise:

@@ -593,8 +593,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="visuomotor: the controller")
     e.add_argument("--iterations", type=int, default=75, help="visuomotor: control iterations at most")
     e.add_argument("--motion-noise", action="store_true", help="visuomotor: perturb every commanded motion")
-    e.add_argument("--weights", default=None,
-                   help="visuomotor ctr/reg/reg+ctr: the cost network's weights (default models/costtogo.pt); "
+    e.add_argument("--weights", nargs="+", default=None,
+                   help="visuomotor ctr/reg/reg+ctr: the cost network's weights (default models/costtogo.pt; "
+                        "several files: the mean of their predictions); "
                         "a campaign is tied to its weights' SHA-256, so other weights need another --out")
     e.add_argument("--resume", action="store_true", help="skip the trials already in OUT/results.sqlite")
     e.add_argument("--images", action="store_true", help="save each trial's image with its chosen grasp")

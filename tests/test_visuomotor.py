@@ -217,12 +217,20 @@ def test_network_campaigns_are_tied_to_their_weights(tmp_path):
     from drake_grasp.experiments.visuomotor import default_model
 
     with_b = visuomotor_specs("clutter", "ctr", 3, weights=tmp_path / "b.pt")
-    assert {s.weights for s in with_b} == {str(tmp_path / "b.pt")}
+    assert {s.weights for s in with_b} == {(str(tmp_path / "b.pt"),)}
     assert campaign_config(with_b, with_b[0].weights) == b
     wb = CostToGoNet()
     wb.load_state_dict(torch.load(tmp_path / "b.pt", weights_only=True))
     got = default_model(with_b[0].weights).state_dict()
     assert all(torch.equal(got[k], v) for k, v in wb.state_dict().items())
+    # several files: the mean of their predictions, both SHA-256s in the config
+    both = visuomotor_specs("clutter", "ctr", 3, weights=[tmp_path / "a.pt", tmp_path / "b.pt"])
+    ens = default_model(both[0].weights)
+    depth, offs = np.full((64, 64), 0.3, np.float32), np.zeros((5, 3))
+    want = (default_model(tmp_path / "a.pt").predict(depth, offs) + default_model(tmp_path / "b.pt").predict(depth, offs)) / 2
+    assert np.allclose(ens.predict(depth, offs), want)
+    assert campaign_config(both, both[0].weights)["network"]["weights_sha256"] == [
+        a["network"]["weights_sha256"], b["network"]["weights_sha256"]]
     with pytest.raises(ValueError, match="not found"):
         visuomotor_specs("clutter", "ctr", 3, weights=tmp_path / "c.pt")
     with pytest.raises(ValueError, match="network methods"):

@@ -60,7 +60,9 @@ class VisuomotorSpec:
     seed: int
     iterations: int = 75
     motion_noise: bool = False
-    weights: str | None = None  # the network methods' cost network (a state_dict); None: models/costtogo.pt
+    # the network methods' cost network (state_dict files; several: the mean of their predictions);
+    # None: models/costtogo.pt
+    weights: tuple[str, ...] | None = None
 
     @property
     def key(self) -> str:
@@ -77,8 +79,9 @@ class VisuomotorSpec:
             if self.method not in NETWORK_METHODS:
                 raise ValueError(f"weights are for the network methods ({', '.join(NETWORK_METHODS)}), "
                                  f"not {self.method!r}")
-            if not Path(self.weights).is_file():
-                raise ValueError(f"weights file not found: {self.weights}")
+            for w in self.weights:
+                if not Path(w).is_file():
+                    raise ValueError(f"weights file not found: {w}")
 
 
 def trial_pool():
@@ -181,7 +184,10 @@ def network_identity(path=None) -> dict:
     from drake_grasp.control.visuomotor import VETO_COST, VIEW_SPREAD
     from drake_grasp.paths import DEFAULT_COSTTOGO
 
-    identity = {"weights_sha256": weights_sha256(path or DEFAULT_COSTTOGO), "policy_version": NETWORK_POLICY_VERSION,
+    paths = [DEFAULT_COSTTOGO] if not path else [path] if isinstance(path, (str, Path)) else list(path)
+    shas = [weights_sha256(p) for p in paths]
+    # one file: its SHA-256 (as campaigns before ensembles); several: the list (their mean is used)
+    identity = {"weights_sha256": shas[0] if len(shas) == 1 else shas, "policy_version": NETWORK_POLICY_VERSION,
                 "view_spread": VIEW_SPREAD}
     if VETO_COST:  # the geometric veto, off by default (campaigns before it carry no such key)
         identity["veto_cost"] = VETO_COST
@@ -189,14 +195,17 @@ def network_identity(path=None) -> dict:
 
 
 def default_model(weights=None):
-    """The cost network of `weights` (None: models/costtogo.pt), loaded once per process."""
-    from drake_grasp.nets.costtogo import load_model
+    """The cost network of `weights` (a file or several; None: models/costtogo.pt), loaded once per
+    process; several files give a CostToGoEnsemble (the mean of their predictions)."""
+    from drake_grasp.nets.costtogo import CostToGoEnsemble, load_model
     from drake_grasp.paths import DEFAULT_COSTTOGO
 
-    path = str(weights or DEFAULT_COSTTOGO)
-    if path not in _MODEL:
-        _MODEL[path] = load_model(path)
-    return _MODEL[path]
+    paths = [str(DEFAULT_COSTTOGO)] if not weights else [str(weights)] if isinstance(weights, (str, Path)) \
+        else [str(w) for w in weights]
+    for p in paths:
+        if p not in _MODEL:
+            _MODEL[p] = load_model(p)
+    return _MODEL[paths[0]] if len(paths) == 1 else CostToGoEnsemble([_MODEL[p] for p in paths])
 
 
 @dataclass
@@ -466,9 +475,10 @@ def trial_seed(seed: int, scenario: str, trial: int) -> int:
 
 def visuomotor_specs(scenario: str, method: str, trials: int, seed: int = 0, iterations: int = 75,
                      motion_noise: bool = False, weights=None) -> list[VisuomotorSpec]:
-    """`weights` (network methods only; None: models/costtogo.pt) is recorded in each spec, and
-    its SHA-256 in the campaign's config."""
-    weights = None if weights is None else str(weights)
+    """`weights` (network methods only: a file or several, whose mean prediction is used; None:
+    models/costtogo.pt) is recorded in each spec, and its SHA-256 in the campaign's config."""
+    if weights is not None:
+        weights = (str(weights),) if isinstance(weights, (str, Path)) else tuple(str(w) for w in weights)
     specs = [VisuomotorSpec(scenario, method, t, trial_seed(seed, scenario, t), iterations, motion_noise, weights)
              for t in range(trials)]
     for s in specs[:1]:

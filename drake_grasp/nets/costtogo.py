@@ -114,6 +114,23 @@ class CostToGoNet(nn.Module):
         return self.predictor(depth, symmetric)(offsets)
 
 
+class CostToGoEnsemble:
+    """Several cost networks used as one: the mean of their predictions (each over the symmetric
+    views where asked). Offers what the controller uses of a CostToGoNet (`predictor`, `predict`)."""
+
+    def __init__(self, models):
+        self.models = list(models)
+        if not self.models:
+            raise ValueError("an ensemble needs at least one network")
+
+    def predictor(self, depth, symmetric: bool = False, spread: float = 0.0):
+        parts = [m.predictor(depth, symmetric, spread) for m in self.models]
+        return lambda offsets: np.mean([p(offsets) for p in parts], axis=0)
+
+    def predict(self, depth, offsets, symmetric: bool = False) -> np.ndarray:
+        return self.predictor(depth, symmetric)(offsets)
+
+
 def count_parameters(model: nn.Module) -> int:
     return sum(p.numel() for p in model.parameters())
 
