@@ -355,3 +355,21 @@ def test_offline_data_records_its_seed_and_cards_cite_extra_data(tmp_path, capsy
     assert "on-policy" not in card and f"| image-wise ({b}, held-out scenes of seen shapes)" in card
     assert main(["dataset", "visuomotor", "--out", str(a), "--images", "128", "--seed", "5"]) == 2
     assert "collection.json" in capsys.readouterr().err
+
+
+def test_every_shipped_network_has_a_card_and_loads_as_a_state_dict():
+    """models/: each .pt comes with its config (.json) and model card (.md, naming the training
+    command and a held-out metric) and loads with its architecture's loader."""
+    import json
+
+    from drake_grasp.nets import costtogo, grconvnet
+    from drake_grasp.paths import DEFAULT_COSTTOGO
+
+    loaders = {"CostToGoNet": costtogo.load_model, "GRConvNet": grconvnet.load_model}
+    weights = sorted(DEFAULT_COSTTOGO.parent.glob("*.pt"))
+    assert DEFAULT_COSTTOGO in weights
+    for w in weights:
+        meta = json.loads(w.with_suffix(".json").read_text())
+        card = w.with_suffix(".md").read_text()
+        assert "drake-grasp train" in card and "held-out" in card.lower(), w
+        assert isinstance(loaders[meta["architecture"]](w), torch.nn.Module), w
