@@ -290,3 +290,39 @@ def test_comparison_table_puts_methods_side_by_side(tmp_path):
     assert cells[2].startswith("90.0 % [") and cells[2].endswith("(10)")  # 9 of 10
     assert cells[3].startswith("30.0 % [") and cells[3].endswith("(10) (v1)")  # an older controller, marked
     assert "controller version N" in text
+
+
+def test_stop_check_puts_off_a_grasp_on_nothing(monkeypatch):
+    """At the stop, a pose whose pads would close on nothing (here a bare table under the hand) is
+    not grasped at once: a network policy gets up to STOP_CHECKS more iterations at that height,
+    with the veto on and goal switching allowed; an open-loop policy grasps as before."""
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.sensors import ImageDepth32F
+
+    import drake_grasp.control.visuomotor as vm
+
+    monkeypatch.setattr(vm, "STOP_CHECKS", 3)
+    hand = np.array([0.0, 0.0, 0.0, 0.3])
+    model = _TwoGrasps(hand, [0.03, 0.0, 0.0], [-0.03, 0.0, 0.0])
+
+    def run(policy):
+        ctrl = vm.VisuomotorController(policy, hand, iterations=20)
+        ctx = ctrl.CreateDefaultContext()
+        img = ImageDepth32F(64, 64)
+        img.mutable_data[:] = STOP_DISTANCE - 0.01  # a flat view closer than the stop: nothing stands out
+        ctrl.get_input_port(0).FixValue(ctx, img)
+        Simulator(ctrl, ctx).AdvanceTo(0.75)
+        return ctrl.GetOutputPort("status").Eval(ctx)
+
+    net = vm.NetworkPolicy(model, np.random.default_rng(0))
+    st = run(net)
+    assert st.stop_checks == 3 and st.phase >= vm.Phase.DESCEND and st.iteration == 3
+    assert net.veto == vm.STOP_VETO and net.insist
+    one_shot = run(vm.OneShotPolicy(lambda depth, h: np.asarray(h[:3])))
+    assert one_shot.stop_checks == 0 and one_shot.iteration == 0 and one_shot.phase >= vm.Phase.DESCEND
+    # insisting, the policy may switch goals near the stop (without, it only refines: the test above)
+    near = np.full((64, 64), STOP_DISTANCE + vm.LATE_SWITCH - 0.01, np.float32)
+    insisting = vm.NetworkPolicy(model, np.random.default_rng(0))
+    insisting.insist_on_clearance()
+    jumped = _goals(insisting, model, near, [0.004] * 3 + [0.0] * 3, gone_after=3)
+    assert jumped[2, 0] > 0.02 and jumped[3, 0] < -0.02, jumped

@@ -77,6 +77,16 @@ VIEW_SPREAD = 0.0
 # close on nothing) and 6 others into failures (the hand 2-3 cm off an object whose edge lies
 # between the pads, or pads set too high by a taller neighbour), so it is off
 VETO_COST = 0.0
+# the stop check of the closed loop (network methods): at the stop, if the last image shows the
+# grasp motion at the hand blocked or nothing between the pads (`grasp_clearance`; the usual
+# failure in clutter is the gripper closing on nothing, on a gap or an edge between objects), the
+# loop goes on at that height for up to STOP_CHECKS more iterations with the veto at STOP_VETO
+# and goal switching allowed, and grasps once the pose is clear. 0: off. Measured at 10 with the
+# shipped weights, static clutter, ctr, the same 100 scenes: 92 successes against 91 at 0 (3 won,
+# 2 lost; 21 trials put off their stop, 5 of them failed: the goals found then were on gaps or
+# edges too), within the noise of 100 trials, so it is off
+STOP_CHECKS = 0
+STOP_VETO = 0.05
 
 
 # the version of the grasp motion and its stop, recorded in every visuomotor campaign's config:
@@ -157,6 +167,7 @@ class CommittedPolicy:
     def __init__(self, rng, samples: int = SAMPLES, switch_margin: float = SWITCH_MARGIN):
         self.rng, self.samples, self.switch_margin = rng, samples, switch_margin
         self.goal = None  # world (x, y, θ)
+        self.insist = False  # set by the stop check: switching goals is allowed again near the stop
 
     def cost_fn(self, depth, hand):
         raise NotImplementedError
@@ -177,7 +188,7 @@ class CommittedPolicy:
             near = np.clip(np.vstack([g[None], near]), lo, hi)
             c = cost(np.vstack([best[None], near]))
             # near the stop a switch could not be followed through: the goal is only refined then
-            late = object_distance(depth) < STOP_DISTANCE + LATE_SWITCH
+            late = not self.insist and object_distance(depth) < STOP_DISTANCE + LATE_SWITCH
             if late or c[0] >= np.min(c[1:]) - self.switch_margin:
                 best = near[int(np.argmin(c[1:]))]
         self.goal = compose(hand[:3], best[None])[0]
@@ -237,6 +248,12 @@ class NetworkPolicy(CommittedPolicy):
     def cost_fn(self, depth, hand):
         return network_cost(self.model, depth, hand, self.veto)
 
+    def insist_on_clearance(self) -> bool:
+        """The stop check found the pose not clear: from now on the veto is STOP_VETO and the goal
+        may switch. True: the policy can do this."""
+        self.insist, self.veto = True, STOP_VETO
+        return True
+
 
 class OneShotPolicy:
     """Chooses a world hand pose once, from the first image, then goes there with no more vision."""
@@ -267,6 +284,10 @@ class SwitchPolicy:
 
     def __call__(self, depth, hand, iteration):
         return (self.first if iteration < self.n else self.then)(depth, hand, iteration)
+
+    def insist_on_clearance(self) -> bool:
+        f = getattr(self.then, "insist_on_clearance", None)
+        return bool(f and f())
 
 
 class OraclePolicy(CommittedPolicy):
@@ -300,6 +321,7 @@ class ControllerState:
     hands: list = field(default_factory=list)  # believed hand per iteration
     final_executed: np.ndarray | None = None
     stop_reason: str = ""
+    stop_checks: int = 0  # stops put off by the stop check (STOP_CHECKS)
 
 
 class VisuomotorController(LeafSystem):
@@ -334,7 +356,14 @@ class VisuomotorController(LeafSystem):
                 # spread the descent over 80 % of the iterations: the approach ends on distance,
                 # with a margin for the arm's lag and the noise
                 s.z_step = max(dist - STOP_DISTANCE, 0.0) / max(0.8 * self._iterations, 1) if np.isfinite(dist) else 0.0
-            if dist <= STOP_DISTANCE or s.iteration >= self._iterations:
+            stop = dist <= STOP_DISTANCE or s.iteration >= self._iterations
+            if (stop and s.iteration < self._iterations and s.stop_checks < STOP_CHECKS
+                    and not clearance_fn(depth, s.believed)(np.zeros((1, 3)))[0]):
+                insist = getattr(self._policy, "insist_on_clearance", None)
+                if insist is not None and insist():
+                    s.stop_checks += 1
+                    stop = False  # an approach step at this height (the step down is 0 at the stop)
+            if stop:
                 s.stop_reason = "distance" if dist <= STOP_DISTANCE else "iterations"
                 s.final_executed = s.executed.copy()
                 # the grasp height from the surface right under the TCP axis (a neighbour in the

@@ -181,7 +181,7 @@ def weights_sha256(path) -> str:
 def network_identity(path=None) -> dict:
     """What a network campaign's results depend on beyond the scenes: the weights (SHA-256 of the
     state_dict file) and the version of the policies that use them."""
-    from drake_grasp.control.visuomotor import VETO_COST, VIEW_SPREAD
+    from drake_grasp.control.visuomotor import STOP_CHECKS, STOP_VETO, VETO_COST, VIEW_SPREAD
     from drake_grasp.paths import DEFAULT_COSTTOGO
 
     paths = [DEFAULT_COSTTOGO] if not path else [path] if isinstance(path, (str, Path)) else list(path)
@@ -191,6 +191,8 @@ def network_identity(path=None) -> dict:
                 "view_spread": VIEW_SPREAD}
     if VETO_COST:  # the geometric veto, off by default (campaigns before it carry no such key)
         identity["veto_cost"] = VETO_COST
+    if STOP_CHECKS:  # the stop check, off by default (likewise)
+        identity["stop_checks"], identity["stop_veto"] = STOP_CHECKS, STOP_VETO
     return identity
 
 
@@ -307,6 +309,10 @@ class _Observed:
         self.observe(depth, hand, self.system)
         return self.policy(depth, hand, iteration)
 
+    def insist_on_clearance(self) -> bool:
+        f = getattr(self.policy, "insist_on_clearance", None)
+        return bool(f and f())
+
 
 class SceneLeftTable(RuntimeError):
     pass
@@ -400,6 +406,7 @@ def run_visuomotor_trial(spec: VisuomotorSpec, model=None, meshcat=None, pool=No
                 move_info["displacement_in_plant_m"] = float(np.hypot(*(X_now.translation()[:2] - X_start[:2, 3])))
             final = {"hand": hand, "distance": float(cost_to_go(hand[None], truth_now.poses)[0]),
                      "iterations": st.iteration, "stop": st.stop_reason, "stop_distance_m": st.last_distance,
+                     "stop_checks": st.stop_checks,
                      "believed_error_m": float(np.hypot(*(st.believed[:2] - hand[:2])))}
         if st.phase == Phase.DONE or (approach_only and final is not None):
             break
@@ -432,6 +439,7 @@ def run_visuomotor_trial(spec: VisuomotorSpec, model=None, meshcat=None, pool=No
         "iterations_run": final["iterations"] if final else st.iteration,
         "stop": final["stop"] if final else "timeout",
         "stop_distance_m": final["stop_distance_m"] if final else None,
+        "stop_checks": final["stop_checks"] if final else None,
         "believed_error_m": final["believed_error_m"] if final else None,
         "true_grasps": len(truth_ref[0]),
         "scene_attempt": system.scene_attempt, "settle_s": system.settle_s,
