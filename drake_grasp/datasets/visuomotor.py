@@ -174,6 +174,18 @@ def run_chunks(fn, jobs, workers: int, init, initargs=()):
         pool.join()
 
 
+def read_collection(path, error=ValueError) -> dict:
+    """A data folder's collection.json ({} where there is none yet); `error` naming the file if it
+    is not JSON."""
+    path = Path(path)
+    if not path.exists():
+        return {}
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+        raise error(f"{path}: not JSON ({e})") from None
+
+
 def generate(out_dir, images: int, seed: int = 0, workers: int = 2, progress: bool = True) -> dict:
     """Writes at least `images` images (whole chunks) and DIR/collection.json (seed, images: what
     model cards cite); resumable, with the same seed only (ValueError naming the folder otherwise).
@@ -183,12 +195,8 @@ def generate(out_dir, images: int, seed: int = 0, workers: int = 2, progress: bo
     per_chunk = SCENES_PER_CHUNK * IMAGES_PER_SCENE
     chunks = math.ceil(images / per_chunk)
     mf = out / "collection.json"
-    old = {}
-    if mf.exists():
-        try:
-            old = json.loads(mf.read_text())
-        except json.JSONDecodeError as e:
-            raise ValueError(f"{mf}: not JSON ({e})") from None
+    old = read_collection(mf)
+    if old:
         if old.get("kind") != OFFLINE_KIND or old.get("seed") != seed:
             raise ValueError(f"{mf}: {old.get('kind')!r} data of seed {old.get('seed')!r}, not {OFFLINE_KIND!r} "
                              f"of seed {seed}; use another --out")

@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from drake_grasp.datasets.visuomotor import (
-    OFFSETS_PER_IMAGE, TEST_FRACTION, offsets_near_grasps, run_chunks, sample_offsets,
+    OFFSETS_PER_IMAGE, TEST_FRACTION, offsets_near_grasps, read_collection, run_chunks, sample_offsets,
 )
 
 SCENARIO_MIX = (("clutter", 0.5), ("clutter-moving", 0.25), ("single", 0.25))
@@ -142,12 +142,8 @@ def collect(out_dir, trials: int, weights, seed: int = 0, workers: int = 2, prog
     meta = {"kind": "visuomotor on-policy", "weights": str(weights), "weights_sha256": weights_sha256(weights),
             "seed": seed, "iterations": ITERATIONS, "scenario_mix": dict(SCENARIO_MIX), "noise_fraction": NOISE_FRACTION}
     mf = out / "collection.json"
-    old = {}
-    if mf.exists():
-        try:
-            old = json.loads(mf.read_text())
-        except json.JSONDecodeError as e:
-            raise CollectionError(f"{mf}: not JSON ({e})") from None
+    old = read_collection(mf, CollectionError)
+    if old:
         for k in ("weights_sha256", "seed", "iterations"):
             if old.get(k) != meta[k]:
                 raise CollectionError(f"{mf}: collected with {k} {old.get(k)!r}, not {meta[k]!r}; use another --out")

@@ -90,9 +90,11 @@ Re-measure: `drake-grasp eval grconvnet --data data/grconvnet --weights {weights
 
 
 def _collection(data_dir) -> dict:
+    from drake_grasp.datasets.visuomotor import read_collection
+
     try:
-        return json.loads((Path(data_dir) / "collection.json").read_text())
-    except (OSError, ValueError):
+        return read_collection(Path(data_dir) / "collection.json")
+    except (OSError, ValueError):  # a card is still written; it names the data by its folder then
         return {}
 
 
