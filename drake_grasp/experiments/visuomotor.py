@@ -171,6 +171,15 @@ NETWORK_METHODS = ("ctr", "reg", "reg+ctr")
 NETWORK_POLICY_VERSION = 3  # and the campaign config records VIEW_SPREAD (and VETO_COST if not 0) beside it
 
 
+def weight_paths(weights=None) -> list[str]:
+    """The weights files a network campaign names: a file, several, or None (models/costtogo.pt)."""
+    from drake_grasp.paths import DEFAULT_COSTTOGO
+
+    if not weights:
+        return [str(DEFAULT_COSTTOGO)]
+    return [str(weights)] if isinstance(weights, (str, Path)) else [str(w) for w in weights]
+
+
 def weights_sha256(path) -> str:
     """The first 16 hex digits of the SHA-256 of a weights file: what results driven by it cite."""
     import hashlib
@@ -182,10 +191,8 @@ def network_identity(path=None) -> dict:
     """What a network campaign's results depend on beyond the scenes: the weights (SHA-256 of the
     state_dict file) and the version of the policies that use them."""
     from drake_grasp.control.visuomotor import STOP_CHECKS, STOP_VETO, VETO_COST, VIEW_SPREAD
-    from drake_grasp.paths import DEFAULT_COSTTOGO
 
-    paths = [DEFAULT_COSTTOGO] if not path else [path] if isinstance(path, (str, Path)) else list(path)
-    shas = [weights_sha256(p) for p in paths]
+    shas = [weights_sha256(p) for p in weight_paths(path)]
     # one file: its SHA-256 (as campaigns before ensembles); several: the list (their mean is used)
     identity = {"weights_sha256": shas[0] if len(shas) == 1 else shas, "policy_version": NETWORK_POLICY_VERSION,
                 "view_spread": VIEW_SPREAD}
@@ -200,10 +207,8 @@ def default_model(weights=None):
     """The cost network of `weights` (a file or several; None: models/costtogo.pt), loaded once per
     process; several files give a CostToGoEnsemble (the mean of their predictions)."""
     from drake_grasp.nets.costtogo import CostToGoEnsemble, load_model
-    from drake_grasp.paths import DEFAULT_COSTTOGO
 
-    paths = [str(DEFAULT_COSTTOGO)] if not weights else [str(weights)] if isinstance(weights, (str, Path)) \
-        else [str(w) for w in weights]
+    paths = weight_paths(weights)
     for p in paths:
         if p not in _MODEL:
             _MODEL[p] = load_model(p)
@@ -485,8 +490,7 @@ def visuomotor_specs(scenario: str, method: str, trials: int, seed: int = 0, ite
                      motion_noise: bool = False, weights=None) -> list[VisuomotorSpec]:
     """`weights` (network methods only: a file or several, whose mean prediction is used; None:
     models/costtogo.pt) is recorded in each spec, and its SHA-256 in the campaign's config."""
-    if weights is not None:
-        weights = (str(weights),) if isinstance(weights, (str, Path)) else tuple(str(w) for w in weights)
+    weights = None if weights is None else tuple(weight_paths(weights))
     specs = [VisuomotorSpec(scenario, method, t, trial_seed(seed, scenario, t), iterations, motion_noise, weights)
              for t in range(trials)]
     for s in specs[:1]:
