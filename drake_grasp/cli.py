@@ -672,6 +672,8 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--conv2", type=int, default=32, help="visuomotor: filters of the second convolution")
     tr.add_argument("--hidden", type=int, default=256, help="visuomotor: units of the first fully connected layer")
     tr.add_argument("--pool2", type=int, default=2, help="visuomotor: max-pooling after the second convolution")
+    tr.add_argument("--offset-frequencies", type=int, default=0, help="visuomotor: Fourier terms of the offset "
+                    "encoding (nets/costtogo.py:offset_features; 0: x, y, cos 2θ, sin 2θ only)")
     tr.add_argument("--seed", type=int, default=0)
     tr.add_argument("--json", action="store_true")
     tr.set_defaults(func=cmd_train)

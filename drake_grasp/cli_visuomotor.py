@@ -79,7 +79,11 @@ def cmd_train(args) -> int:
         except WeightsError as e:
             print(f"error: --init: {e}", file=sys.stderr)
             return 2
-    cfg = CostToGoConfig(conv1=args.conv1, conv2=args.conv2, hidden=args.hidden, pool2=args.pool2)
+    if args.offset_frequencies < 0:
+        print(f"error: --offset-frequencies must be >= 0, got {args.offset_frequencies}", file=sys.stderr)
+        return 2
+    cfg = CostToGoConfig(conv1=args.conv1, conv2=args.conv2, hidden=args.hidden, pool2=args.pool2,
+                         offset_frequencies=args.offset_frequencies)
     model, info = train(data, epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
                         max_minutes=args.max_minutes, config=cfg, extra=extra_sets, init=init, device=args.device)
     img = evaluate(model, data.subset(data.test & ~data.unseen))

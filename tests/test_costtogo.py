@@ -19,7 +19,7 @@ from drake_grasp.grasping.costtogo import (
     true_grasps,
     wrap_half_turn,
 )
-from drake_grasp.nets.costtogo import CostToGoNet, load_model, save_model
+from drake_grasp.nets.costtogo import CostToGoConfig, CostToGoNet, load_model, offset_features, save_model
 from drake_grasp.nets.grconvnet import WeightsError
 from drake_grasp.objects import get_object
 
@@ -125,6 +125,29 @@ def test_network_batches_offsets_per_image():
     assert sum(isinstance(m, torch.nn.Linear) for m in net.modules()) == 3  # fc1 split in image/offset parts + fc2
 
 
+def test_fourier_offset_encoding():
+    o = torch.tensor([[0.025, -0.05, 0.3], [0.0, 0.01, -1.2]])
+    base = offset_features(o)
+    assert torch.allclose(base, torch.stack([o[:, 0] / 0.05, o[:, 1] / 0.05, torch.cos(2 * o[:, 2]),
+                                             torch.sin(2 * o[:, 2])], -1))
+    rich = offset_features(o, 3)
+    assert rich.shape == (2, 4 + 6 * 3)
+    assert torch.allclose(rich[:, :4], base)
+    # half a turn of a parallel-jaw hand is the same hand: the encoding does not see it
+    turned = o.clone()
+    turned[:, 2] += math.pi
+    assert torch.allclose(offset_features(turned, 3), rich, atol=1e-5)
+    # the first frequency of u = x / 5 cm = 0.5
+    assert torch.allclose(rich[0, 4:6], torch.tensor([math.sin(math.pi / 2), math.cos(math.pi / 2)]), atol=1e-6)
+    net = CostToGoNet(CostToGoConfig(offset_frequencies=3)).eval()
+    assert net.fc1_offset.in_features == 22
+    depth = np.full((64, 64), 0.3, np.float32)
+    offs = np.random.default_rng(1).uniform(-0.05, 0.05, (5, 3))
+    assert net.predict(depth, offs).shape == (5,)
+    with pytest.raises(ValueError, match="offset_frequencies"):
+        CostToGoNet(CostToGoConfig(offset_frequencies=-1))
+
+
 def test_weights_round_trip_and_errors(tmp_path):
     net = CostToGoNet()
     save_model(net, tmp_path / "c.pt", {"note": "test"})
@@ -132,6 +155,10 @@ def test_weights_round_trip_and_errors(tmp_path):
     d = np.full((64, 64), 0.3, np.float32)
     o = np.zeros((3, 3))
     assert np.allclose(back.predict(d, o), net.predict(d, o))
+    rich = CostToGoNet(CostToGoConfig(offset_frequencies=2))
+    save_model(rich, tmp_path / "r.pt")
+    assert load_model(tmp_path / "r.pt").config.offset_frequencies == 2
+    assert np.allclose(load_model(tmp_path / "r.pt").predict(d, o), rich.predict(d, o))
     with pytest.raises(WeightsError, match="not found"):
         load_model(tmp_path / "missing.pt")
     (tmp_path / "c.pt").write_bytes(b"garbage")

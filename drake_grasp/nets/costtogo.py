@@ -8,8 +8,13 @@ The first fully connected layer acts on [image features, offset encoding]; it is
 image part and an offset part so the convolutions and the image part run once per image and only
 the offsets are batched (`predict(depth, offsets)`).
 
-Offset encoding: x / OFFSET_XY, y / OFFSET_XY, cos 2θ, sin 2θ (a parallel-jaw grasp is symmetric
-under half a turn). Depth encoding: missing pixels (0) become FAR; (clip(d, NEAR, FAR) - 0.35) / 0.2.
+Offset encoding (`offset_features`, inside the network): u = x / OFFSET_XY, v = y / OFFSET_XY, cos 2θ,
+sin 2θ (a parallel-jaw grasp is symmetric under half a turn), and with `offset_frequencies` F > 0
+also sin/cos(kπu), sin/cos(kπv), cos/sin(2(k+1)θ) for k = 1..F. With the four terms alone every
+hidden unit is a ReLU of a plane in the offset, whose tilt is the same for every image: a cost with
+several separate minima (a grasp on each object of a clutter) is hard to draw with such ridges; the
+Fourier terms let a unit be a bump at one place in the action box. Depth encoding: missing pixels (0)
+become FAR; (clip(d, NEAR, FAR) - 0.35) / 0.2.
 """
 
 from __future__ import annotations
@@ -38,6 +43,7 @@ class CostToGoConfig:
     hidden: int = 256
     size: int = 64
     pool2: int = 2  # max-pooling after the second convolution
+    offset_frequencies: int = 0  # Fourier terms of the offset encoding (`offset_features`); 0: x, y, cos 2θ, sin 2θ
 
 
 def encode_depth(depth) -> np.ndarray:
@@ -46,9 +52,14 @@ def encode_depth(depth) -> np.ndarray:
     return (np.clip(d, NEAR, FAR) - 0.35) / 0.2
 
 
-def encode_offsets(offsets) -> np.ndarray:
-    o = np.asarray(offsets, dtype=np.float32)
-    return np.stack([o[..., 0] / OFFSET_XY, o[..., 1] / OFFSET_XY, np.cos(2 * o[..., 2]), np.sin(2 * o[..., 2])], -1)
+def offset_features(offsets: torch.Tensor, frequencies: int = 0) -> torch.Tensor:
+    """Raw offsets (..., 3): x, y (m), θ (rad) -> the network's encoding (..., 4 + 6 * frequencies)."""
+    u, v, t = offsets[..., 0] / OFFSET_XY, offsets[..., 1] / OFFSET_XY, offsets[..., 2]
+    terms = [u, v, torch.cos(2 * t), torch.sin(2 * t)]
+    for k in range(1, frequencies + 1):
+        terms += [torch.sin(k * np.pi * u), torch.cos(k * np.pi * u), torch.sin(k * np.pi * v),
+                  torch.cos(k * np.pi * v), torch.cos(2 * (k + 1) * t), torch.sin(2 * (k + 1) * t)]
+    return torch.stack(terms, -1)
 
 
 class CostToGoNet(nn.Module):
@@ -62,7 +73,9 @@ class CostToGoNet(nn.Module):
         )
         n = c.conv2 * (((c.size - 4) // 2 - 4) // c.pool2) ** 2
         self.fc1_image = nn.Linear(n, c.hidden)
-        self.fc1_offset = nn.Linear(4, c.hidden, bias=False)
+        if c.offset_frequencies < 0:
+            raise ValueError(f"offset_frequencies must be >= 0, got {c.offset_frequencies}")
+        self.fc1_offset = nn.Linear(4 + 6 * c.offset_frequencies, c.hidden, bias=False)
         self.fc2 = nn.Linear(c.hidden, 1)
 
     def image_features(self, depth: torch.Tensor) -> torch.Tensor:
@@ -70,8 +83,9 @@ class CostToGoNet(nn.Module):
         return self.fc1_image(self.conv(depth).flatten(1))
 
     def head(self, features: torch.Tensor, offsets: torch.Tensor) -> torch.Tensor:
-        """features (B, hidden), encoded offsets (B, K, 4) -> predicted cost (B, K), metres."""
-        h = torch.relu(features[:, None, :] + self.fc1_offset(offsets))
+        """features (B, hidden), raw offsets (B, K, 3) -> predicted cost (B, K), metres."""
+        enc = offset_features(offsets, self.config.offset_frequencies)
+        h = torch.relu(features[:, None, :] + self.fc1_offset(enc))
         return self.fc2(h).squeeze(-1)
 
     def forward(self, depth: torch.Tensor, offsets: torch.Tensor) -> torch.Tensor:
@@ -99,7 +113,7 @@ class CostToGoNet(nn.Module):
 
         def costs(offsets) -> np.ndarray:
             o = np.asarray(offsets, dtype=np.float32)
-            enc = torch.from_numpy(np.stack([encode_offsets(o * k) for k in signs]))
+            enc = torch.from_numpy(np.stack([o * k for k in signs]))
             with torch.no_grad():
                 c = self.head(features, enc)
                 if symmetric and spread:
@@ -210,7 +224,7 @@ def train(data, epochs: int = 10, batch_size: int = 256, lr: float = 3e-4, seed:
     opt = torch.optim.Adam(model.parameters(), lr=lr)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, max(epochs, 1))
     X = torch.from_numpy(encode_depth(train_set.depth.astype(np.float32)))[:, None]
-    O = torch.from_numpy(encode_offsets(train_set.offsets))
+    O = torch.from_numpy(train_set.offsets.astype(np.float32))
     Y = torch.from_numpy(train_set.cost.astype(np.float32))
     log(f"CostToGoNet: {count_parameters(model):,} parameters; {len(train_set)} training images "
         f"({Y.numel()} pairs), {len(val)} validation")
@@ -226,7 +240,7 @@ def train(data, epochs: int = 10, batch_size: int = 256, lr: float = 3e-4, seed:
             if rng.random() < 0.5:  # a mirror image with mirrored offsets has the same costs
                 x = torch.flip(x, dims=[3])
                 o[..., 0] = -o[..., 0]  # image u is the hand's x
-                o[..., 3] = -o[..., 3]  # θ -> -θ
+                o[..., 2] = -o[..., 2]  # θ -> -θ
             loss = (model(x, o) - Y[i].to(dev)).abs().mean()
             opt.zero_grad()
             loss.backward()
@@ -260,7 +274,7 @@ def evaluate(model: CostToGoNet, data) -> dict:
     errs, hits = [], []
     for b in range(0, len(data), 512):
         x = torch.from_numpy(encode_depth(data.depth[b : b + 512].astype(np.float32)))[:, None].to(dev)
-        o = torch.from_numpy(encode_offsets(data.offsets[b : b + 512])).to(dev)
+        o = torch.from_numpy(data.offsets[b : b + 512].astype(np.float32)).to(dev)
         y = data.cost[b : b + 512]
         p = model(x, o).cpu().numpy()
         errs.append(np.abs(p - y).mean(axis=1))

@@ -147,11 +147,13 @@ sha256 {c.get('weights_sha256', '?')}, labelled from the actual hand pose:
                           f"{d.get('images')} |\n")
     if meta.get("init"):
         init = (f"Continued from {meta['init']} (see its card), on its data and the on-policy images: ")
+    freq = cfg.get("offset_frequencies", 0)
+    fourier = (f" (encoded with {freq} Fourier frequencies per axis, `offset_features`)" if freq else "")
     text = f"""# {weights.name}: CostToGoNet (visuomotor cost-to-go)
 
 Two convolutional ({cfg['conv1']} and {cfg['conv2']} 5x5 filters, ReLU, 2x2 max-pooling) and two fully
 connected layers ({cfg['hidden']} hidden units, then 1) as in `drake_grasp/nets/costtogo.py`; input a
-64x64 depth image and a hand-frame grasp offset (x, y, θ), output the distance (m) from the pose it
+64x64 depth image and a hand-frame grasp offset (x, y, θ){fourier}, output the distance (m) from the pose it
 leads to, to the closest true grasp (`drake_grasp/grasping/costtogo.py`: position + 0.03 m/rad x yaw,
 yaw modulo 180 degrees). {weights.name} is a state_dict ({size_mb:.1f} MB), its config is in
 {weights.with_suffix('.json').name}. Load with `drake_grasp.nets.costtogo.load_model`.
