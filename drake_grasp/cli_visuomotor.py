@@ -61,6 +61,9 @@ def cmd_train(args) -> int:
     except ValueError as e:
         print(f"error: --device: {e}", file=sys.stderr)
         return 2
+    if args.offset_frequencies < 0:
+        print(f"error: --offset-frequencies must be >= 0, got {args.offset_frequencies}", file=sys.stderr)
+        return 2
     dirs = [str(Path(d).resolve()) for d in [args.data, *args.extra_data]]
     if len(set(dirs)) < len(dirs):
         print("error: a data folder is given twice (--data / --extra-data): its images would count twice",
@@ -79,9 +82,6 @@ def cmd_train(args) -> int:
         except WeightsError as e:
             print(f"error: --init: {e}", file=sys.stderr)
             return 2
-    if args.offset_frequencies < 0:
-        print(f"error: --offset-frequencies must be >= 0, got {args.offset_frequencies}", file=sys.stderr)
-        return 2
     cfg = CostToGoConfig(conv1=args.conv1, conv2=args.conv2, hidden=args.hidden, pool2=args.pool2,
                          offset_frequencies=args.offset_frequencies)
     model, info = train(data, epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, seed=args.seed,

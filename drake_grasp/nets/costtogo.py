@@ -13,8 +13,10 @@ sin 2θ (a parallel-jaw grasp is symmetric under half a turn), and with `offset_
 also sin/cos(kπu), sin/cos(kπv), cos/sin(2(k+1)θ) for k = 1..F. With the four terms alone every
 hidden unit is a ReLU of a plane in the offset, whose tilt is the same for every image: a cost with
 several separate minima (a grasp on each object of a clutter) is hard to draw with such ridges; the
-Fourier terms let a unit be a bump at one place in the action box. Depth encoding: missing pixels (0)
-become FAR; (clip(d, NEAR, FAR) - 0.35) / 0.2.
+Fourier terms let a unit be a bump at one place in the action box. Tried at F = 8 on the 102,400
+images: it trained slower than F = 0 (validation L1 1.41 cm after 4 epochs against 1.13; README), so
+the shipped networks use F = 0. Depth encoding: missing pixels (0) become FAR;
+(clip(d, NEAR, FAR) - 0.35) / 0.2.
 """
 
 from __future__ import annotations
