@@ -326,3 +326,32 @@ def test_stop_check_puts_off_a_grasp_on_nothing(monkeypatch):
     insisting.insist_on_clearance()
     jumped = _goals(insisting, model, near, [0.004] * 3 + [0.0] * 3, gone_after=3)
     assert jumped[2, 0] > 0.02 and jumped[3, 0] < -0.02, jumped
+
+
+def test_preshape_opens_past_the_object_under_the_tcp_not_to_its_neighbour():
+    """The adaptive pre-shape: the extent along the closing axis of what stands under the TCP, plus
+    the clearance; a neighbour past a gap does not widen it; nothing under the TCP: fully open."""
+    from drake_grasp.control.visuomotor import preshape_half_open
+    from drake_grasp.grasping.pointcloud import HALF_OPEN
+
+    def block(u0, u1, top, step=0.002):  # points on a block's top, along the closing axis (world y at θ = π/2)
+        u, t = np.meshgrid(np.arange(u0, u1 + 1e-9, step), np.arange(-0.015, 0.015 + 1e-9, step))
+        return np.column_stack([-t.ravel(), u.ravel(), np.full(u.size, top)])
+
+    pose = np.array([0.0, 0.0, math.pi / 2])  # closing axis = world y
+    obj = block(-0.02, 0.02, 0.04)  # 4 cm wide, 4 cm tall
+    q = preshape_half_open(obj, pose, tcp_z=0.02, clear=0.008)
+    assert q == pytest.approx(0.028, abs=0.0025)
+    neighbour = block(0.032, 0.06, 0.05)  # 12 mm past the object's edge
+    assert preshape_half_open(np.vstack([obj, neighbour]), pose, tcp_z=0.02) == pytest.approx(q)
+    # a lower neighbour the fingertips stay above does not count either, a touching one does
+    low = block(0.022, 0.06, 0.003)
+    assert preshape_half_open(np.vstack([obj, low]), pose, tcp_z=0.02) == pytest.approx(q)
+    touching = block(0.022, 0.03, 0.04)
+    assert preshape_half_open(np.vstack([obj, touching]), pose, tcp_z=0.02) > q + 0.008
+    # across the axis the fingers do not reach: a block beside the slab is ignored
+    beside = block(-0.02, 0.06, 0.04) + [0.05, 0.0, 0.0]
+    assert preshape_half_open(np.vstack([obj, beside]), pose, tcp_z=0.02) == pytest.approx(q)
+    assert preshape_half_open(neighbour, pose, tcp_z=0.02) == HALF_OPEN  # nothing under the TCP
+    assert preshape_half_open(block(-0.06, 0.06, 0.04), pose, tcp_z=0.02) == HALF_OPEN  # wider: clipped
+    assert preshape_half_open(np.zeros((0, 3)), pose, tcp_z=0.02) == HALF_OPEN

@@ -87,6 +87,14 @@ VETO_COST = 0.0
 # edges too), within the noise of 100 trials, so it is off
 STOP_CHECKS = 0
 STOP_VETO = 0.05
+# the gripper's half-opening during the grasp motion's descent: None: fully open (GRIPPER_MAX_Q);
+# a number: that; "adaptive": `preshape_half_open` of the last image (the true grasps leave room
+# for fingers opened 3-12 mm past the object, the open gripper puts them 45 mm from the axis).
+# Measured with the shipped weights on the same 100 scenes, ctr: static clutter 91 adaptive, 91
+# fully open (the same 9 failures: goals 1.9-8 cm from any true grasp, where the opening does not
+# matter); clutter with noise 86 and 86 (2 won, 2 lost); a fixed 0.035 lost 3 in static clutter
+# (88: wide objects). So it is off: the fully open fingers are not what fails
+PRESHAPE_HALF_OPEN = None
 
 
 # the version of the grasp motion and its stop, recorded in every visuomotor campaign's config:
@@ -193,6 +201,48 @@ class CommittedPolicy:
                 best = near[int(np.argmin(c[1:]))]
         self.goal = compose(hand[:3], best[None])[0]
         return best
+
+
+def _points_above_table(depth, hand, table: float) -> np.ndarray:
+    """The last image's points (world, in the believed frame) more than 5 mm above the table."""
+    from drake_grasp.datasets.visuomotor import hand_camera_pose
+    from drake_grasp.grasping.pointcloud import depth_to_world
+
+    pts = depth_to_world(depth, _camera(), hand_camera_pose(hand[:3], hand[3]))
+    return pts[pts[:, 2] > table + 0.005]
+
+
+def preshape_half_open(points_W, pose, tcp_z: float, clear: float = 0.008, join: float = 0.005,
+                       centre: float = 0.01, min_half: float = 0.012) -> float:
+    """The gripper's half-opening for the descent at hand pose (x, y, θ) to TCP height `tcp_z`:
+    the extent along the closing axis of the surface under the TCP (the points in the fingers'
+    slab standing above the fingertips at the end of the descent, starting within `centre` of the
+    TCP axis and joined while less than `join` apart) plus `clear`, in [min_half, GRIPPER_MAX_Q];
+    GRIPPER_MAX_Q where nothing stands under the TCP. The true grasps are those whose fingers are
+    clear opened 3 to 12 mm past the object (`grasping.antipodal`), not 45 mm from the axis: a
+    fully open finger comes down on a neighbour that the true grasp leaves room for."""
+    from drake_grasp.grasping.antipodal import FINGER_WIDTH
+    from drake_grasp.grasping.pointcloud import HALF_OPEN, PAD_HALF_HEIGHT
+
+    P = np.asarray(points_W, dtype=float).reshape(-1, 3)
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    dx, dy = P[:, 0] - pose[0], P[:, 1] - pose[1]
+    u = dx * c + dy * s  # along the closing axis
+    t = dy * c - dx * s  # across it
+    slab = (np.abs(t) < FINGER_WIDTH / 2 + 0.002) & (np.abs(u) < HALF_OPEN + 0.02)
+    u = u[slab & (P[:, 2] > tcp_z - PAD_HALF_HEIGHT)]
+    if not np.any(np.abs(u) < centre):
+        return float(HALF_OPEN)
+    edge = 0.0
+    for side in (1.0, -1.0):
+        v = np.sort(side * u[side * u > -centre])
+        e = v[0]
+        for x in v[1:]:
+            if x - e > join:
+                break
+            e = x
+        edge = max(edge, e)
+    return float(np.clip(edge + clear, min_half, HALF_OPEN))
 
 
 def clearance_fn(depth, hand):
@@ -379,6 +429,11 @@ class VisuomotorController(LeafSystem):
                 s.phase, s.phase_start = Phase.DESCEND, t
                 s.descend_from = s.believed[3]
                 s.descend_to = max(top - GRASP_DEPTH, table + MIN_TCP_Z)
+                if PRESHAPE_HALF_OPEN == "adaptive":
+                    s.gripper = preshape_half_open(_points_above_table(depth, s.believed, table),
+                                                   s.believed[:3], s.descend_to)
+                elif PRESHAPE_HALF_OPEN is not None:
+                    s.gripper = float(PRESHAPE_HALF_OPEN)
             else:
                 hand = s.believed[:3]
                 off = np.asarray(self._policy(depth, s.believed.copy(), s.iteration), dtype=float)
