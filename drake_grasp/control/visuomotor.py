@@ -249,16 +249,15 @@ def clearance_fn(depth, hand):
     """offsets (K, 3) -> (K,) bool: whether the grasp motion at the pose each leads to from the
     believed hand (x, y, θ, tcp z) is clear in this image (`grasp_clearance`, in the believed frame:
     a drift of the belief moves the cloud and the poses together)."""
-    from drake_grasp.datasets.visuomotor import hand_camera_pose
-    from drake_grasp.grasping.pointcloud import HALF_OPEN, depth_to_world, grasp_clearance
+    from drake_grasp.grasping.pointcloud import HALF_OPEN, grasp_clearance
 
     hand = np.asarray(hand, dtype=float)
     cam_z = hand[3] + CAMERA_BEHIND_TCP
     table = cam_z - table_distance(depth, cam_z)
-    pts = depth_to_world(depth, _camera(), hand_camera_pose(hand[:3], hand[3]))
+    pts = _points_above_table(depth, hand, table)
     lo, hi = offset_box()
     reach = math.hypot(hi[0], hi[1]) + HALF_OPEN + 0.02
-    pts = pts[(pts[:, 2] > table + 0.005) & (np.hypot(pts[:, 0] - hand[0], pts[:, 1] - hand[1]) < reach)]
+    pts = pts[np.hypot(pts[:, 0] - hand[0], pts[:, 1] - hand[1]) < reach]
     return lambda x: grasp_clearance(pts, compose(hand[:3], x), table, GRASP_DEPTH, MIN_TCP_Z)
 
 
