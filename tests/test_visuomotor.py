@@ -355,3 +355,15 @@ def test_preshape_opens_past_the_object_under_the_tcp_not_to_its_neighbour():
     assert preshape_half_open(neighbour, pose, tcp_z=0.02) == HALF_OPEN  # nothing under the TCP
     assert preshape_half_open(block(-0.06, 0.06, 0.04), pose, tcp_z=0.02) == HALF_OPEN  # wider: clipped
     assert preshape_half_open(np.zeros((0, 3)), pose, tcp_z=0.02) == HALF_OPEN
+
+
+def test_campaign_config_records_the_preshape_only_when_set(monkeypatch):
+    """The pre-shape changes every method's grasp motion: a campaign run with it is not the stored
+    one (resuming across is refused by the config check); off, the config is what it was."""
+    import drake_grasp.control.visuomotor as vm
+    from drake_grasp.experiments.visuomotor import campaign_config
+
+    specs = visuomotor_specs("single", "gpd", 1)
+    assert "preshape_half_open" not in campaign_config(specs)
+    monkeypatch.setattr(vm, "PRESHAPE_HALF_OPEN", "adaptive")
+    assert campaign_config(specs)["preshape_half_open"] == "adaptive"

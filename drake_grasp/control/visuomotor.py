@@ -93,7 +93,9 @@ STOP_VETO = 0.05
 # Measured with the shipped weights on the same 100 scenes, ctr: static clutter 91 adaptive, 91
 # fully open (the same 9 failures: goals 1.9-8 cm from any true grasp, where the opening does not
 # matter); clutter with noise 86 and 86 (2 won, 2 lost); a fixed 0.035 lost 3 in static clutter
-# (88: wide objects). So it is off: the fully open fingers are not what fails
+# (88: wide objects). So it is off: the fully open fingers are not what fails. To rerun: set it
+# here (pool workers import this file) and `python benchmarks/visuomotor_protocol.py --trials 100
+# --scenarios clutter --methods ctr --out runs/preshape`; campaign configs record it when set
 PRESHAPE_HALF_OPEN = None
 
 

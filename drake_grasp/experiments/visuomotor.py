@@ -530,6 +530,10 @@ def campaign_config(specs: list[VisuomotorSpec], weights=None) -> dict:
               "scene_version": SCENE_VERSION,
               # the stop and the grasp motion, shared by every method
               "controller_version": CONTROLLER_VERSION}
+    from drake_grasp.control.visuomotor import PRESHAPE_HALF_OPEN
+
+    if PRESHAPE_HALF_OPEN is not None:  # the gripper pre-shape, off by default (campaigns before it carry no such key)
+        config["preshape_half_open"] = PRESHAPE_HALF_OPEN
     if s0.method in NETWORK_METHODS:
         # trials of other weights or of another way of using them are not comparable either
         config["network"] = network_identity(weights)
