@@ -367,3 +367,18 @@ def test_campaign_config_records_the_preshape_only_when_set(monkeypatch):
     assert "preshape_half_open" not in campaign_config(specs)
     monkeypatch.setattr(vm, "PRESHAPE_HALF_OPEN", "adaptive")
     assert campaign_config(specs)["preshape_half_open"] == "adaptive"
+
+
+def test_failure_kinds_read_from_the_records():
+    from drake_grasp.experiments.visuomotor import failure_kind, summarise
+
+    lift = lambda *rises: {f"o{i}": {"rise_m": r, "fingers_touching": 1} for i, r in enumerate(rises)}  # noqa: E731
+    recs = [{"success": True, "lifts": lift(0.1)},
+            {"success": False, "failure": "error: RuntimeError: NaN"},
+            {"success": False, "lifts": lift(0.1, 0.1), "gripper_q": 0.01},
+            {"success": False, "lifts": lift(0.1, 0.0), "gripper_q": 0.01},
+            {"success": False, "lifts": lift(0.0, 0.0), "gripper_q": 0.0},
+            {"success": False, "lifts": lift(0.01), "gripper_q": 0.02}]
+    assert [failure_kind(r) for r in recs] == [None, "error", "two lifted", "not held", "closed on nothing", "not lifted"]
+    assert summarise(recs)["failure_kinds"] == {"error": 1, "two lifted": 1, "not held": 1,
+                                                 "closed on nothing": 1, "not lifted": 1}

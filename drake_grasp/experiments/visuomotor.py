@@ -22,6 +22,7 @@ import math
 import time
 import traceback
 import zlib
+from collections import Counter
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from types import SimpleNamespace
@@ -551,6 +552,23 @@ def run_campaign(specs: list[VisuomotorSpec], out_dir, workers: int = 2, resume:
                                specs, _run_spec, workers, resume, progress)
 
 
+def failure_kind(record: dict) -> str | None:
+    """What a failed trial's record shows happened (None for a success): "error" (the simulation
+    failed), "two lifted" (two or more objects rose, none held by both fingers), "not held" (one
+    rose without both fingers on it), "closed on nothing" (the gripper shut fully), "not lifted"
+    (it closed on something that did not rise)."""
+    if record.get("success"):
+        return None
+    if str(record.get("failure", "")).startswith("error"):
+        return "error"
+    risen = [v for v in record.get("lifts", {}).values() if v["rise_m"] >= LIFT_SUCCESS_HEIGHT]
+    if len(risen) >= 2:
+        return "two lifted"
+    if risen:
+        return "not held"
+    return "closed on nothing" if record.get("gripper_q", 1.0) < 0.002 else "not lifted"
+
+
 def summarise(records: list[dict]) -> dict:
     from drake_grasp.experiments.metrics import wilson
 
@@ -562,4 +580,5 @@ def summarise(records: list[dict]) -> dict:
     errors = sum(1 for r in records if str(r.get("failure", "")).startswith("error"))
     return {"trials": n, "successes": k, "success_rate": k / n if n else None, "success_rate_ci95": [lo, hi],
             "mean_final_distance_m": float(np.mean(fd)) if fd else None,
-            "mean_init_distance_m": float(np.mean(idist)) if idist else None, "errors": errors}
+            "mean_init_distance_m": float(np.mean(idist)) if idist else None, "errors": errors,
+            "failure_kinds": dict(Counter(k for k in map(failure_kind, records) if k))}

@@ -67,6 +67,11 @@ def _hist(series: dict, title: str, path: Path) -> Path:
     return path
 
 
+def _kinds(kinds: dict) -> str:
+    """'closed on nothing 33, two lifted 2' (most first; `failure_kind`'s names)."""
+    return ", ".join(f"{k} {n}" for k, n in sorted(kinds.items(), key=lambda kv: (-kv[1], kv[0])))
+
+
 def make_report(run_dir) -> dict:
     from drake_grasp.experiments.visuomotor import summarise
 
@@ -100,18 +105,18 @@ def make_report(run_dir) -> dict:
         rows.append({"scenario": sc, "method": m, "motion_noise": noise, "trials": s["trials"],
                      "success_rate": s["success_rate"], "ci95_low": s["success_rate_ci95"][0],
                      "ci95_high": s["success_rate_ci95"][1], "mean_final_distance_m": s["mean_final_distance_m"],
-                     "source_ctr": src[0], "source_gpd": src[1]})
+                     "failures": _kinds(s["failure_kinds"]), "source_ctr": src[0], "source_gpd": src[1]})
     with open(run_dir / "success.csv", "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(rows[0]))
         w.writeheader()
         w.writerows(rows)
-    md = ["| scenario | method | motion noise | trials | success [95 % CI] | mean final distance | source CTR | source GPD |",
-          "|---|---|---|---|---|---|---|---|"]
+    md = ["| scenario | method | motion noise | trials | success [95 % CI] | mean final distance | failures | source CTR | source GPD |",
+          "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         pct = lambda v: "n/a" if v is None else f"{100 * v:.1f}"  # noqa: E731
         dist = "n/a" if r["mean_final_distance_m"] is None else f"{100 * r['mean_final_distance_m']:.1f} cm"
         md.append(f"| {r['scenario']} | {r['method']} | {'yes' if r['motion_noise'] else 'no'} | {r['trials']} | "
-                  f"{pct(r['success_rate'])} % [{pct(r['ci95_low'])}, {pct(r['ci95_high'])}] | {dist} | "
+                  f"{pct(r['success_rate'])} % [{pct(r['ci95_low'])}, {pct(r['ci95_high'])}] | {dist} | {r['failures']} | "
                   f"{r['source_ctr']} % | {r['source_gpd']} % |")
     (run_dir / "success.md").write_text("\n".join(md) + "\n\nSource: the poster's UR5 robot experiments (CTR vs GPD), "
                                         "not simulation; here every outcome is judged by the physics simulation.\n")
