@@ -674,6 +674,9 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--pool2", type=int, default=2, help="visuomotor: max-pooling after the second convolution")
     tr.add_argument("--offset-frequencies", type=int, default=0, help="visuomotor: Fourier terms of the offset "
                     "encoding (nets/costtogo.py:offset_features; 0: x, y, cos 2θ, sin 2θ only)")
+    tr.add_argument("--offset-gate", action="store_true", help="visuomotor: the first layer's offset weights "
+                    "depend on the image (nets/costtogo.py:CostToGoNet.head); with --init of a plain network, "
+                    "it continues from that one with the gate added at zero")
     tr.add_argument("--seed", type=int, default=0)
     tr.add_argument("--json", action="store_true")
     tr.set_defaults(func=cmd_train)

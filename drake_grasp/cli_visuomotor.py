@@ -83,7 +83,7 @@ def cmd_train(args) -> int:
             print(f"error: --init: {e}", file=sys.stderr)
             return 2
     cfg = CostToGoConfig(conv1=args.conv1, conv2=args.conv2, hidden=args.hidden, pool2=args.pool2,
-                         offset_frequencies=args.offset_frequencies)
+                         offset_frequencies=args.offset_frequencies, offset_gate=args.offset_gate)
     model, info = train(data, epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
                         max_minutes=args.max_minutes, config=cfg, extra=extra_sets, init=init, device=args.device)
     img = evaluate(model, data.subset(data.test & ~data.unseen))

@@ -148,6 +148,40 @@ def test_fourier_offset_encoding():
         CostToGoNet(CostToGoConfig(offset_frequencies=-1))
 
 
+def test_offset_gate_starts_as_the_plain_network_and_lets_each_image_tilt_its_units(tmp_path):
+    plain = CostToGoNet().eval()
+    gated = CostToGoNet(CostToGoConfig(offset_gate=True)).eval()
+    missing, unexpected = gated.load_state_dict(plain.state_dict(), strict=False)
+    assert sorted(missing) == ["fc1_gate.bias", "fc1_gate.weight"] and not unexpected
+    rng = np.random.default_rng(0)
+    a, b = (rng.uniform(0.2, 0.4, (64, 64)).astype(np.float32) for _ in range(2))
+    offs = rng.uniform(-0.04, 0.04, (9, 3))
+    # the gate starts at zero: the same predictions as the plain network it continues
+    for symmetric in (False, True):
+        assert np.allclose(gated.predict(a, offs, symmetric), plain.predict(a, offs, symmetric), atol=1e-6)
+
+    def tilt(net, depth):  # the first layer's response to a move in x: the same for every image when plain
+        with torch.no_grad():
+            f = net.image_features(torch.from_numpy(np.asarray(depth))[None, None])
+            o = torch.tensor([[[0.0, 0.0, 0.0], [0.01, 0.0, 0.0]]])
+            enc = offset_features(o)
+            pre = f[:, None, :256] + net.fc1_offset(enc)
+            if net.config.offset_gate:
+                pre = pre + torch.einsum("bkj,bhj->bkh", enc, f[:, 256:].reshape(1, 256, 4))
+            return (pre[0, 1] - pre[0, 0]).numpy()
+
+    assert np.allclose(tilt(plain, a), tilt(plain, b), atol=1e-6)
+    torch.nn.init.normal_(gated.fc1_gate.weight, 0, 0.05)
+    assert not np.allclose(tilt(gated, a), tilt(gated, b), atol=1e-4)
+    # batching the offsets of one image still gives each offset's own prediction
+    f = gated.predictor(a, True)
+    assert np.allclose(np.concatenate([f(offs[:4]), f(offs[4:])]), gated.predict(a, offs, True), atol=1e-6)
+    assert np.allclose(gated.predict(a, offs), [gated.predict(a, o[None])[0] for o in offs], atol=1e-6)
+    save_model(gated, tmp_path / "g.pt")
+    back = load_model(tmp_path / "g.pt")
+    assert back.config.offset_gate and np.allclose(back.predict(b, offs), gated.predict(b, offs), atol=1e-6)
+
+
 def test_weights_round_trip_and_errors(tmp_path):
     net = CostToGoNet()
     save_model(net, tmp_path / "c.pt", {"note": "test"})
@@ -289,6 +323,14 @@ def test_on_policy_collection_and_training_on_it(tmp_path, monkeypatch, capsys):
     a, b = load_model(DEFAULT_COSTTOGO).state_dict(), load_model(w).state_dict()
     assert all(torch.allclose(a[k], b[k], atol=1e-2) for k in a)
     assert meta["device"] == "cpu"
+    # a plain network continued with the offset gate added (at zero: it starts where the plain one is)
+    g = tmp_path / "g.pt"
+    assert main(["train", "visuomotor", "--data", str(offline), "--init", str(DEFAULT_COSTTOGO), "--offset-gate",
+                 "--epochs", "1", "--lr", "1e-5", "--out", str(g), "--threads", "1"]) == 0
+    gated = load_model(g)
+    assert gated.config.offset_gate and json.loads(g.with_suffix(".json").read_text())["config"]["offset_gate"]
+    c = gated.state_dict()
+    assert all(torch.allclose(a[k], c[k], atol=1e-2) for k in a) and c["fc1_gate.weight"].abs().max() < 1e-2
     if not torch.cuda.is_available():  # a device that is not there: a clear error, nothing written
         capsys.readouterr()
         w2 = tmp_path / "gpu.pt"

@@ -22,7 +22,7 @@ the shipped networks use F = 0. Depth encoding: missing pixels (0) become FAR;
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -46,6 +46,8 @@ class CostToGoConfig:
     size: int = 64
     pool2: int = 2  # max-pooling after the second convolution
     offset_frequencies: int = 0  # Fourier terms of the offset encoding (`offset_features`); 0: x, y, cos 2θ, sin 2θ
+    # the first layer's offset weights depend on the image (a bilinear term, `CostToGoNet.head`)
+    offset_gate: bool = False
 
 
 def encode_depth(depth) -> np.ndarray:
@@ -77,18 +79,37 @@ class CostToGoNet(nn.Module):
         self.fc1_image = nn.Linear(n, c.hidden)
         if c.offset_frequencies < 0:
             raise ValueError(f"offset_frequencies must be >= 0, got {c.offset_frequencies}")
-        self.fc1_offset = nn.Linear(4 + 6 * c.offset_frequencies, c.hidden, bias=False)
+        self.n_enc = 4 + 6 * c.offset_frequencies
+        self.fc1_offset = nn.Linear(self.n_enc, c.hidden, bias=False)
+        if c.offset_gate:
+            # zero at the start: the network begins as the plain one (and can continue from its weights)
+            self.fc1_gate = nn.Linear(c.hidden, c.hidden * self.n_enc)
+            nn.init.zeros_(self.fc1_gate.weight)
+            nn.init.zeros_(self.fc1_gate.bias)
         self.fc2 = nn.Linear(c.hidden, 1)
 
     def image_features(self, depth: torch.Tensor) -> torch.Tensor:
-        """(B, 1, 64, 64) encoded depth -> (B, hidden) image part of the first FC layer."""
-        return self.fc1_image(self.conv(depth).flatten(1))
+        """(B, 1, 64, 64) encoded depth -> the image part of the first FC layer: (B, hidden), or with
+        offset_gate (B, hidden * (1 + offset encoding size)), the bias and the image's offset weights."""
+        a = self.fc1_image(self.conv(depth).flatten(1))
+        if self.config.offset_gate:
+            return torch.cat([a, self.fc1_gate(a)], 1)
+        return a
 
     def head(self, features: torch.Tensor, offsets: torch.Tensor) -> torch.Tensor:
-        """features (B, hidden), raw offsets (B, K, 3) -> predicted cost (B, K), metres."""
+        """features (B, ...) from `image_features`, raw offsets (B, K, 3) -> predicted cost (B, K), metres.
+
+        Plain: hidden unit k is relu(a_k(image) + w_k . e(offset)), a ridge whose direction w_k is
+        the same for every image (only its place moves). With offset_gate the weights are
+        w_k + g_k(image), g linear in the image part a (a low-rank bilinear first layer): each
+        image draws its own ridges."""
         enc = offset_features(offsets, self.config.offset_frequencies)
-        h = torch.relu(features[:, None, :] + self.fc1_offset(enc))
-        return self.fc2(h).squeeze(-1)
+        hidden = self.config.hidden
+        pre = features[:, None, :hidden] + self.fc1_offset(enc)
+        if self.config.offset_gate:
+            g = features[:, hidden:].reshape(len(features), hidden, self.n_enc)
+            pre = pre + torch.einsum("bkj,bhj->bkh", enc, g)
+        return self.fc2(torch.relu(pre)).squeeze(-1)
 
     def forward(self, depth: torch.Tensor, offsets: torch.Tensor) -> torch.Tensor:
         return self.head(self.image_features(depth), offsets)
@@ -218,9 +239,16 @@ def train(data, epochs: int = 10, batch_size: int = 256, lr: float = 3e-4, seed:
         vals.append(t.subset(np.arange(len(t)) >= len(t) - n_val))
         trains.append(t.subset(np.arange(len(t)) < len(t) - n_val))
     train_set, val = CostToGoData.concat(trains), CostToGoData.concat(vals)
-    model = CostToGoNet(init.config if init is not None else config)
-    if init is not None:
-        model.load_state_dict(init.state_dict())
+    if init is not None and config is not None and config.offset_gate and not init.config.offset_gate:
+        # a plain network continued with the gate added (zero at the start: the same predictions)
+        model = CostToGoNet(replace(init.config, offset_gate=True))
+        missing, unexpected = model.load_state_dict(init.state_dict(), strict=False)
+        if unexpected or any(not k.startswith("fc1_gate.") for k in missing):
+            raise ValueError(f"init does not match the gated network: missing {missing}, unexpected {unexpected}")
+    else:
+        model = CostToGoNet(init.config if init is not None else config)
+        if init is not None:
+            model.load_state_dict(init.state_dict())
     dev = training_device(device)
     model.to(dev)
     opt = torch.optim.Adam(model.parameters(), lr=lr)

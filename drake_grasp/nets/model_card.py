@@ -146,9 +146,13 @@ sha256 {c.get('weights_sha256', '?')}, labelled from the actual hand pose:
         onpolicy_rows += (f"| on-policy (held-out closed-loop trials, {e['data']}) | {cm(d)} | {pct(d)} | "
                           f"{d.get('images')} |\n")
     if meta.get("init"):
-        init = (f"Continued from {meta['init']} (see its card), on its data and the on-policy images: ")
+        init = (f"Continued from {meta['init']} (see its card), on its data"
+                + (" and the on-policy images" if meta.get("extra_data") else "") + ": ")
     freq = cfg.get("offset_frequencies", 0)
     fourier = (f" (encoded with {freq} Fourier frequencies per axis, `offset_features`)" if freq else "")
+    if cfg.get("offset_gate"):
+        fourier += (", the first layer's offset weights set per image by a gate linear in its image part "
+                    "(`offset_gate`, `CostToGoNet.head`)")
     text = f"""# {weights.name}: CostToGoNet (visuomotor cost-to-go)
 
 Two convolutional ({cfg['conv1']} and {cfg['conv2']} 5x5 filters, ReLU, 2x2 max-pooling) and two fully
