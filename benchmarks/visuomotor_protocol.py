@@ -26,6 +26,8 @@ def main(argv=None):
     ap.add_argument("--out", default="runs/visuomotor")
     ap.add_argument("--weights", nargs="+", default=None,
                     help="the network methods' weights (default models/costtogo.pt; several: their mean prediction)")
+    ap.add_argument("--retry-errors", action="store_true",
+                    help="run the stored trials whose record is an error again (RETRY_TIME_STEP)")
     args = ap.parse_args(argv)
     for sc in args.scenarios:
         for noise in args.noise:
@@ -33,12 +35,12 @@ def main(argv=None):
                 specs = E.visuomotor_specs(sc, m, args.trials, args.seed, args.iterations, noise == "on",
                                            args.weights if m in E.NETWORK_METHODS else None)
                 t0 = time.perf_counter()
-                recs = E.run_campaign(specs, args.out, workers=args.workers, resume=True)
+                recs = E.run_campaign(specs, args.out, workers=args.workers, resume=True, retry_errors=args.retry_errors)
                 s = E.summarise(recs)
                 lo, hi = s["success_rate_ci95"]
                 print(f"{sc:<15}{m:<8} noise {noise:<4} {s['successes']:>4}/{s['trials']:<4} "
                       f"{100 * s['success_rate']:5.1f} % [{100 * lo:5.1f}, {100 * hi:5.1f}]  final distance "
-                      f"{100 * (s['mean_final_distance_m'] or 0):.2f} cm  errors {s['errors']}  "
+                      f"{100 * (s['mean_final_distance_m'] or 0):.2f} cm  errors {s['errors']}  retried {s['physics_retries']}  "
                       f"{(time.perf_counter() - t0) / 60:.1f} min", flush=True)
     from drake_grasp.experiments.visuomotor_plots import make_report
 

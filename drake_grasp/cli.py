@@ -162,6 +162,9 @@ def cmd_experiment(args) -> int:
     if args.weights is not None:
         print("error: --weights is for the visuomotor experiment's network methods", file=sys.stderr)
         return 2
+    if args.retry_errors:
+        print("error: --retry-errors is for the visuomotor experiment", file=sys.stderr)
+        return 2
     args.out = args.out or "runs/niryo"
     args.trials = 7 if args.trials is None else args.trials
     from drake_grasp.experiments.campaign import niryo_specs, run_campaign
@@ -598,6 +601,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "several files: the mean of their predictions); "
                         "a campaign is tied to its weights' SHA-256, so other weights need another --out")
     e.add_argument("--resume", action="store_true", help="skip the trials already in OUT/results.sqlite")
+    e.add_argument("--retry-errors", action="store_true",
+                   help="visuomotor, with --resume: run the stored trials whose record is an error again "
+                        "(a diverged contact solve is retried at a finer step since RETRY_TIME_STEP)")
     e.add_argument("--images", action="store_true", help="save each trial's image with its chosen grasp")
     e.add_argument("--json", action="store_true")
     e.set_defaults(func=cmd_experiment)

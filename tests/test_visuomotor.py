@@ -382,3 +382,58 @@ def test_failure_kinds_read_from_the_records():
     assert [failure_kind(r) for r in recs] == [None, "error", "two lifted", "not held", "closed on nothing", "not lifted"]
     assert summarise(recs)["failure_kinds"] == {"error": 1, "two lifted": 1, "not held": 1,
                                                  "closed on nothing": 1, "not lifted": 1}
+
+
+def test_a_diverged_contact_solve_is_run_again_at_a_finer_step_and_only_that(tmp_path):
+    from drake_grasp.experiments import visuomotor as E
+    from drake_grasp.experiments.store import ResultsStore, run_stored_campaign
+
+    spec = visuomotor_specs("single", "gpd", 1, seed=2)[0]
+    nan = RuntimeError("The Hessian of the momentum cost along the search direction is NaN.")
+    calls = []
+
+    def flaky(errors):
+        def run(s, time_step):
+            calls.append(time_step)
+            if errors:
+                raise errors.pop(0)
+            return {"key": s.key, "success": True, "time_step": time_step}
+        return run
+
+    rec = E.run_trial_record(spec, flaky([nan]))
+    assert calls == [None, E.RETRY_TIME_STEP] and rec["success"] and rec["time_step"] == E.RETRY_TIME_STEP
+    assert rec["physics_retry"]["time_step"] == E.RETRY_TIME_STEP and "NaN" in rec["physics_retry"]["first_error"]
+    calls.clear()  # a bug is not retried: it stays an error, visible
+    rec = E.run_trial_record(spec, flaky([ValueError("bad offset shape")]))
+    assert calls == [None] and rec["failure"].startswith("error: ValueError") and "physics_retry" not in rec
+    calls.clear()  # diverged twice: an error that says it was retried
+    rec = E.run_trial_record(spec, flaky([nan, RuntimeError("SceneGraph encountered a non-finite value")]))
+    assert calls == [None, E.RETRY_TIME_STEP] and rec["failure"].startswith("error: RuntimeError: SceneGraph")
+    assert "NaN" in rec["physics_retry"]["first_error"]
+    assert E.summarise([rec, {"success": True, "physics_retry": {"time_step": 0.005}}])["physics_retries"] == 2
+
+    # the finer step reaches the plant
+    system = E.build_visuomotor_diagram(spec, time_step=E.RETRY_TIME_STEP)
+    assert system.station.plant.time_step() == E.RETRY_TIME_STEP
+
+    # --retry-errors reruns the stored error trials, and only them
+    specs = [VisuomotorSpec("single", "gpd", t, t) for t in range(3)]
+    outcome = {0: "ok", 1: "error", 2: "ok"}
+
+    ran = []
+
+    def fn(s):
+        ran.append(s.trial)
+        return {"trial": s.trial}, {"key": s.key, "failure": None if outcome[s.trial] == "ok" else "error: x"}
+
+    run_stored_campaign(tmp_path, "c", {}, specs, fn, workers=1, progress=False)
+    assert ran == [0, 1, 2]
+    store = ResultsStore(tmp_path / "results.sqlite")
+    assert store.error_keys("c") == {specs[1].key}
+    store.close()
+    outcome[1] = "ok"
+    ran.clear()
+    run_stored_campaign(tmp_path, "c", {}, specs, fn, workers=1, resume=True, progress=False)
+    assert ran == []  # a plain resume keeps what is stored
+    recs = run_stored_campaign(tmp_path, "c", {}, specs, fn, workers=1, resume=True, progress=False, retry_errors=True)
+    assert ran == [1] and [r["failure"] for r in recs] == [None, None, None]

@@ -61,6 +61,11 @@ class ResultsStore:
     def done_keys(self, campaign: str) -> set:
         return {r[0] for r in self._db.execute("SELECT key FROM trials WHERE campaign = ?", (campaign,))}
 
+    def error_keys(self, campaign: str) -> set:
+        """Keys of the campaign's trials whose record is an error (failure "error: ...")."""
+        rows = self._db.execute("SELECT key, record FROM trials WHERE campaign = ?", (campaign,))
+        return {k for k, r in rows if str(json.loads(r).get("failure") or "").startswith("error")}
+
     def add(self, campaign: str, key: str, spec: dict, record: dict) -> None:
         with self._db:  # one transaction per trial: committed when the trial ends
             self._db.execute("INSERT OR REPLACE INTO trials VALUES (?, ?, ?, ?, ?)",
@@ -79,11 +84,13 @@ class ResultsStore:
 
 
 def run_stored_campaign(out_dir, name: str, config: dict, specs: list, fn, workers: int = 2, resume: bool = False,
-                        progress: bool = True, serial_init=None) -> list[dict]:
+                        progress: bool = True, serial_init=None, retry_errors: bool = False) -> list[dict]:
     """Runs the specs (each with a .key) not yet in OUT/results.sqlite under campaign `name` through
     `fn(spec) -> (spec dict, record dict)`, storing each record as it finishes; returns the records
     of `specs`. Refuses a folder that already holds trials of the campaign unless `resume`, and a
     resume with another config. serial_init: called once before a serial (workers <= 1) run.
+    retry_errors: with resume, the stored trials whose record is an error are run again (their new
+    records replace the old).
     A serial run is in this process (tests, debugging): pydrake's leak (executor.TASKS_PER_WORKER)
     makes it grow by about 12 MB a visuomotor trial; long campaigns want the pool (workers >= 2)."""
     import sys
@@ -100,6 +107,8 @@ def run_stored_campaign(out_dir, name: str, config: dict, specs: list, fn, worke
             raise StoreError(f"{out}: campaign {name} has {len(done)} trials already; pass --resume to continue, "
                              "or choose another --out")
         store.register(name, config)
+        if retry_errors:
+            done = done - store.error_keys(name)
         todo = [s for s in specs if s.key not in done]
         if workers <= 1:
             if serial_init:

@@ -50,6 +50,12 @@ SETTLE_MIN_S, SETTLE_MAX_S = 1.0, 4.0
 SETTLE_SPEED, SETTLE_RATE = 0.005, 0.1
 SETTLE_NUDGE_RAD_S, SETTLE_NUDGE_S = 0.6, 0.5  # the nudge, and when every object is stopped again
 SCENE_ATTEMPTS = 5  # scenes re-drawn when an object rolls off the table while settling
+# a trial whose contact solve diverges (NaN or infinite state, about 1 trial in 400 in clutter: an
+# object squeezed by the closing fingers against its neighbours, at the default 10 ms step) is run
+# again from its start at this plant time step; the record keeps the first error (`physics_retry`).
+# A numerical failure is not a physical outcome; the finer step is the same contact model
+RETRY_TIME_STEP = 0.005
+_DIVERGENCE_MARKS = ("NaN", "non-finite")
 SCENE_VERSION = 2  # 2: scenes settle before the trial; recorded in each campaign's config
 
 
@@ -233,7 +239,8 @@ class VisuomotorSystem:
     settle_s: float = 0.0  # physics simulated for the scene to come to rest
 
 
-def build_visuomotor_diagram(spec: VisuomotorSpec, model=None, meshcat=None, pool=None, observe=None) -> VisuomotorSystem:
+def build_visuomotor_diagram(spec: VisuomotorSpec, model=None, meshcat=None, pool=None, observe=None,
+                             time_step: float | None = None) -> VisuomotorSystem:
     """station (UR5e + gripper + wrist depth camera + objects) <- differential IK <- controller:
 
         camera.depth_image -> VisuomotorController.depth_image
@@ -244,7 +251,7 @@ def build_visuomotor_diagram(spec: VisuomotorSpec, model=None, meshcat=None, poo
     `pool` (key -> ObjectModel): the objects scenes are drawn from (default `trial_pool()`, the
     held-out shapes); `observe(depth, believed, system)`, if given, is called before every choice
     of the policy with the image it is given, the believed hand and this VisuomotorSystem (its
-    context then at the time of the image)."""
+    context then at the time of the image). `time_step`: the plant's (None: the scenario's, 10 ms)."""
     from drake_grasp.control.pick import make_diff_ik
     from drake_grasp.control.visuomotor import MotionNoise, VisuomotorController
     from drake_grasp.datasets.visuomotor import hand_rotation
@@ -260,7 +267,9 @@ def build_visuomotor_diagram(spec: VisuomotorSpec, model=None, meshcat=None, poo
     control_plant = make_ur5e_control_plant()
     for attempt in range(SCENE_ATTEMPTS):
         placed, start, rng = trial_scene(spec, pool, attempt=attempt)
-        station = make_ur5e_station(placed, visuomotor_scenario(seed=spec.seed), meshcat=meshcat)
+        scenario = visuomotor_scenario(seed=spec.seed) if time_step is None else \
+            visuomotor_scenario(seed=spec.seed, time_step=time_step)
+        station = make_ur5e_station(placed, scenario, meshcat=meshcat)
         q0 = solve_arm_for_tcp(RigidTransform(hand_rotation(start[2]), [start[0], start[1], start[3]]),
                                control_plant=control_plant)
         try:
@@ -370,15 +379,16 @@ def settle_objects(station, q_arm, placed, rng) -> tuple[list, float]:
 
 
 def run_visuomotor_trial(spec: VisuomotorSpec, model=None, meshcat=None, pool=None, observe=None,
-                         approach_only: bool = False) -> dict:
-    """Builds and simulates one trial; returns its record (a dict). `pool`, `observe`: as in
-    `build_visuomotor_diagram`; `approach_only`: end when the approach does (no grasp, success None)."""
+                         approach_only: bool = False, time_step: float | None = None) -> dict:
+    """Builds and simulates one trial; returns its record (a dict). `pool`, `observe`, `time_step`:
+    as in `build_visuomotor_diagram`; `approach_only`: end when the approach does (no grasp,
+    success None)."""
     from drake_grasp.control.visuomotor import Phase
     from drake_grasp.datasets.render import footprint_radius
     from drake_grasp.grasping.costtogo import cost_to_go, true_grasps
 
     t_wall = time.perf_counter()
-    system = build_visuomotor_diagram(spec, model, meshcat, pool, observe)
+    system = build_visuomotor_diagram(spec, model, meshcat, pool, observe, time_step)
     diagram, context, station, ctrl = system.diagram, system.context, system.station, system.controller
     placed, start, rng, truth_ref = system.placed, system.start, system.rng, system.truth_ref
     sd = station.diagram
@@ -499,16 +509,40 @@ def visuomotor_specs(scenario: str, method: str, trials: int, seed: int = 0, ite
     return specs
 
 
+def is_divergence(error: BaseException) -> bool:
+    """Whether an exception of a trial is the contact solve diverging (Drake's NaN checks), not a bug."""
+    return isinstance(error, RuntimeError) and any(m in str(error) for m in _DIVERGENCE_MARKS)
+
+
+def run_trial_record(spec: VisuomotorSpec, run=None) -> dict:
+    """A trial's record, whatever happens: a diverged contact solve is run again once at
+    RETRY_TIME_STEP (the record's `physics_retry` says so and keeps the first error); any other
+    exception, or a second failure, becomes an error record (a bug, not an outcome: kept visible in
+    the results). `run(spec, time_step)`: the trial (default `run_visuomotor_trial`)."""
+    run = run or (lambda s, time_step: run_visuomotor_trial(s, time_step=time_step))
+    retry = None
+    for time_step in (None, RETRY_TIME_STEP):
+        try:
+            rec = run(spec, time_step)
+            if retry is not None:
+                rec["physics_retry"] = retry
+            return rec
+        except Exception as e:
+            err = f"error: {type(e).__name__}: {e}"
+            if retry is not None or not is_divergence(e):
+                rec = {"key": spec.key, **asdict(spec), "success": False, "failure": err,
+                       "traceback": traceback.format_exc(limit=5)}
+                if retry is not None:
+                    rec["physics_retry"] = retry
+                return rec
+            retry = {"time_step": RETRY_TIME_STEP, "first_error": err[:500]}
+
+
 def _run_spec(spec: VisuomotorSpec):
     import torch
 
     torch.set_num_threads(1)
-    try:
-        rec = run_visuomotor_trial(spec)
-    except Exception as e:  # a bug, not an outcome: keep it visible in the results
-        rec = {"key": spec.key, **asdict(spec), "success": False, "failure": f"error: {type(e).__name__}: {e}",
-               "traceback": traceback.format_exc(limit=5)}
-    return asdict(spec), rec
+    return asdict(spec), run_trial_record(spec)
 
 
 def trial_seed_of(specs) -> int | None:
@@ -544,12 +578,14 @@ def campaign_config(specs: list[VisuomotorSpec], weights=None) -> dict:
 
 
 def run_campaign(specs: list[VisuomotorSpec], out_dir, workers: int = 2, resume: bool = False,
-                 progress: bool = True) -> list[dict]:
+                 progress: bool = True, retry_errors: bool = False) -> list[dict]:
+    """retry_errors (with resume): stored error trials are run again (as `run_trial_record` would
+    now: trials stored before RETRY_TIME_STEP existed kept the divergence as an error)."""
     from drake_grasp.experiments.store import run_stored_campaign
 
     s0 = specs[0]
     return run_stored_campaign(out_dir, campaign_name(s0.scenario, s0.method, s0.motion_noise), campaign_config(specs, s0.weights),
-                               specs, _run_spec, workers, resume, progress)
+                               specs, _run_spec, workers, resume, progress, retry_errors=retry_errors)
 
 
 def failure_kind(record: dict) -> str | None:
@@ -578,7 +614,8 @@ def summarise(records: list[dict]) -> dict:
     fd = [r["final_distance_m"] for r in records if r.get("final_distance_m") is not None]
     idist = [r["init_distance_m"] for r in records if r.get("init_distance_m") is not None]
     errors = sum(1 for r in records if str(r.get("failure", "")).startswith("error"))
-    return {"trials": n, "successes": k, "success_rate": k / n if n else None, "success_rate_ci95": [lo, hi],
+    return {"physics_retries": sum(1 for r in records if r.get("physics_retry")),
+            "trials": n, "successes": k, "success_rate": k / n if n else None, "success_rate_ci95": [lo, hi],
             "mean_final_distance_m": float(np.mean(fd)) if fd else None,
             "mean_init_distance_m": float(np.mean(idist)) if idist else None, "errors": errors,
             "failure_kinds": dict(Counter(k for k in map(failure_kind, records) if k))}
