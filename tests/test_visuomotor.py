@@ -410,6 +410,8 @@ def test_a_diverged_contact_solve_is_run_again_at_a_finer_step_and_only_that(tmp
     rec = E.run_trial_record(spec, flaky([nan, RuntimeError("SceneGraph encountered a non-finite value")]))
     assert calls == [None, E.RETRY_TIME_STEP] and rec["failure"].startswith("error: RuntimeError: SceneGraph")
     assert "NaN" in rec["physics_retry"]["first_error"]
+    assert not E.is_divergence(E.SceneLeftTable("NaN-free scene left the table"))
+    assert not E.is_divergence(ValueError("NaN in an offset"))
     assert E.summarise([rec, {"success": True, "physics_retry": {"time_step": 0.005}}])["physics_retries"] == 2
 
     # the finer step reaches the plant

@@ -510,8 +510,15 @@ def visuomotor_specs(scenario: str, method: str, trials: int, seed: int = 0, ite
 
 
 def is_divergence(error: BaseException) -> bool:
-    """Whether an exception of a trial is the contact solve diverging (Drake's NaN checks), not a bug."""
-    return isinstance(error, RuntimeError) and any(m in str(error) for m in _DIVERGENCE_MARKS)
+    """Whether an exception of a trial is the contact solve diverging (Drake's NaN checks: the
+    solver's line search, SceneGraph's pose inputs), not a bug. The project's own RuntimeErrors
+    (weights, store, a scene off the table) are not."""
+    from drake_grasp.experiments.store import StoreError
+    from drake_grasp.nets.grconvnet import WeightsError
+
+    if not isinstance(error, RuntimeError) or isinstance(error, (WeightsError, StoreError, SceneLeftTable)):
+        return False
+    return any(m in str(error) for m in _DIVERGENCE_MARKS)
 
 
 def run_trial_record(spec: VisuomotorSpec, run=None) -> dict:
@@ -614,8 +621,8 @@ def summarise(records: list[dict]) -> dict:
     fd = [r["final_distance_m"] for r in records if r.get("final_distance_m") is not None]
     idist = [r["init_distance_m"] for r in records if r.get("init_distance_m") is not None]
     errors = sum(1 for r in records if str(r.get("failure", "")).startswith("error"))
-    return {"physics_retries": sum(1 for r in records if r.get("physics_retry")),
-            "trials": n, "successes": k, "success_rate": k / n if n else None, "success_rate_ci95": [lo, hi],
+    return {"trials": n, "successes": k, "success_rate": k / n if n else None, "success_rate_ci95": [lo, hi],
             "mean_final_distance_m": float(np.mean(fd)) if fd else None,
             "mean_init_distance_m": float(np.mean(idist)) if idist else None, "errors": errors,
+            "physics_retries": sum(1 for r in records if r.get("physics_retry")),
             "failure_kinds": dict(Counter(k for k in map(failure_kind, records) if k))}
