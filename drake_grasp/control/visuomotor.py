@@ -93,9 +93,13 @@ STOP_VETO = 0.05
 # Measured with the shipped weights on the same 100 scenes, ctr: static clutter 91 adaptive, 91
 # fully open (the same 9 failures: goals 1.9-8 cm from any true grasp, where the opening does not
 # matter); clutter with noise 86 and 86 (2 won, 2 lost); a fixed 0.035 lost 3 in static clutter
-# (88: wide objects). So it is off: the fully open fingers are not what fails. To rerun: set it
-# here (pool workers import this file) and `python benchmarks/visuomotor_protocol.py --trials 100
-# --scenarios clutter --methods ctr --out runs/preshape`; campaign configs record it when set
+# (88: wide objects). Over all 400 static-clutter scenes, adaptive: 371 (92.8 % [89.8, 94.9])
+# against 365 fully open, 9 won (8 of them failures whose hand had stopped 0.8-2.1 cm from a
+# true grasp, later than scene 100) and 3 lost: a gain of 1.5 points, short of the 95 % target and not yet
+# measured in the other rows, so it stays off (on, it would change every stored row). To rerun:
+# set it here (pool workers import this file) and `python benchmarks/visuomotor_protocol.py
+# --trials 400 --scenarios clutter --noise off --methods ctr --out runs/preshape400`; campaign
+# configs record it when set
 PRESHAPE_HALF_OPEN = None
 
 
