@@ -142,12 +142,12 @@ def cmd_experiment(args) -> int:
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    if args.retry_errors and not args.resume:
+        print("error: --retry-errors needs --resume (it reruns stored trials)", file=sys.stderr)
+        return 2
     print(f"visuomotor {args.scenario} / {args.method} / motion noise {'on' if args.motion_noise else 'off'}: "
           f"{len(specs)} trials of up to {args.iterations} iterations -> {args.out}/results.sqlite", flush=True)
     try:
-        if args.retry_errors and not args.resume:
-            print("error: --retry-errors needs --resume (it reruns stored trials)", file=sys.stderr)
-            return 2
         records = run_campaign(specs, args.out, workers=args.workers, resume=args.resume,
                                retry_errors=args.retry_errors)
     except StoreError as e:

@@ -163,11 +163,7 @@ def test_offset_gate_starts_as_the_plain_network_and_lets_each_image_tilt_its_un
     def tilt(net, depth):  # the first layer's response to a move in x: the same for every image when plain
         with torch.no_grad():
             f = net.image_features(torch.from_numpy(np.asarray(depth))[None, None])
-            o = torch.tensor([[[0.0, 0.0, 0.0], [0.01, 0.0, 0.0]]])
-            enc = offset_features(o)
-            pre = f[:, None, :256] + net.fc1_offset(enc)
-            if net.config.offset_gate:
-                pre = pre + torch.einsum("bkj,bhj->bkh", enc, f[:, 256:].reshape(1, 256, 4))
+            pre = net.first_layer(f, torch.tensor([[[0.0, 0.0, 0.0], [0.01, 0.0, 0.0]]]))
             return (pre[0, 1] - pre[0, 0]).numpy()
 
     assert np.allclose(tilt(plain, a), tilt(plain, b), atol=1e-6)

@@ -527,22 +527,23 @@ def run_trial_record(spec: VisuomotorSpec, run=None) -> dict:
     exception, or a second failure, becomes an error record (a bug, not an outcome: kept visible in
     the results). `run(spec, time_step)`: the trial (default `run_visuomotor_trial`)."""
     run = run or (lambda s, time_step: run_visuomotor_trial(s, time_step=time_step))
-    retry = None
-    for time_step in (None, RETRY_TIME_STEP):
-        try:
-            rec = run(spec, time_step)
-            if retry is not None:
-                rec["physics_retry"] = retry
-            return rec
-        except Exception as e:
-            err = f"error: {type(e).__name__}: {e}"
-            if retry is not None or not is_divergence(e):
-                rec = {"key": spec.key, **asdict(spec), "success": False, "failure": err,
-                       "traceback": traceback.format_exc(limit=5)}
-                if retry is not None:
-                    rec["physics_retry"] = retry
-                return rec
-            retry = {"time_step": RETRY_TIME_STEP, "first_error": err[:500]}
+
+    def error_record(e):
+        return {"key": spec.key, **asdict(spec), "success": False, "failure": f"error: {type(e).__name__}: {e}",
+                "traceback": traceback.format_exc(limit=5)}
+
+    try:
+        return run(spec, None)
+    except Exception as e:
+        if not is_divergence(e):
+            return error_record(e)
+        retry = {"time_step": RETRY_TIME_STEP, "first_error": error_record(e)["failure"][:500]}
+    try:
+        rec = run(spec, RETRY_TIME_STEP)
+    except Exception as e:
+        rec = error_record(e)
+    rec["physics_retry"] = retry
+    return rec
 
 
 def _run_spec(spec: VisuomotorSpec):

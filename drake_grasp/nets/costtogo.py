@@ -96,8 +96,9 @@ class CostToGoNet(nn.Module):
             return torch.cat([a, self.fc1_gate(a)], 1)
         return a
 
-    def head(self, features: torch.Tensor, offsets: torch.Tensor) -> torch.Tensor:
-        """features (B, ...) from `image_features`, raw offsets (B, K, 3) -> predicted cost (B, K), metres.
+    def first_layer(self, features: torch.Tensor, offsets: torch.Tensor) -> torch.Tensor:
+        """features (B, ...) from `image_features`, raw offsets (B, K, 3) -> the first fully
+        connected layer's pre-activation (B, K, hidden).
 
         Plain: hidden unit k is relu(a_k(image) + w_k . e(offset)), a ridge whose direction w_k is
         the same for every image (only its place moves). With offset_gate the weights are
@@ -109,7 +110,11 @@ class CostToGoNet(nn.Module):
         if self.config.offset_gate:
             g = features[:, hidden:].reshape(len(features), hidden, self.n_enc)
             pre = pre + torch.einsum("bkj,bhj->bkh", enc, g)
-        return self.fc2(torch.relu(pre)).squeeze(-1)
+        return pre
+
+    def head(self, features: torch.Tensor, offsets: torch.Tensor) -> torch.Tensor:
+        """features (B, ...) from `image_features`, raw offsets (B, K, 3) -> predicted cost (B, K), metres."""
+        return self.fc2(torch.relu(self.first_layer(features, offsets))).squeeze(-1)
 
     def forward(self, depth: torch.Tensor, offsets: torch.Tensor) -> torch.Tensor:
         return self.head(self.image_features(depth), offsets)
