@@ -328,6 +328,36 @@ def test_stop_check_puts_off_a_grasp_on_nothing(monkeypatch):
     assert jumped[2, 0] > 0.02 and jumped[3, 0] < -0.02, jumped
 
 
+def test_the_gripper_command_ramps_shut_at_the_close_speed(monkeypatch):
+    """The close is a ramp from the pre-shape at CLOSE_SPEED (a step slams the fingers in at up to
+    0.7 m/s and shoves an object 1-2 cm off the centre line out of the jaw); the command is read
+    at every plant step, so it moves between the controller's 0.1 s updates."""
+    from dataclasses import replace
+
+    import drake_grasp.control.visuomotor as vm
+
+    ctrl = vm.VisuomotorController(lambda *a: np.zeros(3), np.array([0.5, 0.1, 0.0, 0.3]))
+    ctx = ctrl.CreateDefaultContext()
+    closing = vm.ControllerState(phase=vm.Phase.CLOSE, gripper=0.0, close_from=0.03, close_start=1.0)
+    ctx.get_mutable_abstract_state(0).set_value(closing)
+
+    def command(t):
+        ctx.SetTime(t)
+        return float(ctrl.GetOutputPort("gripper_position").Eval(ctx)[0])
+
+    monkeypatch.setattr(vm, "CLOSE_SPEED", 0.075)
+    assert command(1.0) == pytest.approx(0.03)
+    assert command(1.2) == pytest.approx(0.03 - 0.075 * 0.2)
+    assert command(1.6) == 0.0  # shut, and stays there
+    ctx.get_mutable_abstract_state(0).set_value(replace(closing, phase=vm.Phase.LIFT, phase_start=1.8))
+    assert command(1.9) == 0.0
+    ctx.get_mutable_abstract_state(0).set_value(replace(closing, phase=vm.Phase.DESCEND, gripper=0.03))
+    assert command(1.2) == pytest.approx(0.03)  # open until the close
+    monkeypatch.setattr(vm, "CLOSE_SPEED", None)
+    ctx.get_mutable_abstract_state(0).set_value(closing)
+    assert command(1.0) == 0.0  # a step
+
+
 def test_preshape_opens_past_the_object_under_the_tcp_not_to_its_neighbour():
     """The adaptive pre-shape: the extent along the closing axis of what stands under the TCP, plus
     the clearance; a neighbour past a gap does not widen it; nothing under the TCP: fully open."""
@@ -357,16 +387,22 @@ def test_preshape_opens_past_the_object_under_the_tcp_not_to_its_neighbour():
     assert preshape_half_open(np.zeros((0, 3)), pose, tcp_z=0.02) == HALF_OPEN
 
 
-def test_campaign_config_records_the_preshape_only_when_set(monkeypatch):
-    """The pre-shape changes every method's grasp motion: a campaign run with it is not the stored
-    one (resuming across is refused by the config check); off, the config is what it was."""
+def test_campaign_config_records_the_preshape_and_the_close_speed(monkeypatch):
+    """The pre-shape and the close's speed change every method's grasp motion: a campaign run with
+    other ones is not the stored one (resuming across is refused by the config check); off (as in
+    controller version 2), the config carries neither key."""
     import drake_grasp.control.visuomotor as vm
     from drake_grasp.experiments.visuomotor import campaign_config
 
     specs = visuomotor_specs("single", "gpd", 1)
-    assert "preshape_half_open" not in campaign_config(specs)
-    monkeypatch.setattr(vm, "PRESHAPE_HALF_OPEN", "adaptive")
-    assert campaign_config(specs)["preshape_half_open"] == "adaptive"
+    config = campaign_config(specs)
+    assert config["preshape_half_open"] == "adaptive" and config["close_speed_m_s"] == vm.CLOSE_SPEED
+    assert config["controller_version"] == 3
+    monkeypatch.setattr(vm, "CLOSE_SPEED", 0.04)
+    assert campaign_config(specs)["close_speed_m_s"] == 0.04
+    monkeypatch.setattr(vm, "PRESHAPE_HALF_OPEN", None)
+    monkeypatch.setattr(vm, "CLOSE_SPEED", None)
+    assert not {"preshape_half_open", "close_speed_m_s"} & set(campaign_config(specs))
 
 
 def test_failure_kinds_read_from_the_records():
@@ -378,10 +414,14 @@ def test_failure_kinds_read_from_the_records():
             {"success": False, "lifts": lift(0.1, 0.1), "gripper_q": 0.01},
             {"success": False, "lifts": lift(0.1, 0.0), "gripper_q": 0.01},
             {"success": False, "lifts": lift(0.0, 0.0), "gripper_q": 0.0},
-            {"success": False, "lifts": lift(0.01), "gripper_q": 0.02}]
-    assert [failure_kind(r) for r in recs] == [None, "error", "two lifted", "not held", "closed on nothing", "not lifted"]
+            {"success": False, "lifts": lift(0.01), "gripper_q": 0.02},
+            # closed on something 4 cm wide, shut fully during the lift: it slipped out
+            {"success": False, "lifts": lift(0.0, 0.0), "gripper_q": 0.0, "gripper_q_closed": 0.02},
+            {"success": False, "lifts": lift(0.0, 0.0), "gripper_q": 0.0, "gripper_q_closed": 0.0}]
+    assert [failure_kind(r) for r in recs] == [None, "error", "two lifted", "not held", "closed on nothing",
+                                               "not lifted", "dropped", "closed on nothing"]
     assert summarise(recs)["failure_kinds"] == {"error": 1, "two lifted": 1, "not held": 1,
-                                                 "closed on nothing": 1, "not lifted": 1}
+                                                 "closed on nothing": 2, "not lifted": 1, "dropped": 1}
 
 
 def test_a_diverged_contact_solve_is_run_again_at_a_finer_step_and_only_that(tmp_path):

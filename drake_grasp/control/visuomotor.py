@@ -9,7 +9,9 @@
     6      move the hand toward it (at most MAX_STEP_XY / MAX_STEP_THETA per iteration)
     7      and a fixed step down in z (the start distance spread over 80 % of the iterations)
     8  execute a fixed grasp motion: straight down to GRASP_DEPTH below the object top seen in the
-       last image (but the TCP MIN_TCP_Z above the table seen in it), close, lift LIFT_HEIGHT
+       last image (but the TCP MIN_TCP_Z above the table seen in it), the fingers opened a little
+       past what that image shows under the TCP (PRESHAPE_HALF_OPEN), close at CLOSE_SPEED, lift
+       LIFT_HEIGHT
     9  judge (physics: the object is lifted and touches both fingers) and measure the final hand
        pose's distance to the closest true grasp (simulation ground truth)
 
@@ -93,20 +95,30 @@ STOP_VETO = 0.05
 # Measured with the shipped weights on the same 100 scenes, ctr: static clutter 91 adaptive, 91
 # fully open (the same 9 failures: goals 1.9-8 cm from any true grasp, where the opening does not
 # matter); clutter with noise 86 and 86 (2 won, 2 lost); a fixed 0.035 lost 3 in static clutter
-# (88: wide objects). Over all 400 static-clutter scenes, adaptive: 371 (92.8 % [89.8, 94.9])
-# against 365 fully open, 9 won (8 of them failures whose hand had stopped 0.8-2.1 cm from a
-# true grasp, later than scene 100) and 3 lost: a gain of 1.5 points, short of the 95 % target and not yet
-# measured in the other rows, so it stays off (on, it would change every stored row). To rerun:
-# set it here (pool workers import this file) and `python benchmarks/visuomotor_protocol.py
-# --trials 400 --scenarios clutter --noise off --methods ctr --out runs/preshape400`; campaign
-# configs record it when set
-PRESHAPE_HALF_OPEN = None
+# (88: wide objects). Over all 400 static-clutter scenes (controller version 2), adaptive: 371
+# (92.8 % [89.8, 94.9]) against 365 fully open, 9 won (8 of them failures whose hand had stopped
+# 0.8-2.1 cm from a true grasp) and 3 lost. On since controller version 3, with CLOSE_SPEED
+# (campaign configs record it when set)
+PRESHAPE_HALF_OPEN = "adaptive"
+# how fast each finger closes (m/s): the gripper command goes from the pre-shape to shut at this
+# speed (the jaw at 150 mm/s, the top of a Robotiq 2F-85's 20-150 mm/s); None: a step, as before
+# controller version 3 (the fingers' PD then slams them in at up to GRIPPER_FORCE_LIMIT / (kd +
+# damping), 0.7 m/s). Replayed on the 35 failed static-clutter scenes of version 2 (the approach
+# is the same: only the close differs), a step shoved objects 1-2 cm off the centre line out of the
+# jaw or set them turning out during the lift; ramped at 0.075, 13 of the 35 were held (0.04: the
+# same 13, but the close outlasts CLOSE_S on narrow objects). A stronger grip instead (40 N a
+# finger, the step kept) held 7 of the 35 and lost 4 that 15 N had held, over the 400: 368 against
+# 365; 100 N held none more of the 35; 40 N ramped 12 of them, and lost one of the 4 (15 N
+# ramped held all 4), so the grip stays at 15 N
+CLOSE_SPEED = 0.075
 
 
 # the version of the grasp motion and its stop, recorded in every visuomotor campaign's config:
 # 2: the fingers' clearance above the table measured in the last image (version 1 counted it from
 #    the believed pose, which drifts under motion noise)
-CONTROLLER_VERSION = 2
+# 3: the fingers close at CLOSE_SPEED instead of a step, from the adaptive pre-shape
+#    (PRESHAPE_HALF_OPEN) instead of fully open
+CONTROLLER_VERSION = 3
 
 
 class Phase(enum.IntEnum):
@@ -373,6 +385,8 @@ class ControllerState:
     descend_from: float = 0.0
     descend_to: float = 0.0
     gripper: float = assets.GRIPPER_MAX_Q
+    close_from: float = assets.GRIPPER_MAX_Q  # the opening the close started from
+    close_start: float = 0.0
     hands: list = field(default_factory=list)  # believed hand per iteration
     final_executed: np.ndarray | None = None
     stop_reason: str = ""
@@ -461,6 +475,7 @@ class VisuomotorController(LeafSystem):
             s.believed = s.believed.copy()
             s.believed[3] = z_believed
             if a >= 1.0:
+                s.close_from, s.close_start = s.gripper, t
                 s.phase, s.phase_start, s.gripper = Phase.CLOSE, t, 0.0
         elif s.phase == Phase.CLOSE:
             if t - s.phase_start >= CLOSE_S:
@@ -484,7 +499,11 @@ class VisuomotorController(LeafSystem):
         output.set_value(RigidTransform(hand_rotation(e[2]), [e[0], e[1], e[3]]))
 
     def _calc_gripper(self, context, output: BasicVector):
-        output.SetFromVector([self._status(context).gripper])
+        s = self._status(context)
+        q = s.gripper
+        if CLOSE_SPEED and s.phase >= Phase.CLOSE:  # the command ramps shut (evaluated at every plant step)
+            q = max(s.gripper, s.close_from - CLOSE_SPEED * (context.get_time() - s.close_start))
+        output.SetFromVector([q])
 
     def _calc_status(self, context, output):
         output.set_value(self._status(context))

@@ -398,7 +398,7 @@ def run_visuomotor_trial(spec: VisuomotorSpec, model=None, meshcat=None, pool=No
     sim = Simulator(diagram, context)
     sim.Initialize()
     status_port = ctrl.GetOutputPort("status")
-    moved, move_info, final = False, None, None
+    moved, move_info, final, q_closed = False, None, None, None
     move_at = spec.iterations // 3 if spec.scenario == "clutter-moving" else None
     t_sim = time.perf_counter()
     while context.get_time() < MAX_SIM_S:
@@ -424,6 +424,8 @@ def run_visuomotor_trial(spec: VisuomotorSpec, model=None, meshcat=None, pool=No
                      "iterations": st.iteration, "stop": st.stop_reason, "stop_distance_m": st.last_distance,
                      "stop_checks": st.stop_checks,
                      "believed_error_m": float(np.hypot(*(st.believed[:2] - hand[:2])))}
+        if q_closed is None and st.phase >= Phase.LIFT:  # what the fingers closed on, before the lift
+            q_closed = float(station.plant.GetPositions(station.plant.GetMyContextFromRoot(context), station.gripper)[0])
         if st.phase == Phase.DONE or (approach_only and final is not None):
             break
     sim_wall = time.perf_counter() - t_sim
@@ -448,6 +450,7 @@ def run_visuomotor_trial(spec: VisuomotorSpec, model=None, meshcat=None, pool=No
         "key": spec.key, **asdict(spec), "objects": [p.key for p in placed],
         "success": None if approach_only else held is not None, "held": held, "lifts": lifts,
         "gripper_q": float(station.plant.GetPositions(plant_ctx, station.gripper)[0]),
+        "gripper_q_closed": q_closed,
         "failure": ("approach_only" if approach_only else None if held is not None
                     else "not_finished" if st.phase != Phase.DONE else "not_lifted"),
         "init_distance_m": init_distance,
@@ -573,10 +576,14 @@ def campaign_config(specs: list[VisuomotorSpec], weights=None) -> dict:
               "scene_version": SCENE_VERSION,
               # the stop and the grasp motion, shared by every method
               "controller_version": CONTROLLER_VERSION}
-    from drake_grasp.control.visuomotor import PRESHAPE_HALF_OPEN
+    from drake_grasp.control.visuomotor import CLOSE_SPEED, PRESHAPE_HALF_OPEN
 
-    if PRESHAPE_HALF_OPEN is not None:  # the gripper pre-shape, off by default (campaigns before it carry no such key)
+    # the gripper pre-shape and the close's speed (campaigns of version 2 carry no such keys:
+    # fully open, a step)
+    if PRESHAPE_HALF_OPEN is not None:
         config["preshape_half_open"] = PRESHAPE_HALF_OPEN
+    if CLOSE_SPEED:
+        config["close_speed_m_s"] = CLOSE_SPEED
     if s0.method in NETWORK_METHODS:
         # trials of other weights or of another way of using them are not comparable either
         config["network"] = network_identity(weights)
@@ -596,10 +603,15 @@ def run_campaign(specs: list[VisuomotorSpec], out_dir, workers: int = 2, resume:
                                specs, _run_spec, workers, resume, progress, retry_errors=retry_errors)
 
 
+CLOSED_Q = 0.002  # m: a finger this near the centre line has closed on nothing
+
+
 def failure_kind(record: dict) -> str | None:
     """What a failed trial's record shows happened (None for a success): "error" (the simulation
     failed), "two lifted" (two or more objects rose, none held by both fingers), "not held" (one
-    rose without both fingers on it), "closed on nothing" (the gripper shut fully), "not lifted"
+    rose without both fingers on it), "dropped" (the gripper closed on something and shut fully
+    during the lift: the object slid or turned out of the pads; records before `gripper_q_closed`
+    count these as closing on nothing), "closed on nothing" (the gripper shut fully), "not lifted"
     (it closed on something that did not rise)."""
     if record.get("success"):
         return None
@@ -610,7 +622,9 @@ def failure_kind(record: dict) -> str | None:
         return "two lifted"
     if risen:
         return "not held"
-    return "closed on nothing" if record.get("gripper_q", 1.0) < 0.002 else "not lifted"
+    if record.get("gripper_q", 1.0) >= CLOSED_Q:
+        return "not lifted"
+    return "dropped" if (record.get("gripper_q_closed") or 0.0) >= CLOSED_Q else "closed on nothing"
 
 
 def summarise(records: list[dict]) -> dict:
