@@ -109,7 +109,7 @@ PRESHAPE_HALF_OPEN = "adaptive"
 # same 13, but the close outlasts CLOSE_S on narrow objects). A stronger grip instead (40 N a
 # finger, the step kept) held 7 of the 35 and lost 4 that 15 N had held, over the 400: 368 against
 # 365; 100 N held none more of the 35; 40 N ramped 12 of them, and lost one of the 4 (15 N
-# ramped held all 4), so the grip stays at 15 N
+# ramped held all 4), so the grip stays at 15 N. Replay: `benchmarks/visuomotor_close.py`
 CLOSE_SPEED = 0.075
 
 
