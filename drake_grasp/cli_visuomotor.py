@@ -15,6 +15,8 @@ def cmd_dataset(args) -> int:
 
     if args.on_policy:
         return _cmd_on_policy(args)
+    if args.relabel:
+        return _cmd_relabel(args)
     if args.images < 1:
         print(f"error: --images must be >= 1, not {args.images}", file=sys.stderr)
         return 2
@@ -25,6 +27,20 @@ def cmd_dataset(args) -> int:
         return 2
     print(f"{s['written']} images written to {args.out} in {s['wall_s']:.0f} s "
           f"({s['images_per_s'] or 0:.1f} images/s); {s['images']} in the folder")
+    _emit(args, s)
+    return 0
+
+
+def _cmd_relabel(args) -> int:
+    from drake_grasp.datasets.visuomotor import relabel
+
+    try:
+        s = relabel(args.out, args.workers)
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print(f"{s['relabelled']} of {s['chunks']} chunks of {args.out} relabelled with cost metric version "
+          f"{s['metric_version']} in {s['wall_s']:.0f} s (the others had it already)")
     _emit(args, s)
     return 0
 
@@ -88,7 +104,10 @@ def cmd_train(args) -> int:
                         max_minutes=args.max_minutes, config=cfg, extra=extra_sets, init=init, device=args.device)
     img = evaluate(model, data.subset(data.test & ~data.unseen))
     obj = evaluate(model, data.subset(data.unseen))
-    extra = {"data": str(args.data), "images": len(data), "seed": args.seed, "lr": args.lr, "batch_size": args.batch_size,
+    from drake_grasp.grasping.costtogo import METRIC_VERSION
+
+    extra = {"data": str(args.data), "images": len(data), "metric_version": METRIC_VERSION,
+             "seed": args.seed, "lr": args.lr, "batch_size": args.batch_size,
              "epochs": args.epochs, "image_wise": img, "object_wise": obj,
              "best_epoch": info["best_epoch"], "history": info["history"], "device": info["device"],
              "command": "drake-grasp " + " ".join(sys.argv[1:])}

@@ -12,7 +12,11 @@ of the hand pose it leads to (`grasping.costtogo`).
 Layout: DIR/chunk_NNNNN.npz, each SCENES_PER_CHUNK scenes, arrays
     depth (n, 64, 64) float16 metres (0 = missing), offsets (n, K, 3), cost (n, K), hand (n, 3),
     camera_height (n,), scene (n,), unseen (n,) bool, test (n,) bool (image-wise held-out scenes)
-Generation is seeded per chunk and resumable: finished chunks are kept.
+Generation is seeded per chunk and resumable: finished chunks are kept. DIR/collection.json records
+the seed, the command and the cost metric's version (`grasping.costtogo.METRIC_VERSION`); `load`
+refuses labels of another version, and `relabel` rewrites them in place (the scenes are rebuilt from
+the seed, the stored hands and offsets labelled anew; the images and offsets are those a fresh
+generation writes, since neither depends on the metric).
 """
 
 from __future__ import annotations
@@ -136,7 +140,7 @@ def scene_images(rng, placed, renderer, grasps, n_images: int, noise: bool = Tru
 
 
 def _chunk(args):
-    from drake_grasp.grasping.costtogo import true_grasps
+    from drake_grasp.grasping.costtogo import METRIC_VERSION, true_grasps
 
     out, c, seed = args
     r = _W["renderer"]
@@ -153,6 +157,7 @@ def _chunk(args):
         part.update(scene=np.full(m, s, np.int32), unseen=np.full(m, unseen), test=np.full(m, test))
         parts.append(part)
     data = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+    data["metric_version"] = np.array(METRIC_VERSION)
     tmp = Path(out) / f".chunk_{c:05d}.tmp.npz"
     np.savez_compressed(tmp, **data)
     tmp.rename(Path(out) / f"chunk_{c:05d}.npz")  # a chunk exists only when complete
@@ -194,14 +199,17 @@ def generate(out_dir, images: int, seed: int = 0, workers: int = 2, progress: bo
     out.mkdir(parents=True, exist_ok=True)
     per_chunk = SCENES_PER_CHUNK * IMAGES_PER_SCENE
     chunks = math.ceil(images / per_chunk)
+    from drake_grasp.grasping.costtogo import METRIC_VERSION
+
     mf = out / "collection.json"
     old = read_collection(mf)
     if old:
         if old.get("kind") != OFFLINE_KIND or old.get("seed") != seed:
             raise ValueError(f"{mf}: {old.get('kind')!r} data of seed {old.get('seed')!r}, not {OFFLINE_KIND!r} "
                              f"of seed {seed}; use another --out")
+        check_metric(mf, old)
     n_images = max(chunks * per_chunk, int(old.get("images", 0)))
-    meta = {"kind": OFFLINE_KIND, "seed": seed, "images": n_images,
+    meta = {"kind": OFFLINE_KIND, "seed": seed, "images": n_images, "metric_version": METRIC_VERSION,
             "command": f"drake-grasp dataset visuomotor --out {out_dir} --images {n_images} --seed {seed}"}
     mf.write_text(json.dumps(meta, indent=1) + "\n")
     todo = [c for c in range(chunks) if not (out / f"chunk_{c:05d}.npz").exists()]
@@ -223,6 +231,80 @@ def generate(out_dir, images: int, seed: int = 0, workers: int = 2, progress: bo
 
 
 OFFLINE_KIND = "visuomotor offline"
+# relabel: the median cost of a chunk's offsets drawn near true grasps, at most (1.1-1.3 cm where the
+# scenes rebuilt match, 3.3-4.9 cm measured with another seed's)
+NEAR_COST_LIMIT = 0.022
+
+
+def check_metric(path, collection: dict) -> None:
+    """ValueError naming the collection file if its labels are of another metric version than
+    `grasping.costtogo.METRIC_VERSION` (a collection without the field is of version 1)."""
+    from drake_grasp.grasping.costtogo import METRIC_VERSION
+
+    v = collection.get("metric_version", 1)
+    if v != METRIC_VERSION:
+        fix = (f"relabel it: drake-grasp dataset visuomotor --relabel --out {Path(path).parent}"
+               if collection.get("kind") == OFFLINE_KIND else "collect it again into another folder")
+        raise ValueError(f"{path}: labels of cost metric version {v}, not {METRIC_VERSION}; {fix}")
+
+
+def _relabel_chunk(args):
+    from drake_grasp.grasping.costtogo import METRIC_VERSION, NO_GRASP_COST, compose, cost_to_go, true_grasps
+
+    path, seed = args
+    z = dict(np.load(path))
+    if int(z.get("metric_version", 1)) == METRIC_VERSION:
+        return path, None
+    r = _W["renderer"]
+    cost = np.zeros_like(z["cost"])
+    for s in np.unique(z["scene"]):
+        rng = np.random.default_rng([seed, int(s)])  # the draws of _chunk, up to the placement
+        unseen = rng.random() < UNSEEN_FRACTION
+        n = 1 if rng.random() < 0.35 else int(rng.integers(2, 7))
+        placed = place_scene(rng, _W["unseen"] if unseen else _W["seen"], n, r)
+        poses = true_grasps([(p.model, p.X_WO) for p in placed]).poses
+        for j in np.nonzero(z["scene"] == s)[0]:
+            cost[j] = cost_to_go(compose(z["hand"][j].astype(float), z["offsets"][j].astype(float)), poses)
+    near = float(np.median(cost[:, OFFSETS_PER_IMAGE // 2:]))
+    if near > NEAR_COST_LIMIT:
+        raise ValueError(f"{path}: the scenes rebuilt from seed {seed} do not match the chunk (the offsets drawn "
+                         f"near true grasps cost {near * 100:.1f} cm in the median); generate the data again")
+    z["cost"], z["metric_version"] = cost, np.array(METRIC_VERSION)
+    tmp = Path(path).with_name(f".{Path(path).stem}.tmp.npz")
+    np.savez_compressed(tmp, **z)
+    tmp.rename(path)  # chunk by chunk: an interrupted relabel resumes where it stopped
+    return path, near
+
+
+def relabel(out_dir, workers: int = 2, progress: bool = True) -> dict:
+    """Rewrites the cost labels of an offline data folder with the current metric, in place and
+    resumably; collection.json records the new version when every chunk has it. ValueError naming
+    the folder or the chunk where it cannot."""
+    from drake_grasp.grasping.costtogo import METRIC_VERSION
+
+    out = Path(out_dir)
+    mf = out / "collection.json"
+    meta = read_collection(mf)
+    if meta.get("kind") != OFFLINE_KIND:
+        raise ValueError(f"{mf}: not an offline visuomotor collection ({meta.get('kind')!r}); only those can be "
+                         "relabelled")
+    files = sorted(out.glob("chunk_*.npz"))
+    if not files:
+        raise ValueError(f"{out}: no chunk_*.npz files to relabel")
+    t0 = time.perf_counter()
+    done = 0
+    for k, (_, near) in enumerate(run_chunks(_relabel_chunk, [(str(f), meta["seed"]) for f in files], workers,
+                                             _init), 1):
+        done += near is not None
+        if progress:
+            sys.stderr.write(f"\rdataset visuomotor --relabel: {k}/{len(files)} chunks   ")
+            sys.stderr.flush()
+    if progress:
+        sys.stderr.write("\n")
+    meta["metric_version"] = METRIC_VERSION
+    mf.write_text(json.dumps(meta, indent=1) + "\n")
+    return {"out": str(out), "chunks": len(files), "relabelled": done, "metric_version": METRIC_VERSION,
+            "wall_s": time.perf_counter() - t0}
 
 
 @dataclass
@@ -252,6 +334,9 @@ def load(data_dir) -> CostToGoData:
     files = sorted(d.glob("chunk_*.npz"))
     if not files:
         raise ValueError(f"{d}: no chunk_*.npz files (make them with `drake-grasp dataset visuomotor --out {d}`)")
+    collection = read_collection(d / "collection.json")
+    if collection:
+        check_metric(d / "collection.json", collection)
     parts = {k: [] for k in ("depth", "offsets", "cost", "unseen", "test", "camera_height")}
     for f in files:
         try:

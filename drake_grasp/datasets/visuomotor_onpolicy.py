@@ -139,13 +139,15 @@ def collect(out_dir, trials: int, weights, seed: int = 0, workers: int = 2, prog
         raise CollectionError(f"weights file not found: {weights}")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    from drake_grasp.grasping.costtogo import METRIC_VERSION
+
     meta = {"kind": "visuomotor on-policy", "weights": str(weights), "weights_sha256": weights_sha256(weights),
-            "seed": seed, "iterations": ITERATIONS, "scenario_mix": dict(SCENARIO_MIX), "noise_fraction": NOISE_FRACTION}
+            "metric_version": METRIC_VERSION, "seed": seed, "iterations": ITERATIONS, "scenario_mix": dict(SCENARIO_MIX), "noise_fraction": NOISE_FRACTION}
     mf = out / "collection.json"
     old = read_collection(mf, CollectionError)
     if old:
-        for k in ("weights_sha256", "seed", "iterations"):
-            if old.get(k) != meta[k]:
+        for k in ("weights_sha256", "seed", "iterations", "metric_version"):
+            if old.get(k, 1 if k == "metric_version" else None) != meta[k]:
                 raise CollectionError(f"{mf}: collected with {k} {old.get(k)!r}, not {meta[k]!r}; use another --out")
     chunks = math.ceil(trials / TRIALS_PER_CHUNK)
     meta["trials"] = max(chunks * TRIALS_PER_CHUNK, int(old.get("trials", 0)))

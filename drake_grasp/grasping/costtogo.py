@@ -1,14 +1,20 @@
 """Cost-to-go ground truth of the visuomotor controller (Viereck, ten Pas, Platt).
 
 A hand pose over the table is h = (x, y, θ): the TCP's world x, y (metres) and the yaw of the
-fingers' closing axis about world z (radians). The hand approaches straight down. The distance
-between two hand poses is
+fingers' closing axis about world z (radians). The hand approaches straight down. The distance from a
+hand pose h to a grasp g is measured in the grasp's own axes (metric version 2):
 
-    d(h, g) = |(x, y)_h - (x, y)_g| + ANGLE_WEIGHT * |wrap_{π}(θ_h - θ_g)|
+    d(h, g) = |Δ across| + ALONG_WEIGHT * |Δ along| + ANGLE_WEIGHT * |wrap_{π}(θ_h - θ_g)|
 
-where the angle difference is taken modulo π (a parallel-jaw grasp is the same turned by half a
-turn) and lies in [0, π/2]. ANGLE_WEIGHT = 0.03 m/rad: 1 cm of position counts as much as 19
-degrees of yaw. The cost-to-go of a hand pose is its distance to the closest true grasp.
+with Δ = (x, y)_h - (x, y)_g split along g's closing axis (cos θ_g, sin θ_g) and across it; the
+angle difference is taken modulo π (a parallel-jaw grasp is the same turned by half a turn) and lies
+in [0, π/2]. ALONG_WEIGHT = 0.5: a hand off along the closing axis still closes on the object (the
+first pad to touch pushes it toward the other); a hand more than a pad's half-width (1 cm) off
+across it closes beside the object. ANGLE_WEIGHT = 0.05 m/rad: 1 cm across counts as much as 11
+degrees of yaw. (Metric version 1, the labels of controller versions 1-3: |Δxy| + 0.03 m/rad x |Δθ|;
+in the closed loop's failures in clutter the final hand was > 1 cm off across in 8 of 24 and 20-90
+degrees off in yaw in 10, while errors along the axis up to 1.6 cm were held.) The cost-to-go of a
+hand pose is its distance to the closest true grasp.
 
 True grasps come from the complete geometry (`antipodal.sample_antipodal`), kept when they are
 executable straight down (`antipodal.grasps_in_world`: closing axis horizontal within 15 degrees,
@@ -29,7 +35,9 @@ import numpy as np
 from drake_grasp.grasping.antipodal import AntipodalGrasps, grasps_in_world, sample_antipodal
 from drake_grasp.objects import ObjectModel
 
-ANGLE_WEIGHT = 0.03  # metres per radian
+METRIC_VERSION = 2  # of hand_distance (recorded in data collections and network configs)
+ALONG_WEIGHT = 0.5  # an error along the grasp's closing axis, per metre across it
+ANGLE_WEIGHT = 0.05  # metres per radian
 REACH = 0.035  # the fixed grasp motion puts the pads' centre at most this far below the object top
 NO_GRASP_COST = 0.25  # cost-to-go when the scene holds no true grasp at all (a large distance)
 DOWN = np.array([0.0, 0.0, -1.0])
@@ -41,12 +49,17 @@ def wrap_half_turn(a):
 
 
 def hand_distance(h, g) -> np.ndarray:
-    """Pairwise distances (M, N) between hand poses h (M, 3) and g (N, 3)."""
+    """Pairwise distances (M, N) from hand poses h (M, 3) to grasps g (N, 3), in each grasp's axes
+    (not symmetric: d(h, g) is measured across and along g's closing axis)."""
     h = np.atleast_2d(np.asarray(h, dtype=float))
     g = np.atleast_2d(np.asarray(g, dtype=float))
-    dxy = np.hypot(h[:, None, 0] - g[None, :, 0], h[:, None, 1] - g[None, :, 1])
+    dx = h[:, None, 0] - g[None, :, 0]
+    dy = h[:, None, 1] - g[None, :, 1]
+    c, s = np.cos(g[None, :, 2]), np.sin(g[None, :, 2])
+    along = np.abs(dx * c + dy * s)
+    across = np.abs(dy * c - dx * s)
     dth = np.abs(wrap_half_turn(h[:, None, 2] - g[None, :, 2]))
-    return dxy + ANGLE_WEIGHT * dth
+    return across + ALONG_WEIGHT * along + ANGLE_WEIGHT * dth
 
 
 def cost_to_go(h, grasps) -> np.ndarray:

@@ -153,13 +153,21 @@ sha256 {c.get('weights_sha256', '?')}, labelled from the actual hand pose:
     if cfg.get("offset_gate"):
         fourier += (", the first layer's offset weights set per image by a gate linear in its image part "
                     "(`offset_gate`, `CostToGoNet.head`)")
+    metric = {1: "1: position + 0.03 m/rad x yaw", 2: "2: across the grasp's closing axis + 0.5 x along it + "
+              "0.05 m/rad x yaw"}.get(meta.get("metric_version", 1), str(meta.get("metric_version")))
+    metric += ", yaw modulo 180 degrees"
+    from drake_grasp.grasping.costtogo import METRIC_VERSION
+
+    old_labels = ("" if meta.get("metric_version", 1) == METRIC_VERSION else
+                  f"\nIts labels are of cost metric version {meta.get('metric_version', 1)}; the command above now writes "
+                  f"version {METRIC_VERSION} (metric 1 is the code of commit 88dd695 and before).\n")
     text = f"""# {weights.name}: CostToGoNet (visuomotor cost-to-go)
 
 Two convolutional ({cfg['conv1']} and {cfg['conv2']} 5x5 filters, ReLU, 2x2 max-pooling) and two fully
 connected layers ({cfg['hidden']} hidden units, then 1) as in `drake_grasp/nets/costtogo.py`; input a
 64x64 depth image and a hand-frame grasp offset (x, y, θ){fourier}, output the distance (m) from the pose it
-leads to, to the closest true grasp (`drake_grasp/grasping/costtogo.py`: position + 0.03 m/rad x yaw,
-yaw modulo 180 degrees). {weights.name} is a state_dict ({size_mb:.1f} MB), its config is in
+leads to, to the closest true grasp (`drake_grasp/grasping/costtogo.py`, cost metric version
+{metric}). {weights.name} is a state_dict ({size_mb:.1f} MB), its config is in
 {weights.with_suffix('.json').name}. Load with `drake_grasp.nets.costtogo.load_model`.
 {chr(10) + meta['note'] + chr(10) if meta.get('note') else ''}
 ## Data
@@ -169,7 +177,7 @@ procedural shapes in eight categories), camera 12-42 cm above an object; labels 
 on the complete geometry, executable straight down.
 
     {data_command}
-{onpolicy_data}
+{old_labels}{onpolicy_data}
 ## Training
     {meta.get('command', '(command not recorded)')}
 
