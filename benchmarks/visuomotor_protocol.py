@@ -25,7 +25,7 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default="runs/visuomotor")
     ap.add_argument("--weights", nargs="+", default=None,
-                    help="the network methods' weights (default models/costtogo.pt; several: their mean prediction)")
+                    help="the network methods' weights (default models/costtogo.pt and models/costtogo_m2.pt; several: the larger prediction, control.visuomotor.ENSEMBLE)")
     ap.add_argument("--retry-errors", action="store_true",
                     help="run the stored trials whose record is an error again (RETRY_TIME_STEP)")
     args = ap.parse_args(argv)

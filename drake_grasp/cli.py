@@ -597,8 +597,8 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--iterations", type=int, default=75, help="visuomotor: control iterations at most")
     e.add_argument("--motion-noise", action="store_true", help="visuomotor: perturb every commanded motion")
     e.add_argument("--weights", nargs="+", default=None,
-                   help="visuomotor ctr/reg/reg+ctr: the cost network's weights (default models/costtogo.pt; "
-                        "several files: the mean of their predictions); "
+                   help="visuomotor ctr/reg/reg+ctr: the cost network's weights (default models/costtogo.pt and "
+                        "models/costtogo_m2.pt; several files: the larger of their predictions); "
                         "a campaign is tied to its weights' SHA-256, so other weights need another --out")
     e.add_argument("--resume", action="store_true", help="skip the trials already in OUT/results.sqlite")
     e.add_argument("--retry-errors", action="store_true",
@@ -641,7 +641,9 @@ def build_parser() -> argparse.ArgumentParser:
     ds.add_argument("--seed", type=int, default=0)
     ds.add_argument("--workers", type=int, default=2)
     ds.add_argument("--relabel", action="store_true", help="grconvnet: rewrite the ground-truth rectangles of "
-                    "the dataset in --out (every executable grasp) from its saved depth images, without rendering")
+                    "the dataset in --out (every executable grasp) from its saved depth images, without rendering; "
+                    "visuomotor: rewrite the cost labels in --out with the current cost metric (scenes rebuilt "
+                    "from the collection's seed, no rendering; resumable)")
     ds.add_argument("--on-policy", action="store_true", help="visuomotor: images of the closed loop driven by "
                     "--weights in physics trials on training shapes, labelled (a DAgger round)")
     ds.add_argument("--weights", default=None, help="visuomotor --on-policy: the cost network driving the loop "

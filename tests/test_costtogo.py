@@ -9,6 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from drake_grasp.grasping.costtogo import (
+    ALONG_WEIGHT,
     ANGLE_WEIGHT,
     NO_GRASP_COST,
     compose,
@@ -25,9 +26,16 @@ from drake_grasp.objects import get_object
 
 
 def test_distance_cases():
-    g = np.array([[0.0, 0.0, 0.0]])
-    assert hand_distance([[0.01, 0.0, 0.0]], g)[0, 0] == pytest.approx(0.01)
-    assert hand_distance([[0.03, 0.04, 0.0]], g)[0, 0] == pytest.approx(0.05)
+    g = np.array([[0.0, 0.0, 0.0]])  # closing axis along world x
+    # along the closing axis an error counts ALONG_WEIGHT (0.5), across it fully
+    assert hand_distance([[0.01, 0.0, 0.0]], g)[0, 0] == pytest.approx(0.005)
+    assert hand_distance([[0.0, -0.01, 0.0]], g)[0, 0] == pytest.approx(0.01)
+    assert hand_distance([[0.03, 0.04, 0.0]], g)[0, 0] == pytest.approx(0.04 + ALONG_WEIGHT * 0.03)
+    # measured in the grasp's axes, whatever the hand's yaw: turned a quarter, x is across
+    g90 = np.array([[0.0, 0.0, math.pi / 2]])
+    assert hand_distance([[0.01, 0.0, math.pi / 2]], g90)[0, 0] == pytest.approx(0.01)
+    assert hand_distance([[0.01, 0.0, 0.0]], g90)[0, 0] == pytest.approx(0.01 + ANGLE_WEIGHT * math.pi / 2)
+    assert hand_distance([[0.0, 0.01, -math.pi / 2]], g90)[0, 0] == pytest.approx(0.005)
     # a parallel-jaw grasp turned half a turn is the same grasp
     assert hand_distance([[0.0, 0.0, math.pi]], g)[0, 0] == pytest.approx(0.0, abs=1e-12)
     # the largest angular difference is a quarter turn
@@ -35,7 +43,7 @@ def test_distance_cases():
     assert hand_distance([[0.0, 0.0, -0.1]], [[0.0, 0.0, math.pi - 0.1]])[0, 0] == pytest.approx(0.0, abs=1e-12)
     assert hand_distance([[0.0, 0.0, 0.2]], g)[0, 0] == pytest.approx(ANGLE_WEIGHT * 0.2)
     # closest of several; none at all -> the documented large cost
-    assert cost_to_go([[0.0, 0.0, 0.0]], np.array([[0.1, 0, 0], [0.02, 0, 0]]))[0] == pytest.approx(0.02)
+    assert cost_to_go([[0.0, 0.0, 0.0]], np.array([[0.0, 0.1, 0], [0.02, 0, 0]]))[0] == pytest.approx(0.01)
     assert cost_to_go([[0.0, 0.0, 0.0]], np.zeros((0, 3)))[0] == NO_GRASP_COST
 
 
@@ -78,6 +86,15 @@ def test_true_grasps_of_a_cube_straddle_it():
     assert np.all(g.z <= 0.05)
 
 
+def _distance_by_hand(p, th, g) -> float:
+    """The documented distance, one pair at a time: across and along the grasp's closing axis, and
+    the yaw difference modulo half a turn."""
+    a = np.array([math.cos(g[2]), math.sin(g[2])])
+    e = p - g[:2]
+    along, across = e @ a, a[0] * e[1] - a[1] * e[0]
+    return abs(across) + ALONG_WEIGHT * abs(along) + ANGLE_WEIGHT * abs((th - g[2] + math.pi / 2) % math.pi - math.pi / 2)
+
+
 def test_dataset_labels_match_brute_force():
     from drake_grasp.datasets import visuomotor as vd
     from drake_grasp.datasets.render import Placed, SceneRenderer, resting_pose
@@ -97,8 +114,7 @@ def test_dataset_labels_match_brute_force():
             x_axis = np.array([-math.sin(th), math.cos(th)])
             y_axis = np.array([math.cos(th), math.sin(th)])
             p = hand[:2] + o[0] * x_axis + o[1] * y_axis
-            best = min(math.hypot(*(p - g[:2])) + ANGLE_WEIGHT * abs((th + o[2] - g[2] + math.pi / 2) % math.pi - math.pi / 2)
-                       for g in grasps.poses)
+            best = min(_distance_by_hand(p, th + o[2], g) for g in grasps.poses)
             assert c == pytest.approx(best, abs=1e-5)
     # half the offsets are drawn near true grasps: their costs are small
     assert np.median(data["cost"][:, 5:]) < 0.02
@@ -123,6 +139,21 @@ def test_network_batches_offsets_per_image():
     # two convolutions and two fully connected layers
     assert sum(isinstance(m, torch.nn.Conv2d) for m in net.modules()) == 2
     assert sum(isinstance(m, torch.nn.Linear) for m in net.modules()) == 3  # fc1 split in image/offset parts + fc2
+
+
+def test_ensemble_combines_networks_by_mean_or_max():
+    from drake_grasp.nets.costtogo import CostToGoEnsemble
+
+    torch.manual_seed(0)
+    a, b = CostToGoNet().eval(), CostToGoNet().eval()
+    depth = np.random.default_rng(0).uniform(0.2, 0.4, (64, 64)).astype(np.float32)
+    offs = np.random.default_rng(1).uniform(-0.05, 0.05, (9, 3))
+    pa, pb = a.predict(depth, offs, True), b.predict(depth, offs, True)
+    assert not np.allclose(pa, pb)
+    assert np.allclose(CostToGoEnsemble([a, b]).predict(depth, offs, True), (pa + pb) / 2, atol=1e-6)
+    assert np.allclose(CostToGoEnsemble([a, b], "max").predict(depth, offs, True), np.maximum(pa, pb), atol=1e-6)
+    with pytest.raises(ValueError, match="'median'"):
+        CostToGoEnsemble([a, b], "median")
 
 
 def test_fourier_offset_encoding():
@@ -420,6 +451,46 @@ def test_offline_data_records_its_seed_and_cards_cite_extra_data(tmp_path, capsy
     assert "on-policy" not in card and f"| image-wise ({b}, held-out scenes of seen shapes)" in card
     assert main(["dataset", "visuomotor", "--out", str(a), "--images", "128", "--seed", "5"]) == 2
     assert "collection.json" in capsys.readouterr().err
+
+
+def test_labels_of_another_metric_are_refused_and_relabelled_in_place(tmp_path, monkeypatch, capsys):
+    """A folder whose labels are of an older cost metric does not load (the error names the file
+    and the fix); --relabel rebuilds its scenes from the seed and writes the labels a fresh
+    generation writes, keeping the images; a second relabel has nothing to do."""
+    import json
+
+    from drake_grasp.cli import main
+    from drake_grasp.datasets.visuomotor import generate, load
+    from drake_grasp.grasping import costtogo
+
+    a = tmp_path / "a"
+    generate(a, 128, seed=2, workers=1, progress=False)
+    fresh = dict(np.load(a / "chunk_00000.npz"))
+    # the folder as metric version 1 wrote it: other labels, no version recorded
+    z = dict(fresh)
+    z["cost"] = z["cost"] * 2 + 0.01
+    del z["metric_version"]
+    np.savez_compressed(a / "chunk_00000.npz", **z)
+    meta = json.loads((a / "collection.json").read_text())
+    del meta["metric_version"]
+    (a / "collection.json").write_text(json.dumps(meta))
+    with pytest.raises(ValueError, match=r"collection.json: labels of cost metric version 1, not 2; relabel"):
+        load(a)
+    assert main(["dataset", "visuomotor", "--relabel", "--out", str(a), "--workers", "1"]) == 0
+    assert "1 of 1 chunks" in capsys.readouterr().out
+    z = np.load(a / "chunk_00000.npz")
+    assert np.array_equal(z["depth"], fresh["depth"]) and np.allclose(z["cost"], fresh["cost"], atol=1e-7)
+    assert int(z["metric_version"]) == costtogo.METRIC_VERSION and len(load(a)) == 128
+    assert main(["dataset", "visuomotor", "--relabel", "--out", str(a), "--workers", "1"]) == 0
+    assert "0 of 1 chunks" in capsys.readouterr().out
+    # a chunk whose scenes do not rebuild from the seed is refused, not mislabelled
+    meta = json.loads((a / "collection.json").read_text())
+    (a / "collection.json").write_text(json.dumps({**meta, "seed": 9, "metric_version": 1}))
+    z = dict(np.load(a / "chunk_00000.npz"))
+    z["metric_version"] = np.array(1)
+    np.savez_compressed(a / "chunk_00000.npz", **z)
+    assert main(["dataset", "visuomotor", "--relabel", "--out", str(a), "--workers", "1"]) == 2
+    assert "do not match the chunk" in capsys.readouterr().err
 
 
 def test_every_shipped_network_has_a_card_and_loads_as_a_state_dict():

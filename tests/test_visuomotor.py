@@ -223,14 +223,19 @@ def test_network_campaigns_are_tied_to_their_weights(tmp_path):
     wb.load_state_dict(torch.load(tmp_path / "b.pt", weights_only=True))
     got = default_model(with_b[0].weights).state_dict()
     assert all(torch.equal(got[k], v) for k, v in wb.state_dict().items())
-    # several files: the mean of their predictions, both SHA-256s in the config
+    # several files: the larger of their predictions (ENSEMBLE), both SHA-256s and the combination
+    # in the config
     both = visuomotor_specs("clutter", "ctr", 3, weights=[tmp_path / "a.pt", tmp_path / "b.pt"])
     ens = default_model(both[0].weights)
-    depth, offs = np.full((64, 64), 0.3, np.float32), np.zeros((5, 3))
-    want = (default_model(tmp_path / "a.pt").predict(depth, offs) + default_model(tmp_path / "b.pt").predict(depth, offs)) / 2
-    assert np.allclose(ens.predict(depth, offs), want)
-    assert campaign_config(both, both[0].weights)["network"]["weights_sha256"] == [
-        a["network"]["weights_sha256"], b["network"]["weights_sha256"]]
+    depth, offs = np.full((64, 64), 0.3, np.float32), np.random.default_rng(0).uniform(-0.05, 0.05, (5, 3))
+    pa, pb = default_model(tmp_path / "a.pt").predict(depth, offs), default_model(tmp_path / "b.pt").predict(depth, offs)
+    assert np.allclose(ens.predict(depth, offs), np.maximum(pa, pb))
+    net = campaign_config(both, both[0].weights)["network"]
+    assert net["weights_sha256"] == [a["network"]["weights_sha256"], b["network"]["weights_sha256"]]
+    assert net["ensemble"] == "max" and "ensemble" not in a["network"]
+    # no --weights: the default pair
+    pair = campaign_config(ctr)["network"]
+    assert len(pair["weights_sha256"]) == 2 and pair["ensemble"] == "max"
     with pytest.raises(ValueError, match="not found"):
         visuomotor_specs("clutter", "ctr", 3, weights=tmp_path / "c.pt")
     with pytest.raises(ValueError, match="network methods"):
@@ -387,7 +392,7 @@ def test_preshape_opens_past_the_object_under_the_tcp_not_to_its_neighbour():
     assert preshape_half_open(np.zeros((0, 3)), pose, tcp_z=0.02) == HALF_OPEN
 
 
-def test_campaign_config_records_the_preshape_and_the_close_speed(monkeypatch):
+def test_campaign_config_records_the_preshape_the_close_speed_and_the_metric(monkeypatch):
     """The pre-shape and the close's speed change every method's grasp motion: a campaign run with
     other ones is not the stored one (resuming across is refused by the config check); off (as in
     controller version 2), the config carries neither key."""
@@ -398,6 +403,12 @@ def test_campaign_config_records_the_preshape_and_the_close_speed(monkeypatch):
     config = campaign_config(specs)
     assert config["preshape_half_open"] == "adaptive" and config["close_speed_m_s"] == vm.CLOSE_SPEED
     assert config["controller_version"] == 3
+    # the recorded distances are of the current cost metric; a version-1 campaign has no key
+    import drake_grasp.grasping.costtogo as ctg
+
+    assert config["metric_version"] == ctg.METRIC_VERSION == 2
+    monkeypatch.setattr(ctg, "METRIC_VERSION", 1)
+    assert "metric_version" not in campaign_config(specs)
     monkeypatch.setattr(vm, "CLOSE_SPEED", 0.04)
     assert campaign_config(specs)["close_speed_m_s"] == 0.04
     monkeypatch.setattr(vm, "PRESHAPE_HALF_OPEN", None)

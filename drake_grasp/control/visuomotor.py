@@ -65,12 +65,17 @@ ONE_SHOT_SAMPLES = 4096  # offsets sampled once (reg)
 GOAL_SAMPLES = 32  # offsets sampled about the committed goal (ctr)
 LATE_SWITCH = 0.06  # m: closer than STOP_DISTANCE + this, the committed goal is only refined
 SWITCH_MARGIN = 0.01  # m: predicted cost a new goal must save to replace the committed one
-TURN_COST = 0.01  # m/rad added to an offset's cost for its yaw (a third of the metric's 0.03 m/rad)
+TURN_COST = 0.01  # m/rad added to an offset's cost for its yaw (a fifth of the metric's 0.05 m/rad)
 # the network's cost: mean + VIEW_SPREAD standard deviations over the symmetric views. 0: the mean.
 # Static clutter, ctr, the same 100 scenes: 90 successes at 1.0 with the shipped weights (92 at 0,
 # controller version 1); 91 at 0, 93 at 1.0 and 93 at 2.0 with models/costtogo_dagger1.pt: no gain
 # beyond the noise of 100 trials
 VIEW_SPREAD = 0.0
+# several networks (`--weights A B`, and the default pair): how their predictions combine. "max":
+# an offset is as cheap as the most pessimistic network finds it; "mean". Networks trained on
+# different labels fail on different scenes: static clutter, ctr, 400 scenes, models/costtogo.pt
+# alone 376 and models/costtogo_m2.pt alone 376 (4 failures in common), the pair by "max" 383
+ENSEMBLE = "max"
 # the geometric veto of the network methods: an offset whose fixed grasp motion the current image
 # shows blocked (a finger coming down on something, or nothing between the pads:
 # `grasp_clearance`) costs VETO_COST more than the network predicts. 0: off. Measured with the

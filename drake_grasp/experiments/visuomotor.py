@@ -68,7 +68,7 @@ class VisuomotorSpec:
     iterations: int = 75
     motion_noise: bool = False
     # the network methods' cost network (state_dict files; several: the mean of their predictions);
-    # None: models/costtogo.pt
+    # None: the default pair (models/costtogo.pt, models/costtogo_m2.pt)
     weights: tuple[str, ...] | None = None
 
     @property
@@ -179,11 +179,12 @@ NETWORK_POLICY_VERSION = 3  # and the campaign config records VIEW_SPREAD (and V
 
 
 def weight_paths(weights=None) -> list[str]:
-    """The weights files a network campaign names: a file, several, or None (models/costtogo.pt)."""
-    from drake_grasp.paths import DEFAULT_COSTTOGO
+    """The weights files a network campaign names: a file, several, or None (the default pair,
+    models/costtogo.pt and models/costtogo_m2.pt)."""
+    from drake_grasp.paths import DEFAULT_VISUOMOTOR_NETWORKS
 
     if not weights:
-        return [str(DEFAULT_COSTTOGO)]
+        return [str(p) for p in DEFAULT_VISUOMOTOR_NETWORKS]
     return [str(weights)] if isinstance(weights, (str, Path)) else [str(w) for w in weights]
 
 
@@ -197,12 +198,14 @@ def weights_sha256(path) -> str:
 def network_identity(path=None) -> dict:
     """What a network campaign's results depend on beyond the scenes: the weights (SHA-256 of the
     state_dict file) and the version of the policies that use them."""
-    from drake_grasp.control.visuomotor import STOP_CHECKS, STOP_VETO, VETO_COST, VIEW_SPREAD
+    from drake_grasp.control.visuomotor import ENSEMBLE, STOP_CHECKS, STOP_VETO, VETO_COST, VIEW_SPREAD
 
     shas = [weights_sha256(p) for p in weight_paths(path)]
-    # one file: its SHA-256 (as campaigns before ensembles); several: the list (their mean is used)
+    # one file: its SHA-256 (as campaigns before ensembles); several: the list
     identity = {"weights_sha256": shas[0] if len(shas) == 1 else shas, "policy_version": NETWORK_POLICY_VERSION,
                 "view_spread": VIEW_SPREAD}
+    if len(shas) > 1 and ENSEMBLE != "mean":  # how several networks combine (campaigns before: the mean)
+        identity["ensemble"] = ENSEMBLE
     if VETO_COST:  # the geometric veto, off by default (campaigns before it carry no such key)
         identity["veto_cost"] = VETO_COST
     if STOP_CHECKS:  # the stop check, off by default (likewise)
@@ -211,15 +214,17 @@ def network_identity(path=None) -> dict:
 
 
 def default_model(weights=None):
-    """The cost network of `weights` (a file or several; None: models/costtogo.pt), loaded once per
-    process; several files give a CostToGoEnsemble (the mean of their predictions)."""
+    """The cost network of `weights` (a file or several; None: the default pair), loaded once per
+    process; several files give a CostToGoEnsemble (combined by control.visuomotor.ENSEMBLE)."""
     from drake_grasp.nets.costtogo import CostToGoEnsemble, load_model
 
     paths = weight_paths(weights)
     for p in paths:
         if p not in _MODEL:
             _MODEL[p] = load_model(p)
-    return _MODEL[paths[0]] if len(paths) == 1 else CostToGoEnsemble([_MODEL[p] for p in paths])
+    from drake_grasp.control.visuomotor import ENSEMBLE
+
+    return _MODEL[paths[0]] if len(paths) == 1 else CostToGoEnsemble([_MODEL[p] for p in paths], ENSEMBLE)
 
 
 @dataclass
@@ -502,8 +507,8 @@ def trial_seed(seed: int, scenario: str, trial: int) -> int:
 
 def visuomotor_specs(scenario: str, method: str, trials: int, seed: int = 0, iterations: int = 75,
                      motion_noise: bool = False, weights=None) -> list[VisuomotorSpec]:
-    """`weights` (network methods only: a file or several, whose mean prediction is used; None:
-    models/costtogo.pt) is recorded in each spec, and its SHA-256 in the campaign's config."""
+    """`weights` (network methods only: a file or several, combined by control.visuomotor.ENSEMBLE;
+    None: the default pair) is recorded in each spec, and its SHA-256 in the campaign's config."""
     weights = None if weights is None else tuple(weight_paths(weights))
     specs = [VisuomotorSpec(scenario, method, t, trial_seed(seed, scenario, t), iterations, motion_noise, weights)
              for t in range(trials)]
@@ -584,6 +589,12 @@ def campaign_config(specs: list[VisuomotorSpec], weights=None) -> dict:
         config["preshape_half_open"] = PRESHAPE_HALF_OPEN
     if CLOSE_SPEED:
         config["close_speed_m_s"] = CLOSE_SPEED
+    from drake_grasp.grasping.costtogo import METRIC_VERSION
+
+    # the recorded distances to the closest true grasp (and the oracle's cost) are of this metric
+    # (campaigns without the key: version 1)
+    if METRIC_VERSION != 1:
+        config["metric_version"] = METRIC_VERSION
     if s0.method in NETWORK_METHODS:
         # trials of other weights or of another way of using them are not comparable either
         config["network"] = network_identity(weights)

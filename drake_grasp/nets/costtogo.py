@@ -156,18 +156,26 @@ class CostToGoNet(nn.Module):
         return self.predictor(depth, symmetric)(offsets)
 
 
-class CostToGoEnsemble:
-    """Several cost networks used as one: the mean of their predictions (each over the symmetric
-    views where asked). Offers what the controller uses of a CostToGoNet (`predictor`, `predict`)."""
+ENSEMBLE_COMBINES = {"mean": np.mean, "max": np.max}
 
-    def __init__(self, models):
+
+class CostToGoEnsemble:
+    """Several cost networks used as one: the mean (combine="mean") or the largest ("max") of their
+    predictions, each over the symmetric views where asked. Offers what the controller uses of a
+    CostToGoNet (`predictor`, `predict`)."""
+
+    def __init__(self, models, combine: str = "mean"):
         self.models = list(models)
         if not self.models:
             raise ValueError("an ensemble needs at least one network")
+        if combine not in ENSEMBLE_COMBINES:
+            raise ValueError(f"ensemble combine {combine!r}: not one of {sorted(ENSEMBLE_COMBINES)}")
+        self.combine = combine
 
     def predictor(self, depth, symmetric: bool = False, spread: float = 0.0):
         parts = [m.predictor(depth, symmetric, spread) for m in self.models]
-        return lambda offsets: np.mean([p(offsets) for p in parts], axis=0)
+        f = ENSEMBLE_COMBINES[self.combine]
+        return lambda offsets: f([p(offsets) for p in parts], axis=0)
 
     def predict(self, depth, offsets, symmetric: bool = False) -> np.ndarray:
         return self.predictor(depth, symmetric)(offsets)
