@@ -12,8 +12,9 @@ in [0, π/2]. ALONG_WEIGHT = 0.5: a hand off along the closing axis still closes
 first pad to touch pushes it toward the other); a hand more than a pad's half-width (1 cm) off
 across it closes beside the object. ANGLE_WEIGHT = 0.05 m/rad: 1 cm across counts as much as 11
 degrees of yaw. (Metric version 1, the labels of controller versions 1-3: |Δxy| + 0.03 m/rad x |Δθ|;
-in the closed loop's failures in clutter the final hand was > 1 cm off across in 8 of 24 and 20-90
-degrees off in yaw in 10, while errors along the axis up to 1.6 cm were held.) The cost-to-go of a
+of the 24 static-clutter failures of controller version 3 the final hand was > 1 cm off across in 12
+and > 20 degrees off in yaw in 11, `benchmarks/visuomotor_stops.py`, while successes held errors
+along the axis of up to 1.6 cm.) The cost-to-go of a
 hand pose is its distance to the closest true grasp.
 
 True grasps come from the complete geometry (`antipodal.sample_antipodal`), kept when they are

@@ -1,0 +1,96 @@
+"""Where the hand stopped: reruns chosen trials of a campaign up to the end of the approach and
+prints the final hand pose's error to the closest true grasp, split in that grasp's axes (across
+its closing axis, along it, yaw), with the object it belongs to. The approach of a trial is the
+same whatever follows it, so this reads the failures of a stored campaign without grasping again.
+
+    python benchmarks/visuomotor_stops.py --store results/visuomotor_v3 --trials failed
+    python benchmarks/visuomotor_stops.py --store results/visuomotor_ens --trials 19,34 --weights models/costtogo.pt
+
+--trials failed: the failed trials of the campaign in --store; --weights: the network(s) that drive
+the loop (default: the default pair; give the store's own to reproduce its trials).
+"""
+
+import argparse
+import json
+import math
+import multiprocessing as mp
+import sqlite3
+
+import numpy as np
+
+from drake_grasp.experiments import visuomotor as E
+from drake_grasp.grasping import costtogo as C
+
+_SEEN = {}
+
+
+def _run(args):
+    spec = args
+    import torch
+
+    torch.set_num_threads(1)
+    true_grasps, actual_hand = C.true_grasps, E._actual_hand
+
+    def seen_grasps(scene, *a, **k):  # the last call is the scene as the approach ends
+        _SEEN["grasps"], _SEEN["names"] = true_grasps(scene, *a, **k), [m.name for m, _ in scene]
+        return _SEEN["grasps"]
+
+    def seen_hand(station, context):
+        _SEEN["hand"] = actual_hand(station, context)
+        return _SEEN["hand"]
+
+    C.true_grasps, E._actual_hand = seen_grasps, seen_hand  # forked workers: only they see this
+    E.run_visuomotor_trial(spec, approach_only=True)
+    h, G = _SEEN["hand"], _SEEN["grasps"]
+    if len(G) == 0:
+        return spec.trial, None
+    d = C.hand_distance(h[None], G.poses)[0]
+    k = int(np.argmin(d))
+    g = G.poses[k]
+    e = h[:2] - g[:2]
+    a = np.array([math.cos(g[2]), math.sin(g[2])])
+    return spec.trial, {"distance_m": float(d[k]), "across_m": float(a[0] * e[1] - a[1] * e[0]),
+                        "along_m": float(e @ a), "yaw_deg": math.degrees(float(C.wrap_half_turn(h[2] - g[2]))),
+                        "object": _SEEN["names"][G.object_index[k]], "width_m": float(G.width[k])}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scenario", default="clutter", choices=E.SCENARIOS)
+    ap.add_argument("--motion-noise", action="store_true")
+    ap.add_argument("--trials", default="failed", help="'failed' or a comma-separated list of trial numbers")
+    ap.add_argument("--store", default="results/visuomotor_ens", help="where --trials failed reads the campaign")
+    ap.add_argument("--weights", nargs="+", default=None, help="the network(s) driving the loop (default pair)")
+    ap.add_argument("--workers", type=int, default=2)
+    args = ap.parse_args(argv)
+    specs = E.visuomotor_specs(args.scenario, "ctr", 400, motion_noise=args.motion_noise, weights=args.weights)
+    recs = {}
+    camp = E.campaign_name(args.scenario, "ctr", args.motion_noise)
+    with sqlite3.connect(f"{args.store}/results.sqlite") as con:
+        for (r,) in con.execute("select record from trials where campaign=?", (camp,)):
+            r = json.loads(r)
+            recs[r["trial"]] = r
+    if args.trials == "failed":
+        if not recs:
+            raise SystemExit(f"error: no trials of campaign {camp!r} in {args.store}/results.sqlite")
+        trials = sorted(t for t, r in recs.items() if not r.get("success"))
+    else:
+        trials = [int(t) for t in args.trials.split(",")]
+    with mp.get_context("fork").Pool(args.workers) as pool:
+        out = sorted(pool.imap_unordered(_run, [specs[t] for t in trials]))
+    print(f"{'trial':>5} {'stored outcome':<18} {'distance':>8} {'across':>7} {'along':>7} {'yaw':>5}  object")
+    for t, o in out:
+        kind = "held" if recs.get(t, {}).get("success") else (E.failure_kind(recs[t]) if t in recs else "-")
+        if o is None:
+            print(f"{t:>5} {kind:<18} no true grasp left")
+            continue
+        print(f"{t:>5} {kind:<18} {o['distance_m'] * 100:6.1f}cm {o['across_m'] * 100:+6.1f} {o['along_m'] * 100:+6.1f} "
+              f"{o['yaw_deg']:+5.0f}  {o['object']} (width {o['width_m'] * 100:.1f} cm)")
+    far = [o for _, o in out if o is not None]
+    print(f"{len(far)} stops: across > 1 cm in {sum(abs(o['across_m']) > 0.01 for o in far)}, "
+          f"yaw > 20 deg in {sum(abs(o['yaw_deg']) > 20 for o in far)}, along > 1.5 cm in "
+          f"{sum(abs(o['along_m']) > 0.015 for o in far)}")
+
+
+if __name__ == "__main__":
+    main()
