@@ -2,7 +2,7 @@
 and the gripper's pre-shape set, and prints which were held and how the others failed. The
 approach is the same trial for trial whatever the close does, so variants compare scene by scene.
 
-    python benchmarks/visuomotor_close.py --trials failed --store results/visuomotor --speed 0 --preshape open
+    python benchmarks/visuomotor_close.py --trials failed --store results/visuomotor --weights models/costtogo.pt --speed 0 --preshape open
     python benchmarks/visuomotor_close.py --trials 19,34,37 --speed 0.075
 
 --trials failed: the failed trials of that campaign in --store. --speed 0: a step (controller
@@ -31,26 +31,35 @@ def _run(args):
     return spec.trial, bool(r.get("success")), E.failure_kind(r)
 
 
+def stored_trials(store, scenario: str, motion_noise: bool, which: str) -> tuple[list[int], dict]:
+    """The trial numbers `which` names ('failed': the failed ones of the stored ctr campaign; or a
+    comma-separated list) and the stored records by trial number."""
+    camp = E.campaign_name(scenario, "ctr", motion_noise)
+    with sqlite3.connect(f"{store}/results.sqlite") as con:
+        recs = {r["trial"]: r for r in (json.loads(x[0]) for x in
+                                         con.execute("select record from trials where campaign=?", (camp,)))}
+    if which != "failed":
+        return [int(t) for t in which.split(",")], recs
+    if not recs:
+        raise SystemExit(f"error: no trials of campaign {camp!r} in {store}/results.sqlite")
+    return sorted(t for t, r in recs.items() if not r.get("success")), recs
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenario", default="clutter", choices=E.SCENARIOS)
     ap.add_argument("--motion-noise", action="store_true")
     ap.add_argument("--trials", default="failed", help="'failed' or a comma-separated list of trial numbers")
     ap.add_argument("--store", default="results/visuomotor", help="where --trials failed reads the campaign")
+    ap.add_argument("--weights", nargs="+", default=None,
+                    help="the network(s) driving the loop (default: the default pair; the stores of controller "
+                         "versions 2 and 3 were driven by models/costtogo.pt alone)")
     ap.add_argument("--speed", type=float, default=V.CLOSE_SPEED, help="m/s a finger; 0: a step")
     ap.add_argument("--preshape", default="adaptive", choices=["adaptive", "open"])
     ap.add_argument("--workers", type=int, default=2)
     args = ap.parse_args(argv)
-    specs = E.visuomotor_specs(args.scenario, "ctr", 400, motion_noise=args.motion_noise)
-    if args.trials == "failed":
-        camp = E.campaign_name(args.scenario, "ctr", args.motion_noise)
-        with sqlite3.connect(f"{args.store}/results.sqlite") as con:
-            recs = [json.loads(r[0]) for r in con.execute("select record from trials where campaign=?", (camp,))]
-        if not recs:
-            raise SystemExit(f"error: no trials of campaign {camp!r} in {args.store}/results.sqlite")
-        trials = sorted(r["trial"] for r in recs if not r.get("success"))
-    else:
-        trials = [int(t) for t in args.trials.split(",")]
+    specs = E.visuomotor_specs(args.scenario, "ctr", 400, motion_noise=args.motion_noise, weights=args.weights)
+    trials, _ = stored_trials(args.store, args.scenario, args.motion_noise, args.trials)
     jobs = [(specs[t], args.speed or None, None if args.preshape == "open" else "adaptive") for t in trials]
     with mp.get_context("fork").Pool(args.workers) as pool:  # forked: the settings reach the workers
         out = sorted(pool.imap_unordered(_run, jobs))

@@ -11,15 +11,14 @@ the loop (default: the default pair; give the store's own to reproduce its trial
 """
 
 import argparse
-import json
 import math
 import multiprocessing as mp
-import sqlite3
 
 import numpy as np
 
 from drake_grasp.experiments import visuomotor as E
 from drake_grasp.grasping import costtogo as C
+from visuomotor_close import stored_trials  # the benchmarks' folder is on the path
 
 _SEEN = {}
 
@@ -64,18 +63,7 @@ def main(argv=None):
     ap.add_argument("--workers", type=int, default=2)
     args = ap.parse_args(argv)
     specs = E.visuomotor_specs(args.scenario, "ctr", 400, motion_noise=args.motion_noise, weights=args.weights)
-    recs = {}
-    camp = E.campaign_name(args.scenario, "ctr", args.motion_noise)
-    with sqlite3.connect(f"{args.store}/results.sqlite") as con:
-        for (r,) in con.execute("select record from trials where campaign=?", (camp,)):
-            r = json.loads(r)
-            recs[r["trial"]] = r
-    if args.trials == "failed":
-        if not recs:
-            raise SystemExit(f"error: no trials of campaign {camp!r} in {args.store}/results.sqlite")
-        trials = sorted(t for t, r in recs.items() if not r.get("success"))
-    else:
-        trials = [int(t) for t in args.trials.split(",")]
+    trials, recs = stored_trials(args.store, args.scenario, args.motion_noise, args.trials)
     with mp.get_context("fork").Pool(args.workers) as pool:
         out = sorted(pool.imap_unordered(_run, [specs[t] for t in trials]))
     print(f"{'trial':>5} {'stored outcome':<18} {'distance':>8} {'across':>7} {'along':>7} {'yaw':>5}  object")
