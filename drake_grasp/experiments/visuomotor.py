@@ -67,7 +67,7 @@ class VisuomotorSpec:
     seed: int
     iterations: int = 75
     motion_noise: bool = False
-    # the network methods' cost network (state_dict files; several: the mean of their predictions);
+    # the network methods' cost network (state_dict files; several: combined by control.visuomotor.ENSEMBLE);
     # None: the default pair (models/costtogo.pt, models/costtogo_m2.pt)
     weights: tuple[str, ...] | None = None
 
