@@ -45,18 +45,25 @@ def stored_trials(store, scenario: str, motion_noise: bool, which: str) -> tuple
     return sorted(t for t, r in recs.items() if not r.get("success")), recs
 
 
-def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def replay_parser(doc: str, store: str) -> argparse.ArgumentParser:
+    """The arguments of a benchmark that reruns stored ctr trials: which campaign, which trials, the
+    network(s) and the workers."""
+    ap = argparse.ArgumentParser(description=doc.splitlines()[0])
     ap.add_argument("--scenario", default="clutter", choices=E.SCENARIOS)
     ap.add_argument("--motion-noise", action="store_true")
     ap.add_argument("--trials", default="failed", help="'failed' or a comma-separated list of trial numbers")
-    ap.add_argument("--store", default="results/visuomotor", help="where --trials failed reads the campaign")
+    ap.add_argument("--store", default=store, help="where --trials failed reads the campaign")
     ap.add_argument("--weights", nargs="+", default=None,
                     help="the network(s) driving the loop (default: the default pair; the stores of controller "
                          "versions 2 and 3 were driven by models/costtogo.pt alone)")
+    ap.add_argument("--workers", type=int, default=2)
+    return ap
+
+
+def main(argv=None):
+    ap = replay_parser(__doc__, "results/visuomotor")
     ap.add_argument("--speed", type=float, default=V.CLOSE_SPEED, help="m/s a finger; 0: a step")
     ap.add_argument("--preshape", default="adaptive", choices=["adaptive", "open"])
-    ap.add_argument("--workers", type=int, default=2)
     args = ap.parse_args(argv)
     specs = E.visuomotor_specs(args.scenario, "ctr", 400, motion_noise=args.motion_noise, weights=args.weights)
     trials, _ = stored_trials(args.store, args.scenario, args.motion_noise, args.trials)

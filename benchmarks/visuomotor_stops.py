@@ -10,7 +10,6 @@ same whatever follows it, so this reads the failures of a stored campaign withou
 the loop (default: the default pair; give the store's own to reproduce its trials).
 """
 
-import argparse
 import math
 import multiprocessing as mp
 
@@ -18,7 +17,7 @@ import numpy as np
 
 from drake_grasp.experiments import visuomotor as E
 from drake_grasp.grasping import costtogo as C
-from visuomotor_close import stored_trials  # the benchmarks' folder is on the path
+from visuomotor_close import replay_parser, stored_trials  # the benchmarks' folder is on the path
 
 _SEEN = {}
 
@@ -54,13 +53,7 @@ def _run(args):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--scenario", default="clutter", choices=E.SCENARIOS)
-    ap.add_argument("--motion-noise", action="store_true")
-    ap.add_argument("--trials", default="failed", help="'failed' or a comma-separated list of trial numbers")
-    ap.add_argument("--store", default="results/visuomotor_ens", help="where --trials failed reads the campaign")
-    ap.add_argument("--weights", nargs="+", default=None, help="the network(s) driving the loop (default pair)")
-    ap.add_argument("--workers", type=int, default=2)
+    ap = replay_parser(__doc__, "results/visuomotor_ens")
     args = ap.parse_args(argv)
     specs = E.visuomotor_specs(args.scenario, "ctr", 400, motion_noise=args.motion_noise, weights=args.weights)
     trials, recs = stored_trials(args.store, args.scenario, args.motion_noise, args.trials)
