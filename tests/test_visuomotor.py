@@ -363,6 +363,45 @@ def test_the_gripper_command_ramps_shut_at_the_close_speed(monkeypatch):
     assert command(1.0) == 0.0  # a step
 
 
+def test_smooth_phases_move_the_tcp_target_between_updates(monkeypatch):
+    """SMOOTH_PHASES: the descent's and the lift's TCP targets are read at every plant step and
+    move on between the controller's 0.1 s updates (a smoothstep lift, a linear descent), ending
+    where the stepped motion ends; the executed pose keeps its offset from the believed one (motion
+    noise); off, the target holds between updates; an unknown phase is refused by name."""
+    from dataclasses import replace
+
+    import drake_grasp.control.visuomotor as vm
+    from drake_grasp.experiments.visuomotor import campaign_config
+
+    ctrl = vm.VisuomotorController(lambda *a: np.zeros(3), np.array([0.5, 0.1, 0.0, 0.3]))
+    ctx = ctrl.CreateDefaultContext()
+    offset = 0.004  # the executed height differs from the believed one by this much (noise)
+    lift = vm.ControllerState(phase=vm.Phase.LIFT, phase_start=2.0, descend_from=0.05,
+                              believed=np.array([0.5, 0.1, 0.0, 0.06]), executed=np.array([0.51, 0.1, 0.0, 0.064]))
+    ctx.get_mutable_abstract_state(0).set_value(lift)
+
+    def z(t):
+        ctx.SetTime(t)
+        return float(ctrl.GetOutputPort("X_WE_desired").Eval(ctx).translation()[2])
+
+    assert z(2.15) == pytest.approx(0.064)  # off: the last update's target
+    monkeypatch.setattr(vm, "SMOOTH_PHASES", ("lift",))
+    a = 0.15 / vm.LIFT_S
+    assert z(2.15) == pytest.approx(0.05 + offset + a * a * (3 - 2 * a) * vm.LIFT_HEIGHT)
+    assert z(2.0) == pytest.approx(0.05 + offset)
+    assert z(2.0 + vm.LIFT_S + 0.3) == pytest.approx(0.05 + offset + vm.LIFT_HEIGHT)
+    descend = replace(lift, phase=vm.Phase.DESCEND, descend_from=0.2, descend_to=0.03,
+                      believed=np.array([0.5, 0.1, 0.0, 0.2]), executed=np.array([0.5, 0.1, 0.0, 0.2 + offset]))
+    ctx.get_mutable_abstract_state(0).set_value(descend)
+    assert z(2.05) == pytest.approx(0.2 + offset)  # "descend" not among them
+    monkeypatch.setattr(vm, "SMOOTH_PHASES", ("descend", "lift"))
+    assert z(2.05) == pytest.approx(0.2 + offset + 0.05 / vm.DESCEND_S * (0.03 - 0.2))
+    assert campaign_config(visuomotor_specs("single", "gpd", 1))["smooth_phases"] == ["descend", "lift"]
+    monkeypatch.setattr(vm, "SMOOTH_PHASES", ("lifting",))
+    with pytest.raises(ValueError, match="lifting"):
+        vm.VisuomotorController(lambda *a: np.zeros(3), np.array([0.5, 0.1, 0.0, 0.3]))
+
+
 def test_preshape_opens_past_the_object_under_the_tcp_not_to_its_neighbour():
     """The adaptive pre-shape: the extent along the closing axis of what stands under the TCP, plus
     the clearance; a neighbour past a gap does not widen it; nothing under the TCP: fully open."""
@@ -414,6 +453,7 @@ def test_campaign_config_records_the_preshape_the_close_speed_and_the_metric(mon
     monkeypatch.setattr(vm, "PRESHAPE_HALF_OPEN", None)
     monkeypatch.setattr(vm, "CLOSE_SPEED", None)
     assert not {"preshape_half_open", "close_speed_m_s"} & set(campaign_config(specs))
+    assert "smooth_phases" not in config  # off by default
 
 
 def test_failure_kinds_read_from_the_records():

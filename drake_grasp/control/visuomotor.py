@@ -116,6 +116,15 @@ PRESHAPE_HALF_OPEN = "adaptive"
 # 365; 100 N held none more of the 35; 40 N ramped 12 of them, and lost one of the 4 (15 N
 # ramped held all 4), so the grip stays at 15 N. Replay: `benchmarks/visuomotor_close.py`
 CLOSE_SPEED = 0.075
+# the grasp motion's phases whose TCP target moves continuously, evaluated at every plant step
+# ("descend": linear; "lift": a smoothstep), instead of jumping once per PERIOD (the lift's 10 cm in
+# 1 cm steps, each tracked at the differential IK's 0.5 m/s limit, jolts the held object ten times).
+# (): off (controller version 3). Replayed on the 29 failed scenes of the pair's clutter-with-noise
+# campaign (results/visuomotor_ens; only the grasp motion differs): ("lift",) held 2 of them
+# (both drops), ("descend", "lift") 3 (one drop, two closes on nothing); the other failures keep
+# their kind or shift between drop, close on nothing and two lifted. Not measured on the successes,
+# so off. Campaign configs record it when set.
+SMOOTH_PHASES: tuple[str, ...] = ()
 
 
 # the version of the grasp motion and its stop, recorded in every visuomotor campaign's config:
@@ -405,6 +414,10 @@ class VisuomotorController(LeafSystem):
     def __init__(self, policy, start: np.ndarray, iterations: int = 75, motion_noise: MotionNoise | None = None,
                  seed: int = 0, period: float = PERIOD):
         super().__init__()
+        unknown = set(SMOOTH_PHASES) - {"descend", "lift"}
+        if unknown:
+            raise ValueError(f"control.visuomotor.SMOOTH_PHASES: unknown phase(s) {sorted(unknown)}; "
+                             "the smooth phases are 'descend' and 'lift'")
         self._policy = policy
         self._iterations = int(iterations)
         self._noise = motion_noise
@@ -500,7 +513,15 @@ class VisuomotorController(LeafSystem):
         return context.get_abstract_state(self._state).get_value()
 
     def _calc_pose(self, context, output):
-        e = self._status(context).executed
+        s = self._status(context)
+        e = s.executed
+        smooth = s.phase in (Phase.DESCEND, Phase.LIFT) and s.phase.name.lower() in SMOOTH_PHASES
+        if smooth:  # between updates, the target moves on (believed and executed differ by a constant here)
+            a = min((context.get_time() - s.phase_start) / (DESCEND_S if s.phase == Phase.DESCEND else LIFT_S), 1.0)
+            z = (s.descend_from + a * (s.descend_to - s.descend_from) if s.phase == Phase.DESCEND
+                 else s.descend_from + a * a * (3 - 2 * a) * LIFT_HEIGHT)
+            e = e.copy()
+            e[3] += z - s.believed[3]
         output.set_value(RigidTransform(hand_rotation(e[2]), [e[0], e[1], e[3]]))
 
     def _calc_gripper(self, context, output: BasicVector):

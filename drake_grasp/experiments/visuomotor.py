@@ -581,7 +581,7 @@ def campaign_config(specs: list[VisuomotorSpec], weights=None) -> dict:
               "scene_version": SCENE_VERSION,
               # the stop and the grasp motion, shared by every method
               "controller_version": CONTROLLER_VERSION}
-    from drake_grasp.control.visuomotor import CLOSE_SPEED, PRESHAPE_HALF_OPEN
+    from drake_grasp.control.visuomotor import CLOSE_SPEED, PRESHAPE_HALF_OPEN, SMOOTH_PHASES
 
     # the gripper pre-shape and the close's speed (campaigns of version 2 carry no such keys:
     # fully open, a step)
@@ -589,6 +589,8 @@ def campaign_config(specs: list[VisuomotorSpec], weights=None) -> dict:
         config["preshape_half_open"] = PRESHAPE_HALF_OPEN
     if CLOSE_SPEED:
         config["close_speed_m_s"] = CLOSE_SPEED
+    if SMOOTH_PHASES:  # off by default (campaigns before it carry no such key)
+        config["smooth_phases"] = sorted(SMOOTH_PHASES)
     from drake_grasp.grasping.costtogo import METRIC_VERSION
 
     # the recorded distances to the closest true grasp (and the oracle's cost) are of this metric
