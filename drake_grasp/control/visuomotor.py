@@ -125,6 +125,12 @@ CLOSE_SPEED = 0.075
 # their kind or shift between drop, close on nothing and two lifted. Not measured on the successes,
 # so off. Campaign configs record it when set.
 SMOOTH_PHASES: tuple[str, ...] = ()
+# the stop's centring (m; 0: off): at the stop, the hand moves to the middle of the surface the last
+# image shows under the TCP, along the closing axis and across it (`centring_shift`), by up to this
+# much on each axis, before the grasp motion's descent. The network's goal is where the loop
+# converges, and in clutter with noise most failures stop 1-2 cm across a round object's centre,
+# where the pads meet its flanks and squeeze it out. Campaign configs record it when set.
+STOP_CENTRING = 0.0
 
 
 # the version of the grasp motion and its stop, recorded in every visuomotor campaign's config:
@@ -277,6 +283,54 @@ def preshape_half_open(points_W, pose, tcp_z: float, clear: float = 0.008, join:
     return float(np.clip(edge + clear, min_half, HALF_OPEN))
 
 
+def _segment(u: np.ndarray, centre: float, join: float, reach: float) -> tuple[float, float] | None:
+    """The ends (-lo, hi) of the run of positions `u` that starts within `centre` of 0 and is joined
+    while less than `join` apart, on each side; None if nothing is within `centre` of 0 or the run
+    goes on past `reach` on either side (no end in sight: a long object, or a neighbour joined)."""
+    if not np.any(np.abs(u) < centre):
+        return None
+    ends = []
+    for side in (1.0, -1.0):
+        v = np.sort(side * u[side * u > -centre])
+        e = v[0]
+        for x in v[1:]:
+            if x - e > join:
+                break
+            e = x
+        if e >= reach:
+            return None
+        ends.append(e)
+    return -ends[1], ends[0]
+
+
+def centring_shift(points_W, pose, tcp_z: float, limit: float, centre: float = 0.01, join: float = 0.005,
+                   strip: float = 0.005) -> np.ndarray:
+    """The hand-frame offset (x across the closing axis, y along it, 0) that puts the TCP axis at the
+    middle of the surface under it at hand pose (x, y, θ) for a descent to TCP height `tcp_z`: along
+    the closing axis, the run of points in the fingers' slab standing above the fingertips (as
+    `preshape_half_open`); across it, the run of those points in a strip of half-width `strip`
+    about the closing axis. Each axis is centred only where its run ends within the gripper's
+    half-opening on both sides (a longer run: a long object, or neighbours joined) and by at most
+    `limit` (m)."""
+    from drake_grasp.grasping.antipodal import FINGER_WIDTH
+    from drake_grasp.grasping.pointcloud import HALF_OPEN, PAD_HALF_HEIGHT
+
+    P = np.asarray(points_W, dtype=float).reshape(-1, 3)
+    P = P[P[:, 2] > tcp_z - PAD_HALF_HEIGHT]
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    dx, dy = P[:, 0] - pose[0], P[:, 1] - pose[1]
+    u = dx * c + dy * s  # along the closing axis
+    t = dy * c - dx * s  # across it (the offsets' x is the hand's x, (-sin θ, cos θ))
+    shift = np.zeros(3)
+    along = _segment(u[np.abs(t) < FINGER_WIDTH / 2 + 0.002], centre, join, HALF_OPEN)
+    if along is not None:
+        shift[1] = np.clip(0.5 * (along[0] + along[1]), -limit, limit)
+    across = _segment(t[np.abs(u - shift[1]) < strip], centre, join, HALF_OPEN)
+    if across is not None:
+        shift[0] = np.clip(0.5 * (across[0] + across[1]), -limit, limit)
+    return shift
+
+
 def clearance_fn(depth, hand):
     """offsets (K, 3) -> (K,) bool: whether the grasp motion at the pose each leads to from the
     believed hand (x, y, θ, tcp z) is clear in this image (`grasp_clearance`, in the believed frame:
@@ -405,6 +459,7 @@ class ControllerState:
     final_executed: np.ndarray | None = None
     stop_reason: str = ""
     stop_checks: int = 0  # stops put off by the stop check (STOP_CHECKS)
+    centring: np.ndarray | None = None  # the stop's centring offset (STOP_CENTRING), hand frame
 
 
 class VisuomotorController(LeafSystem):
@@ -466,6 +521,18 @@ class VisuomotorController(LeafSystem):
                 s.phase, s.phase_start = Phase.DESCEND, t
                 s.descend_from = s.believed[3]
                 s.descend_to = max(top - GRASP_DEPTH, table + MIN_TCP_Z)
+                if STOP_CENTRING:
+                    pts = _points_above_table(depth, s.believed, table)
+                    shift = centring_shift(pts, s.believed[:3], s.descend_to, STOP_CENTRING)
+                    if shift.any():
+                        s.centring = shift.copy()
+                        s.believed = np.array([*compose(s.believed[:3], shift[None], wrap=False)[0], s.believed[3]])
+                        ex = shift if self._noise is None else self._noise.perturb(self._rng, shift, 0.0)[0]
+                        s.executed = np.array([*compose(s.executed[:3], ex[None], wrap=False)[0], s.executed[3]])
+                        # the grasp height from the surface under the centred TCP axis
+                        d = np.hypot(pts[:, 0] - s.believed[0], pts[:, 1] - s.believed[1])
+                        if np.any(d < 0.005):
+                            s.descend_to = max(float(pts[d < 0.005, 2].max()) - GRASP_DEPTH, table + MIN_TCP_Z)
                 if PRESHAPE_HALF_OPEN == "adaptive":
                     s.gripper = preshape_half_open(_points_above_table(depth, s.believed, table),
                                                    s.believed[:3], s.descend_to)

@@ -429,6 +429,11 @@ def run_visuomotor_trial(spec: VisuomotorSpec, model=None, meshcat=None, pool=No
                      "iterations": st.iteration, "stop": st.stop_reason, "stop_distance_m": st.last_distance,
                      "stop_checks": st.stop_checks,
                      "believed_error_m": float(np.hypot(*(st.believed[:2] - hand[:2])))}
+        if final is not None and st.centring is not None and "centring_m" not in final and st.phase >= Phase.CLOSE:
+            # the stop's centring moved the hand during the descent: where it closes
+            hand_c = _actual_hand(station, context)
+            final["centring_m"] = [float(v) for v in st.centring[:2]]
+            final["close_distance"] = float(cost_to_go(hand_c[None], truth_now.poses)[0])
         if q_closed is None and st.phase >= Phase.LIFT:  # what the fingers closed on, before the lift
             q_closed = float(station.plant.GetPositions(station.plant.GetMyContextFromRoot(context), station.gripper)[0])
         if st.phase == Phase.DONE or (approach_only and final is not None):
@@ -465,6 +470,8 @@ def run_visuomotor_trial(spec: VisuomotorSpec, model=None, meshcat=None, pool=No
         "stop_distance_m": final["stop_distance_m"] if final else None,
         "stop_checks": final["stop_checks"] if final else None,
         "believed_error_m": final["believed_error_m"] if final else None,
+        **({"centring_m": final["centring_m"], "close_distance_m": final["close_distance"]}
+           if final and "centring_m" in final else {}),
         "true_grasps": len(truth_ref[0]),
         "scene_attempt": system.scene_attempt, "settle_s": system.settle_s,
         "moved": move_info,
@@ -581,7 +588,7 @@ def campaign_config(specs: list[VisuomotorSpec], weights=None) -> dict:
               "scene_version": SCENE_VERSION,
               # the stop and the grasp motion, shared by every method
               "controller_version": CONTROLLER_VERSION}
-    from drake_grasp.control.visuomotor import CLOSE_SPEED, PRESHAPE_HALF_OPEN, SMOOTH_PHASES
+    from drake_grasp.control.visuomotor import CLOSE_SPEED, PRESHAPE_HALF_OPEN, SMOOTH_PHASES, STOP_CENTRING
 
     # the gripper pre-shape and the close's speed (campaigns of version 2 carry no such keys:
     # fully open, a step)
@@ -591,6 +598,8 @@ def campaign_config(specs: list[VisuomotorSpec], weights=None) -> dict:
         config["close_speed_m_s"] = CLOSE_SPEED
     if SMOOTH_PHASES:  # off by default (campaigns before it carry no such key)
         config["smooth_phases"] = sorted(SMOOTH_PHASES)
+    if STOP_CENTRING:  # off by default (likewise)
+        config["stop_centring_m"] = STOP_CENTRING
     from drake_grasp.grasping.costtogo import METRIC_VERSION
 
     # the recorded distances to the closest true grasp (and the oracle's cost) are of this metric
