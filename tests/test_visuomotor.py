@@ -431,6 +431,88 @@ def test_preshape_opens_past_the_object_under_the_tcp_not_to_its_neighbour():
     assert preshape_half_open(np.zeros((0, 3)), pose, tcp_z=0.02) == HALF_OPEN
 
 
+def test_centring_shift_moves_the_tcp_to_the_middle_of_what_stands_under_it():
+    """The stop's centring: a disc 5 cm across whose centre is off the TCP axis gives the hand-frame
+    offset that puts the axis on that centre, at any yaw; clipped to the limit; a run with no end
+    within the gripper's reach (a long object, or neighbours joined) and nothing under the TCP
+    give no shift on that axis; a neighbour past a gap does not count."""
+    from drake_grasp.control.visuomotor import centring_shift
+    from drake_grasp.grasping.costtogo import compose
+
+    g = np.arange(-0.1, 0.1, 0.002)
+    X, Y = np.meshgrid(g, g)
+
+    def disc(cx, cy, r=0.025, top=0.06):
+        m = (X - cx) ** 2 + (Y - cy) ** 2 < r * r
+        return np.column_stack([X[m], Y[m], np.full(m.sum(), top)])
+
+    obj = disc(0.012, -0.008)
+    for yaw in (0.0, 0.7, math.pi / 2, -2.0):
+        pose = np.array([0.0, 0.0, yaw])
+        shift = centring_shift(obj, pose, tcp_z=0.04, limit=0.02)
+        assert shift[2] == 0.0
+        assert compose(pose, shift[None])[0][:2] == pytest.approx([0.012, -0.008], abs=0.002)
+    # a neighbour 1 cm past the disc's edge along world x does not move the centre
+    both = np.vstack([obj, disc(0.072, -0.008, r=0.025)])
+    assert compose(np.zeros(3), centring_shift(both, np.zeros(3), 0.04, 0.02)[None])[0][:2] == pytest.approx(
+        [0.012, -0.008], abs=0.002)
+    assert np.abs(centring_shift(obj, np.zeros(3), 0.04, limit=0.005)).max() == pytest.approx(0.005)
+    # a bar 16 cm long along the closing axis (world x at yaw 0): centred across it only
+    m = (np.abs(X) < 0.08) & (np.abs(Y - 0.006) < 0.015)
+    bar = np.column_stack([X[m], Y[m], np.full(m.sum(), 0.05)])
+    assert centring_shift(bar, np.zeros(3), 0.04, 0.02) == pytest.approx([0.006, 0.0, 0.0], abs=0.002)
+    assert not centring_shift(disc(0.06, 0.06), np.zeros(3), 0.04, 0.02).any()  # nothing under the TCP
+    assert not centring_shift(obj, np.zeros(3), tcp_z=0.08, limit=0.02).any()  # all below the fingertips
+
+
+def test_stop_centring_moves_believed_and_executed_hands_before_the_descent(monkeypatch):
+    """STOP_CENTRING: at the stop of a closed loop the controller shifts the hand by
+    `centring_shift` of the last image (believed and executed together, without noise), keeps the
+    shift in its state, and the campaign config records the limit; off, or a one-shot method, the
+    hand stays where the loop stopped."""
+    import drake_grasp.control.visuomotor as vm
+    from drake_grasp.experiments.visuomotor import campaign_config
+
+    start = np.array([0.5, 0.1, 0.3, 0.2])
+    seen = {}
+
+    def fake_shift(points, pose, tcp_z, limit):
+        seen["limit"] = limit
+        return np.array([0.004, -0.006, 0.0])
+
+    monkeypatch.setattr(vm, "centring_shift", fake_shift)
+    monkeypatch.setattr(vm, "_points_above_table", lambda *a: np.zeros((0, 3)))
+    depth = np.full((vm.IMAGE_SIZE, vm.IMAGE_SIZE), 0.1, dtype=np.float32)  # at the stop distance
+    depth[:4, :4] = 0.25  # the table's corner
+
+    def stopped(policy=None):
+        from pydrake.systems.analysis import Simulator
+        from pydrake.systems.sensors import ImageDepth32F
+
+        ctrl = vm.VisuomotorController(policy or vm.OraclePolicy(lambda: None, lambda: None, None), start.copy())
+        ctx = ctrl.CreateDefaultContext()
+        img = ImageDepth32F(vm.IMAGE_SIZE, vm.IMAGE_SIZE)
+        img.mutable_data[:, :, 0] = depth
+        ctrl.get_input_port(0).FixValue(ctx, img)
+        Simulator(ctrl, ctx).AdvanceTo(0.05)  # the update at t = 0 only: the stop
+        return ctrl.GetOutputPort("status").Eval(ctx)
+
+    off = stopped()
+    assert off.phase == vm.Phase.DESCEND and off.centring is None
+    assert off.believed[:3] == pytest.approx(start[:3])
+    monkeypatch.setattr(vm, "STOP_CENTRING", 0.015)
+    on = stopped()
+    assert seen["limit"] == 0.015 and on.centring == pytest.approx([0.004, -0.006, 0.0])
+    want = vm.compose(start[:3], np.array([[0.004, -0.006, 0.0]]), wrap=False)[0]
+    assert on.believed[:3] == pytest.approx(want) and on.executed[:3] == pytest.approx(want)
+    assert campaign_config(visuomotor_specs("single", "gpd", 1))["stop_centring_m"] == 0.015
+    # the one-shot methods stay open loop; reg+ctr's closed loop is centred
+    one_shot = stopped(vm.OneShotPolicy(lambda depth, h: np.asarray(h[:3])))
+    assert one_shot.centring is None and one_shot.believed[:3] == pytest.approx(start[:3])
+    then = vm.SwitchPolicy(vm.OneShotPolicy(lambda depth, h: None), vm.OraclePolicy(None, None, None), 0)
+    assert stopped(then).centring is not None
+
+
 def test_campaign_config_records_the_preshape_the_close_speed_and_the_metric(monkeypatch):
     """The pre-shape and the close's speed change every method's grasp motion: a campaign run with
     other ones is not the stored one (resuming across is refused by the config check); off (as in

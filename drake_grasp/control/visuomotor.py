@@ -125,9 +125,10 @@ CLOSE_SPEED = 0.075
 # their kind or shift between drop, close on nothing and two lifted. Not measured on the successes,
 # so off. Campaign configs record it when set.
 SMOOTH_PHASES: tuple[str, ...] = ()
-# the stop's centring (m; 0: off): at the stop, the hand moves to the middle of the surface the last
-# image shows under the TCP, along the closing axis and across it (`centring_shift`), by up to this
-# much on each axis, before the grasp motion's descent. The network's goal is where the loop
+# the stop's centring (m; 0: off): at the stop of a closed loop (ctr, reg+ctr; the one-shot methods
+# stay open-loop), the hand moves to the middle of the surface the last image shows under the TCP,
+# along the closing axis and across it (`centring_shift`), by up to this much on each axis, before
+# the grasp motion's descent. The network's goal is where the loop
 # converges, and in clutter with noise most failures stop 1-2 cm across a round object's centre,
 # where the pads meet its flanks and squeeze it out. Campaign configs record it when set.
 STOP_CENTRING = 0.0
@@ -209,6 +210,8 @@ class CommittedPolicy:
     grasps of near-equal cost on two neighbouring objects win in turn and the proportional steps
     toward them average out between the objects (clutter); a goal whose object has moved away costs
     more in the new image and is given up. `cost_fn(depth, hand)` returns the cost of offsets."""
+
+    closed_loop = True  # it looks until the stop (the stop's centring may correct its pose: STOP_CENTRING)
 
     def __init__(self, rng, samples: int = SAMPLES, switch_margin: float = SWITCH_MARGIN):
         self.rng, self.samples, self.switch_margin = rng, samples, switch_margin
@@ -393,6 +396,8 @@ class NetworkPolicy(CommittedPolicy):
 class OneShotPolicy:
     """Chooses a world hand pose once, from the first image, then goes there with no more vision."""
 
+    closed_loop = False  # open loop: the stop's centring leaves its pose alone
+
     def __init__(self, choose):
         self.choose, self.goal = choose, None
 
@@ -416,6 +421,7 @@ class SwitchPolicy:
 
     def __init__(self, first, then, n: int):
         self.first, self.then, self.n = first, then, n
+        self.closed_loop = getattr(then, "closed_loop", False)
 
     def __call__(self, depth, hand, iteration):
         return (self.first if iteration < self.n else self.then)(depth, hand, iteration)
@@ -521,7 +527,7 @@ class VisuomotorController(LeafSystem):
                 s.phase, s.phase_start = Phase.DESCEND, t
                 s.descend_from = s.believed[3]
                 s.descend_to = max(top - GRASP_DEPTH, table + MIN_TCP_Z)
-                if STOP_CENTRING:
+                if STOP_CENTRING and getattr(self._policy, "closed_loop", False):
                     pts = _points_above_table(depth, s.believed, table)
                     shift = centring_shift(pts, s.believed[:3], s.descend_to, STOP_CENTRING)
                     if shift.any():
