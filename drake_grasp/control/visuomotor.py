@@ -74,7 +74,11 @@ VIEW_SPREAD = 0.0
 # several networks (`--weights A B`, and the default pair): how their predictions combine. "max":
 # an offset is as cheap as the most pessimistic network finds it; "mean". Networks trained on
 # different labels fail on different scenes: static clutter, ctr, 400 scenes, models/costtogo.pt
-# alone 376 and models/costtogo_m2.pt alone 376 (4 failures in common), the pair by "max" 383
+# alone 376 and models/costtogo_m2.pt alone 376 (4 failures in common), the pair by "max" 383.
+# A third network in the max (models/costtogo_307k.pt), clutter with noise, the same 400 scenes:
+# 363 against the pair's 371 (17 won, 25 lost), so the default stays the pair. Replayed on the
+# pair's 29 failures alone a third network "held" 17-21 of them (307k, gate, dagger1): a changed
+# approach re-rolls a fragile trial, so a failures-only replay of an approach change says nothing
 ENSEMBLE = "max"
 # the geometric veto of the network methods: an offset whose fixed grasp motion the current image
 # shows blocked (a finger coming down on something, or nothing between the pads:
@@ -130,7 +134,11 @@ SMOOTH_PHASES: tuple[str, ...] = ()
 # along the closing axis and across it (`centring_shift`), by up to this much on each axis, before
 # the grasp motion's descent. The network's goal is where the loop
 # converges, and in clutter with noise most failures stop 1-2 cm across a round object's centre,
-# where the pads meet its flanks and squeeze it out. Campaign configs record it when set.
+# where the pads meet its flanks and squeeze it out. Measured at 0.015 with the default pair,
+# clutter with noise, the same 400 scenes as results/visuomotor_ens (only the grasp motion
+# differs): 373 successes against 371 (10 won, 8 lost: the shift is a few millimetres, mean 4.6
+# across and 4.5 along, and most failures stop 2.5-7.5 cm from any true grasp, where it cannot
+# help), within the noise of 400 trials, so it is off. Campaign configs record it when set.
 STOP_CENTRING = 0.0
 
 
