@@ -279,39 +279,37 @@ def preshape_half_open(points_W, pose, tcp_z: float, clear: float = 0.008, join:
     u = dx * c + dy * s  # along the closing axis
     t = dy * c - dx * s  # across it
     slab = (np.abs(t) < FINGER_WIDTH / 2 + 0.002) & (np.abs(u) < HALF_OPEN + 0.02)
-    u = u[slab & (P[:, 2] > tcp_z - PAD_HALF_HEIGHT)]
-    if not np.any(np.abs(u) < centre):
+    ends = _run_ends(u[slab & (P[:, 2] > tcp_z - PAD_HALF_HEIGHT)], centre, join)
+    if ends is None:
         return float(HALF_OPEN)
-    edge = 0.0
-    for side in (1.0, -1.0):
-        v = np.sort(side * u[side * u > -centre])
-        e = v[0]
-        for x in v[1:]:
-            if x - e > join:
-                break
-            e = x
-        edge = max(edge, e)
-    return float(np.clip(edge + clear, min_half, HALF_OPEN))
+    return float(np.clip(max(ends) + clear, min_half, HALF_OPEN))
 
 
-def _segment(u: np.ndarray, centre: float, join: float, reach: float) -> tuple[float, float] | None:
-    """The ends (-lo, hi) of the run of positions `u` that starts within `centre` of 0 and is joined
-    while less than `join` apart, on each side; None if nothing is within `centre` of 0 or the run
-    goes on past `reach` on either side (no end in sight: a long object, or a neighbour joined)."""
+def _run_ends(u: np.ndarray, centre: float, join: float) -> tuple[float, float] | None:
+    """How far the run of positions `u` that starts within `centre` of 0, joined while less than
+    `join` apart, goes on each side: (towards -, towards +), as distances from 0; None if nothing
+    is within `centre` of 0."""
     if not np.any(np.abs(u) < centre):
         return None
     ends = []
-    for side in (1.0, -1.0):
+    for side in (-1.0, 1.0):
         v = np.sort(side * u[side * u > -centre])
         e = v[0]
         for x in v[1:]:
             if x - e > join:
                 break
             e = x
-        if e >= reach:
-            return None
-        ends.append(e)
-    return -ends[1], ends[0]
+        ends.append(float(e))
+    return ends[0], ends[1]
+
+
+def _middle(u: np.ndarray, centre: float, join: float, reach: float) -> float | None:
+    """The middle of the run of `_run_ends`; None without one or where it goes on past `reach` on
+    either side (no end in sight: a long object, or a neighbour joined)."""
+    ends = _run_ends(u, centre, join)
+    if ends is None or max(ends) >= reach:
+        return None
+    return 0.5 * (ends[1] - ends[0])
 
 
 def centring_shift(points_W, pose, tcp_z: float, limit: float, centre: float = 0.01, join: float = 0.005,
@@ -333,12 +331,12 @@ def centring_shift(points_W, pose, tcp_z: float, limit: float, centre: float = 0
     u = dx * c + dy * s  # along the closing axis
     t = dy * c - dx * s  # across it (the offsets' x is the hand's x, (-sin θ, cos θ))
     shift = np.zeros(3)
-    along = _segment(u[np.abs(t) < FINGER_WIDTH / 2 + 0.002], centre, join, HALF_OPEN)
+    along = _middle(u[np.abs(t) < FINGER_WIDTH / 2 + 0.002], centre, join, HALF_OPEN)
     if along is not None:
-        shift[1] = np.clip(0.5 * (along[0] + along[1]), -limit, limit)
-    across = _segment(t[np.abs(u - shift[1]) < strip], centre, join, HALF_OPEN)
+        shift[1] = np.clip(along, -limit, limit)
+    across = _middle(t[np.abs(u - shift[1]) < strip], centre, join, HALF_OPEN)
     if across is not None:
-        shift[0] = np.clip(0.5 * (across[0] + across[1]), -limit, limit)
+        shift[0] = np.clip(across, -limit, limit)
     return shift
 
 
