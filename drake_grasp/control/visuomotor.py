@@ -132,9 +132,9 @@ SMOOTH_PHASES: tuple[str, ...] = ()
 # the stop's centring (m; 0: off): at the stop of a closed loop (ctr, reg+ctr; the one-shot methods
 # stay open-loop), the hand moves to the middle of the surface the last image shows under the TCP,
 # along the closing axis and across it (`centring_shift`), by up to this much on each axis, before
-# the grasp motion's descent. The network's goal is where the loop
-# converges, and in clutter with noise most failures stop 1-2 cm across a round object's centre,
-# where the pads meet its flanks and squeeze it out. Measured at 0.015 with the default pair,
+# the grasp motion's descent. The network's goal is where the loop converges, and of the drops in
+# clutter with noise, 5 of 11 had stopped 1.4-2.1 cm across a round object's centre, where the
+# pads meet its flanks and squeeze it out. Measured at 0.015 with the default pair,
 # clutter with noise, the same 400 scenes as results/visuomotor_ens (only the grasp motion
 # differs): 373 successes against 371 (10 won, 8 lost: the shift is a few millimetres, mean 4.6
 # across and 4.5 along, and most failures stop 2.5-7.5 cm from any true grasp, where it cannot
@@ -533,9 +533,12 @@ class VisuomotorController(LeafSystem):
                 s.phase, s.phase_start = Phase.DESCEND, t
                 s.descend_from = s.believed[3]
                 s.descend_to = max(top - GRASP_DEPTH, table + MIN_TCP_Z)
-                if STOP_CENTRING and getattr(self._policy, "closed_loop", False):
-                    pts = _points_above_table(depth, s.believed, table)
-                    shift = centring_shift(pts, s.believed[:3], s.descend_to, STOP_CENTRING)
+                centre = STOP_CENTRING and getattr(self._policy, "closed_loop", False)
+                # the last image's points, placed from the pose where the loop stopped
+                pts = _points_above_table(depth, s.believed, table) if centre or PRESHAPE_HALF_OPEN == "adaptive" else None
+                stop_pose = s.believed[:3].copy()
+                if centre:
+                    shift = centring_shift(pts, stop_pose, s.descend_to, STOP_CENTRING)
                     if shift.any():
                         s.centring = shift.copy()
                         s.believed = np.array([*compose(s.believed[:3], shift[None], wrap=False)[0], s.believed[3]])
@@ -546,8 +549,10 @@ class VisuomotorController(LeafSystem):
                         if np.any(d < 0.005):
                             s.descend_to = max(float(pts[d < 0.005, 2].max()) - GRASP_DEPTH, table + MIN_TCP_Z)
                 if PRESHAPE_HALF_OPEN == "adaptive":
-                    s.gripper = preshape_half_open(_points_above_table(depth, s.believed, table),
-                                                   s.believed[:3], s.descend_to)
+                    # about the axis where the loop stopped: centred, the opening still covers
+                    # both of the object's ends as seen from there (wider than about the centred
+                    # axis; STOP_CENTRING was measured so)
+                    s.gripper = preshape_half_open(pts, stop_pose, s.descend_to)
                 elif PRESHAPE_HALF_OPEN is not None:
                     s.gripper = float(PRESHAPE_HALF_OPEN)
             else:
