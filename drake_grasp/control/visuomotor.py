@@ -126,8 +126,9 @@ CLOSE_SPEED = 0.075
 # (): off (controller version 3). Replayed on the 29 failed scenes of the pair's clutter-with-noise
 # campaign (results/visuomotor_ens; only the grasp motion differs): ("lift",) held 2 of them
 # (both drops), ("descend", "lift") 3 (one drop, two closes on nothing); the other failures keep
-# their kind or shift between drop, close on nothing and two lifted. Not measured on the successes,
-# so off. Campaign configs record it when set.
+# their kind or shift between drop, close on nothing and two lifted. Over all 400 scenes of that
+# row, ("descend", "lift"): 370 against 371 (those 3 won, 4 lost), so off. Campaign configs record
+# it when set.
 SMOOTH_PHASES: tuple[str, ...] = ()
 # the stop's centring (m; 0: off): at the stop of a closed loop (ctr, reg+ctr; the one-shot methods
 # stay open-loop), the hand moves to the middle of the surface the last image shows under the TCP,
