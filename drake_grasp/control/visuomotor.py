@@ -262,6 +262,14 @@ def _points_above_table(depth, hand, table: float) -> np.ndarray:
     return pts[pts[:, 2] > table + 0.005]
 
 
+def _closing_axis_coordinates(P: np.ndarray, pose) -> tuple[np.ndarray, np.ndarray]:
+    """Points (N, 3) in hand pose (x, y, θ)'s axes: along the closing axis (θ) and across it (the
+    hand's x, (-sin θ, cos θ), the offsets' x)."""
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    dx, dy = P[:, 0] - pose[0], P[:, 1] - pose[1]
+    return dx * c + dy * s, dy * c - dx * s
+
+
 def preshape_half_open(points_W, pose, tcp_z: float, clear: float = 0.008, join: float = 0.005,
                        centre: float = 0.01, min_half: float = 0.012) -> float:
     """The gripper's half-opening for the descent at hand pose (x, y, θ) to TCP height `tcp_z`:
@@ -275,10 +283,7 @@ def preshape_half_open(points_W, pose, tcp_z: float, clear: float = 0.008, join:
     from drake_grasp.grasping.pointcloud import HALF_OPEN, PAD_HALF_HEIGHT
 
     P = np.asarray(points_W, dtype=float).reshape(-1, 3)
-    c, s = math.cos(pose[2]), math.sin(pose[2])
-    dx, dy = P[:, 0] - pose[0], P[:, 1] - pose[1]
-    u = dx * c + dy * s  # along the closing axis
-    t = dy * c - dx * s  # across it
+    u, t = _closing_axis_coordinates(P, pose)
     slab = (np.abs(t) < FINGER_WIDTH / 2 + 0.002) & (np.abs(u) < HALF_OPEN + 0.02)
     ends = _run_ends(u[slab & (P[:, 2] > tcp_z - PAD_HALF_HEIGHT)], centre, join)
     if ends is None:
@@ -327,10 +332,7 @@ def centring_shift(points_W, pose, tcp_z: float, limit: float, centre: float = 0
 
     P = np.asarray(points_W, dtype=float).reshape(-1, 3)
     P = P[P[:, 2] > tcp_z - PAD_HALF_HEIGHT]
-    c, s = math.cos(pose[2]), math.sin(pose[2])
-    dx, dy = P[:, 0] - pose[0], P[:, 1] - pose[1]
-    u = dx * c + dy * s  # along the closing axis
-    t = dy * c - dx * s  # across it (the offsets' x is the hand's x, (-sin θ, cos θ))
+    u, t = _closing_axis_coordinates(P, pose)
     shift = np.zeros(3)
     along = _middle(u[np.abs(t) < FINGER_WIDTH / 2 + 0.002], centre, join, HALF_OPEN)
     if along is not None:
@@ -534,11 +536,12 @@ class VisuomotorController(LeafSystem):
                 s.phase, s.phase_start = Phase.DESCEND, t
                 s.descend_from = s.believed[3]
                 s.descend_to = max(top - GRASP_DEPTH, table + MIN_TCP_Z)
-                centre = STOP_CENTRING and getattr(self._policy, "closed_loop", False)
+                centring = STOP_CENTRING and getattr(self._policy, "closed_loop", False)
                 # the last image's points, placed from the pose where the loop stopped
-                pts = _points_above_table(depth, s.believed, table) if centre or PRESHAPE_HALF_OPEN == "adaptive" else None
+                pts = (_points_above_table(depth, s.believed, table)
+                       if centring or PRESHAPE_HALF_OPEN == "adaptive" else None)
                 stop_pose = s.believed[:3].copy()
-                if centre:
+                if centring:
                     shift = centring_shift(pts, stop_pose, s.descend_to, STOP_CENTRING)
                     if shift.any():
                         s.centring = shift.copy()
