@@ -1,10 +1,12 @@
 """Where the hand stopped: reruns chosen trials of a campaign up to the end of the approach and
 prints the final hand pose's error to the closest true grasp, split in that grasp's axes (across
-its closing axis, along it, yaw), with the object it belongs to. The approach of a trial is the
+its closing axis, along it, yaw), with the object it belongs to, and the networks' predicted cost
+of the hand's own pose in the last image of the approach (network methods). The approach of a trial is the
 same whatever follows it, so this reads the failures of a stored campaign without grasping again.
 
     python benchmarks/visuomotor_stops.py --store results/visuomotor_v3 --trials failed
     python benchmarks/visuomotor_stops.py --store results/visuomotor_ens --trials 19,34 --weights models/costtogo.pt
+    python benchmarks/visuomotor_stops.py --store results/visuomotor_ens --motion-noise
 
 --trials failed: the failed trials of the campaign in --store; --weights: the network(s) that drive
 the loop (default: the default pair; give the store's own to reproduce its trials).
@@ -15,6 +17,7 @@ import multiprocessing as mp
 
 import numpy as np
 
+from drake_grasp.control import visuomotor as V
 from drake_grasp.experiments import visuomotor as E
 from drake_grasp.grasping import costtogo as C
 from visuomotor_close import replay_parser, stored_trials  # the benchmarks' folder is on the path
@@ -37,7 +40,15 @@ def _run(args):
         _SEEN["hand"] = actual_hand(station, context)
         return _SEEN["hand"]
 
+    cost_fn = V.NetworkPolicy.cost_fn
+
+    def seen_cost_fn(self, depth, hand):  # the last call is the last image of the approach
+        raw = cost_fn(self, depth, hand)
+        _SEEN["predicted"] = float(raw(np.zeros((1, 3)))[0])
+        return raw
+
     C.true_grasps, E._actual_hand = seen_grasps, seen_hand  # forked workers: only they see this
+    V.NetworkPolicy.cost_fn = seen_cost_fn
     E.run_visuomotor_trial(spec, approach_only=True)
     h, G = _SEEN["hand"], _SEEN["grasps"]
     if len(G) == 0:
@@ -49,7 +60,8 @@ def _run(args):
     a = np.array([math.cos(g[2]), math.sin(g[2])])
     return spec.trial, {"distance_m": float(d[k]), "across_m": float(a[0] * e[1] - a[1] * e[0]),
                         "along_m": float(e @ a), "yaw_deg": math.degrees(float(C.wrap_half_turn(h[2] - g[2]))),
-                        "object": _SEEN["names"][G.object_index[k]], "width_m": float(G.width[k])}
+                        "object": _SEEN["names"][G.object_index[k]], "width_m": float(G.width[k]),
+                        "predicted_m": _SEEN.get("predicted", float("nan"))}
 
 
 def main(argv=None):
@@ -59,18 +71,20 @@ def main(argv=None):
     trials, recs = stored_trials(args.store, args.scenario, args.motion_noise, args.trials)
     with mp.get_context("fork").Pool(args.workers) as pool:
         out = sorted(pool.imap_unordered(_run, [specs[t] for t in trials]))
-    print(f"{'trial':>5} {'stored outcome':<18} {'distance':>8} {'across':>7} {'along':>7} {'yaw':>5}  object")
+    print(f"{'trial':>5} {'stored outcome':<18} {'distance':>8} {'across':>7} {'along':>7} {'yaw':>5} {'predicted':>9}  object")
     for t, o in out:
         kind = "held" if recs.get(t, {}).get("success") else (E.failure_kind(recs[t]) if t in recs else "-")
         if o is None:
             print(f"{t:>5} {kind:<18} no true grasp left")
             continue
         print(f"{t:>5} {kind:<18} {o['distance_m'] * 100:6.1f}cm {o['across_m'] * 100:+6.1f} {o['along_m'] * 100:+6.1f} "
-              f"{o['yaw_deg']:+5.0f}  {o['object']} (width {o['width_m'] * 100:.1f} cm)")
+              f"{o['yaw_deg']:+5.0f} {o['predicted_m'] * 100:7.1f}cm  {o['object']} (width {o['width_m'] * 100:.1f} cm)")
     far = [o for _, o in out if o is not None]
     print(f"{len(far)} stops: across > 1 cm in {sum(abs(o['across_m']) > 0.01 for o in far)}, "
           f"yaw > 20 deg in {sum(abs(o['yaw_deg']) > 20 for o in far)}, along > 1.5 cm in "
           f"{sum(abs(o['along_m']) > 0.015 for o in far)}")
+    print(f"median distance {np.median([o['distance_m'] for o in far]) * 100:.1f} cm, median predicted cost of "
+          f"the hand's pose in the last image {np.nanmedian([o['predicted_m'] for o in far]) * 100:.1f} cm")
 
 
 if __name__ == "__main__":
