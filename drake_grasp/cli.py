@@ -646,8 +646,9 @@ def build_parser() -> argparse.ArgumentParser:
                     "from the collection's seed, no rendering; resumable)")
     ds.add_argument("--on-policy", action="store_true", help="visuomotor: images of the closed loop driven by "
                     "--weights in physics trials on training shapes, labelled (a DAgger round)")
-    ds.add_argument("--weights", default=None, help="visuomotor --on-policy: the cost network driving the loop "
-                    "(default models/costtogo.pt)")
+    ds.add_argument("--weights", nargs="+", default=None, help="visuomotor --on-policy: the cost network(s) "
+                    "driving the loop (several: combined as the experiments do; default the experiments' pair, "
+                    "models/costtogo.pt and models/costtogo_m2.pt)")
     ds.add_argument("--trials", type=int, default=400, help="visuomotor --on-policy: closed-loop approaches")
     ds.add_argument("--json", action="store_true")
     ds.set_defaults(func=cmd_dataset)

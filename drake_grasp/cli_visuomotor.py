@@ -47,16 +47,16 @@ def _cmd_relabel(args) -> int:
 
 def _cmd_on_policy(args) -> int:
     from drake_grasp.datasets.visuomotor_onpolicy import CollectionError, collect
-    from drake_grasp.paths import DEFAULT_COSTTOGO
+    from drake_grasp.experiments.visuomotor import weight_paths
 
-    weights = args.weights or str(DEFAULT_COSTTOGO)
+    weights = weight_paths(args.weights)  # none given: the default pair, as the experiments
     try:
         s = collect(args.out, args.trials, weights, args.seed, args.workers)
     except CollectionError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     print(f"{s['written']} on-policy images written to {args.out} in {s['wall_s']:.0f} s "
-          f"({s['images_per_s'] or 0:.1f} images/s) from {s['trials']} closed-loop approaches driven by {weights}; "
+          f"({s['images_per_s'] or 0:.1f} images/s) from {s['trials']} closed-loop approaches driven by {' + '.join(weights)}; "
           f"their mean final distance to the closest true grasp {_cm(s['mean_final_distance_m'])} cm")
     _emit(args, s)
     return 0

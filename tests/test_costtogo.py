@@ -322,16 +322,31 @@ def test_on_policy_collection_and_training_on_it(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(onp, "TRIALS_PER_CHUNK", 1)
     monkeypatch.setattr(onp, "ITERATIONS", 6)
     out = tmp_path / "onp"
-    s = onp.collect(out, 2, DEFAULT_COSTTOGO, seed=3, workers=1, progress=False)
+    s = onp.collect(out, 2, None, seed=3, workers=1, progress=False)  # driven by the default pair
     assert s["trials"] == 2 and s["written"] == 12  # every image of 6 iterations x 2 approaches
+    meta = json.loads((out / "collection.json").read_text())
+    assert len(meta["weights"]) == 2 and meta["ensemble"] == "max" and meta["hard_offsets"] == onp.HARD_OFFSETS > 0
     z = np.load(out / "chunk_00000.npz")
     assert z["depth"].shape == (6, 64, 64) and z["cost"].shape == (6, 10) and not z["unseen"].any()
+    # the last HARD_OFFSETS offsets of an image are the driving pair's favourites: cheaper, as the
+    # controller costs them, than nine in ten offsets of the action box
+    from drake_grasp.control.visuomotor import TURN_COST
+    from drake_grasp.datasets.visuomotor import sample_offsets
+    from drake_grasp.experiments.visuomotor import default_model
+
+    pair, rng = default_model(), np.random.default_rng(0)
+    for d, o in zip(z["depth"].astype(np.float32), z["offsets"]):
+        f = pair.predictor(d, symmetric=True)
+        u = sample_offsets(rng, 1000)
+        bar = np.quantile(f(u) + TURN_COST * np.abs(u[:, 2]), 0.1)
+        hard = o[-onp.HARD_OFFSETS:]
+        assert np.all(f(hard) + TURN_COST * np.abs(hard[:, 2]) < bar)
     for d, h in zip(z["depth"].astype(np.float32), z["camera_height"]):
         table = np.percentile(d[d > 0], 95)  # the far plane: the table (z = 0) under the actual camera
         assert table == pytest.approx(h, abs=0.006)
     assert np.all(z["cost"] >= 0) and np.any(z["cost"] < 0.03)  # offsets near true grasps among them
     with pytest.raises(onp.CollectionError, match="seed"):
-        onp.collect(out, 2, DEFAULT_COSTTOGO, seed=4, workers=1, progress=False)
+        onp.collect(out, 2, None, seed=4, workers=1, progress=False)
     assert load(out).depth.shape[0] == 12
 
     offline = tmp_path / "off"

@@ -7,9 +7,12 @@ seldom ask about: in clutter it predicts a grasp (cost ~1 cm) over a gap or an e
 objects whose true cost is 3-5 cm, and the hand goes there. Here the network runs the closed loop
 (ctr) in physics trials, every image the controller is given is kept with the *actual* hand pose it
 was taken from (the camera rides on the actual hand, not the believed one), and labelled as the
-offline data are: OFFSETS_PER_IMAGE offsets, half uniform in the action box and half near true
-grasps, each with the cost-to-go of the hand pose it leads to, against the scene's true grasps at
-that time (after a clutter-moving push, the moved scene's).
+offline data are: OFFSETS_PER_IMAGE offsets, uniform in the action box and near true grasps, each
+with the cost-to-go of the hand pose it leads to, against the scene's true grasps at that time
+(after a clutter-moving push, the moved scene's). HARD_OFFSETS of them (0 in folders collected
+before it) are the driving network's own favourites, the lowest predicted of HARD_POOL uniform
+offsets: where the network is fooled (a gap between objects taken for a grasp) those are the poses
+it would go to, and their labels say what they really cost (hard-negative mining).
 
 Trials: clutter (50 %), clutter-moving (25 %) or single (25 %), motion noise on half, seeds from
 (seed, trial); objects from `training_pool()`: the catalogue objects at the offline data's three
@@ -39,6 +42,8 @@ SCENARIO_MIX = (("clutter", 0.5), ("clutter-moving", 0.25), ("single", 0.25))
 NOISE_FRACTION = 0.5
 TRIALS_PER_CHUNK = 4
 ITERATIONS = 75
+HARD_OFFSETS = 3  # of OFFSETS_PER_IMAGE: the driving network's lowest predicted (the rest: half uniform, half near grasps)
+HARD_POOL = 256  # uniform offsets the hard ones are the lowest predicted of (the closed loop samples SAMPLES = 256)
 
 _W = {}
 
@@ -67,15 +72,16 @@ def trial_plan(seed: int, trial: int) -> tuple[str, bool]:
 def _init(weights):
     import torch
 
-    from drake_grasp.nets.costtogo import load_model
+    from drake_grasp.experiments.visuomotor import default_model
 
     torch.set_num_threads(1)
-    _W["model"] = load_model(weights)
+    _W["model"] = default_model(weights)
     _W["pool"] = training_pool()
 
 
 def collect_trial(seed: int, trial: int, model, pool) -> dict:
     """Runs one closed-loop approach; returns its labelled images (arrays as in the offline data)."""
+    from drake_grasp.control.visuomotor import TURN_COST, network_cost
     from drake_grasp.experiments.visuomotor import VisuomotorSpec, run_visuomotor_trial, trial_seed
     from drake_grasp.grasping.costtogo import compose, cost_to_go, hand_pose_of
     from drake_grasp.ur5e_station import CAMERA_BEHIND_TCP
@@ -91,7 +97,13 @@ def collect_trial(seed: int, trial: int, model, pool) -> dict:
         X = sd.GetOutputPort("tcp.pose").Eval(sd.GetMyContextFromRoot(system.context))
         hand = hand_pose_of(X.rotation().matrix(), X.translation())  # the actual hand, as _actual_hand
         truth = system.truth_ref[0].poses
-        o = np.vstack([sample_offsets(rng, K // 2), offsets_near_grasps(rng, hand, truth, K - K // 2)])
+        n_uniform = (K - HARD_OFFSETS) // 2
+        o = [sample_offsets(rng, n_uniform), offsets_near_grasps(rng, hand, truth, K - HARD_OFFSETS - n_uniform)]
+        if HARD_OFFSETS:
+            pool_o = sample_offsets(rng, HARD_POOL)
+            raw = network_cost(model, depth, believed)(pool_o)  # as the controller costs them
+            o.append(pool_o[np.argsort(raw + TURN_COST * np.abs(pool_o[:, 2]))[:HARD_OFFSETS]])
+        o = np.vstack(o)
         rows.append((np.where(np.isfinite(depth) & (depth > 0), depth, 0.0).astype(np.float16), o.astype(np.float32),
                      cost_to_go(compose(hand, o), truth).astype(np.float32), hand.astype(np.float32),
                      float(X.translation()[2] + CAMERA_BEHIND_TCP)))
@@ -133,21 +145,31 @@ def collect(out_dir, trials: int, weights, seed: int = 0, workers: int = 2, prog
     summary with images/s and the approaches' mean final distance to the closest true grasp."""
     if trials < 1:
         raise CollectionError(f"trials must be >= 1, not {trials}")
-    from drake_grasp.experiments.visuomotor import weights_sha256
+    from drake_grasp.experiments.visuomotor import weight_paths, weights_sha256
 
-    if not Path(weights).is_file():
-        raise CollectionError(f"weights file not found: {weights}")
+    paths = weight_paths(weights)
+    for w in paths:
+        if not Path(w).is_file():
+            raise CollectionError(f"weights file not found: {w}")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     from drake_grasp.grasping.costtogo import METRIC_VERSION
 
-    meta = {"kind": "visuomotor on-policy", "weights": str(weights), "weights_sha256": weights_sha256(weights),
-            "metric_version": METRIC_VERSION, "seed": seed, "iterations": ITERATIONS, "scenario_mix": dict(SCENARIO_MIX), "noise_fraction": NOISE_FRACTION}
+    shas = [weights_sha256(w) for w in paths]
+    meta = {"kind": "visuomotor on-policy", "weights": paths[0] if len(paths) == 1 else paths,
+            "weights_sha256": shas[0] if len(shas) == 1 else shas,
+            "metric_version": METRIC_VERSION, "seed": seed, "iterations": ITERATIONS, "scenario_mix": dict(SCENARIO_MIX),
+            "noise_fraction": NOISE_FRACTION, "hard_offsets": HARD_OFFSETS}
+    if len(paths) > 1:
+        from drake_grasp.control.visuomotor import ENSEMBLE
+
+        meta["ensemble"] = ENSEMBLE
     mf = out / "collection.json"
     old = read_collection(mf, CollectionError)
     if old:
-        for k in ("weights_sha256", "seed", "iterations", "metric_version"):
-            if old.get(k, 1 if k == "metric_version" else None) != meta[k]:
+        defaults = {"metric_version": 1, "hard_offsets": 0}  # folders collected before these keys
+        for k in ("weights_sha256", "seed", "iterations", "metric_version", "hard_offsets"):
+            if old.get(k, defaults.get(k)) != meta[k]:
                 raise CollectionError(f"{mf}: collected with {k} {old.get(k)!r}, not {meta[k]!r}; use another --out")
     chunks = math.ceil(trials / TRIALS_PER_CHUNK)
     meta["trials"] = max(chunks * TRIALS_PER_CHUNK, int(old.get("trials", 0)))
@@ -156,7 +178,7 @@ def collect(out_dir, trials: int, weights, seed: int = 0, workers: int = 2, prog
     jobs = [(str(out), c, seed) for c in todo]
     t0 = time.perf_counter()
     written, finals = 0, []
-    for k, (_, n, f) in enumerate(run_chunks(_chunk, jobs, workers, _init, (str(weights),)), 1):
+    for k, (_, n, f) in enumerate(run_chunks(_chunk, jobs, workers, _init, (paths,)), 1):
         written += n
         finals += [x for x in f if x is not None]
         if progress:

@@ -101,6 +101,17 @@ def _collection(data_dir) -> dict:
 COSTTOGO_DATA_COMMAND = "drake-grasp dataset visuomotor --out data/visuomotor --images 102400 --seed 0"
 
 
+def _words(v) -> str:
+    """A collection's weights (one file or several, or their hashes) as command-line words."""
+    return " ".join(map(str, v)) if isinstance(v, list) else str(v)
+
+
+def _hard(collection: dict) -> str:
+    n = collection.get("hard_offsets", 0)
+    return (f" by {collection.get('ensemble', 'max')}" if isinstance(collection.get("weights"), list) else "") + (
+        f"; {n} of each image's offsets the driving network's lowest predicted" if n else "")
+
+
 def write_costtogo_card(weights, data_command: str = COSTTOGO_DATA_COMMAND) -> Path:
     """models/X.md from X.json; `data_command` names the data where its folder has no collection.json."""
     from drake_grasp.datasets.visuomotor import OFFLINE_KIND
@@ -139,9 +150,9 @@ Plus the training images (seen shapes, not held out) of {c['images']} more gener
 Plus {e['images']} on-policy images (a DAgger round, `drake_grasp/datasets/visuomotor_onpolicy.py`): every
 image the closed loop (ctr) was given in {c.get('trials', '?')} physics approaches on scenes of training shapes
 (clutter, clutter-moving, single; motion noise on half), the loop driven by the weights of
-sha256 {c.get('weights_sha256', '?')}, labelled from the actual hand pose:
+sha256 {_words(c.get('weights_sha256', '?'))}{_hard(c)}, labelled from the actual hand pose:
 
-    drake-grasp dataset visuomotor --on-policy --weights {c.get('weights', '?')} --trials {c.get('trials', '?')} --seed {c.get('seed', '?')} --out {e['data']}
+    drake-grasp dataset visuomotor --on-policy --weights {_words(c.get('weights', '?'))} --trials {c.get('trials', '?')} --seed {c.get('seed', '?')} --out {e['data']}
 """
         onpolicy_rows += (f"| on-policy (held-out closed-loop trials, {e['data']}) | {cm(d)} | {pct(d)} | "
                           f"{d.get('images')} |\n")
