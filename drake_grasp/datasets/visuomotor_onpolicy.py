@@ -156,7 +156,11 @@ def collect(out_dir, trials: int, weights, seed: int = 0, workers: int = 2, prog
     from drake_grasp.grasping.costtogo import METRIC_VERSION
 
     shas = [weights_sha256(w) for w in paths]
-    meta = {"kind": "visuomotor on-policy", "weights": paths[0] if len(paths) == 1 else paths,
+    from drake_grasp.paths import ROOT
+
+    # as a command names them: the project's own files relative to its root (the default pair is absolute)
+    named = [str(Path(w).resolve().relative_to(ROOT)) if Path(w).resolve().is_relative_to(ROOT) else w for w in paths]
+    meta = {"kind": "visuomotor on-policy", "weights": named[0] if len(named) == 1 else named,
             "weights_sha256": shas[0] if len(shas) == 1 else shas,
             "metric_version": METRIC_VERSION, "seed": seed, "iterations": ITERATIONS, "scenario_mix": dict(SCENARIO_MIX),
             "noise_fraction": NOISE_FRACTION, "hard_offsets": HARD_OFFSETS}
