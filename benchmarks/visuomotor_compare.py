@@ -4,11 +4,15 @@ against the first. Row-to-row counts move by a few trials between equivalent var
 to the approach re-rolls a fragile trial), so the won/lost split says more than the two totals.
 
     python benchmarks/visuomotor_compare.py results/visuomotor_ens runs/pair_h
-    python benchmarks/visuomotor_compare.py results/visuomotor_ens runs/pair_h --methods ctr
+    python benchmarks/visuomotor_compare.py results/visuomotor_ens runs/pair_h --methods ctr --failures
+
+--failures: also the second store's failed scenes by object (each object counted once in every
+failed scene it is in), with the range of their final distance to the closest true grasp.
 """
 
 import argparse
 import sys
+from collections import Counter
 from pathlib import Path
 
 from drake_grasp.experiments.store import ResultsStore
@@ -24,6 +28,7 @@ def main(argv=None) -> int:
     ap.add_argument("first", help="a results folder (its results.sqlite): the reference")
     ap.add_argument("second", help="another results folder")
     ap.add_argument("--methods", nargs="+", default=None, help="only these methods' campaigns")
+    ap.add_argument("--failures", action="store_true", help="the second store's failed scenes by object")
     args = ap.parse_args(argv)
     stores = []
     for d in (args.first, args.second):
@@ -46,6 +51,13 @@ def main(argv=None) -> int:
         won = sum(y[t] and not x[t] for t in both)
         lost = sum(x[t] and not y[t] for t in both)
         print(f"{c:42s} {len(both):6d} {sum(x[t] for t in both):6d} {sum(y[t] for t in both):6d} {won:4d} {lost:4d}")
+        if args.failures:
+            failed = [r for r in b.records(c) if not r["success"] and not str(r.get("failure", "")).startswith("error")]
+            if failed:
+                d = [r["final_distance_m"] * 100 for r in failed if r.get("final_distance_m") is not None]
+                by = Counter(name for r in failed for name in set(r["objects"]))
+                print(f"    {len(failed)} failed, final distance {min(d):.1f}-{max(d):.1f} cm: "
+                      + ", ".join(f"{k} {n}" for k, n in by.most_common()))
     return 0
 
 
