@@ -7,6 +7,7 @@ compare scene by scene.
     python benchmarks/visuomotor_close.py --trials 19,34,37 --speed 0.075
     python benchmarks/visuomotor_close.py --store results/visuomotor_ens --motion-noise --smooth descend lift
     python benchmarks/visuomotor_close.py --store results/visuomotor_ens --motion-noise --centring 0.015
+    python benchmarks/visuomotor_close.py --scenario single --store results/visuomotor_m2h --weights models/costtogo.pt models/costtogo_m2h.pt --finger-clearance 0.003
 
 --trials failed: the failed trials of that campaign in --store. --speed 0: a step (controller
 version 2); --preshape open: fully open (version 2). Records now carry `gripper_q_closed`, so a
@@ -25,11 +26,12 @@ from drake_grasp.experiments import visuomotor as E
 
 
 def _run(args):
-    spec, speed, preshape, smooth, centring = args
+    spec, speed, preshape, smooth, centring, finger_clearance = args
     import torch
 
     torch.set_num_threads(1)
     V.CLOSE_SPEED, V.PRESHAPE_HALF_OPEN, V.SMOOTH_PHASES, V.STOP_CENTRING = speed, preshape, smooth, centring
+    V.FINGER_CLEARANCE = finger_clearance
     r = E.run_trial_record(spec)
     return spec.trial, bool(r.get("success")), E.failure_kind(r)
 
@@ -71,16 +73,20 @@ def main(argv=None):
                     help="phases whose TCP target moves continuously (control.visuomotor.SMOOTH_PHASES; default none)")
     ap.add_argument("--centring", type=float, default=V.STOP_CENTRING,
                     help="m: the stop's centring limit (control.visuomotor.STOP_CENTRING; 0: off)")
+    ap.add_argument("--finger-clearance", type=float, default=V.FINGER_CLEARANCE,
+                    help="m: the descent stops with the fingers this far above what the last image shows under "
+                         "them (control.visuomotor.FINGER_CLEARANCE; default off)")
     args = ap.parse_args(argv)
     specs = E.visuomotor_specs(args.scenario, "ctr", 400, motion_noise=args.motion_noise, weights=args.weights)
     trials, _ = stored_trials(args.store, args.scenario, args.motion_noise, args.trials)
     jobs = [(specs[t], args.speed or None, None if args.preshape == "open" else "adaptive", tuple(args.smooth),
-             args.centring) for t in trials]
+             args.centring, args.finger_clearance) for t in trials]
     with mp.get_context("fork").Pool(args.workers) as pool:  # forked: the settings reach the workers
         out = sorted(pool.imap_unordered(_run, jobs))
     held = [t for t, ok, _ in out if ok]
     print(f"{args.scenario} ctr noise {'on' if args.motion_noise else 'off'}, close speed {args.speed or 'step'}, "
-          f"pre-shape {args.preshape}, smooth {', '.join(args.smooth) or 'none'}, centring {args.centring or 'off'}: held {len(held)} of {len(out)}: {held}")
+          f"pre-shape {args.preshape}, smooth {', '.join(args.smooth) or 'none'}, centring {args.centring or 'off'}, "
+          f"finger clearance {'off' if args.finger_clearance is None else args.finger_clearance}: held {len(held)} of {len(out)}: {held}")
     print("failures:", dict(Counter(k for _, ok, k in out if not ok)))
 
 

@@ -431,6 +431,30 @@ def test_preshape_opens_past_the_object_under_the_tcp_not_to_its_neighbour():
     assert preshape_half_open(np.zeros((0, 3)), pose, tcp_z=0.02) == HALF_OPEN
 
 
+def test_finger_clearance_stops_the_descent_above_what_stands_under_the_fingers():
+    """The fingers' footprints: the lowest TCP height puts the fingertips `clear` above the highest
+    point under either finger opened to the half-opening; the object between the fingers and what
+    stands beside the footprints do not count; nothing under them: no limit."""
+    from drake_grasp.control.visuomotor import finger_clear_tcp_z
+    from drake_grasp.grasping.antipodal import FINGERTIP_BEYOND_TCP
+
+    def block(u0, u1, top, step=0.002):  # points on a block's top, along the closing axis (world y at θ = π/2)
+        u, t = np.meshgrid(np.arange(u0, u1 + 1e-9, step), np.arange(-0.015, 0.015 + 1e-9, step))
+        return np.column_stack([-t.ravel(), u.ravel(), np.full(u.size, top)])
+
+    pose = np.array([0.0, 0.0, math.pi / 2])
+    battery = block(-0.011, 0.011, 0.05)  # what the fingers grip, 2.2 cm across
+    assert finger_clear_tcp_z(battery, pose, half_open=0.02, clear=0.003) == -math.inf
+    handle = block(0.012, 0.08, 0.039)  # lower, right beside it, under one finger
+    z = finger_clear_tcp_z(np.vstack([battery, handle]), pose, half_open=0.02, clear=0.003)
+    assert z == pytest.approx(0.039 + FINGERTIP_BEYOND_TCP + 0.003)
+    assert finger_clear_tcp_z(np.vstack([battery, -handle * [1, 1, -1]]), pose, 0.02, 0.003) == pytest.approx(z)
+    far = block(0.05, 0.08, 0.06)  # past the finger's thickness
+    assert finger_clear_tcp_z(np.vstack([battery, far]), pose, half_open=0.02, clear=0.003) == -math.inf
+    beside = block(0.012, 0.08, 0.06) + [0.05, 0.0, 0.0]  # across the axis, beside the fingers
+    assert finger_clear_tcp_z(np.vstack([battery, beside]), pose, half_open=0.02, clear=0.003) == -math.inf
+
+
 def test_centring_shift_moves_the_tcp_to_the_middle_of_what_stands_under_it():
     """The stop's centring: a disc 5 cm across whose centre is off the TCP axis gives the hand-frame
     offset that puts the axis on that centre, at any yaw; clipped to the limit; a run with no end
@@ -463,6 +487,53 @@ def test_centring_shift_moves_the_tcp_to_the_middle_of_what_stands_under_it():
     assert centring_shift(bar, np.zeros(3), 0.04, 0.02) == pytest.approx([0.006, 0.0, 0.0], abs=0.002)
     assert not centring_shift(disc(0.06, 0.06), np.zeros(3), 0.04, 0.02).any()  # nothing under the TCP
     assert not centring_shift(obj, np.zeros(3), tcp_z=0.08, limit=0.02).any()  # all below the fingertips
+
+
+def test_finger_clearance_raises_the_descent_and_is_recorded(monkeypatch):
+    """FINGER_CLEARANCE: at the stop the descent's target is raised to `finger_clear_tcp_z` of the
+    last image at the pre-shape's opening, never lowered, and the campaign config records it; off
+    (the default), the descent goes to GRASP_DEPTH below the top seen."""
+    import drake_grasp.control.visuomotor as vm
+    from drake_grasp.experiments.visuomotor import campaign_config
+
+    start = np.array([0.5, 0.1, 0.3, 0.2])
+    seen = {}
+
+    def fake_clear(points, pose, half_open, clear):
+        seen.update(half_open=half_open, clear=clear)
+        return seen["z"]
+
+    monkeypatch.setattr(vm, "finger_clear_tcp_z", fake_clear)
+    monkeypatch.setattr(vm, "_points_above_table", lambda *a: np.zeros((0, 3)))
+    monkeypatch.setattr(vm, "preshape_half_open", lambda *a: 0.021)
+    depth = np.full((vm.IMAGE_SIZE, vm.IMAGE_SIZE), 0.1, dtype=np.float32)  # at the stop distance
+    depth[:4, :4] = 0.25  # the table's corner
+
+    def descend_to():
+        from pydrake.systems.analysis import Simulator
+        from pydrake.systems.sensors import ImageDepth32F
+
+        ctrl = vm.VisuomotorController(vm.OraclePolicy(lambda: None, lambda: None, None), start.copy())
+        ctx = ctrl.CreateDefaultContext()
+        img = ImageDepth32F(vm.IMAGE_SIZE, vm.IMAGE_SIZE)
+        img.mutable_data[:, :, 0] = depth
+        ctrl.get_input_port(0).FixValue(ctx, img)
+        Simulator(ctrl, ctx).AdvanceTo(0.05)  # the update at t = 0 only: the stop
+        st = ctrl.GetOutputPort("status").Eval(ctx)
+        assert st.phase == vm.Phase.DESCEND
+        return st.descend_to
+
+    assert vm.FINGER_CLEARANCE is None
+    seen["z"] = 1.0
+    base = descend_to()
+    assert "clear" not in seen and base < 0.3
+    monkeypatch.setattr(vm, "FINGER_CLEARANCE", 0.003)
+    seen["z"] = base + 0.012
+    assert descend_to() == pytest.approx(base + 0.012)
+    assert seen == {"z": base + 0.012, "half_open": 0.021, "clear": 0.003}
+    seen["z"] = base - 0.05  # lower than the top's: the descent is not deepened
+    assert descend_to() == pytest.approx(base)
+    assert campaign_config(visuomotor_specs("single", "gpd", 1))["finger_clearance_m"] == 0.003
 
 
 def test_stop_centring_moves_believed_and_executed_hands_before_the_descent(monkeypatch):

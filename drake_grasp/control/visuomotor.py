@@ -141,6 +141,21 @@ SMOOTH_PHASES: tuple[str, ...] = ()
 # across and 4.5 along, and most failures stop 2.5-7.5 cm from any true grasp, where it cannot
 # help), within the noise of 400 trials, so it is off. Campaign configs record it when set.
 STOP_CENTRING = 0.0
+# the fingers' footprints at the descent (m of clearance; None: off): the descent stops where both
+# fingers, opened to the pre-shape, are this far above the highest surface the last image shows
+# under them (`finger_clear_tcp_z`), instead of going to GRASP_DEPTH below the top under the TCP
+# whatever stands beside it. The true grasps are those whose fingers are clear with the TCP at most
+# 12 mm short of the contact centre (`grasping.antipodal.TCP_SHIFTS`); a descent to GRASP_DEPTH
+# puts a finger onto what stands beside the object (the drill lying on its side, gripped across
+# its battery: the finger beside it lands on the handle, shoves the drill and grips only the
+# battery's top, which slips in the lift). Replayed at 0.003 on the 9 failed drill scenes of
+# results/visuomotor_m2h (single, no noise; only the grasp motion differs): none held, all 9 still
+# dropped in the lift, now with the finger above the handle: the pads then meet only the battery's
+# top 9-12 mm, with the drill's centre of mass 6.5 cm out along the closing axis (in the handle,
+# beside the fingers) and 2-3.4 cm across it, and it turns out of them. Those "true" grasps do not
+# hold whatever the descent (the ground truth checks the fingers' clearance, not the hold), so it
+# is off. Campaign configs record it when set.
+FINGER_CLEARANCE: float | None = None
 
 
 # the version of the grasp motion and its stop, recorded in every visuomotor campaign's config:
@@ -343,6 +358,22 @@ def centring_shift(points_W, pose, tcp_z: float, limit: float, centre: float = 0
     return shift
 
 
+def finger_clear_tcp_z(points_W, pose, half_open: float, clear: float) -> float:
+    """The lowest TCP height at hand pose (x, y, θ) at which both fingers, opened to `half_open`
+    about the TCP axis, stand `clear` above every point under their footprints (each FINGER_WIDTH
+    across the closing axis by FINGER_THICKNESS along it, outside the opening, 2 mm wider all
+    round); -inf where nothing stands under them."""
+    from drake_grasp.grasping.antipodal import FINGER_THICKNESS, FINGER_WIDTH, FINGERTIP_BEYOND_TCP
+
+    P = np.asarray(points_W, dtype=float).reshape(-1, 3)
+    u, t = _closing_axis_coordinates(P, pose)
+    under = ((np.abs(t) < FINGER_WIDTH / 2 + 0.002) & (np.abs(u) > half_open - 0.002)
+             & (np.abs(u) < half_open + FINGER_THICKNESS + 0.002))
+    if not under.any():
+        return -math.inf
+    return float(P[under, 2].max()) + FINGERTIP_BEYOND_TCP + clear
+
+
 def clearance_fn(depth, hand):
     """offsets (K, 3) -> (K,) bool: whether the grasp motion at the pose each leads to from the
     believed hand (x, y, θ, tcp z) is clear in this image (`grasp_clearance`, in the believed frame:
@@ -539,7 +570,7 @@ class VisuomotorController(LeafSystem):
                 centring = STOP_CENTRING and getattr(self._policy, "closed_loop", False)
                 # the last image's points, placed from the pose where the loop stopped
                 pts = (_points_above_table(depth, s.believed, table)
-                       if centring or PRESHAPE_HALF_OPEN == "adaptive" else None)
+                       if centring or PRESHAPE_HALF_OPEN == "adaptive" or FINGER_CLEARANCE is not None else None)
                 stop_pose = s.believed[:3].copy()
                 if centring:
                     shift = centring_shift(pts, stop_pose, s.descend_to, STOP_CENTRING)
@@ -559,6 +590,8 @@ class VisuomotorController(LeafSystem):
                     s.gripper = preshape_half_open(pts, stop_pose, s.descend_to)
                 elif PRESHAPE_HALF_OPEN is not None:
                     s.gripper = float(PRESHAPE_HALF_OPEN)
+                if FINGER_CLEARANCE is not None:
+                    s.descend_to = max(s.descend_to, finger_clear_tcp_z(pts, s.believed[:3], s.gripper, FINGER_CLEARANCE))
             else:
                 hand = s.believed[:3]
                 off = np.asarray(self._policy(depth, s.believed.copy(), s.iteration), dtype=float)

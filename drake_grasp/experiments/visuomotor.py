@@ -588,7 +588,13 @@ def campaign_config(specs: list[VisuomotorSpec], weights=None) -> dict:
               "scene_version": SCENE_VERSION,
               # the stop and the grasp motion, shared by every method
               "controller_version": CONTROLLER_VERSION}
-    from drake_grasp.control.visuomotor import CLOSE_SPEED, PRESHAPE_HALF_OPEN, SMOOTH_PHASES, STOP_CENTRING
+    from drake_grasp.control.visuomotor import (
+        CLOSE_SPEED,
+        FINGER_CLEARANCE,
+        PRESHAPE_HALF_OPEN,
+        SMOOTH_PHASES,
+        STOP_CENTRING,
+    )
 
     # the gripper pre-shape and the close's speed (campaigns of version 2 carry no such keys:
     # fully open, a step)
@@ -600,6 +606,8 @@ def campaign_config(specs: list[VisuomotorSpec], weights=None) -> dict:
         config["smooth_phases"] = sorted(SMOOTH_PHASES)
     if STOP_CENTRING:  # off by default (likewise)
         config["stop_centring_m"] = STOP_CENTRING
+    if FINGER_CLEARANCE is not None:  # off by default (likewise)
+        config["finger_clearance_m"] = FINGER_CLEARANCE
     from drake_grasp.grasping.costtogo import METRIC_VERSION
 
     # the recorded distances to the closest true grasp (and the oracle's cost) are of this metric
