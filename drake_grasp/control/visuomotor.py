@@ -149,12 +149,12 @@ STOP_CENTRING = 0.0
 # puts a finger onto what stands beside the object (the drill lying on its side, gripped across
 # its battery: the finger beside it lands on the handle, shoves the drill and grips only the
 # battery's top, which slips in the lift). Replayed at 0.003 on the 9 failed drill scenes of
-# results/visuomotor_m2h (single, no noise; only the grasp motion differs): none held, all 9 still
-# dropped in the lift, now with the finger above the handle: the pads then meet only the battery's
-# top 9-12 mm, with the drill's centre of mass 6.5 cm out along the closing axis (in the handle,
-# beside the fingers) and 2-3.4 cm across it, and it turns out of them. Those "true" grasps do not
-# hold whatever the descent (the ground truth checks the fingers' clearance, not the hold), so it
-# is off. Campaign configs record it when set.
+# results/visuomotor_m2h (single, no noise; only the grasp motion differs): none held, all 9
+# still dropped in the lift. By the geometry, a finger clear of the handle leaves the pads at most
+# the battery's top 12 mm (the handle's top is that far below the battery's), with the drill's
+# centre of mass 6.5 cm out along the closing axis (in the handle) and 2-3.4 cm across it. Those
+# "true" grasps do not hold whatever the descent (the ground truth checks the fingers' clearance,
+# not the hold), so it is off. Campaign configs record it when set.
 FINGER_CLEARANCE: float | None = None
 
 
