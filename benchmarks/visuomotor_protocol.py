@@ -3,6 +3,7 @@ results folder, then the histograms and the success table (`drake-grasp plot`).
 
     python benchmarks/visuomotor_protocol.py --trials 400 --workers 2 --out runs/visuomotor
     python benchmarks/visuomotor_protocol.py --trials 100 --scenarios single --methods ctr reg
+    python benchmarks/visuomotor_protocol.py --methods gpd --reuse results/visuomotor_ens --out runs/new
 
 Re-running continues where it stopped (finished trials are kept in OUT/results.sqlite). Prints one
 line per campaign: success rate [95 % Wilson], mean final distance, wall time.
@@ -28,6 +29,9 @@ def main(argv=None):
                     help="the network methods' weights (default models/costtogo.pt and models/costtogo_m2.pt; several: the larger prediction, control.visuomotor.ENSEMBLE)")
     ap.add_argument("--retry-errors", action="store_true",
                     help="run the stored trials whose record is an error again (RETRY_TIME_STEP)")
+    ap.add_argument("--reuse", nargs="+", default=[], metavar="DIR",
+                    help="results folders to copy a campaign's trials from where they ran it with the same config "
+                         "(gpd's names no network: the rows of a folder run with other weights)")
     args = ap.parse_args(argv)
     for sc in args.scenarios:
         for noise in args.noise:
@@ -35,7 +39,8 @@ def main(argv=None):
                 specs = E.visuomotor_specs(sc, m, args.trials, args.seed, args.iterations, noise == "on",
                                            args.weights if m in E.NETWORK_METHODS else None)
                 t0 = time.perf_counter()
-                recs = E.run_campaign(specs, args.out, workers=args.workers, resume=True, retry_errors=args.retry_errors)
+                recs = E.run_campaign(specs, args.out, workers=args.workers, resume=True, retry_errors=args.retry_errors,
+                                      reuse=args.reuse)
                 s = E.summarise(recs)
                 lo, hi = s["success_rate_ci95"]
                 print(f"{sc:<15}{m:<8} noise {noise:<4} {s['successes']:>4}/{s['trials']:<4} "

@@ -683,3 +683,31 @@ def test_a_diverged_contact_solve_is_run_again_at_a_finer_step_and_only_that(tmp
     assert ran == []  # a plain resume keeps what is stored
     recs = run_stored_campaign(tmp_path, "c", {}, specs, fn, workers=1, resume=True, progress=False, retry_errors=True)
     assert ran == [1] and [r["failure"] for r in recs] == [None, None, None]
+
+
+def test_a_campaign_of_the_same_config_is_reused_from_another_folder_and_only_then(tmp_path):
+    from drake_grasp.experiments.store import ResultsStore, StoreError, run_stored_campaign
+
+    specs = [VisuomotorSpec("single", "gpd", t, t) for t in range(3)]
+    ran = []
+
+    def fn(s):
+        ran.append(s.trial)
+        return {"trial": s.trial}, {"key": s.key, "success": s.trial != 1, "where": str(len(ran))}
+
+    src, same, other = tmp_path / "src", tmp_path / "same", tmp_path / "other"
+    run_stored_campaign(src, "c", {"net": None}, specs[:2], fn, workers=1, progress=False)
+    assert ran == [0, 1]
+    ran.clear()
+    # the same config: the stored trials are copied as they were, only the missing one runs
+    recs = run_stored_campaign(same, "c", {"net": None}, specs, fn, workers=1, progress=False, reuse=[src])
+    assert ran == [2] and [r["success"] for r in recs] == [True, False, True]
+    assert [r["where"] for r in recs[:2]] == ["1", "2"]
+    store = ResultsStore(same / "results.sqlite")
+    assert store.config("c") == {"net": None} and len(store.rows("c")) == 3
+    store.close()
+    ran.clear()  # another config (other weights, another code version): nothing is reused
+    run_stored_campaign(other, "c", {"net": "w"}, specs, fn, workers=1, progress=False, reuse=[src])
+    assert ran == [0, 1, 2]
+    with pytest.raises(StoreError, match="no results database"):
+        run_stored_campaign(tmp_path / "x", "c", {}, specs, fn, workers=1, progress=False, reuse=[tmp_path / "missing"])

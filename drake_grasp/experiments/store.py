@@ -82,9 +82,42 @@ class ResultsStore:
     def campaigns(self) -> list[str]:
         return [r[0] for r in self._db.execute("SELECT campaign FROM campaigns ORDER BY created_at")]
 
+    def rows(self, campaign: str) -> list[tuple]:
+        """The campaign's stored rows (key, spec JSON, record JSON, finished_at), as stored."""
+        return list(self._db.execute("SELECT key, spec, record, finished_at FROM trials WHERE campaign = ? ORDER BY key",
+                                     (campaign,)))
+
+    def add_rows(self, campaign: str, rows) -> int:
+        """Adds rows of `rows()`'s form whose key the campaign lacks (stored trials are kept); returns
+        how many were added."""
+        with self._db:
+            before = self._db.total_changes
+            self._db.executemany("INSERT OR IGNORE INTO trials VALUES (?, ?, ?, ?, ?)",
+                                 [(campaign, *r) for r in rows])
+            return self._db.total_changes - before
+
+
+def reuse_campaign(src_dir, store: ResultsStore, name: str, config: dict, keys) -> int:
+    """Copies into `store` the trials (of `keys`) that the results folder `src_dir` holds of
+    campaign `name`, if src_dir recorded that campaign with exactly `config` (the same options and
+    code versions, so the same trials); returns how many were copied: 0 when src_dir lacks the
+    campaign or ran it otherwise. `store` must have registered the campaign with `config`."""
+    path = Path(src_dir) / "results.sqlite"
+    if not path.is_file():
+        raise StoreError(f"{path}: no results database to reuse campaigns from")
+    src = ResultsStore(path)
+    try:
+        if src.config(name) != json.loads(json.dumps(config, sort_keys=True)):
+            return 0
+        keys = set(keys)
+        return store.add_rows(name, [r for r in src.rows(name) if r[0] in keys])
+    finally:
+        src.close()
+
 
 def run_stored_campaign(out_dir, name: str, config: dict, specs: list, fn, workers: int = 2, resume: bool = False,
-                        progress: bool = True, serial_init=None, retry_errors: bool = False) -> list[dict]:
+                        progress: bool = True, serial_init=None, retry_errors: bool = False,
+                        reuse=()) -> list[dict]:
     """Runs the specs (each with a .key) not yet in OUT/results.sqlite under campaign `name` through
     `fn(spec) -> (spec dict, record dict)`, storing each record as it finishes; returns the records
     of `specs`. Refuses a folder that already holds trials of the campaign unless `resume`, and a
@@ -107,6 +140,11 @@ def run_stored_campaign(out_dir, name: str, config: dict, specs: list, fn, worke
             raise StoreError(f"{out}: campaign {name} has {len(done)} trials already; pass --resume to continue, "
                              "or choose another --out")
         store.register(name, config)
+        for src in reuse:
+            n = reuse_campaign(src, store, name, config, {s.key for s in specs})
+            if progress and n:
+                sys.stderr.write(f"{name}: {n} trials reused from {src}\n")
+        done = store.done_keys(name)
         if retry_errors:
             done = done - store.error_keys(name)
         todo = [s for s in specs if s.key not in done]

@@ -623,14 +623,16 @@ def campaign_config(specs: list[VisuomotorSpec], weights=None) -> dict:
 
 
 def run_campaign(specs: list[VisuomotorSpec], out_dir, workers: int = 2, resume: bool = False,
-                 progress: bool = True, retry_errors: bool = False) -> list[dict]:
+                 progress: bool = True, retry_errors: bool = False, reuse=()) -> list[dict]:
     """retry_errors (with resume): stored error trials are run again (as `run_trial_record` would
-    now: trials stored before RETRY_TIME_STEP existed kept the divergence as an error)."""
+    now: trials stored before RETRY_TIME_STEP existed kept the divergence as an error).
+    reuse: results folders whose trials of the same campaign and config are copied rather than run
+    (gpd's config names no network, so a folder run with other weights has the same gpd rows)."""
     from drake_grasp.experiments.store import run_stored_campaign
 
     s0 = specs[0]
     return run_stored_campaign(out_dir, campaign_name(s0.scenario, s0.method, s0.motion_noise), campaign_config(specs, s0.weights),
-                               specs, _run_spec, workers, resume, progress, retry_errors=retry_errors)
+                               specs, _run_spec, workers, resume, progress, retry_errors=retry_errors, reuse=reuse)
 
 
 CLOSED_Q = 0.002  # m: a finger this near the centre line has closed on nothing
