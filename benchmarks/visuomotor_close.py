@@ -19,6 +19,7 @@ import argparse
 import json
 import multiprocessing as mp
 import sqlite3
+import sys
 from collections import Counter
 
 from drake_grasp.control import visuomotor as V
@@ -59,10 +60,29 @@ def replay_parser(doc: str, store: str) -> argparse.ArgumentParser:
     ap.add_argument("--trials", default="failed", help="'failed' or a comma-separated list of trial numbers")
     ap.add_argument("--store", default=store, help="where --trials failed reads the campaign")
     ap.add_argument("--weights", nargs="+", default=None,
-                    help="the network(s) driving the loop (default: the default pair; the stores of controller "
-                         "versions 2 and 3 were driven by models/costtogo.pt alone)")
+                    help="the network(s) driving the loop (default: those in models/ that drove the stored "
+                         "campaign, by the SHA-256s its config records)")
     ap.add_argument("--workers", type=int, default=2)
     return ap
+
+
+def replay_weights(args, method: str = "ctr") -> list[str] | None:
+    """The weights a replay of `args.store`'s campaign runs with: --weights, or (none given) those
+    that drove the stored campaign. Other weights than the stored ones change the approach, so the
+    replay is not the stored trials': said on stderr."""
+    camp = E.campaign_name(args.scenario, method, args.motion_noise)
+    try:
+        stored = E.stored_campaign_weights(args.store, camp)
+    except ValueError as e:
+        if args.weights:
+            return args.weights
+        raise SystemExit(f"error: {e}") from None
+    if not args.weights:
+        return stored
+    if stored is not None and [E.weights_sha256(w) for w in args.weights] != [E.weights_sha256(w) for w in stored]:
+        sys.stderr.write(f"note: {camp} in {args.store} was driven by {', '.join(stored)}; with --weights "
+                         f"{' '.join(args.weights)} the approach differs, so these are not the stored trials\n")
+    return args.weights
 
 
 def main(argv=None):
@@ -77,7 +97,7 @@ def main(argv=None):
                     help="m: the descent stops with the fingers this far above what the last image shows under "
                          "them (control.visuomotor.FINGER_CLEARANCE; default off)")
     args = ap.parse_args(argv)
-    specs = E.visuomotor_specs(args.scenario, "ctr", 400, motion_noise=args.motion_noise, weights=args.weights)
+    specs = E.visuomotor_specs(args.scenario, "ctr", 400, motion_noise=args.motion_noise, weights=replay_weights(args))
     trials, _ = stored_trials(args.store, args.scenario, args.motion_noise, args.trials)
     jobs = [(specs[t], args.speed or None, None if args.preshape == "open" else "adaptive", tuple(args.smooth),
              args.centring, args.finger_clearance) for t in trials]

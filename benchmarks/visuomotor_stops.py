@@ -9,7 +9,8 @@ same whatever follows it, so this reads the failures of a stored campaign withou
     python benchmarks/visuomotor_stops.py --store results/visuomotor_ens --motion-noise
 
 --trials failed: the failed trials of the campaign in --store; --weights: the network(s) that drive
-the loop (default: the default pair; give the store's own to reproduce its trials).
+the loop (default: the files in models/ that drove the stored campaign, by the SHA-256s its config
+records; others change the approach, and a note says so).
 """
 
 import math
@@ -20,7 +21,7 @@ import numpy as np
 from drake_grasp.control import visuomotor as V
 from drake_grasp.experiments import visuomotor as E
 from drake_grasp.grasping import costtogo as C
-from visuomotor_close import replay_parser, stored_trials  # the benchmarks' folder is on the path
+from visuomotor_close import replay_parser, replay_weights, stored_trials  # the benchmarks' folder is on the path
 
 _SEEN = {}
 
@@ -67,6 +68,7 @@ def _run(args):
 def main(argv=None):
     ap = replay_parser(__doc__, "results/visuomotor_ens")
     args = ap.parse_args(argv)
+    args.weights = replay_weights(args)
     specs = E.visuomotor_specs(args.scenario, "ctr", 400, motion_noise=args.motion_noise, weights=args.weights)
     trials, recs = stored_trials(args.store, args.scenario, args.motion_noise, args.trials)
     with mp.get_context("fork").Pool(args.workers) as pool:

@@ -711,3 +711,27 @@ def test_a_campaign_of_the_same_config_is_reused_from_another_folder_and_only_th
     assert ran == [0, 1, 2]
     with pytest.raises(StoreError, match="no results database"):
         run_stored_campaign(tmp_path / "x", "c", {}, specs, fn, workers=1, progress=False, reuse=[tmp_path / "missing"])
+
+
+def test_a_replay_finds_the_weights_that_drove_a_stored_campaign_by_their_sha256(tmp_path):
+    from drake_grasp.experiments import visuomotor as E
+    from drake_grasp.experiments.store import ResultsStore
+    from drake_grasp.paths import DEFAULT_COSTTOGO, DEFAULT_VISUOMOTOR_NETWORKS
+
+    store = ResultsStore(tmp_path / "results.sqlite")
+    pair = E.visuomotor_specs("clutter", "ctr", 2)
+    store.register("pair", E.campaign_config(pair, pair[0].weights))
+    one = E.visuomotor_specs("clutter", "ctr", 2, weights=DEFAULT_COSTTOGO)
+    store.register("one", E.campaign_config(one, one[0].weights))
+    store.register("gpd", E.campaign_config(E.visuomotor_specs("clutter", "gpd", 2)))
+    store.register("lost", {"network": {"weights_sha256": ["0123456789abcdef"]}})
+    store.close()
+    assert E.stored_campaign_weights(tmp_path, "pair") == [str(p) for p in DEFAULT_VISUOMOTOR_NETWORKS]
+    assert E.stored_campaign_weights(tmp_path, "one") == [str(DEFAULT_COSTTOGO)]
+    assert E.stored_campaign_weights(tmp_path, "gpd") is None
+    with pytest.raises(ValueError, match="0123456789abcdef"):
+        E.stored_campaign_weights(tmp_path, "lost")
+    with pytest.raises(ValueError, match="no campaign 'ctr'"):
+        E.stored_campaign_weights(tmp_path, "ctr")
+    with pytest.raises(ValueError, match="no results database"):
+        E.stored_campaign_weights(tmp_path / "elsewhere", "pair")

@@ -213,6 +213,36 @@ def network_identity(path=None) -> dict:
     return identity
 
 
+def stored_campaign_weights(store_dir, campaign: str) -> list[str] | None:
+    """The weights files in models/ that drove campaign `campaign` of the results folder
+    `store_dir`, found by the SHA-256s its config records (in that order); None for a campaign of
+    a method without a network. Raises ValueError naming the folder, the campaign and the SHA-256s
+    no file in models/ has (pass the files themselves then)."""
+    from drake_grasp.experiments.store import ResultsStore
+    from drake_grasp.paths import MODELS_DIR
+
+    path = Path(store_dir) / "results.sqlite"
+    if not path.is_file():
+        raise ValueError(f"{path}: no results database")
+    store = ResultsStore(path)
+    try:
+        config = store.config(campaign)
+    finally:
+        store.close()
+    if config is None:
+        raise ValueError(f"{path}: no campaign {campaign!r}")
+    if "network" not in config:
+        return None
+    shas = config["network"]["weights_sha256"]
+    shas = [shas] if isinstance(shas, str) else list(shas)
+    by_sha = {weights_sha256(f): f for f in sorted(MODELS_DIR.glob("*.pt"))}
+    missing = [h for h in shas if h not in by_sha]
+    if missing:
+        raise ValueError(f"{path}: campaign {campaign!r} was driven by weights of SHA-256 {', '.join(missing)}, "
+                         f"which no file in {MODELS_DIR} has: pass them with --weights")
+    return [str(by_sha[h]) for h in shas]
+
+
 def default_model(weights=None):
     """The cost network of `weights` (a file or several; None: the default pair), loaded once per
     process; several files give a CostToGoEnsemble (combined by control.visuomotor.ENSEMBLE)."""
