@@ -26,7 +26,7 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default="runs/visuomotor")
     ap.add_argument("--weights", nargs="+", default=None,
-                    help="the network methods' weights (default models/costtogo.pt and models/costtogo_m2.pt; several: the larger prediction, control.visuomotor.ENSEMBLE)")
+                    help="the network methods' weights (default models/costtogo.pt and models/costtogo_m2h2.pt; several: the larger prediction, control.visuomotor.ENSEMBLE)")
     ap.add_argument("--retry-errors", action="store_true",
                     help="run the stored trials whose record is an error again (RETRY_TIME_STEP)")
     ap.add_argument("--reuse", nargs="+", default=[], metavar="DIR",

@@ -598,7 +598,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--motion-noise", action="store_true", help="visuomotor: perturb every commanded motion")
     e.add_argument("--weights", nargs="+", default=None,
                    help="visuomotor ctr/reg/reg+ctr: the cost network's weights (default models/costtogo.pt and "
-                        "models/costtogo_m2.pt; several files: the larger of their predictions); "
+                        "models/costtogo_m2h2.pt; several files: the larger of their predictions); "
                         "a campaign is tied to its weights' SHA-256, so other weights need another --out")
     e.add_argument("--resume", action="store_true", help="skip the trials already in OUT/results.sqlite")
     e.add_argument("--retry-errors", action="store_true",
@@ -648,7 +648,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "--weights in physics trials on training shapes, labelled (a DAgger round)")
     ds.add_argument("--weights", nargs="+", default=None, help="visuomotor --on-policy: the cost network(s) "
                     "driving the loop (several: combined as the experiments do; default the experiments' pair, "
-                    "models/costtogo.pt and models/costtogo_m2.pt)")
+                    "models/costtogo.pt and models/costtogo_m2h2.pt)")
     ds.add_argument("--trials", type=int, default=400, help="visuomotor --on-policy: closed-loop approaches")
     ds.add_argument("--json", action="store_true")
     ds.set_defaults(func=cmd_dataset)

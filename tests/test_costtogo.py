@@ -325,7 +325,7 @@ def test_on_policy_collection_and_training_on_it(tmp_path, monkeypatch, capsys):
     s = onp.collect(out, 2, None, seed=3, workers=1, progress=False)  # driven by the default pair
     assert s["trials"] == 2 and s["written"] == 12  # every image of 6 iterations x 2 approaches
     meta = json.loads((out / "collection.json").read_text())
-    assert meta["weights"] == ["models/costtogo.pt", "models/costtogo_m2.pt"] and meta["ensemble"] == "max" and meta["hard_offsets"] == onp.HARD_OFFSETS > 0
+    assert meta["weights"] == ["models/costtogo.pt", "models/costtogo_m2h2.pt"] and meta["ensemble"] == "max" and meta["hard_offsets"] == onp.HARD_OFFSETS > 0
     z = np.load(out / "chunk_00000.npz")
     assert z["depth"].shape == (6, 64, 64) and z["cost"].shape == (6, 10) and not z["unseen"].any()
     # the last HARD_OFFSETS offsets of an image are the driving pair's favourites: cheaper, as the

@@ -135,7 +135,7 @@ SMOOTH_PHASES: tuple[str, ...] = ()
 # along the closing axis and across it (`centring_shift`), by up to this much on each axis, before
 # the grasp motion's descent. The network's goal is where the loop converges, and of the drops in
 # clutter with noise, 5 of 11 had stopped 1.4-2.1 cm across a round object's centre, where the
-# pads meet its flanks and squeeze it out. Measured at 0.015 with the default pair,
+# pads meet its flanks and squeeze it out. Measured at 0.015 with the pair costtogo.pt + costtogo_m2.pt,
 # clutter with noise, the same 400 scenes as results/visuomotor_ens (only the grasp motion
 # differs): 373 successes against 371 (10 won, 8 lost: the shift is a few millimetres, mean 4.6
 # across and 4.5 along, and most failures stop 2.5-7.5 cm from any true grasp, where it cannot

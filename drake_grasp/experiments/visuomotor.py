@@ -68,7 +68,7 @@ class VisuomotorSpec:
     iterations: int = 75
     motion_noise: bool = False
     # the network methods' cost network (state_dict files; several: combined by control.visuomotor.ENSEMBLE);
-    # None: the default pair (models/costtogo.pt, models/costtogo_m2.pt)
+    # None: the default pair (paths.DEFAULT_VISUOMOTOR_NETWORKS)
     weights: tuple[str, ...] | None = None
 
     @property
@@ -180,7 +180,7 @@ NETWORK_POLICY_VERSION = 3  # and the campaign config records VIEW_SPREAD (and V
 
 def weight_paths(weights=None) -> list[str]:
     """The weights files a network campaign names: a file, several, or None (the default pair,
-    models/costtogo.pt and models/costtogo_m2.pt)."""
+    paths.DEFAULT_VISUOMOTOR_NETWORKS: models/costtogo.pt and models/costtogo_m2h2.pt)."""
     from drake_grasp.paths import DEFAULT_VISUOMOTOR_NETWORKS
 
     if not weights:
