@@ -152,6 +152,8 @@ def run_stored_campaign(out_dir, name: str, config: dict, specs: list, fn, worke
             if serial_init:
                 serial_init()
             ex = SerialExecutor()
+        elif not todo:  # every trial stored (or reused): no worker pool to start
+            ex = SerialExecutor()
         else:
             ex = LocalPoolExecutor(workers)
         t0 = time.perf_counter()
