@@ -1,9 +1,12 @@
 """One stored visuomotor trial replayed with a log of its grasp motion: every 0.05 s from the
 descent on, the phase, the TCP pose, the gripper's opening, the position of each object and every
 contact (which geometries touch, where, with what force). The approach is the same as the stored
-trial's (trial seeds derive from seed 0, scenario and trial, as the protocol's), so this shows how a failure came about.
+trial's (trial seeds derive from seed 0, scenario and trial, as the protocol's; the network is the
+one that drove the stored campaign, found in models/ by the SHA-256s --store's config records), so
+this shows how a failure came about.
 
-    python benchmarks/visuomotor_contacts.py --scenario single --trial 332 --weights models/costtogo.pt models/costtogo_m2h.pt
+    python benchmarks/visuomotor_contacts.py --scenario single --trial 332 --store results/visuomotor_m2h
+    python benchmarks/visuomotor_contacts.py --scenario clutter --motion-noise --trial 17
 """
 
 import argparse
@@ -13,6 +16,7 @@ from pydrake.systems.analysis import Simulator
 
 from drake_grasp.control.visuomotor import Phase
 from drake_grasp.experiments import visuomotor as E
+from visuomotor_close import replay_weights  # the benchmarks' folder is on the path
 
 
 def main(argv=None):
@@ -21,8 +25,11 @@ def main(argv=None):
     ap.add_argument("--method", default="ctr", choices=E.METHODS)
     ap.add_argument("--motion-noise", action="store_true")
     ap.add_argument("--trial", type=int, required=True)
-    ap.add_argument("--weights", nargs="+", default=None, help="the network(s) of the stored campaign (default: the default pair)")
+    ap.add_argument("--store", default="results/visuomotor_m2h2", help="the results folder holding the trial's campaign")
+    ap.add_argument("--weights", nargs="+", default=None,
+                    help="the network(s) driving the loop (default: those in models/ that drove the stored campaign)")
     args = ap.parse_args(argv)
+    args.weights = replay_weights(args, args.method)
     spec = E.visuomotor_specs(args.scenario, args.method, args.trial + 1, motion_noise=args.motion_noise,
                               weights=args.weights)[args.trial]
     system = E.build_visuomotor_diagram(spec, E.default_model(args.weights) if args.method != "gpd" else None)
