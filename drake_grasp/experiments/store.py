@@ -32,6 +32,11 @@ class StoreError(RuntimeError):
     pass
 
 
+def _as_stored(config: dict) -> dict:
+    """`config` as the store gives it back (through JSON), for comparing with a stored one."""
+    return json.loads(json.dumps(config, sort_keys=True))
+
+
 class ResultsStore:
     def __init__(self, path):
         self.path = Path(path)
@@ -53,7 +58,7 @@ class ResultsStore:
             self._db.commit()
             return config
         old = json.loads(row[0])
-        if old != json.loads(json.dumps(config, sort_keys=True)):
+        if old != _as_stored(config):
             raise StoreError(f"{self.path}: campaign {campaign!r} was started with another configuration "
                              f"({old}); use a new --out folder or the same options")
         return old
@@ -107,7 +112,7 @@ def reuse_campaign(src_dir, store: ResultsStore, name: str, config: dict, keys) 
         raise StoreError(f"{path}: no results database to reuse campaigns from")
     src = ResultsStore(path)
     try:
-        if src.config(name) != json.loads(json.dumps(config, sort_keys=True)):
+        if src.config(name) != _as_stored(config):
             return 0
         keys = set(keys)
         return store.add_rows(name, [r for r in src.rows(name) if r[0] in keys])
@@ -148,14 +153,10 @@ def run_stored_campaign(out_dir, name: str, config: dict, specs: list, fn, worke
         if retry_errors:
             done = done - store.error_keys(name)
         todo = [s for s in specs if s.key not in done]
-        if workers <= 1:
-            if serial_init:
-                serial_init()
-            ex = SerialExecutor()
-        elif not todo:  # every trial stored (or reused): no worker pool to start
-            ex = SerialExecutor()
-        else:
-            ex = LocalPoolExecutor(workers)
+        if workers <= 1 and serial_init:
+            serial_init()
+        # every trial stored (or reused): no worker pool to start
+        ex = SerialExecutor() if workers <= 1 or not todo else LocalPoolExecutor(workers)
         t0 = time.perf_counter()
         for k, (spec, rec) in enumerate(ex.map_unordered(fn, todo), 1):
             store.add(name, rec["key"], spec, rec)
