@@ -27,7 +27,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/pick_realtime.py
 
 assets: $(STAMP)
-	$(PY) -m drake_grasp.assets
+	$(PY) -m drake_grasp.core.assets
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache

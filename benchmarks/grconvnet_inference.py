@@ -10,7 +10,7 @@ import time
 import numpy as np
 import torch
 
-from drake_grasp.nets.grconvnet import GRConvNet, GRConvNetConfig, count_parameters
+from drake_grasp.niryo.grconvnet import GRConvNet, GRConvNetConfig, count_parameters
 
 
 def time_model(net, n_in, reps):

@@ -6,9 +6,9 @@ success, completion, slip in the hand and real-time factor per trial.
 
 import argparse
 
-from drake_grasp.control.pick import run_pick
-from drake_grasp.objects import CATALOGUE
-from drake_grasp.scenario import scenario_for_object
+from drake_grasp.niryo.pick import run_pick
+from drake_grasp.core.objects import CATALOGUE
+from drake_grasp.core.scenario import scenario_for_object
 
 
 def main(argv=None):

@@ -9,8 +9,8 @@ the comparison does not depend on how fast this machine is today.
 import argparse
 import time
 
-from drake_grasp.control.pick import run_pick
-from drake_grasp.scenario import scenario_for_object
+from drake_grasp.niryo.pick import run_pick
+from drake_grasp.core.scenario import scenario_for_object
 
 
 def main(argv=None):

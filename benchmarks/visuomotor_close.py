@@ -22,8 +22,8 @@ import sqlite3
 import sys
 from collections import Counter
 
-from drake_grasp.control import visuomotor as V
-from drake_grasp.experiments import visuomotor as E
+from drake_grasp.visuomotor import controller as V
+from drake_grasp.visuomotor import trial as E
 
 
 def _run(args):

@@ -15,7 +15,7 @@ import sys
 from collections import Counter
 from pathlib import Path
 
-from drake_grasp.experiments.store import ResultsStore
+from drake_grasp.core.store import ResultsStore
 
 
 def outcomes(store: ResultsStore, campaign: str) -> dict[int, bool]:

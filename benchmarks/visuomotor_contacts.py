@@ -14,8 +14,8 @@ import argparse
 import numpy as np
 from pydrake.systems.analysis import Simulator
 
-from drake_grasp.control.visuomotor import Phase
-from drake_grasp.experiments import visuomotor as E
+from drake_grasp.visuomotor.controller import Phase
+from drake_grasp.visuomotor import trial as E
 from visuomotor_close import replay_weights  # the benchmarks' folder is on the path
 
 

@@ -12,7 +12,7 @@ line per campaign: success rate [95 % Wilson], mean final distance, wall time.
 import argparse
 import time
 
-from drake_grasp.experiments import visuomotor as E
+from drake_grasp.visuomotor import trial as E
 
 
 def main(argv=None):
@@ -47,7 +47,7 @@ def main(argv=None):
                       f"{100 * s['success_rate']:5.1f} % [{100 * lo:5.1f}, {100 * hi:5.1f}]  final distance "
                       f"{100 * (s['mean_final_distance_m'] or 0):.2f} cm  errors {s['errors']}  retried {s['physics_retries']}  "
                       f"{(time.perf_counter() - t0) / 60:.1f} min", flush=True)
-    from drake_grasp.experiments.visuomotor_plots import make_report
+    from drake_grasp.visuomotor.report import make_report
 
     print("\n".join(make_report(args.out)["files"]))
 

@@ -18,9 +18,9 @@ import multiprocessing as mp
 
 import numpy as np
 
-from drake_grasp.control import visuomotor as V
-from drake_grasp.experiments import visuomotor as E
-from drake_grasp.grasping import costtogo as C
+from drake_grasp.visuomotor import controller as V
+from drake_grasp.visuomotor import trial as E
+from drake_grasp.visuomotor import cost as C
 from visuomotor_close import replay_parser, replay_weights, stored_trials  # the benchmarks' folder is on the path
 
 _SEEN = {}

@@ -15,7 +15,7 @@ import time
 import numpy as np
 import torch
 
-from drake_grasp.experiments import visuomotor as E
+from drake_grasp.visuomotor import trial as E
 
 
 def main(argv=None):
@@ -29,7 +29,7 @@ def main(argv=None):
     model = E.default_model() if args.method in ("ctr", "reg", "reg+ctr") else None
 
     # Time the two per-iteration costs directly, on the trial's own systems.
-    from drake_grasp.control import visuomotor as vm
+    from drake_grasp.visuomotor import controller as vm
 
     calls = {"net": [], "render": []}
     # a policy call is the controller's whole choice for one image: the network's image part (once

@@ -11,10 +11,10 @@ import cv2
 import numpy as np
 from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
 
-from drake_grasp.grasping.detector import GraspDetector, GraspPoseEstimator, draw_grasps
-from drake_grasp.perception.aruco import calibrate, marker_specs
-from drake_grasp.perception.gdp import capture_at_gdp
-from drake_grasp.scenario import scenario_for_object
+from drake_grasp.niryo.detector import GraspDetector, GraspPoseEstimator, draw_grasps
+from drake_grasp.niryo.aruco import calibrate, marker_specs
+from drake_grasp.niryo.gdp import capture_at_gdp
+from drake_grasp.core.scenario import scenario_for_object
 
 
 def main(argv=None):

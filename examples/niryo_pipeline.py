@@ -13,7 +13,7 @@
 
 import argparse
 
-from drake_grasp.experiments.niryo import TrialSpec, build_niryo_diagram, run_niryo_trial, trial_scenario
+from drake_grasp.niryo.trial import TrialSpec, build_niryo_diagram, run_niryo_trial, trial_scenario
 
 
 def main(argv=None):
@@ -26,7 +26,7 @@ def main(argv=None):
 
     spec = TrialSpec(args.object, args.pose, args.gdp, trial=0, seed=args.seed)
     # The diagram run_niryo_trial simulates; built here only to list its systems.
-    from drake_grasp.experiments.niryo import default_model
+    from drake_grasp.niryo.trial import default_model
 
     system = build_niryo_diagram(trial_scenario(spec), spec.gdp, default_model())
     print("systems:", [s.get_name() for s in system.diagram.GetSystems()])

@@ -8,8 +8,8 @@ object's known geometry; the outcome is judged by the OutcomeMonitor from the si
 
 import argparse
 
-from drake_grasp.control.pick import build_pick_diagram, simulate_pick
-from drake_grasp.scenario import load_scenario
+from drake_grasp.niryo.pick import build_pick_diagram, simulate_pick
+from drake_grasp.core.scenario import load_scenario
 
 SCENARIO = """
 objects:

@@ -11,8 +11,8 @@ fixed grasp motion. Physics decides whether the object came up with the hand.
 
 import argparse
 
-from drake_grasp.control.visuomotor import Phase
-from drake_grasp.experiments.visuomotor import build_visuomotor_diagram, run_visuomotor_trial, visuomotor_specs
+from drake_grasp.visuomotor.controller import Phase
+from drake_grasp.visuomotor.trial import build_visuomotor_diagram, run_visuomotor_trial, visuomotor_specs
 
 
 def main(argv=None):

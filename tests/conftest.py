@@ -2,7 +2,7 @@
 
 import pytest
 
-from drake_grasp.scenario import scenario_for_object
+from drake_grasp.core.scenario import scenario_for_object
 
 
 @pytest.fixture

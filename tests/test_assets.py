@@ -4,12 +4,12 @@ import numpy as np
 import pytest
 from pydrake.multibody.plant import MultibodyPlant
 
-from drake_grasp import assets, objects
-from drake_grasp.station import add_arm, make_arm_control_plant, make_parser, SDF_DIR
+from drake_grasp.core import assets, objects
+from drake_grasp.core.station import add_arm, make_arm_control_plant, make_parser, SDF_DIR
 
 
 def test_committed_sdf_matches_generator():
-    assert assets.stale_files() == [], "run `python -m drake_grasp.assets` and commit sdf/"
+    assert assets.stale_files() == [], "run `python -m drake_grasp.core.assets` and commit sdf/"
 
 
 @pytest.mark.parametrize("rel", ["parallel_jaw_gripper.sdf", "table.sdf", "workspace.sdf", "marker/aruco_plate_0.sdf", "marker/aruco_plate_1.sdf"]

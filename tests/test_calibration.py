@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
 
-from drake_grasp.perception.aruco import ArucoCalibrator, calibrate, marker_specs
-from drake_grasp.perception.bundle import BundleError, read_bundle, write_bundle
-from drake_grasp.perception.gdp import (
+from drake_grasp.niryo.aruco import ArucoCalibrator, calibrate, marker_specs
+from drake_grasp.niryo.bundle import BundleError, read_bundle, write_bundle
+from drake_grasp.niryo.gdp import (
     GDP_NAMES,
     calibrate_gdp,
     calibration_errors,
@@ -18,7 +18,7 @@ from drake_grasp.perception.gdp import (
     gdp_positions,
     view_margins,
 )
-from drake_grasp.scenario import MarkerConfig, scenario_for_object
+from drake_grasp.core.scenario import MarkerConfig, scenario_for_object
 
 
 def noisy_scenario(seed=0):
@@ -104,7 +104,7 @@ def test_bundle_round_trip_and_bad_bundle(tmp_path):
 
 
 def test_cli_calibrate_json():
-    out = subprocess.run([sys.executable, "-m", "drake_grasp.cli", "calibrate", "--gdp", "left", "--json"],
+    out = subprocess.run([sys.executable, "-m", "drake_grasp.cli.main", "calibrate", "--gdp", "left", "--json"],
                          capture_output=True, text=True, timeout=300, check=True)
     d = json.loads(out.stdout.strip().splitlines()[-1])
     assert d["gdp"] == "left" and d["found"]

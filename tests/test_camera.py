@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from drake_grasp.perception.camera import CameraModel, DepthNoise, DepthNoiseModel, InvalidDepthError
-from drake_grasp.scenario import CameraConfig
+from drake_grasp.core.camera import CameraModel, DepthNoise, DepthNoiseModel, InvalidDepthError
+from drake_grasp.core.scenario import CameraConfig
 
 CAM = CameraModel.from_config(CameraConfig())
 
@@ -88,7 +88,7 @@ def test_frame_grabber_captures_once_and_holds():
     from pydrake.systems.analysis import Simulator
     from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
 
-    from drake_grasp.perception.camera import FrameGrabber
+    from drake_grasp.core.camera import FrameGrabber
 
     g = FrameGrabber(8, 6)
     ctx = g.CreateDefaultContext()

@@ -5,10 +5,10 @@ import sqlite3
 
 import pytest
 
-from drake_grasp.experiments import campaign
-from drake_grasp.experiments.campaign import niryo_specs, run_campaign
-from drake_grasp.experiments.plots import make_report
-from drake_grasp.experiments.store import ResultsStore, StoreError
+from drake_grasp.niryo import protocol as campaign
+from drake_grasp.niryo.protocol import niryo_specs, run_campaign
+from drake_grasp.niryo.report import make_report
+from drake_grasp.core.store import ResultsStore, StoreError
 
 
 def test_specs_cover_the_protocol_and_seeds_depend_only_on_the_key():
@@ -95,7 +95,7 @@ def test_two_real_trials_end_to_end(tmp_path):
 
 
 def test_pool_workers_are_replaced_against_the_pydrake_leak():
-    from drake_grasp.experiments.executor import TASKS_PER_WORKER, LocalPoolExecutor
+    from drake_grasp.core.executor import TASKS_PER_WORKER, LocalPoolExecutor
 
     ex = LocalPoolExecutor(1)
     try:

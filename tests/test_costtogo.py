@@ -8,7 +8,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from drake_grasp.grasping.costtogo import (
+from drake_grasp.visuomotor.cost import (
     ALONG_WEIGHT,
     ANGLE_WEIGHT,
     NO_GRASP_COST,
@@ -20,9 +20,9 @@ from drake_grasp.grasping.costtogo import (
     true_grasps,
     wrap_half_turn,
 )
-from drake_grasp.nets.costtogo import CostToGoConfig, CostToGoNet, load_model, offset_features, save_model
-from drake_grasp.nets.grconvnet import WeightsError
-from drake_grasp.objects import get_object
+from drake_grasp.visuomotor.costtogo import CostToGoConfig, CostToGoNet, load_model, offset_features, save_model
+from drake_grasp.core.errors import WeightsError
+from drake_grasp.core.objects import get_object
 
 
 def test_distance_cases():
@@ -61,7 +61,7 @@ def test_compose_and_relative_are_inverse(x, y, th, ox, oy, oth):
 
 def test_offsets_follow_the_hand_axes():
     """Offset y runs along the closing axis, whose yaw is θ; hand_pose_of reads θ back."""
-    from drake_grasp.datasets.visuomotor import hand_rotation
+    from drake_grasp.visuomotor.dataset import hand_rotation
 
     th = 0.7
     R = hand_rotation(th).matrix()
@@ -73,7 +73,7 @@ def test_offsets_follow_the_hand_axes():
 
 
 def test_true_grasps_of_a_cube_straddle_it():
-    from drake_grasp.datasets.render import resting_pose
+    from drake_grasp.core.scene import resting_pose
 
     cube = get_object("cube")
     X = resting_pose(cube, (0, 0, 0), 0.3, (0.47, 0.13))
@@ -96,9 +96,9 @@ def _distance_by_hand(p, th, g) -> float:
 
 
 def test_dataset_labels_match_brute_force():
-    from drake_grasp.datasets import visuomotor as vd
-    from drake_grasp.datasets.render import Placed, SceneRenderer, resting_pose
-    from drake_grasp.ur5e_station import visuomotor_scenario
+    from drake_grasp.visuomotor import dataset as vd
+    from drake_grasp.core.scene import Placed, SceneRenderer, resting_pose
+    from drake_grasp.visuomotor.station import visuomotor_scenario
 
     cube, cyl = get_object("cube"), get_object("cylinder")
     placed = [Placed(cube, "cube", resting_pose(cube, (0, 0, 0), 0.2, (0.45, 0.12))),
@@ -142,7 +142,7 @@ def test_network_batches_offsets_per_image():
 
 
 def test_ensemble_combines_networks_by_mean_or_max():
-    from drake_grasp.nets.costtogo import CostToGoEnsemble
+    from drake_grasp.visuomotor.costtogo import CostToGoEnsemble
 
     torch.manual_seed(0)
     a, b = CostToGoNet().eval(), CostToGoNet().eval()
@@ -228,7 +228,7 @@ def test_weights_round_trip_and_errors(tmp_path):
 
 
 def test_gpd_detector_grasps_a_box_across_its_short_side():
-    from drake_grasp.grasping.pointcloud import detect_top_grasps
+    from drake_grasp.core.pointcloud import detect_top_grasps
 
     rng = np.random.default_rng(0)
     # a 3 x 8 x 4 cm box (short side along world x) on the table, seen from above: its top face
@@ -247,9 +247,9 @@ def test_gpd_detector_grasps_a_box_across_its_short_side():
 
 def _cube_and_cylinder_views(rng, n_images):
     """Rendered wrist views (`scene_images`) of a cube beside a cylinder, and the scene's true grasps."""
-    from drake_grasp.datasets import visuomotor as vd
-    from drake_grasp.datasets.render import Placed, SceneRenderer, resting_pose
-    from drake_grasp.ur5e_station import visuomotor_scenario
+    from drake_grasp.visuomotor import dataset as vd
+    from drake_grasp.core.scene import Placed, SceneRenderer, resting_pose
+    from drake_grasp.visuomotor.station import visuomotor_scenario
 
     cube, cyl = get_object("cube"), get_object("cylinder")
     placed = [Placed(cube, "cube", resting_pose(cube, (0, 0, 0), 0.2, (0.45, 0.12))),
@@ -261,7 +261,7 @@ def _cube_and_cylinder_views(rng, n_images):
 
 def _labelled_views(n_images=12, n_offsets=256):
     """Rendered wrist depth images of a cube-and-cylinder scene with dense offsets and their true costs."""
-    from drake_grasp.datasets import visuomotor as vd
+    from drake_grasp.visuomotor import dataset as vd
 
     rng = np.random.default_rng(4)
     data, grasps = _cube_and_cylinder_views(rng, n_images)
@@ -275,7 +275,7 @@ def test_symmetric_prediction_maps_offsets_with_the_image():
     different scenes' costs): with the shipped weights, the symmetric mean is no worse than one view,
     each mirrored view alone agrees with the truth about as well as the plain one, and pairing the
     u mirror with y -> -y instead of x -> -x is clearly worse."""
-    from drake_grasp.paths import DEFAULT_COSTTOGO
+    from drake_grasp.core.paths import DEFAULT_COSTTOGO
 
     net = load_model(DEFAULT_COSTTOGO)
     depths, offs, truth = _labelled_views()
@@ -310,11 +310,11 @@ def test_on_policy_collection_and_training_on_it(tmp_path, monkeypatch, capsys):
     tied to the weights that drove it, and training continues from weights on both data sets."""
     import json
 
-    from drake_grasp.cli import main
-    from drake_grasp.datasets import visuomotor_onpolicy as onp
-    from drake_grasp.datasets.visuomotor import generate, load
-    from drake_grasp.experiments.visuomotor import trial_pool
-    from drake_grasp.paths import DEFAULT_COSTTOGO
+    from drake_grasp.cli.main import main
+    from drake_grasp.visuomotor import onpolicy as onp
+    from drake_grasp.visuomotor.dataset import generate, load
+    from drake_grasp.visuomotor.trial import trial_pool
+    from drake_grasp.core.paths import DEFAULT_COSTTOGO
 
     # the experiments' held-out shapes never drive a collection
     held_out = {k for k in trial_pool() if "@" not in k}
@@ -330,9 +330,9 @@ def test_on_policy_collection_and_training_on_it(tmp_path, monkeypatch, capsys):
     assert z["depth"].shape == (6, 64, 64) and z["cost"].shape == (6, 10) and not z["unseen"].any()
     # the last HARD_OFFSETS offsets of an image are the driving pair's favourites: cheaper, as the
     # controller costs them, than nine in ten offsets of the action box
-    from drake_grasp.control.visuomotor import TURN_COST
-    from drake_grasp.datasets.visuomotor import sample_offsets
-    from drake_grasp.experiments.visuomotor import default_model
+    from drake_grasp.visuomotor.controller import TURN_COST
+    from drake_grasp.visuomotor.dataset import sample_offsets
+    from drake_grasp.visuomotor.trial import default_model
 
     pair, rng = default_model(), np.random.default_rng(0)
     for d, o in zip(z["depth"].astype(np.float32), z["offsets"]):
@@ -382,7 +382,7 @@ def test_on_policy_collection_and_training_on_it(tmp_path, monkeypatch, capsys):
 
 
 def test_grasp_clearance_cases():
-    from drake_grasp.grasping.pointcloud import HALF_OPEN, grasp_clearance
+    from drake_grasp.core.pointcloud import HALF_OPEN, grasp_clearance
 
     rng = np.random.default_rng(1)
 
@@ -412,10 +412,10 @@ def test_grasp_clearance_cases():
 def test_veto_keeps_true_grasps_and_blocks_empty_ones():
     """In rendered views of a cube and a cylinder, the grasp motion at the true grasps is mostly
     clear and at offsets far from any object never; the veto adds exactly its cost where blocked."""
-    from drake_grasp.control import visuomotor as vm
-    from drake_grasp.datasets import visuomotor as vd
-    from drake_grasp.grasping.costtogo import relative
-    from drake_grasp.ur5e_station import CAMERA_BEHIND_TCP
+    from drake_grasp.visuomotor import controller as vm
+    from drake_grasp.visuomotor import dataset as vd
+    from drake_grasp.visuomotor.cost import relative
+    from drake_grasp.visuomotor.station import CAMERA_BEHIND_TCP
 
     rng = np.random.default_rng(5)
     data, grasps = _cube_and_cylinder_views(rng, 6)
@@ -447,8 +447,8 @@ def test_offline_data_records_its_seed_and_cards_cite_extra_data(tmp_path, capsy
     the model card with its own command and held-out figure."""
     import json
 
-    from drake_grasp.cli import main
-    from drake_grasp.datasets.visuomotor import generate
+    from drake_grasp.cli.main import main
+    from drake_grasp.visuomotor.dataset import generate
 
     a, b = tmp_path / "a", tmp_path / "b"
     generate(a, 128, seed=2, workers=1, progress=False)
@@ -474,9 +474,9 @@ def test_labels_of_another_metric_are_refused_and_relabelled_in_place(tmp_path, 
     generation writes, keeping the images; a second relabel has nothing to do."""
     import json
 
-    from drake_grasp.cli import main
-    from drake_grasp.datasets.visuomotor import generate, load
-    from drake_grasp.grasping import costtogo
+    from drake_grasp.cli.main import main
+    from drake_grasp.visuomotor.dataset import generate, load
+    from drake_grasp.visuomotor import cost as costtogo
 
     a = tmp_path / "a"
     generate(a, 128, seed=2, workers=1, progress=False)
@@ -513,8 +513,9 @@ def test_every_shipped_network_has_a_card_and_loads_as_a_state_dict():
     command and a held-out metric) and loads with its architecture's loader."""
     import json
 
-    from drake_grasp.nets import costtogo, grconvnet
-    from drake_grasp.paths import DEFAULT_COSTTOGO
+    from drake_grasp.visuomotor import costtogo
+    from drake_grasp.niryo import grconvnet
+    from drake_grasp.core.paths import DEFAULT_COSTTOGO
 
     loaders = {"CostToGoNet": costtogo.load_model, "GRConvNet": grconvnet.load_model}
     weights = sorted(DEFAULT_COSTTOGO.parent.glob("*.pt"))

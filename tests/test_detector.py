@@ -6,12 +6,12 @@ import sys
 
 import pytest
 
-from drake_grasp.grasping.detector import DEFAULT_WEIGHTS, GraspPoseEstimator, detect, grasp_pose
-from drake_grasp.nets.grconvnet import load_model
-from drake_grasp.objects import get_object
-from drake_grasp.perception.aruco import calibrate, marker_specs
-from drake_grasp.perception.gdp import capture_at_gdp
-from drake_grasp.scenario import scenario_for_object
+from drake_grasp.niryo.detector import DEFAULT_WEIGHTS, GraspPoseEstimator, detect, grasp_pose
+from drake_grasp.niryo.grconvnet import load_model
+from drake_grasp.core.objects import get_object
+from drake_grasp.niryo.aruco import calibrate, marker_specs
+from drake_grasp.niryo.gdp import capture_at_gdp
+from drake_grasp.core.scenario import scenario_for_object
 
 
 @pytest.fixture(scope="module")
@@ -29,7 +29,7 @@ def top_grasp_on_object(model, name, pose=0, gdp="perpendicular"):
     assert det.grasps, "no grasp detected"
     G = grasp_pose(det.grasps[0], cap.camera, cal.X_WC)
     # is the grasp centre inside the object (grown by 5 mm), in the object's frame?
-    from drake_grasp.scenario import resolve_placements
+    from drake_grasp.core.scenario import resolve_placements
     from pydrake.math import RigidTransform, RollPitchYaw
 
     placement = resolve_placements(s)[0]
@@ -69,7 +69,7 @@ def test_pose_estimator_keeps_rank_order(model):
 
 
 def test_cli_detect_on_a_capture_bundle(tmp_path):
-    run = lambda *a: subprocess.run([sys.executable, "-m", "drake_grasp.cli", *a], capture_output=True, text=True,
+    run = lambda *a: subprocess.run([sys.executable, "-m", "drake_grasp.cli.main", *a], capture_output=True, text=True,
                                     timeout=300)
     out = run("capture", "--gdp", "perpendicular", "--out", str(tmp_path / "b"))
     assert out.returncode == 0, out.stderr

@@ -20,7 +20,7 @@ STORE = ROOT / "results" / "visuomotor_m2h2" / "results.sqlite"
 
 @pytest.mark.parametrize("case", GOLDEN["niryo"], ids=lambda c: "{object}/{pose}/{gdp}/{trial}".format(**c["spec"]))
 def test_niryo_golden(case):
-    from drake_grasp.experiments.niryo import TrialSpec, run_niryo_trial
+    from drake_grasp.niryo.trial import TrialSpec, run_niryo_trial
 
     rec = run_niryo_trial(TrialSpec(**case["spec"])).to_dict()
     want = case["record"]
@@ -33,7 +33,7 @@ def test_niryo_golden(case):
 
 @pytest.mark.parametrize("case", GOLDEN["visuomotor"], ids=lambda c: c["key"])
 def test_visuomotor_golden(case):
-    from drake_grasp.experiments.visuomotor import VisuomotorSpec, run_trial_record
+    from drake_grasp.visuomotor.trial import VisuomotorSpec, run_trial_record
 
     db = sqlite3.connect(STORE)
     spec, stored = db.execute("SELECT spec, record FROM trials WHERE campaign = ? AND key = ?",

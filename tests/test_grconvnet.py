@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 import torch
 
-from drake_grasp.datasets.grconvnet import find_samples, image_wise_split, object_wise_split
-from drake_grasp.grasping.rectangles import GraspRectangle, cornell_correct, write_cornell
-from drake_grasp.nets.grconvnet import GRConvNet, GRConvNetConfig, WeightsError, count_parameters, load_model, save_model
-from drake_grasp.nets.preprocess import crop_transform, decode, grasp_targets, network_input, transform_rect
+from drake_grasp.niryo.dataset import find_samples, image_wise_split, object_wise_split
+from drake_grasp.niryo.rectangles import GraspRectangle, cornell_correct, write_cornell
+from drake_grasp.niryo.grconvnet import GRConvNet, GRConvNetConfig, WeightsError, count_parameters, load_model, save_model
+from drake_grasp.niryo.preprocess import crop_transform, decode, grasp_targets, network_input, transform_rect
 
 
 def test_parameter_counts_match_the_paper():
@@ -118,8 +118,8 @@ def test_weights_round_trip_and_clear_errors(tmp_path):
 
 
 def test_continued_training_keeps_its_rounds_and_the_card_shows_them(tmp_path):
-    from drake_grasp.cli import _continue_rounds
-    from drake_grasp.nets.model_card import write_grconvnet_card
+    from drake_grasp.cli.main import _continue_rounds
+    from drake_grasp.niryo.card import write_grconvnet_card
 
     init = tmp_path / "init.json"
     init.write_text(json.dumps({"command": "drake-grasp train grconvnet --a\n    drake-grasp train grconvnet --b",
@@ -140,8 +140,8 @@ def test_continued_training_keeps_its_rounds_and_the_card_shows_them(tmp_path):
 
 
 def test_extra_data_joins_training_only_and_the_card_names_it(tmp_path):
-    from drake_grasp.cli import _extra_training_data
-    from drake_grasp.nets.model_card import write_grconvnet_card
+    from drake_grasp.cli.main import _extra_training_data
+    from drake_grasp.niryo.card import write_grconvnet_card
 
     write_tiny_cornell(tmp_path / "main", with_meta=True)
     write_tiny_cornell(tmp_path / "more", with_meta=True)
@@ -156,7 +156,7 @@ def test_extra_data_joins_training_only_and_the_card_names_it(tmp_path):
         _extra_training_data([tmp_path / "main"], tmp_path / "main", [])
     with pytest.raises(ValueError, match="given twice"):
         _extra_training_data([tmp_path / "more", tmp_path / "x" / ".." / "more"], tmp_path / "main", [])
-    from drake_grasp.datasets.grconvnet import DatasetError
+    from drake_grasp.niryo.dataset import DatasetError
 
     (tmp_path / "more" / "dataset.json").write_text(json.dumps({"seed": 3}))
     with pytest.raises(DatasetError, match="dataset.json: no scenes field"):

@@ -2,9 +2,9 @@
 
 import pytest
 
-from drake_grasp.datasets.grconvnet import (DatasetError, RelabelError, data_command, find_samples, generate, relabel,
+from drake_grasp.niryo.dataset import (DatasetError, RelabelError, data_command, find_samples, generate, relabel,
                                              sample_path)
-from drake_grasp.grasping.rectangles import read_cornell
+from drake_grasp.niryo.rectangles import read_cornell
 
 
 def test_relabel_reproduces_the_generators_labels_and_refuses_a_wrong_seed(tmp_path):
@@ -36,7 +36,7 @@ def test_unknown_approach_is_refused():
     import numpy as np
     from pydrake.math import RigidTransform
 
-    from drake_grasp.datasets.grconvnet import rectangles_for_scene
+    from drake_grasp.niryo.dataset import rectangles_for_scene
 
     with pytest.raises(ValueError, match="approaches.*sideways"):
         rectangles_for_scene([], None, RigidTransform(), None, np.zeros((4, 4)), np.random.default_rng(0),

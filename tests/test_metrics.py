@@ -2,7 +2,7 @@
 
 import pytest
 
-from drake_grasp.experiments.metrics import by_gdp, group_rates, summarise, wilson
+from drake_grasp.niryo.metrics import by_gdp, group_rates, summarise, wilson
 
 
 def rec(obj, pose, success, completed, gdp="perpendicular", failure=None, inf=None):

@@ -4,14 +4,14 @@ import pytest
 from pydrake.math import RigidTransform
 from pydrake.systems.analysis import Simulator
 
-from drake_grasp.control.outcome import OutcomeMonitor
-from drake_grasp.control.planner import PickPhase
-from drake_grasp.station import make_station, set_initial_arm_positions
+from drake_grasp.core.outcome import OutcomeMonitor
+from drake_grasp.niryo.planner import PickPhase, judged_phases
+from drake_grasp.core.station import make_station, set_initial_arm_positions
 
 
 @pytest.fixture(scope="module")
 def station():
-    from drake_grasp.scenario import scenario_for_object
+    from drake_grasp.core.scenario import scenario_for_object
 
     s = scenario_for_object("cube")
     s.camera.enabled = False
@@ -45,7 +45,7 @@ def plant_inputs(station, held: bool, lift: float):
 def make_monitor(station):
     m = OutcomeMonitor(
         station.plant, station.scene_graph, station.object_body("cube"), station.finger_bodies(),
-        station.plant.GetBodyByName("base", station.gripper),
+        station.plant.GetBodyByName("base", station.gripper), judged_phases(),
     )
     return m, m.CreateDefaultContext()
 

@@ -7,7 +7,7 @@ from hypothesis import given, settings, strategies as st
 from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.systems.analysis import Simulator
 
-from drake_grasp.control.planner import (
+from drake_grasp.niryo.planner import (
     PREGRASP_DISTANCE,
     ArmCommandSelector,
     Grasp,

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from drake_grasp.grasping.rectangles import (
+from drake_grasp.niryo.rectangles import (
     GraspRectangle,
     angle_difference,
     cornell_correct,

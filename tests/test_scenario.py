@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from drake_grasp.scenario import ScenarioError, load_scenario, resolve_placements, scenario_for_object, in_workspace
+from drake_grasp.core.scenario import ScenarioError, load_scenario, resolve_placements, scenario_for_object, in_workspace
 
 
 def write(tmp_path, text):

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from pydrake.math import RigidTransform
 
-from drake_grasp.control.visuomotor import STOP_DISTANCE, object_distance, table_distance
-from drake_grasp.datasets.visuomotor import hand_rotation
-from drake_grasp.experiments.visuomotor import VisuomotorSpec, run_visuomotor_trial, visuomotor_specs
-from drake_grasp.ur5e_station import (
+from drake_grasp.visuomotor.controller import STOP_DISTANCE, object_distance, table_distance
+from drake_grasp.visuomotor.dataset import hand_rotation
+from drake_grasp.visuomotor.trial import VisuomotorSpec, run_visuomotor_trial, visuomotor_specs
+from drake_grasp.visuomotor.station import (
     CAMERA_BEHIND_TCP,
     make_ur5e_station,
     set_arm_positions,
@@ -88,7 +88,7 @@ def test_clutter_moving_moves_the_target_in_the_plant():
 
 
 def test_cli_names_bad_input(tmp_path, capsys):
-    from drake_grasp.cli import main
+    from drake_grasp.cli.main import main
 
     assert main(["experiment", "visuomotor", "--iterations", "0", "--trials", "2", "--out", str(tmp_path)]) == 2
     assert "iterations must be >= 1" in capsys.readouterr().err
@@ -100,9 +100,9 @@ def test_cli_names_bad_input(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_campaign_is_resumable_and_plots(tmp_path):
-    from drake_grasp.experiments.store import StoreError
-    from drake_grasp.experiments.visuomotor import run_campaign, summarise
-    from drake_grasp.experiments.visuomotor_plots import make_report
+    from drake_grasp.core.store import StoreError
+    from drake_grasp.visuomotor.trial import run_campaign, summarise
+    from drake_grasp.visuomotor.report import make_report
 
     specs = visuomotor_specs("single", "oracle", 2, seed=7)
     first = run_campaign(specs[:1], tmp_path, workers=1, progress=False)
@@ -122,8 +122,8 @@ def test_clutter_scene_settles_before_the_trial():
     from a scene at rest (asserted on the plant: a further second of physics moves nothing)."""
     from pydrake.systems.analysis import Simulator
 
-    from drake_grasp.experiments.visuomotor import build_visuomotor_diagram, trial_scene
-    from drake_grasp.ur5e_station import hold_arm
+    from drake_grasp.visuomotor.trial import build_visuomotor_diagram, trial_scene
+    from drake_grasp.visuomotor.station import hold_arm
 
     spec = VisuomotorSpec("clutter", "oracle", 0, seed=3554505612)  # an ellipsoid drawn standing on its tip
     drawn = {p.key: p.X_WO for p in trial_scene(spec)[0]}
@@ -158,7 +158,7 @@ class _TwoGrasps(_StandIn):
         self.hand, self.A, self.B, self.bias, self.A_gone = np.asarray(hand), np.asarray(A), np.asarray(B), 0.0, False
 
     def predict(self, depth, offsets, symmetric=False):
-        from drake_grasp.grasping.costtogo import compose, hand_distance
+        from drake_grasp.visuomotor.cost import compose, hand_distance
 
         p = compose(self.hand[:3], offsets)
         a = hand_distance(p, self.A[None])[:, 0] + (0.2 if self.A_gone else 0.0)
@@ -166,7 +166,7 @@ class _TwoGrasps(_StandIn):
 
 
 def _goals(policy, model, depth, biases, gone_after=None):
-    from drake_grasp.grasping.costtogo import compose
+    from drake_grasp.visuomotor.cost import compose
 
     out = []
     for k, b in enumerate(biases):
@@ -176,7 +176,7 @@ def _goals(policy, model, depth, biases, gone_after=None):
 
 
 def test_network_policy_commits_to_a_goal_and_gives_it_up_when_it_goes():
-    from drake_grasp.control.visuomotor import LATE_SWITCH, SWITCH_MARGIN, NetworkPolicy
+    from drake_grasp.visuomotor.controller import LATE_SWITCH, SWITCH_MARGIN, NetworkPolicy
 
     hand = np.array([0.0, 0.0, 0.0, 0.3])
     A, B = [0.03, 0.0, 0.0], [-0.03, 0.0, 0.0]
@@ -200,9 +200,9 @@ def test_network_policy_commits_to_a_goal_and_gives_it_up_when_it_goes():
 
 
 def test_network_campaigns_are_tied_to_their_weights(tmp_path):
-    from drake_grasp.experiments.store import ResultsStore, StoreError
-    from drake_grasp.experiments.visuomotor import campaign_config
-    from drake_grasp.nets.costtogo import CostToGoNet, save_model
+    from drake_grasp.core.store import ResultsStore, StoreError
+    from drake_grasp.visuomotor.trial import campaign_config
+    from drake_grasp.visuomotor.costtogo import CostToGoNet, save_model
 
     import torch
 
@@ -214,7 +214,7 @@ def test_network_campaigns_are_tied_to_their_weights(tmp_path):
     assert a["network"]["weights_sha256"] != b["network"]["weights_sha256"]
     assert "network" not in campaign_config(visuomotor_specs("clutter", "gpd", 3))
     # --weights: every spec carries the file, the config its SHA-256, a worker loads it by path
-    from drake_grasp.experiments.visuomotor import default_model
+    from drake_grasp.visuomotor.trial import default_model
 
     with_b = visuomotor_specs("clutter", "ctr", 3, weights=tmp_path / "b.pt")
     assert {s.weights for s in with_b} == {(str(tmp_path / "b.pt"),)}
@@ -259,7 +259,7 @@ class _ViewRelativeYaw(_StandIn):
 
 
 def test_closed_loop_does_not_chase_a_view_relative_yaw(monkeypatch):
-    import drake_grasp.control.visuomotor as vm
+    import drake_grasp.visuomotor.controller as vm
 
     far = np.full((64, 64), 0.4, np.float32)
 
@@ -275,8 +275,8 @@ def test_closed_loop_does_not_chase_a_view_relative_yaw(monkeypatch):
 
 
 def test_comparison_table_puts_methods_side_by_side(tmp_path):
-    from drake_grasp.experiments.store import ResultsStore
-    from drake_grasp.experiments.visuomotor_plots import make_report
+    from drake_grasp.core.store import ResultsStore
+    from drake_grasp.visuomotor.report import make_report
 
     store = ResultsStore(tmp_path / "results.sqlite")
     for method, version, wins in (("ctr", 2, 9), ("gpd", 1, 3)):
@@ -304,7 +304,7 @@ def test_stop_check_puts_off_a_grasp_on_nothing(monkeypatch):
     from pydrake.systems.analysis import Simulator
     from pydrake.systems.sensors import ImageDepth32F
 
-    import drake_grasp.control.visuomotor as vm
+    import drake_grasp.visuomotor.controller as vm
 
     monkeypatch.setattr(vm, "STOP_CHECKS", 3)
     hand = np.array([0.0, 0.0, 0.0, 0.3])
@@ -339,7 +339,7 @@ def test_the_gripper_command_ramps_shut_at_the_close_speed(monkeypatch):
     at every plant step, so it moves between the controller's 0.1 s updates."""
     from dataclasses import replace
 
-    import drake_grasp.control.visuomotor as vm
+    import drake_grasp.visuomotor.controller as vm
 
     ctrl = vm.VisuomotorController(lambda *a: np.zeros(3), np.array([0.5, 0.1, 0.0, 0.3]))
     ctx = ctrl.CreateDefaultContext()
@@ -370,8 +370,8 @@ def test_smooth_phases_move_the_tcp_target_between_updates(monkeypatch):
     noise); off, the target holds between updates; an unknown phase is refused by name."""
     from dataclasses import replace
 
-    import drake_grasp.control.visuomotor as vm
-    from drake_grasp.experiments.visuomotor import campaign_config
+    import drake_grasp.visuomotor.controller as vm
+    from drake_grasp.visuomotor.trial import campaign_config
 
     ctrl = vm.VisuomotorController(lambda *a: np.zeros(3), np.array([0.5, 0.1, 0.0, 0.3]))
     ctx = ctrl.CreateDefaultContext()
@@ -405,8 +405,8 @@ def test_smooth_phases_move_the_tcp_target_between_updates(monkeypatch):
 def test_preshape_opens_past_the_object_under_the_tcp_not_to_its_neighbour():
     """The adaptive pre-shape: the extent along the closing axis of what stands under the TCP, plus
     the clearance; a neighbour past a gap does not widen it; nothing under the TCP: fully open."""
-    from drake_grasp.control.visuomotor import preshape_half_open
-    from drake_grasp.grasping.pointcloud import HALF_OPEN
+    from drake_grasp.visuomotor.controller import preshape_half_open
+    from drake_grasp.core.pointcloud import HALF_OPEN
 
     def block(u0, u1, top, step=0.002):  # points on a block's top, along the closing axis (world y at θ = π/2)
         u, t = np.meshgrid(np.arange(u0, u1 + 1e-9, step), np.arange(-0.015, 0.015 + 1e-9, step))
@@ -435,8 +435,8 @@ def test_finger_clearance_stops_the_descent_above_what_stands_under_the_fingers(
     """The fingers' footprints: the lowest TCP height puts the fingertips `clear` above the highest
     point under either finger opened to the half-opening; the object between the fingers and what
     stands beside the footprints do not count; nothing under them: no limit."""
-    from drake_grasp.control.visuomotor import finger_clear_tcp_z
-    from drake_grasp.grasping.antipodal import FINGERTIP_BEYOND_TCP
+    from drake_grasp.visuomotor.controller import finger_clear_tcp_z
+    from drake_grasp.core.antipodal import FINGERTIP_BEYOND_TCP
 
     def block(u0, u1, top, step=0.002):  # points on a block's top, along the closing axis (world y at θ = π/2)
         u, t = np.meshgrid(np.arange(u0, u1 + 1e-9, step), np.arange(-0.015, 0.015 + 1e-9, step))
@@ -460,8 +460,8 @@ def test_centring_shift_moves_the_tcp_to_the_middle_of_what_stands_under_it():
     offset that puts the axis on that centre, at any yaw; clipped to the limit; a run with no end
     within the gripper's reach (a long object, or neighbours joined) and nothing under the TCP
     give no shift on that axis; a neighbour past a gap does not count."""
-    from drake_grasp.control.visuomotor import centring_shift
-    from drake_grasp.grasping.costtogo import compose
+    from drake_grasp.visuomotor.controller import centring_shift
+    from drake_grasp.visuomotor.cost import compose
 
     g = np.arange(-0.1, 0.1, 0.002)
     X, Y = np.meshgrid(g, g)
@@ -493,8 +493,8 @@ def test_finger_clearance_raises_the_descent_and_is_recorded(monkeypatch):
     """FINGER_CLEARANCE: at the stop the descent's target is raised to `finger_clear_tcp_z` of the
     last image at the pre-shape's opening, never lowered, and the campaign config records it; off
     (the default), the descent goes to GRASP_DEPTH below the top seen."""
-    import drake_grasp.control.visuomotor as vm
-    from drake_grasp.experiments.visuomotor import campaign_config
+    import drake_grasp.visuomotor.controller as vm
+    from drake_grasp.visuomotor.trial import campaign_config
 
     start = np.array([0.5, 0.1, 0.3, 0.2])
     seen = {}
@@ -541,8 +541,8 @@ def test_stop_centring_moves_believed_and_executed_hands_before_the_descent(monk
     `centring_shift` of the last image (believed and executed together, without noise), keeps the
     shift in its state, and the campaign config records the limit; off, or a one-shot method, the
     hand stays where the loop stopped."""
-    import drake_grasp.control.visuomotor as vm
-    from drake_grasp.experiments.visuomotor import campaign_config
+    import drake_grasp.visuomotor.controller as vm
+    from drake_grasp.visuomotor.trial import campaign_config
 
     start = np.array([0.5, 0.1, 0.3, 0.2])
     seen = {}
@@ -588,15 +588,15 @@ def test_campaign_config_records_the_preshape_the_close_speed_and_the_metric(mon
     """The pre-shape and the close's speed change every method's grasp motion: a campaign run with
     other ones is not the stored one (resuming across is refused by the config check); off (as in
     controller version 2), the config carries neither key."""
-    import drake_grasp.control.visuomotor as vm
-    from drake_grasp.experiments.visuomotor import campaign_config
+    import drake_grasp.visuomotor.controller as vm
+    from drake_grasp.visuomotor.trial import campaign_config
 
     specs = visuomotor_specs("single", "gpd", 1)
     config = campaign_config(specs)
     assert config["preshape_half_open"] == "adaptive" and config["close_speed_m_s"] == vm.CLOSE_SPEED
     assert config["controller_version"] == 3
     # the recorded distances are of the current cost metric; a version-1 campaign has no key
-    import drake_grasp.grasping.costtogo as ctg
+    import drake_grasp.visuomotor.cost as ctg
 
     assert config["metric_version"] == ctg.METRIC_VERSION == 2
     monkeypatch.setattr(ctg, "METRIC_VERSION", 1)
@@ -610,7 +610,7 @@ def test_campaign_config_records_the_preshape_the_close_speed_and_the_metric(mon
 
 
 def test_failure_kinds_read_from_the_records():
-    from drake_grasp.experiments.visuomotor import failure_kind, summarise
+    from drake_grasp.visuomotor.trial import failure_kind, summarise
 
     lift = lambda *rises: {f"o{i}": {"rise_m": r, "fingers_touching": 1} for i, r in enumerate(rises)}  # noqa: E731
     recs = [{"success": True, "lifts": lift(0.1)},
@@ -629,8 +629,8 @@ def test_failure_kinds_read_from_the_records():
 
 
 def test_a_diverged_contact_solve_is_run_again_at_a_finer_step_and_only_that(tmp_path):
-    from drake_grasp.experiments import visuomotor as E
-    from drake_grasp.experiments.store import ResultsStore, run_stored_campaign
+    from drake_grasp.visuomotor import trial as E
+    from drake_grasp.core.store import ResultsStore, run_stored_campaign
 
     spec = visuomotor_specs("single", "gpd", 1, seed=2)[0]
     nan = RuntimeError("The Hessian of the momentum cost along the search direction is NaN.")
@@ -686,7 +686,7 @@ def test_a_diverged_contact_solve_is_run_again_at_a_finer_step_and_only_that(tmp
 
 
 def test_a_campaign_of_the_same_config_is_reused_from_another_folder_and_only_then(tmp_path):
-    from drake_grasp.experiments.store import ResultsStore, StoreError, run_stored_campaign
+    from drake_grasp.core.store import ResultsStore, StoreError, run_stored_campaign
 
     specs = [VisuomotorSpec("single", "gpd", t, t) for t in range(3)]
     ran = []
@@ -714,9 +714,9 @@ def test_a_campaign_of_the_same_config_is_reused_from_another_folder_and_only_th
 
 
 def test_a_replay_finds_the_weights_that_drove_a_stored_campaign_by_their_sha256(tmp_path):
-    from drake_grasp.experiments import visuomotor as E
-    from drake_grasp.experiments.store import ResultsStore
-    from drake_grasp.paths import DEFAULT_COSTTOGO, DEFAULT_VISUOMOTOR_NETWORKS
+    from drake_grasp.visuomotor import trial as E
+    from drake_grasp.core.store import ResultsStore
+    from drake_grasp.core.paths import DEFAULT_COSTTOGO, DEFAULT_VISUOMOTOR_NETWORKS
 
     store = ResultsStore(tmp_path / "results.sqlite")
     pair = E.visuomotor_specs("clutter", "ctr", 2)

@@ -1,0 +1,724 @@
+"""drake-grasp: command-line entry point. Every subcommand takes --json, which makes the last line
+of stdout one JSON object.
+
+    drake-grasp pick --object cube [--pose K] [--seed N] [--meshcat] [--record FILE.html] [--json]
+    drake-grasp demo [--out DIR] [--json]
+    drake-grasp experiment niryo [--objects ...] [--poses K] [--gdps ...] [--trials 7] [--workers N]
+                                 [--seed S] [--out DIR] [--resume] [--json]
+    drake-grasp plot RUN_DIR
+    drake-grasp calibrate --gdp right|perpendicular|left|all [--json]
+    drake-grasp capture --gdp NAME --out DIR
+    drake-grasp assets [--check]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from drake_grasp.cli.common import _emit
+from drake_grasp.core.objects import CATALOGUE
+from drake_grasp.core.paths import DEFAULT_GRCONVNET
+
+PICK_JITTER_M = 0.003
+PICK_JITTER_DEG = 3.0
+
+
+def _pick_one(name, pose, seed, args, meshcat=None, record=None, scenario=None):
+    from drake_grasp.niryo.pick import run_pick
+    from drake_grasp.core.scenario import scenario_for_object
+
+    if scenario is None:
+        scenario = scenario_for_object(name, pose, seed, jitter_m=PICK_JITTER_M, jitter_deg=PICK_JITTER_DEG)
+    if args.time_step:
+        scenario.plant.time_step = args.time_step
+    scenario.camera.enabled = False  # the scripted pick uses no image: skip the renderer
+    return run_pick(name, pose, seed, scenario=scenario, meshcat=meshcat, record_html=record)
+
+
+def cmd_pick(args) -> int:
+    from drake_grasp.core.scenario import ScenarioError, load_scenario
+
+    scenario = None
+    name = args.object
+    if args.scenario:
+        try:
+            scenario = load_scenario(args.scenario)
+        except ScenarioError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
+        if not scenario.objects:
+            print(f"error: {args.scenario}: field objects: the scenario has no object to pick", file=sys.stderr)
+            return 2
+        name = name or scenario.objects[0].name
+    if not name:
+        print("error: --object NAME (or --scenario FILE) is required", file=sys.stderr)
+        return 2
+    if name not in CATALOGUE:
+        print(f"error: unknown object {name!r}; choose one of {list(CATALOGUE)}", file=sys.stderr)
+        return 2
+    try:
+        CATALOGUE[name].rest_pose(args.pose)
+    except ValueError as e:
+        print(f"error: --pose: {e}", file=sys.stderr)
+        return 2
+    meshcat = None
+    if args.meshcat:
+        from pydrake.geometry import Meshcat, MeshcatParams
+
+        meshcat = Meshcat(MeshcatParams(host="localhost"))
+        print(f"meshcat: {meshcat.web_url()}", flush=True)
+    record = Path(args.record) if args.record else None
+    if record:
+        record.parent.mkdir(parents=True, exist_ok=True)
+        if meshcat is None:
+            from pydrake.geometry import Meshcat, MeshcatParams
+
+            meshcat = Meshcat(MeshcatParams(host="localhost"))
+    rec = _pick_one(name, args.pose, args.seed, args, meshcat=meshcat, record=record, scenario=scenario)
+    d = json.loads(rec.to_json())
+    if not args.json:
+        verdict = "completed" if rec.completed else ("grasped, dropped" if rec.success else f"failed ({rec.failure})")
+        print(
+            f"{rec.object} [{rec.pose}] seed {rec.seed}: {verdict}; "
+            f"lifted {0 if rec.lift_height_m is None else rec.lift_height_m * 100:.1f} cm; "
+            f"{rec.sim_time_s:.1f} s simulated in {rec.wall_time_s:.1f} s "
+            f"({rec.sim_time_s / max(rec.wall_time_s, 1e-9):.1f}x real time)"
+        )
+        if record:
+            print(f"replay: {record}")
+    if args.meshcat and sys.stdin.isatty():
+        input("Meshcat is still serving the replay; press Enter to exit. ")
+    _emit(args, d)
+    return 0
+
+
+def cmd_demo(args) -> int:
+    """The main job: one trial of the whole GR-ConvNet pipeline per object from the perpendicular GDP."""
+    import shutil
+
+    import dataclasses
+
+    from drake_grasp.niryo.protocol import CAMPAIGN, niryo_specs, run_campaign
+    from drake_grasp.niryo.metrics import summarise
+    from drake_grasp.niryo.trial import run_niryo_trial
+    from drake_grasp.core.store import ResultsStore
+    from drake_grasp.niryo.report import make_report
+    from drake_grasp.core.paths import DEFAULT_GRCONVNET
+
+    if not DEFAULT_GRCONVNET.exists():
+        print(f"error: {DEFAULT_GRCONVNET}: the GR-ConvNet weights are missing", file=sys.stderr)
+        return 2
+    out = Path(args.out)
+    for old in ("results.sqlite", "images", "plots", "tables"):  # the demo folder is rebuilt each run
+        p = out / old
+        if p.is_dir():
+            shutil.rmtree(p)
+        elif p.exists():
+            p.unlink()
+    specs = niryo_specs(args.objects, 1, ["perpendicular"], 1, args.seed)
+    print(f"demo: {len(specs)} trials of the full pipeline (ArUco calibration, GR-ConvNet, IK, pick, "
+          f"stability sweep, place) from the perpendicular GDP -> {out}/", flush=True)
+    # The first trial runs here with a Meshcat recording (its replay) and goes into the store;
+    # the campaign then runs the others, so no trial is simulated twice.
+    config = {"demo": True, "seed": args.seed}
+    replay = out / f"replay_{specs[0].object}.html"
+    first = run_niryo_trial(specs[0], image_out=out / "images" / f"{specs[0].key.replace('/', '_')}.png",
+                            record_html=replay)
+    store = ResultsStore(out / "results.sqlite")
+    store.register(CAMPAIGN, config)
+    store.add(CAMPAIGN, first.key, dataclasses.asdict(specs[0]), first.to_dict())
+    store.close()
+    records = run_campaign(specs, out, workers=args.workers, resume=True, config=config, images=True,
+                           progress=not args.json)
+    print(f"{'object':<10}{'pose':<10}{'success':<9}{'completed':<11}{'failure':<22}{'inference ms':>13}{'6-DOF ms':>10}")
+    for r in sorted(records, key=lambda r: args.objects.index(r["object"])):
+        f = lambda v: "-" if v is None else f"{v:.0f}"  # noqa: E731
+        print(f"{r['object']:<10}{r['pose']:<10}{str(r['success']):<9}{str(r['completed']):<11}"
+              f"{str(r['failure'] or '-'):<22}{f(r.get('inference_ms')):>13}{f(r.get('pose_generation_ms')):>10}")
+    make_report(out)
+    s = summarise(records)
+    print(f"{s['successes']}/{s['trials']} grasped, {s['completed']}/{s['trials']} completed; results in "
+          f"{out / 'results.sqlite'}, images in {out / 'images'}, plots in {out / 'plots'}, replay {replay}")
+    _emit(args, {"trials": s["trials"], "successes": s["successes"], "completed": s["completed"],
+                 "mean_gsr": s["mean_gsr"], "mean_cr": s["mean_cr"], "out": str(out), "replay": str(replay),
+                 "records": records})
+    return 0
+
+
+def cmd_experiment(args) -> int:
+    if args.kind == "visuomotor":
+        from drake_grasp.cli import visuomotor as cli_visuomotor
+
+        args.out = args.out or "runs/visuomotor"
+        args.trials = 400 if args.trials is None else args.trials
+        return cli_visuomotor.cmd_experiment(args)
+    if args.weights is not None:
+        print("error: --weights is for the visuomotor experiment's network methods", file=sys.stderr)
+        return 2
+    if args.retry_errors:
+        print("error: --retry-errors is for the visuomotor experiment", file=sys.stderr)
+        return 2
+    args.out = args.out or "runs/niryo"
+    args.trials = 7 if args.trials is None else args.trials
+    from drake_grasp.niryo.protocol import niryo_specs, run_campaign
+    from drake_grasp.niryo.metrics import by_gdp, summarise
+    from drake_grasp.core.store import StoreError
+
+    bad = [o for o in args.objects if o not in CATALOGUE]
+    if bad:
+        print(f"error: unknown objects {bad}; choose from {list(CATALOGUE)}", file=sys.stderr)
+        return 2
+    specs = niryo_specs(args.objects, args.poses, args.gdps, args.trials, args.seed, args.approach)
+    config = {"objects": args.objects, "poses": args.poses, "gdps": args.gdps, "trials": args.trials, "seed": args.seed,
+              "approach": args.approach}
+    print(f"niryo protocol: {len(specs)} trials -> {args.out}/results.sqlite", flush=True)
+    try:
+        records = run_campaign(specs, args.out, workers=args.workers, resume=args.resume, config=config,
+                               images=args.images, progress=True)
+    except StoreError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    per = by_gdp(records)
+    total = summarise(records)
+    for gdp, s in per.items():
+        ci = s["pooled_cr_ci95"]
+        print(f"{gdp:<14} {s['trials']:>4} trials  GSR {s['mean_gsr']:.1f} % [{s['mean_gsr_ci95'][0]:.1f}, "
+              f"{s['mean_gsr_ci95'][1]:.1f}]  mean CR {_fmt(s['mean_cr'])} % (pooled {_fmt(s['pooled_cr'])} % "
+              f"[{_fmt(ci[0])}, {_fmt(ci[1])}])  failures {s['failures']}")
+    summary = {
+        "trials": total["trials"], "mean_gsr": total["mean_gsr"], "mean_cr": total["mean_cr"],
+        "mean_gsr_ci95": total["mean_gsr_ci95"], "pooled_cr": total["pooled_cr"],
+        "pooled_cr_ci95": total["pooled_cr_ci95"],
+        "inference_ms": total["inference_ms"], "pose_generation_ms": total["pose_generation_ms"],
+        "gdps": {g: {"trials": s["trials"], "gsr": s["mean_gsr"], "gsr_ci95": s["mean_gsr_ci95"], "cr": s["mean_cr"],
+                     "pooled_cr": s["pooled_cr"], "pooled_cr_ci95": s["pooled_cr_ci95"], "failures": s["failures"]}
+                 for g, s in per.items()},
+        "out": str(args.out),
+    }
+    _emit(args, summary)
+    return 0
+
+
+def _fmt(v):
+    return "n/a" if v is None else f"{v:.1f}"
+
+
+def _has_visuomotor(run_dir) -> bool:
+    from drake_grasp.core.store import ResultsStore, StoreError
+
+    path = Path(run_dir) / "results.sqlite"
+    if not path.exists():
+        return False
+    try:
+        store = ResultsStore(path)
+    except StoreError:
+        return False
+    try:
+        return any(c.startswith("visuomotor/") for c in store.campaigns())
+    finally:
+        store.close()
+
+
+def cmd_plot(args) -> int:
+    if _has_visuomotor(args.run_dir):
+        from drake_grasp.cli import visuomotor as cli_visuomotor
+
+        return cli_visuomotor.cmd_plot(args)
+    from drake_grasp.niryo.report import make_report
+
+    try:
+        rep = make_report(args.run_dir)
+    except (FileNotFoundError, ValueError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print(f"wrote {len(rep['plots'])} plots and the tables in {rep['tables']}")
+    _emit(args, {"plots": rep["plots"], "tables": rep["tables"]})
+    return 0
+
+
+def _perception_scenario(args):
+    from drake_grasp.core.scenario import ScenarioError, load_scenario, scenario_for_object
+
+    if args.scenario:
+        try:
+            scenario = load_scenario(args.scenario)
+        except ScenarioError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return None
+    else:
+        scenario = scenario_for_object(args.object, args.pose, args.seed)
+    scenario.camera.enabled = True
+    scenario.camera.depth_noise = not args.no_noise
+    scenario.seed = args.seed
+    return scenario
+
+
+def cmd_calibrate(args) -> int:
+    from drake_grasp.niryo.gdp import calibrate_gdp
+
+    scenario = _perception_scenario(args)
+    if scenario is None:
+        return 2
+    gdps = ["right", "perpendicular", "left"] if args.gdp == "all" else [args.gdp]
+    rows = []
+    for gdp in gdps:
+        capture, result, err = calibrate_gdp(gdp, scenario, use_depth=not args.no_depth)
+        row = {"gdp": gdp, **err, "method": result.method, "marker_ids": result.marker_ids,
+               "reason": result.reason, "reprojection_px": result.reprojection_px,
+               "depth_noise": scenario.camera.depth_noise}
+        rows.append(row)
+        if result.found:
+            print(f"{gdp:<14} found markers {result.marker_ids} by {result.method}: "
+                  f"translation {err['translation_error_mm']:.2f} mm, rotation {err['rotation_error_deg']:.3f} deg, "
+                  f"workspace centre {err['centre_error_px']:.2f} px", flush=True)
+        else:
+            print(f"{gdp:<14} not found: {result.reason}", flush=True)
+    _emit(args, rows[0] if len(rows) == 1 else {"gdps": rows})
+    return 0 if all(r["found"] for r in rows) else 1
+
+
+def cmd_capture(args) -> int:
+    import numpy as np
+
+    from drake_grasp.niryo.aruco import calibrate, marker_specs
+    from drake_grasp.niryo.bundle import write_bundle
+    from drake_grasp.niryo.gdp import calibration_errors, capture_at_gdp
+
+    scenario = _perception_scenario(args)
+    if scenario is None:
+        return 2
+    capture = capture_at_gdp(args.gdp, scenario)
+    p_ws = np.array([*scenario.workspace.center, 0.0])
+    markers = marker_specs(scenario)
+    result = calibrate(capture.rgb, capture.depth, capture.camera, markers, p_ws)
+    err = calibration_errors(result, capture, p_ws)
+    extra = {"gdp": args.gdp, "objects": [o.name for o in scenario.objects], "seed": scenario.seed,
+             "depth_noise": scenario.camera.depth_noise, "errors": err}
+    out = write_bundle(Path(args.out), capture.rgb, capture.depth, capture.camera, result, markers, p_ws,
+                       scenario.workspace.size, capture.X_WC_true, extra)
+    print(f"wrote {out}/ (rgb.png, depth.npy, depth_mm.png, camera.json, calibration.json, overlay.png); "
+          f"calibration {'found' if result.found else 'not found: ' + result.reason}")
+    _emit(args, {"out": str(out), "gdp": args.gdp, **err})
+    return 0
+
+
+def cmd_dataset(args) -> int:
+    if args.kind == "visuomotor":
+        from drake_grasp.cli import visuomotor as cli_visuomotor
+
+        return cli_visuomotor.cmd_dataset(args)
+    if args.on_policy:
+        print("error: --on-policy is for visuomotor data only", file=sys.stderr)
+        return 2
+    if args.kind == "grconvnet" and args.relabel:
+        from drake_grasp.niryo.dataset import RelabelError, relabel
+
+        try:
+            summary = relabel(args.out, args.seed, args.workers)
+        except RelabelError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
+        print(f"{summary['relabelled']} scenes of {args.out} relabelled in {summary['wall_s']:.0f} s; "
+              f"{summary['mean_positives']:.1f} positive rectangles per scene, {summary['empty_scenes']} without any")
+        _emit(args, summary)
+        return 0
+    if args.kind == "grconvnet":
+        from drake_grasp.niryo.dataset import DatasetError, generate
+
+        try:
+            summary = generate(args.out, args.scenes, args.seed, args.workers)
+        except DatasetError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
+        print(f"{summary['written']} scenes written to {args.out} in {summary['wall_s']:.0f} s "
+              f"({summary['scenes_per_s'] or 0:.1f}/s); {summary['mean_positives'] or 0:.1f} positive rectangles "
+              f"per scene, {summary['empty_scenes']} scenes without any")
+        _emit(args, summary)
+        return 0
+    print(f"error: dataset kind {args.kind!r} is not available yet", file=sys.stderr)
+    return 2
+
+
+def _grconvnet_sets(data, seed, val_fraction):
+    from drake_grasp.niryo.dataset import find_samples, image_wise_split, object_wise_split
+
+    samples = find_samples(data)
+    train_s, test_s = image_wise_split(samples, val_fraction, seed)
+    try:
+        _, unseen = object_wise_split(samples)
+    except ValueError:
+        unseen = []
+    return train_s, test_s, unseen
+
+
+def cmd_train(args) -> int:
+    if args.kind == "visuomotor":
+        from drake_grasp.cli import visuomotor as cli_visuomotor
+        from drake_grasp.core.paths import DEFAULT_COSTTOGO
+
+        args.out = args.out or str(DEFAULT_COSTTOGO)
+        args.batch_size = args.batch_size or 256
+        args.lr = args.lr or 3e-4
+        return cli_visuomotor.cmd_train(args)
+    if args.device != "cpu":
+        print("error: --device is for visuomotor training (grconvnet trains on the CPU)", file=sys.stderr)
+        return 2
+    args.out = args.out or str(DEFAULT_GRCONVNET)
+    args.batch_size = args.batch_size or 8
+    args.lr = args.lr or 1e-3
+    import torch
+
+    from drake_grasp.niryo.grconvnet import GRConvNetConfig, save_model
+    from drake_grasp.niryo.train import evaluate, prepare, train
+
+    torch.set_num_threads(args.threads)
+    try:
+        train_s, test_s, unseen = _grconvnet_sets(args.data, args.seed, args.val_fraction)
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    cfg = GRConvNetConfig(channels=args.channels, modality=args.modality)
+    init = None
+    if args.init:
+        from drake_grasp.core.errors import WeightsError
+        from drake_grasp.niryo.grconvnet import load_model
+
+        try:
+            init = load_model(args.init)
+        except WeightsError as e:
+            print(f"error: --init: {e}", file=sys.stderr)
+            return 2
+        cfg = init.config
+    # Model selection uses a validation slice of the training images, never the held-out test set.
+    n_val = max(1, len(train_s) // 10)
+    val_s, train_s = train_s[:n_val], train_s[n_val:]
+    try:
+        extra_data = _extra_training_data(args.extra_data, args.data, train_s)
+    except ValueError as e:
+        print(f"error: --extra-data: {e}", file=sys.stderr)
+        return 2
+    print(f"preparing {len(train_s)} training, {len(val_s)} validation and {len(test_s)} held-out test images ...",
+          flush=True)
+    train_p = [prepare(s) for s in train_s]
+    val_p = [prepare(s) for s in val_s]
+    test_p = [prepare(s) for s in test_s]
+    model, info = train(train_p, val_p, cfg, epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
+                        seed=args.seed, max_minutes=args.max_minutes, out_path=args.out, bf16=not args.fp32,
+                        init=init)
+    res_img = evaluate(model, test_p)
+    res_obj = evaluate(model, [prepare(s) for s in unseen]) if unseen else {"accuracy": None, "images": 0}
+    extra = {
+        "data": str(args.data),
+        "extra_data": extra_data,
+        "seed": args.seed,
+        "image_wise_accuracy": res_img["accuracy"],
+        "image_wise_images": res_img["images"],
+        "object_wise_accuracy": res_obj["accuracy"],
+        "object_wise_images": res_obj["images"],
+        "best_epoch": info["best_epoch"],
+        "selection": "best epoch by accuracy on a validation slice (10 %) of the training images",
+        "epochs_run": len(info["history"]),
+        "history": info["history"],
+        "command": "drake-grasp " + " ".join(sys.argv[1:]),
+    }
+    if init is not None:
+        _continue_rounds(extra, Path(args.init).with_suffix(".json"))
+    save_model(model, args.out, extra)
+    from drake_grasp.niryo.card import write_grconvnet_card
+
+    card = write_grconvnet_card(args.out)
+    print(f"saved {args.out} and its model card {card}: image-wise {res_img['accuracy']}, "
+          f"object-wise {res_obj['accuracy']}")
+    _emit(args, {k: v for k, v in extra.items() if k != "history"})
+    return 0
+
+
+def _extra_training_data(folders, data, train_s) -> list[dict]:
+    """Appends the seen-shape scenes of each --extra-data folder to train_s (training only: the
+    held-out and validation images stay those of --data, so rounds stay comparable and no image the
+    model trained on becomes test data). Returns what was added, for the weights' metadata."""
+    from drake_grasp.niryo.dataset import data_command, find_samples
+
+    added, seen_folders = [], set()
+    for folder in folders or []:
+        if Path(folder).resolve() == Path(data).resolve():
+            raise ValueError(f"{folder} is --data itself; its held-out images would be trained on")
+        if Path(folder).resolve() in seen_folders:
+            raise ValueError(f"--extra-data {folder} is given twice; its images would count twice")
+        seen_folders.add(Path(folder).resolve())
+        seen = [s for s in find_samples(folder) if s.meta.get("split", "seen") == "seen"]
+        train_s.extend(seen)
+        added.append({"path": str(folder), "images": len(seen), "command": data_command(folder)})
+    return added
+
+
+def _continue_rounds(extra: dict, init_json: Path) -> None:
+    """Training continued from --init weights: their rounds and history come first, this run is
+    the next round (epochs numbered round.epoch)."""
+    from drake_grasp.niryo.card import GROUND_TRUTH
+
+    prev = json.loads(init_json.read_text()) if init_json.exists() else {}
+    rounds = prev.get("training_rounds") or [{"command": c.strip()} for c in prev.get("command", "").split("\n") if c.strip()]
+    r = len(rounds) + 1
+    hist = [dict(h, epoch=f"{r}.{h['epoch']}") for h in extra["history"]]
+    extra["history"] = prev.get("history", []) + hist
+    extra["best_epoch"] = f"{r}.{extra['best_epoch']}"
+    extra["epochs_run"] = len(extra["history"])
+    extra["training_rounds"] = rounds + [{"command": extra["command"], "labels": f"labels: {GROUND_TRUTH}",
+                                          "extra_data": extra.get("extra_data", [])}]
+
+
+def cmd_eval(args) -> int:
+    if args.kind == "visuomotor":
+        from drake_grasp.cli import visuomotor as cli_visuomotor
+        from drake_grasp.core.paths import DEFAULT_COSTTOGO
+
+        args.weights = args.weights or str(DEFAULT_COSTTOGO)
+        return cli_visuomotor.cmd_eval(args)
+    args.weights = args.weights or str(DEFAULT_GRCONVNET)
+    import torch
+
+    from drake_grasp.core.errors import WeightsError
+    from drake_grasp.niryo.grconvnet import load_model
+    from drake_grasp.niryo.train import evaluate, prepare
+
+    torch.set_num_threads(args.threads)
+    try:
+        model = load_model(args.weights)
+        if args.all:
+            # a folder generated only for testing: every seen-shape scene is image-wise test data
+            from drake_grasp.niryo.dataset import find_samples
+
+            samples = find_samples(args.data)
+            test_s = [s for s in samples if s.meta.get("split", "seen") == "seen"]
+            unseen = [s for s in samples if s.meta.get("split") == "unseen"]
+        else:
+            _, test_s, unseen = _grconvnet_sets(args.data, args.seed, args.val_fraction)
+    except (WeightsError, ValueError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    img = evaluate(model, [prepare(s) for s in test_s])
+    obj = evaluate(model, [prepare(s) for s in unseen]) if unseen else {"accuracy": None, "images": 0}
+    print(f"image-wise: {img['accuracy']} on {img['images']} images; object-wise (unseen shapes): "
+          f"{obj['accuracy']} on {obj['images']} images; {img['mean_inference_ms']:.1f} ms per image")
+    _emit(args, {"image_wise_accuracy": img["accuracy"], "object_wise_accuracy": obj["accuracy"],
+                 "images": img["images"], "object_wise_images": obj["images"],
+                 "mean_inference_ms": img["mean_inference_ms"], "weights": str(args.weights)})
+    return 0
+
+
+def cmd_detect(args) -> int:
+    import cv2
+    from pydrake.math import RollPitchYaw
+
+    from drake_grasp.niryo.detector import detect, draw_grasps, grasp_pose
+    from drake_grasp.core.errors import WeightsError
+    from drake_grasp.niryo.grconvnet import load_model
+    from drake_grasp.niryo.bundle import BundleError, read_bundle
+
+    try:
+        bundle = read_bundle(args.bundle)
+        model = load_model(args.weights)
+    except (BundleError, WeightsError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    cal = bundle.calibration
+    if not cal.get("found") or bundle.X_WC is None or not cal.get("workspace_center_px"):
+        print(f"error: {bundle.path}: the bundle's calibration found no marker ({cal.get('reason')}); "
+              "nothing to crop around", file=sys.stderr)
+        return 2
+    det = detect(model, bundle.rgb, bundle.depth, cal["workspace_center_px"], n=args.n)
+    rows = []
+    for g in det.grasps:
+        G = grasp_pose(g, bundle.camera, bundle.X_WC)
+        rows.append({**g.as_dict(), "X_WG": {"xyz": [float(v) for v in G.X_WG.translation()],
+                                             "rpy": [float(v) for v in RollPitchYaw(G.X_WG.rotation()).vector()]},
+                     "opening_m": G.width})
+    out_png = Path(args.out) if args.out else bundle.path / "detections.png"
+    cv2.imwrite(str(out_png), draw_grasps(bundle.rgb, det.grasps))
+    for k, r in enumerate(rows, 1):
+        print(f"{k}. q={r['quality']:.2f} centre=({r['center_px'][0]:.0f}, {r['center_px'][1]:.0f}) px "
+              f"angle={r['angle_deg']:.0f} deg width={r['width_px']:.0f} px -> "
+              f"xyz=({', '.join(f'{v:.3f}' for v in r['X_WG']['xyz'])}) m")
+    print(f"{len(rows)} grasps, inference {det.inference_ms:.1f} ms; drawn in {out_png}")
+    _emit(args, {"grasps": rows, "inference_ms": det.inference_ms, "total_ms": det.total_ms, "image": str(out_png)})
+    return 0 if rows else 1
+
+
+def cmd_assets(args) -> int:
+    from drake_grasp.core import assets
+
+    return assets.main(["--check"] if args.check else [])
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="drake-grasp", description="Vision-based grasping in Drake, judged by physics.")
+    sub = ap.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("pick", help="pick one object with a grasp from its known geometry")
+    p.add_argument("--object", choices=list(CATALOGUE), help="catalogue object")
+    p.add_argument("--pose", default="0", help="catalogue pose, by index or name (default 0)")
+    p.add_argument("--seed", type=int, default=0, help="seeds the object's pose jitter (+-3 mm, +-3 deg)")
+    p.add_argument("--scenario", help="a scenario YAML file instead of the catalogue pose")
+    p.add_argument("--time-step", type=float, default=None, help="plant time step in seconds (default 0.005)")
+    p.add_argument("--meshcat", action="store_true", help="serve a live Meshcat view on localhost")
+    p.add_argument("--record", metavar="FILE.html", help="write an offline Meshcat replay")
+    p.add_argument("--json", action="store_true", help="last stdout line is a JSON trial record")
+    p.set_defaults(func=cmd_pick)
+
+    d = sub.add_parser("demo", help="the main job: the full GR-ConvNet pipeline, one trial per object")
+    d.add_argument("--objects", nargs="+", default=list(CATALOGUE), choices=list(CATALOGUE))
+    d.add_argument("--out", default="runs/demo", help="output folder (rebuilt each run)")
+    d.add_argument("--workers", type=int, default=2)
+    d.add_argument("--seed", type=int, default=0)
+    d.add_argument("--json", action="store_true")
+    d.set_defaults(func=cmd_demo)
+
+    e = sub.add_parser("experiment", help="run an experimental protocol")
+    e.add_argument("kind", choices=["niryo", "visuomotor"])
+    e.add_argument("--objects", nargs="+", default=list(CATALOGUE))
+    e.add_argument("--poses", type=int, default=3, help="catalogue poses per object")
+    e.add_argument("--gdps", nargs="+", default=["perpendicular", "right", "left"],
+                   choices=["perpendicular", "right", "left"])
+    e.add_argument("--trials", type=int, default=None, help="niryo: trials per scene and GDP (7); visuomotor: trials (400)")
+    e.add_argument("--approach", choices=["camera", "vertical"], default="vertical",
+                   help="execute grasps straight down (default) or along the camera's optical axis")
+    e.add_argument("--workers", type=int, default=2)
+    e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--out", default=None, help="campaign folder (default runs/niryo or runs/visuomotor)")
+    e.add_argument("--scenario", default="single", choices=["single", "clutter", "clutter-moving"],
+                   help="visuomotor: the scene")
+    e.add_argument("--method", default="ctr", choices=["ctr", "reg", "reg+ctr", "gpd", "oracle"],
+                   help="visuomotor: the controller")
+    e.add_argument("--iterations", type=int, default=75, help="visuomotor: control iterations at most")
+    e.add_argument("--motion-noise", action="store_true", help="visuomotor: perturb every commanded motion")
+    e.add_argument("--weights", nargs="+", default=None,
+                   help="visuomotor ctr/reg/reg+ctr: the cost network's weights (default models/costtogo.pt and "
+                        "models/costtogo_m2h2.pt; several files: the larger of their predictions); "
+                        "a campaign is tied to its weights' SHA-256, so other weights need another --out")
+    e.add_argument("--resume", action="store_true", help="skip the trials already in OUT/results.sqlite")
+    e.add_argument("--retry-errors", action="store_true",
+                   help="visuomotor, with --resume: run the stored trials whose record is an error again "
+                        "(a diverged contact solve is retried at a finer step since RETRY_TIME_STEP)")
+    e.add_argument("--images", action="store_true", help="save each trial's image with its chosen grasp")
+    e.add_argument("--json", action="store_true")
+    e.set_defaults(func=cmd_experiment)
+
+    pl = sub.add_parser("plot", help="plots and tables of a campaign folder")
+    pl.add_argument("run_dir")
+    pl.add_argument("--json", action="store_true")
+    pl.set_defaults(func=cmd_plot)
+
+    def perception_args(p):
+        p.add_argument("--object", default="cube", choices=list(CATALOGUE), help="object in the scene (default cube)")
+        p.add_argument("--pose", default="0", help="its catalogue pose")
+        p.add_argument("--scenario", help="a scenario YAML file instead of --object/--pose")
+        p.add_argument("--seed", type=int, default=0, help="seeds the depth noise")
+        p.add_argument("--no-noise", action="store_true", help="turn the RealSense-like depth noise off")
+        p.add_argument("--json", action="store_true")
+
+    c = sub.add_parser("calibrate", help="move to a grasp detection pose, calibrate from ArUco, report errors")
+    c.add_argument("--gdp", required=True, choices=["right", "perpendicular", "left", "all"])
+    c.add_argument("--no-depth", action="store_true", help="corners and PnP only (no depth refinement)")
+    perception_args(c)
+    c.set_defaults(func=cmd_calibrate)
+
+    cp = sub.add_parser("capture", help="capture an RGB-D bundle from a grasp detection pose")
+    cp.add_argument("--gdp", required=True, choices=["right", "perpendicular", "left"])
+    cp.add_argument("--out", required=True, help="output folder")
+    perception_args(cp)
+    cp.set_defaults(func=cmd_capture)
+
+    ds = sub.add_parser("dataset", help="generate a training dataset")
+    ds.add_argument("kind", choices=["grconvnet", "visuomotor"])
+    ds.add_argument("--images", type=int, default=100000, help="visuomotor: depth images to generate")
+    ds.add_argument("--out", required=True)
+    ds.add_argument("--scenes", type=int, default=3500)
+    ds.add_argument("--seed", type=int, default=0)
+    ds.add_argument("--workers", type=int, default=2)
+    ds.add_argument("--relabel", action="store_true", help="grconvnet: rewrite the ground-truth rectangles of "
+                    "the dataset in --out (every executable grasp) from its saved depth images, without rendering; "
+                    "visuomotor: rewrite the cost labels in --out with the current cost metric (scenes rebuilt "
+                    "from the collection's seed, no rendering; resumable)")
+    ds.add_argument("--on-policy", action="store_true", help="visuomotor: images of the closed loop driven by "
+                    "--weights in physics trials on training shapes, labelled (a DAgger round)")
+    ds.add_argument("--weights", nargs="+", default=None, help="visuomotor --on-policy: the cost network(s) "
+                    "driving the loop (several: combined as the experiments do; default the experiments' pair, "
+                    "models/costtogo.pt and models/costtogo_m2h2.pt)")
+    ds.add_argument("--trials", type=int, default=400, help="visuomotor --on-policy: closed-loop approaches")
+    ds.add_argument("--json", action="store_true")
+    ds.set_defaults(func=cmd_dataset)
+
+    from drake_grasp.core.paths import DEFAULT_GRCONVNET as DEFAULT_WEIGHTS
+
+    tr = sub.add_parser("train", help="train a network")
+    tr.add_argument("kind", choices=["grconvnet", "visuomotor"])
+    tr.add_argument("--data", required=True, help="grconvnet: a Cornell-format folder (ours or the real Cornell "
+                    "set); visuomotor: a `dataset visuomotor` folder")
+    tr.add_argument("--out", default=None, help=f"weights to write (default {DEFAULT_WEIGHTS} or models/costtogo.pt)")
+    tr.add_argument("--channels", type=int, default=16)
+    tr.add_argument("--modality", choices=["rgbd", "depth"], default="rgbd")
+    tr.add_argument("--epochs", type=int, default=12)
+    tr.add_argument("--batch-size", type=int, default=None, help="default 8 (grconvnet), 256 (visuomotor)")
+    tr.add_argument("--lr", type=float, default=None, help="default 1e-3 (grconvnet), 3e-4 (visuomotor)")
+    tr.add_argument("--val-fraction", type=float, default=0.1)
+    tr.add_argument("--max-minutes", type=float, default=None, help="stop before passing this budget")
+    tr.add_argument("--threads", type=int, default=2)
+    tr.add_argument("--device", default="cpu", help="visuomotor: the torch device to train on (cpu, cuda, cuda:1); "
+                    "the result is the same network on the CPU")
+    tr.add_argument("--fp32", action="store_true", help="no bfloat16 autocast in training (slower)")
+    tr.add_argument("--init", help="continue training from these weights (their config is kept)")
+    tr.add_argument("--extra-data", action="append", default=[], metavar="DIR",
+                    help="another folder whose seen-shape scenes are added to the training images only "
+                    "(repeatable): grconvnet, a Cornell-format folder (validation and held-out images stay those "
+                    "of --data); visuomotor, a `dataset visuomotor --on-policy` folder (5 %% of its training "
+                    "images join the validation slice, its held-out trials are reported)")
+    tr.add_argument("--conv1", type=int, default=32, help="visuomotor: filters of the first convolution")
+    tr.add_argument("--conv2", type=int, default=32, help="visuomotor: filters of the second convolution")
+    tr.add_argument("--hidden", type=int, default=256, help="visuomotor: units of the first fully connected layer")
+    tr.add_argument("--pool2", type=int, default=2, help="visuomotor: max-pooling after the second convolution")
+    tr.add_argument("--offset-frequencies", type=int, default=0, help="visuomotor: Fourier terms of the offset "
+                    "encoding (nets/costtogo.py:offset_features; 0: x, y, cos 2θ, sin 2θ only)")
+    tr.add_argument("--offset-gate", action="store_true", help="visuomotor: the first layer's offset weights "
+                    "depend on the image (nets/costtogo.py:CostToGoNet.head); with --init of a plain network, "
+                    "it continues from that one with the gate added at zero")
+    tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("--json", action="store_true")
+    tr.set_defaults(func=cmd_train)
+
+    ev = sub.add_parser("eval", help="evaluate a network with the Cornell metric on held-out data")
+    ev.add_argument("kind", choices=["grconvnet", "visuomotor"])
+    ev.add_argument("--data", required=True)
+    ev.add_argument("--weights", default=None, help=f"default {DEFAULT_WEIGHTS} or models/costtogo.pt")
+    ev.add_argument("--val-fraction", type=float, default=0.1)
+    ev.add_argument("--all", action="store_true", help="grconvnet: every image of --data is test data (a folder "
+                    "generated with another --seed after training, never trained on)")
+    ev.add_argument("--threads", type=int, default=2)
+    ev.add_argument("--seed", type=int, default=0)
+    ev.add_argument("--json", action="store_true")
+    ev.set_defaults(func=cmd_eval)
+
+    dt = sub.add_parser("detect", help="run the grasp detector on a capture bundle")
+    dt.add_argument("--bundle", required=True)
+    dt.add_argument("--weights", default=str(DEFAULT_WEIGHTS))
+    dt.add_argument("--n", type=int, default=5, help="grasps to report")
+    dt.add_argument("--out", help="PNG to draw into (default BUNDLE/detections.png)")
+    dt.add_argument("--json", action="store_true")
+    dt.set_defaults(func=cmd_detect)
+
+    a = sub.add_parser("assets", help="regenerate the models in sdf/ (or --check they are current)")
+    a.add_argument("--check", action="store_true")
+    a.set_defaults(func=cmd_assets)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,270 @@
+"""Typed scenario configuration, loaded from YAML with Drake's yaml_load_typed.
+
+A scenario says what stands in the cell (objects and where), how the plant is simulated and what
+the wrist camera is. Every error names the file and the field: `ScenarioError`.
+"""
+
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+
+from drake_grasp.core import objects
+
+
+class ScenarioError(ValueError):
+    """A scenario that cannot be used; the message names the source (file) and the field."""
+
+
+@dataclass
+class ObjectPlacement:
+    """One object of the catalogue on the table.
+
+    name: catalogue name (cube, cylinder, sphere, banana, drill). Required.
+    pose: the catalogue rest pose, by name or index ("" = the first).
+    xy: world x, y of the object origin in metres; omitted = random inside the workspace (seeded).
+    yaw_deg: rotation about world z; omitted = the catalogue pose's yaw (random if xy is random).
+    """
+
+    name: str = ""
+    pose: str = ""
+    xy: Optional[list[float]] = None
+    yaw_deg: Optional[float] = None
+
+
+@dataclass
+class WorkspaceConfig:
+    """Definition 2.1: the square where the object under test is placed (centre in world, metres)."""
+
+    center: list[float] = field(default_factory=lambda: [0.26, 0.0])
+    size: float = 0.15
+
+
+@dataclass
+class MarkerConfig:
+    """One ArUco plate: marker id (DICT_4X4_50; plates exist for ids 0 and 1) and the pose of its
+    marker frame (OpenCV convention: x right, y up on the marker, z out of its face) in the world."""
+
+    id: int = 0
+    xyz: list[float] = field(default_factory=lambda: [0.26, -0.13, 0.003])
+    rpy_deg: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+
+
+def _default_markers() -> list:
+    # One each side of the workspace, 13 cm from its centre: the perpendicular view sees both,
+    # each lateral view the far one.
+    return [MarkerConfig(0, [0.26, -0.13, 0.003]), MarkerConfig(1, [0.26, 0.13, 0.003])]
+
+
+@dataclass
+class CameraConfig:
+    """The wrist RGB-D camera (RealSense D435-like colour stream with aligned depth).
+
+    fx, fy, cx, cy in pixels; fx = fy = 615 at 640x480 is the D435 colour imager (~55 deg HFOV).
+    """
+
+    enabled: bool = True
+    width: int = 640
+    height: int = 480
+    fx: float = 615.0
+    fy: float = 615.0
+    cx: float = 319.5
+    cy: float = 239.5
+    depth_min: float = 0.10
+    depth_max: float = 3.0
+    # RealSense-like depth noise (perception.camera.DepthNoiseModel): off for unit tests, on in
+    # experiments and the calibrate/capture commands.
+    depth_noise: bool = False
+
+
+@dataclass
+class PlantConfig:
+    # 10 ms: every catalogue pick holds (slip < 1 mm but for the drill) at > 4x real time; see
+    # benchmarks/pick_realtime.py for 2 and 5 ms side by side.
+    time_step: float = 0.01
+    discrete_contact_approximation: str = "lagged"
+    contact_model: str = "hydroelastic_with_fallback"
+
+
+@dataclass
+class Scenario:
+    objects: list[ObjectPlacement] = field(default_factory=list)
+    seed: int = 0
+    workspace: WorkspaceConfig = field(default_factory=WorkspaceConfig)
+    markers: list[MarkerConfig] = field(default_factory=_default_markers)
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    plant: PlantConfig = field(default_factory=PlantConfig)
+    # Joint configuration (rad) the arm starts in; default: the perpendicular grasp detection pose.
+    initial_arm_positions: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0, 0.0, -1.57, 0.0])
+
+
+_REQUIRED = {"objects[]": ("name",)}
+_CONTACT_APPROXIMATIONS = ("sap", "lagged", "similar")
+_CONTACT_MODELS = ("hydroelastic_with_fallback", "hydroelastic", "point")
+
+
+def load_scenario(path: str | Path | None = None, *, data: str | None = None) -> Scenario:
+    """Loads and validates a scenario from a YAML file (or a YAML string via `data`)."""
+    import yaml  # PyYAML: used first for a syntax check that reports line numbers
+
+    source = str(path) if path is not None else "<string>"
+    if (path is None) == (data is None):
+        raise ScenarioError("load_scenario needs exactly one of a path or data")
+    if path is not None:
+        try:
+            data = Path(path).read_text()
+        except OSError as e:
+            raise ScenarioError(f"{source}: cannot read scenario file ({e.strerror})") from None
+    try:
+        raw = yaml.safe_load(data)
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        problem = getattr(e, "problem", None) or str(e)
+        raise ScenarioError(f"{source}: malformed YAML{where}: {problem}") from None
+    if raw is None:
+        raw = {}
+    if not isinstance(raw, dict):
+        raise ScenarioError(f"{source}: the top level must be a mapping of fields, not {type(raw).__name__}")
+    for i, o in enumerate(raw.get("objects") or []):
+        if not isinstance(o, dict):
+            raise ScenarioError(f"{source}: field objects[{i}] must be a mapping with at least 'name'")
+        for key in _REQUIRED["objects[]"]:
+            if key not in o:
+                raise ScenarioError(f"{source}: field objects[{i}].{key} is missing (required)")
+    from pydrake.common.yaml import yaml_load_typed
+
+    try:
+        scenario = yaml_load_typed(schema=Scenario, data=data, allow_schema_with_no_yaml=True)
+    except Exception as e:  # yaml_load_typed names the field in its message
+        raise ScenarioError(f"{source}: {e}") from None
+    validate(scenario, source)
+    return scenario
+
+
+def validate(s: Scenario, source: str = "<scenario>") -> None:
+    """Checks values (catalogue names, poses, workspace bounds); raises ScenarioError."""
+
+    def fail(fld: str, msg: str):
+        raise ScenarioError(f"{source}: field {fld}: {msg}")
+
+    if len(s.workspace.center) != 2:
+        fail("workspace.center", f"needs 2 numbers (x, y), got {s.workspace.center}")
+    if not 0.02 <= s.workspace.size <= 0.5:
+        fail("workspace.size", f"{s.workspace.size} m is outside 0.02..0.5 m")
+    from drake_grasp.core.assets import MARKER_IDS
+
+    seen = set()
+    for i, m in enumerate(s.markers):
+        if len(m.xyz) != 3 or len(m.rpy_deg) != 3:
+            fail(f"markers[{i}]", "xyz and rpy_deg need 3 numbers each")
+        if m.id not in MARKER_IDS:
+            fail(f"markers[{i}].id", f"no plate model for marker id {m.id}; available: {list(MARKER_IDS)}")
+        if m.id in seen:
+            fail(f"markers[{i}].id", f"marker id {m.id} is used twice")
+        seen.add(m.id)
+    if len(s.initial_arm_positions) != 6:
+        fail("initial_arm_positions", f"needs 6 joint angles, got {len(s.initial_arm_positions)}")
+    if s.plant.time_step <= 0 or s.plant.time_step > 0.02:
+        fail("plant.time_step", f"{s.plant.time_step} s is outside (0, 0.02]")
+    if s.plant.discrete_contact_approximation not in _CONTACT_APPROXIMATIONS:
+        fail("plant.discrete_contact_approximation", f"{s.plant.discrete_contact_approximation!r} is not one of {_CONTACT_APPROXIMATIONS}")
+    if s.plant.contact_model not in _CONTACT_MODELS:
+        fail("plant.contact_model", f"{s.plant.contact_model!r} is not one of {_CONTACT_MODELS}")
+    c = s.camera
+    if c.width <= 0 or c.height <= 0 or c.fx <= 0 or c.fy <= 0:
+        fail("camera", f"width, height, fx, fy must be positive (got {c.width}x{c.height}, fx={c.fx}, fy={c.fy})")
+    if not 0 < c.depth_min < c.depth_max:
+        fail("camera", f"need 0 < depth_min < depth_max (got {c.depth_min}, {c.depth_max})")
+    for i, o in enumerate(s.objects):
+        if not o.name:
+            fail(f"objects[{i}].name", "is missing (required)")
+        if o.name not in objects.CATALOGUE:
+            fail(f"objects[{i}].name", f"unknown object {o.name!r}; the catalogue has {list(objects.CATALOGUE)}")
+        try:
+            objects.get_object(o.name).rest_pose(o.pose or 0)
+        except ValueError as e:
+            fail(f"objects[{i}].pose", str(e))
+        if o.xy is not None:
+            if len(o.xy) != 2:
+                fail(f"objects[{i}].xy", f"needs 2 numbers (x, y), got {o.xy}")
+            if not in_workspace(s.workspace, o.xy):
+                fail(
+                    f"objects[{i}].xy",
+                    f"({o.xy[0]:.3f}, {o.xy[1]:.3f}) is outside the {s.workspace.size * 100:.0f} cm workspace "
+                    f"centred at ({s.workspace.center[0]:.3f}, {s.workspace.center[1]:.3f})",
+                )
+
+
+def in_workspace(ws: WorkspaceConfig, xy) -> bool:
+    half = ws.size / 2 + 1e-9
+    return abs(xy[0] - ws.center[0]) <= half and abs(xy[1] - ws.center[1]) <= half
+
+
+@dataclass(frozen=True)
+class ResolvedPlacement:
+    """An object placement with every random choice made: world pose of the object frame O."""
+
+    name: str
+    pose_name: str
+    xyz: tuple[float, float, float]
+    rpy: tuple[float, float, float]  # applied as: rest rotation, then yaw about world z
+
+
+def resolve_placements(s: Scenario, rng: np.random.Generator | None = None) -> list[ResolvedPlacement]:
+    """Turns scenario placements into world poses; random positions come from the scenario seed.
+
+    A random placement keeps the object's footprint inside the workspace, as far as its rest
+    footprint (radius around O) allows.
+    """
+    from pydrake.math import RollPitchYaw, RotationMatrix
+
+    rng = rng or np.random.default_rng(s.seed)
+    out = []
+    for o in s.objects:
+        model = objects.get_object(o.name)
+        rest = model.rest_pose(o.pose or 0)
+        yaw = rest.yaw_deg if o.yaw_deg is None else o.yaw_deg
+        if o.xy is None:
+            pts = model.surface_points() @ objects._rpy_matrix(rest.rpy).T
+            reach = float(np.max(np.linalg.norm(pts[:, :2], axis=1)))
+            half = max(s.workspace.size / 2 - reach, 0.0)
+            xy = np.asarray(s.workspace.center) + rng.uniform(-half, half, size=2)
+            if o.yaw_deg is None:
+                yaw = float(rng.uniform(-180.0, 180.0))
+        else:
+            xy = np.asarray(o.xy, dtype=float)
+        R = RotationMatrix.MakeZRotation(math.radians(yaw)) @ RotationMatrix(RollPitchYaw(rest.rpy))
+        z = model.rest_height(rest.rpy) + 0.0005  # dropped from half a millimetre
+        rpy = RollPitchYaw(R).vector()
+        out.append(ResolvedPlacement(o.name, rest.name, (float(xy[0]), float(xy[1]), z), tuple(float(v) for v in rpy)))
+    return out
+
+
+def scenario_for_object(
+    name: str,
+    pose: int | str = 0,
+    seed: int = 0,
+    jitter_m: float = 0.0,
+    jitter_deg: float = 0.0,
+    **overrides,
+) -> Scenario:
+    """A one-object scenario at the catalogue pose (offset from the workspace centre).
+
+    jitter_m, jitter_deg: uniform position and yaw jitter drawn from `seed` (0 = exact pose), the
+    way repeated trials of one scene differ on a real table.
+    """
+    model = objects.get_object(name)
+    rest = model.rest_pose(pose)
+    s = Scenario(seed=seed, **overrides)
+    rng = np.random.default_rng(seed)
+    dx, dy = rng.uniform(-jitter_m, jitter_m, size=2) if jitter_m > 0 else (0.0, 0.0)
+    dyaw = float(rng.uniform(-jitter_deg, jitter_deg)) if jitter_deg > 0 else 0.0
+    xy = [s.workspace.center[0] + rest.dxy[0] + float(dx), s.workspace.center[1] + rest.dxy[1] + float(dy)]
+    s.objects = [ObjectPlacement(name=name, pose=rest.name, xy=xy, yaw_deg=rest.yaw_deg + dyaw)]
+    validate(s, f"object {name!r} pose {rest.name!r}")
+    return s
+

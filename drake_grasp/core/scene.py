@@ -1,0 +1,159 @@
+"""A render-only scene for generating data: table, workspace square, marker plates and a pool of
+objects that are moved into view (or parked out of sight) per sample; the camera is posed per
+sample through its context parameter. Nothing is simulated: placements rest on the table by
+construction (support height of the chosen orientation), and never overlap.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.geometry import MakeRenderEngineVtk, RenderEngineVtkParams
+from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.sensors import RgbdSensor
+
+from drake_grasp.core import assets
+from drake_grasp.core.objects import CATALOGUE, ObjectModel, _rpy_matrix
+from drake_grasp.core.shapes import procedural_shapes, split_shapes
+from drake_grasp.core.camera import CameraModel, DepthNoiseModel
+from drake_grasp.core.scenario import Scenario
+from drake_grasp.core.station import SDF_DIR, camera_models, make_parser, marker_pose
+
+PARK_Z = -2.0  # unused objects wait under the floor, out of every view
+AXIS_ORIENTATIONS = ((0.0, 0.0, 0.0), (math.pi / 2, 0.0, 0.0), (0.0, math.pi / 2, 0.0), (math.pi, 0.0, 0.0))
+
+
+@dataclass
+class Placed:
+    model: ObjectModel
+    key: str
+    X_WO: np.ndarray  # 4x4
+
+
+class SceneRenderer:
+    def __init__(self, pool: dict[str, ObjectModel], scenario: Scenario | None = None):
+        scenario = scenario or Scenario()
+        self.scenario = scenario
+        builder = DiagramBuilder()
+        plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
+        parser = make_parser(plant)
+        parser.AddModels(str(SDF_DIR / "table.sdf"))
+        ws = parser.AddModels(str(SDF_DIR / "workspace.sdf"))[0]
+        plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("square", ws),
+                         RigidTransform([*scenario.workspace.center, 0.0]))
+        for m in scenario.markers:
+            plate = parser.AddModels(str(SDF_DIR / "marker" / f"aruco_plate_{m.id}.sdf"))[0]
+            plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("plate", plate), marker_pose(m))
+        self.pool = dict(pool)
+        self._bodies = {}
+        for key, model in self.pool.items():
+            sdf = assets.object_sdf(model).replace(f'<model name="{model.name}">', f'<model name="{key}">')
+            inst = parser.AddModelsFromString(sdf, "sdf")[0]
+            self._bodies[key] = plant.GetBodyByName("body", inst)
+        plant.Finalize()
+        scene_graph.AddRenderer("vtk", MakeRenderEngineVtk(RenderEngineVtkParams(backend="EGL")))
+        color, depth = camera_models(scenario.camera)
+        self.sensor = builder.AddSystem(RgbdSensor(scene_graph.world_frame_id(), RigidTransform(), color, depth))
+        builder.Connect(scene_graph.get_query_output_port(), self.sensor.query_object_input_port())
+        self.diagram = builder.Build()
+        self.plant = plant
+        self.context = self.diagram.CreateDefaultContext()
+        self._plant_ctx = plant.GetMyMutableContextFromRoot(self.context)
+        self._sensor_ctx = self.sensor.GetMyMutableContextFromRoot(self.context)
+        self.camera = CameraModel.from_sensor(self.sensor)
+        self.noise = DepthNoiseModel()
+        for key in self.pool:
+            self._park(key)
+
+    def _park(self, key: str):
+        k = list(self.pool).index(key)
+        self.plant.SetFreeBodyPose(self._plant_ctx, self._bodies[key], RigidTransform([k * 0.5, 0.0, PARK_Z]))
+
+    def render(self, placed: list[Placed], X_WC: RigidTransform, rng: np.random.Generator | None = None,
+               noise: bool = True) -> tuple[np.ndarray, np.ndarray]:
+        """RGB (H, W, 3) uint8 and depth (H, W) float32 of the placed objects seen from X_WC."""
+        for key in self.pool:
+            self._park(key)
+        for p in placed:
+            self.plant.SetFreeBodyPose(self._plant_ctx, self._bodies[p.key], RigidTransform(p.X_WO))
+        self.sensor.SetX_PB(self._sensor_ctx, X_WC)
+        rgb = np.array(self.sensor.color_image_output_port().Eval(self._sensor_ctx).data[:, :, :3])
+        depth = np.array(self.sensor.depth_image_32F_output_port().Eval(self._sensor_ctx).data[:, :, 0])
+        if noise:
+            depth = self.noise.apply(depth, rng or np.random.default_rng(0))
+        return rgb, depth
+
+
+def resting_pose(model: ObjectModel, rpy, yaw: float, xy) -> np.ndarray:
+    """X_WO of the model resting on the table with orientation rpy (then yaw about world z)."""
+    R0 = _rpy_matrix(rpy)
+    z = -float((model.surface_points() @ R0.T)[:, 2].min())
+    Rz = _rpy_matrix((0.0, 0.0, yaw))
+    X = np.eye(4)
+    X[:3, :3] = Rz @ R0
+    X[:3, 3] = [xy[0], xy[1], z + 0.0002]
+    return X
+
+
+def footprint_radius(model: ObjectModel, X_WO: np.ndarray) -> float:
+    pts = model.surface_points() @ X_WO[:3, :3].T
+    return float(np.max(np.linalg.norm(pts[:, :2], axis=1)))
+
+
+def look_at(eye, target, roll: float = 0.0) -> RigidTransform:
+    """Camera pose (OpenCV axes: z toward target) at `eye`, rotated `roll` about its optical axis."""
+    eye, target = np.asarray(eye, float), np.asarray(target, float)
+    z = target - eye
+    z /= np.linalg.norm(z)
+    up = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    x = np.cross(z, up)
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    R = np.column_stack([x, y, z]) @ RotationMatrix.MakeZRotation(roll).matrix()
+    return RigidTransform(RotationMatrix(R), eye)
+
+
+# the catalogue objects' scales in the training scenes of both networks
+CATALOGUE_SCALES = (0.85, 1.0, 1.15)
+
+
+def object_pools(scales=(1.0,)) -> tuple[dict, dict]:
+    """(seen, unseen) object pools, key -> ObjectModel: the catalogue objects at each of `scales`
+    ("name@scale": placed in their catalogue rest poses) and the training procedural shapes; the
+    held-out procedural shapes (never in training data)."""
+    train, held = split_shapes(procedural_shapes())
+    seen = {f"{m.name}@{k:g}": m.scaled(k) for m in CATALOGUE.values() for k in scales}
+    seen.update({m.name: m for m in train})
+    unseen = {m.name: m for m in held}
+    return seen, unseen
+
+
+def place_objects(rng, keys, n, pool, ws_center, ws_half) -> list:
+    """Up to `n` distinct objects of `pool` (key -> ObjectModel; keys drawn from `keys`) resting on the
+    table within `ws_half` of `ws_center`, their footprints apart: a catalogue key ("name@scale")
+    in one of its rest poses, a shape on one of its axes; random yaw."""
+    placed = []
+    for _ in range(n):
+        for _attempt in range(30):
+            key = keys[int(rng.integers(len(keys)))]
+            if any(p.key == key for p in placed):
+                continue
+            model = pool[key]
+            if "@" in key:
+                rest = model.rest_poses[int(rng.integers(len(model.rest_poses)))]
+                rpy = rest.rpy
+            else:
+                rpy = AXIS_ORIENTATIONS[int(rng.integers(len(AXIS_ORIENTATIONS)))]
+            X = resting_pose(model, rpy, float(rng.uniform(-math.pi, math.pi)), (0.0, 0.0))
+            r = footprint_radius(model, X)
+            half = max(ws_half - r * 0.5, 0.0)
+            xy = np.asarray(ws_center) + rng.uniform(-half, half, 2)
+            if all(np.linalg.norm(xy - p.X_WO[:2, 3]) > r + footprint_radius(p.model, p.X_WO) + 0.004 for p in placed):
+                X[:2, 3] = xy
+                placed.append(Placed(model, key, X))
+                break
+    return placed

@@ -1,0 +1,405 @@
+"""The synthetic RGB-D grasp dataset for GR-ConvNet, written in the Cornell format, and its loader.
+
+Each scene: 1-3 objects at random on the table (catalogue objects at 0.85/1/1.15 scale, and the
+procedural shapes), seen from a camera 0.32-0.45 m away, tilted 0-40 degrees from vertical, at a
+random azimuth and roll, with the RealSense-like depth noise. Ground truth comes from complete
+geometry: every antipodal grasp of every object (3000 surface samples per object) that a gripper
+approaching straight down or along the viewing ray can execute (fingers clear of the table and of
+the other objects), projected to grasp rectangles.
+About 15 % of scenes use only held-out procedural shapes ("unseen", the object-wise test set).
+
+Files per sample, in folders 01, 02, ... of 100 samples (Cornell's layout):
+    pcdNNNNr.png (RGB), pcdNNNNd.tiff (float32 depth, m), pcdNNNNcpos.txt, pcdNNNNcneg.txt,
+    pcdNNNNcamera.json (intrinsics, X_WC, workspace-centre pixel, objects, split)
+"""
+
+from __future__ import annotations
+
+import json
+import zlib
+import math
+import multiprocessing as mp
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from drake_grasp.core.scene import CATALOGUE_SCALES, object_pools, place_objects
+from drake_grasp.niryo.rectangles import GraspRectangle, angle_difference, read_cornell, write_cornell
+
+# Every executable antipodal grasp becomes a rectangle (None = no cap). The first dataset capped
+# them at 30 per object: the other true grasps were then missing both from the training targets
+# (taught as "no grasp") and from the Cornell metric (a correct grasp scored wrong); `relabel`
+# rewrites an existing dataset's labels without rendering it again.
+MAX_POSITIVES_PER_OBJECT = None
+# Surface samples per object for its antipodal grasps. Only grasps whose closing axis is within 15
+# degrees of perpendicular to the viewing ray are executable in a view, so sparse sampling (the
+# first dataset used 300) leaves whole graspable stretches of a banana or a bar without a label.
+GT_SURFACE_SAMPLES = 3000
+# A grasp is true when the pipeline can execute it: straight down through the detected point (the
+# Niryo experiment's default, `--approach vertical`) or along the camera's optical axis
+# (`--approach camera`). The first dataset labelled only the second; on tilted views that leaves
+# unlabelled, for example, the half of a lying banana whose closing axis lies in the tilt plane.
+APPROACHES = ("ray", "down")
+SCALES = CATALOGUE_SCALES
+PLACEMENT_HALF = 0.05
+
+
+# ---- generation ------------------------------------------------------------------------------
+_WORKER = {}
+
+
+def _worker_init():
+    from drake_grasp.core.scene import SceneRenderer
+
+    seen, unseen = object_pools(SCALES)
+    _WORKER["seen"], _WORKER["unseen"] = list(seen), list(unseen)
+    _WORKER["renderer"] = SceneRenderer({**seen, **unseen})
+    _WORKER["grasps"] = {}
+
+
+def _grasps_O(key):
+    from drake_grasp.core.antipodal import sample_antipodal
+
+    cache = _WORKER["grasps"]
+    if key not in cache:
+        cache[key] = sample_antipodal(_WORKER["renderer"].pool[key], GT_SURFACE_SAMPLES,
+                                      np.random.default_rng(zlib.crc32(key.encode())))
+    return cache[key]
+
+
+def rectangles_for_scene(placed, grasps_of, X_WC, camera, depth, rng, max_per_object=MAX_POSITIVES_PER_OBJECT,
+                         approaches=APPROACHES):
+    """Ground-truth rectangles: antipodal grasps executable along one of `approaches` ("ray": the
+    camera's viewing ray through the grasp; "down": straight down), projected into the image."""
+    from drake_grasp.core.antipodal import FINGER_WIDTH, grasps_in_world
+
+    unknown = set(approaches) - {"ray", "down"}
+    if unknown or not approaches:
+        raise ValueError(f"approaches {approaches!r}: use 'ray' and/or 'down'")
+    eye = X_WC.translation()
+    X_CW = X_WC.inverse()
+    R_CW, t_CW = X_CW.rotation().matrix(), X_CW.translation()
+    scene = [(p.model, p.X_WO) for p in placed]
+    directions = {"ray": lambda c: (c - eye) / np.linalg.norm(c - eye, axis=1, keepdims=True),
+                  "down": lambda c: np.tile([0.0, 0.0, -1.0], (len(c), 1))}
+    rects = []
+    for p in placed:
+        gW = grasps_of(p.key).transformed(p.X_WO)
+        keep = np.unique(np.concatenate([grasps_in_world(gW, directions[a], scene) for a in approaches])).astype(int)
+        if max_per_object is not None and len(keep) > max_per_object:
+            keep = rng.choice(keep, max_per_object, replace=False)
+        for i in keep:
+            c, a, w = gW.center[i], gW.axis[i], gW.width[i]
+            ends = np.stack([c - a * w / 2, c + a * w / 2, c])
+            P = ends @ R_CW.T + t_CW
+            if np.any(P[:, 2] <= 0.05):
+                continue
+            uv = camera.project(P)
+            if not camera.in_image(uv[2:], margin=2)[0]:
+                continue
+            u, v = np.round(uv[2]).astype(int)
+            d = depth[v, u]
+            if d > 0 and np.isfinite(d) and d < P[2, 2] - 0.04:  # something stands in front of it
+                continue
+            vec = uv[1] - uv[0]
+            span = float(np.linalg.norm(vec))
+            if span < 2.0:
+                continue
+            width_px = span * (w + 0.012) / w  # the open jaws sit just outside the contacts
+            jaw_px = FINGER_WIDTH * camera.fx / P[2, 2]
+            angle = math.atan2(-vec[1], vec[0])
+            rects.append(GraspRectangle(float(uv[2, 0]), float(uv[2, 1]), float(((angle + math.pi / 2) % math.pi) - math.pi / 2),
+                                        width_px, jaw_px))
+    return rects
+
+
+def negatives_for(rects, camera, center_px, rng, n=None, radius=112):
+    """Rectangles far from every positive in position or angle (Cornell's cneg)."""
+    out = []
+    n = n if n is not None else max(5, min(2 * len(rects), 20))
+    for _ in range(n * 20):
+        if len(out) >= n:
+            break
+        x, y = np.asarray(center_px) + rng.uniform(-radius, radius, 2)
+        ang = float(rng.uniform(-math.pi / 2, math.pi / 2))
+        w = float(rng.uniform(20, 70))
+        cand = GraspRectangle(x, y, ang, w, w / 2)
+        if all(np.hypot(r.x - x, r.y - y) > 15 or angle_difference(r.angle, ang) > math.radians(45) for r in rects):
+            out.append(cand)
+    return out
+
+
+def _sample_camera(rng, ws_center):
+    from drake_grasp.core.scene import look_at
+
+    target = np.array([*ws_center, 0.0]) + np.array([*rng.uniform(-0.02, 0.02, 2), 0.0])
+    tilt = math.radians(rng.uniform(0.0, 40.0))
+    az = rng.uniform(-math.pi, math.pi)
+    dist = rng.uniform(0.32, 0.45)
+    eye = target + dist * np.array([math.sin(tilt) * math.cos(az), math.sin(tilt) * math.sin(az), math.cos(tilt)])
+    return look_at(eye, target, float(rng.uniform(-math.pi, math.pi))), math.degrees(tilt)
+
+
+def sample_path(out: Path, i: int, suffix: str) -> Path:
+    return out / f"{i // 100 + 1:02d}" / f"pcd{i:04d}{suffix}"
+
+
+def _scene(r, seed: int, i: int, unseen_fraction: float):
+    """Scene i of a dataset: (rng, unseen, placed objects, X_WC, tilt), drawn before rendering."""
+    sc = r.scenario
+    rng = np.random.default_rng([seed, i])
+    unseen = rng.random() < unseen_fraction
+    keys = _WORKER["unseen"] if unseen else _WORKER["seen"]
+    # within +-5 cm of the workspace centre: what a 224 px crop sees at these distances
+    placed = place_objects(rng, keys, int(rng.integers(1, 4)), r.pool, sc.workspace.center, PLACEMENT_HALF)
+    X_WC, tilt = _sample_camera(rng, sc.workspace.center)
+    return rng, unseen, placed, X_WC, tilt
+
+
+def _generate_one(args):
+    out, i, seed, unseen_fraction = args
+    r = _WORKER["renderer"]
+    sc = r.scenario
+    rng, unseen, placed, X_WC, tilt = _scene(r, seed, i, unseen_fraction)
+    rgb, depth = r.render(placed, X_WC, rng, noise=True)
+    rects = rectangles_for_scene(placed, _grasps_O, X_WC, r.camera, depth, rng)
+    centre_px = r.camera.project(X_WC.inverse() @ np.array([*sc.workspace.center, 0.0]))
+    neg = negatives_for(rects, r.camera, centre_px, rng)
+    out = Path(out)
+    sample_path(out, i, "").parent.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(sample_path(out, i, "r.png")), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+    cv2.imwrite(str(sample_path(out, i, "d.tiff")), depth.astype(np.float32))
+    write_cornell(sample_path(out, i, "cpos.txt"), rects)
+    write_cornell(sample_path(out, i, "cneg.txt"), neg)
+    meta = {
+        "camera": r.camera.as_dict(),
+        "X_WC": X_WC.GetAsMatrix4().tolist(),
+        "workspace_center_px": [float(v) for v in centre_px],
+        "objects": [p.key for p in placed],
+        "split": "unseen" if unseen else "seen",
+        "tilt_deg": tilt,
+    }
+    sample_path(out, i, "camera.json").write_text(json.dumps(meta))
+    return i, len(rects)
+
+
+def _map_scenes(fn, init, jobs, workers: int, chunksize: int):
+    """Results of fn over jobs (unordered), in this process or a pool of `workers` initialised by
+    `init`; the pool is closed when the results are exhausted or the caller stops early."""
+    if not jobs:
+        return
+    if workers <= 1:
+        init()
+        yield from map(fn, jobs)
+        return
+    pool = mp.get_context("forkserver").Pool(workers, initializer=init)
+    try:
+        yield from pool.imap_unordered(fn, jobs, chunksize=chunksize)
+    finally:
+        pool.close()
+        pool.join()
+
+
+class DatasetError(ValueError):
+    pass
+
+
+def dataset_info(out_dir) -> dict | None:
+    """The folder's dataset.json (generator, seed, unseen_fraction, scenes), or None when it has none
+    (folders written before it existed, or a real Cornell copy)."""
+    path = Path(out_dir) / "dataset.json"
+    if not path.exists():
+        return None
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+        raise DatasetError(f"{path}: not valid JSON ({e})") from e
+
+
+def data_command(out_dir) -> str | None:
+    """The command that writes this folder again, from its dataset.json."""
+    info = dataset_info(out_dir)
+    if not info:
+        return None
+    missing = [k for k in ("scenes", "seed") if k not in info]
+    if missing:
+        raise DatasetError(f"{Path(out_dir) / 'dataset.json'}: no {' or '.join(missing)} field (the file was not "
+                           "written by `drake-grasp dataset grconvnet`; delete it or write the folder again)")
+    return f"drake-grasp dataset grconvnet --out {out_dir} --scenes {info['scenes']} --seed {info['seed']}"
+
+
+def _record_dataset(out: Path, scenes: int, seed: int, unseen_fraction: float) -> None:
+    """Writes dataset.json; refuses to resume a folder begun with another seed or unseen fraction
+    (the scenes would mix two datasets and `relabel` could not replay them)."""
+    info = dataset_info(out)
+    if info is not None:
+        for field_, value in (("seed", seed), ("unseen_fraction", unseen_fraction)):
+            if info.get(field_) != value:
+                raise DatasetError(f"{out / 'dataset.json'}: this folder was begun with {field_} = "
+                                   f"{info.get(field_)!r}, not {value!r}; resume it with the same value or use another --out")
+        scenes = max(scenes, int(info.get("scenes", 0)))
+    (out / "dataset.json").write_text(json.dumps(
+        {"generator": "drake-grasp dataset grconvnet", "seed": seed, "unseen_fraction": unseen_fraction,
+         "scenes": scenes}))
+
+
+def generate(out_dir, scenes: int, seed: int = 0, workers: int = 2, unseen_fraction: float = 0.15,
+             progress: bool = True) -> dict:
+    """Writes `scenes` samples; resumable (existing complete samples are kept; a folder begun with
+    another seed is refused with DatasetError). Returns a summary."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    _record_dataset(out, scenes, seed, unseen_fraction)
+    todo = [i for i in range(scenes) if not sample_path(out, i, "camera.json").exists()]
+    t0 = time.perf_counter()
+    positives = []
+    jobs = [(str(out), i, seed, unseen_fraction) for i in todo]
+    for k, (_, npos) in enumerate(_map_scenes(_generate_one, _worker_init, jobs, workers, 4), 1):
+        positives.append(npos)
+        if progress and (k % 10 == 0 or k == len(jobs)):
+            rate = k / (time.perf_counter() - t0)
+            sys.stderr.write(f"\rdataset: {k}/{len(jobs)} scenes, {rate:.1f}/s, eta {(len(jobs) - k) / rate:.0f} s   ")
+            sys.stderr.flush()
+    if progress and jobs:
+        sys.stderr.write("\n")
+    wall = time.perf_counter() - t0
+    return {"out": str(out), "scenes": scenes, "written": len(jobs), "wall_s": wall,
+            "scenes_per_s": len(jobs) / wall if wall > 0 else None,
+            "mean_positives": float(np.mean(positives)) if positives else None,
+            "empty_scenes": int(sum(1 for p in positives if p == 0))}
+
+
+class RelabelError(ValueError):
+    pass
+
+
+def _relabel_init():
+    import types
+
+    from drake_grasp.core.scenario import Scenario
+
+    seen, unseen = object_pools(SCALES)
+    _WORKER["seen"], _WORKER["unseen"] = list(seen), list(unseen)
+    _WORKER["renderer"] = types.SimpleNamespace(pool={**seen, **unseen}, scenario=Scenario())
+    _WORKER["grasps"] = {}
+
+
+def _relabel_one(args):
+    from drake_grasp.core.camera import CameraModel
+
+    out, i, seed, unseen_fraction, max_per_object = args
+    out = Path(out)
+    cam_path = sample_path(out, i, "camera.json")
+    meta = json.loads(cam_path.read_text())
+    _rng, _unseen, placed, X_WC, _tilt = _scene(_WORKER["renderer"], seed, i, unseen_fraction)
+    if [p.key for p in placed] != meta.get("objects") or not np.allclose(X_WC.GetAsMatrix4(), meta.get("X_WC"), atol=1e-9):
+        raise RelabelError(f"{cam_path}: the scene replayed with seed {seed} is not the one saved (objects "
+                           f"{[p.key for p in placed]} vs {meta.get('objects')}); wrong --seed, or the dataset was "
+                           "written by another version of the generator")
+    depth = cv2.imread(str(sample_path(out, i, "d.tiff")), cv2.IMREAD_UNCHANGED)
+    if depth is None:
+        raise RelabelError(f"{sample_path(out, i, 'd.tiff')}: not a readable depth TIFF")
+    camera = CameraModel(**meta["camera"])
+    rng = np.random.default_rng([seed, i, 1])
+    rects = rectangles_for_scene(placed, _grasps_O, X_WC, camera, depth, rng, max_per_object)
+    write_cornell(sample_path(out, i, "cpos.txt"), rects)
+    write_cornell(sample_path(out, i, "cneg.txt"), negatives_for(rects, camera, meta["workspace_center_px"], rng))
+    return i, len(rects)
+
+
+def relabel(out_dir, seed: int = 0, workers: int = 2, unseen_fraction: float = 0.15,
+            max_per_object=MAX_POSITIVES_PER_OBJECT, progress: bool = True) -> dict:
+    """Rewrites the ground-truth rectangles (cpos/cneg) of a dataset this generator wrote, from its
+    saved depth images and the scenes replayed from `seed` (no rendering). Raises RelabelError when a
+    replayed scene differs from the saved one (objects or camera pose)."""
+    out = Path(out_dir)
+    idx = sorted(int(p.name[3:-11]) for p in out.rglob("pcd*camera.json"))
+    if not idx:
+        raise RelabelError(f"{out}: no pcdNNNNcamera.json files (only datasets written by `drake-grasp dataset "
+                           "grconvnet` can be relabelled)")
+    jobs = [(str(out), i, seed, unseen_fraction, max_per_object) for i in idx]
+    t0 = time.perf_counter()
+    counts = []
+    for k, (_, n) in enumerate(_map_scenes(_relabel_one, _relabel_init, jobs, workers, 8), 1):
+        counts.append(n)
+        if progress and (k % 50 == 0 or k == len(jobs)):
+            sys.stderr.write(f"\rrelabel: {k}/{len(jobs)} scenes, {k / (time.perf_counter() - t0):.1f}/s   ")
+            sys.stderr.flush()
+    if progress:
+        sys.stderr.write("\n")
+    return {"out": str(out), "relabelled": len(counts), "wall_s": time.perf_counter() - t0,
+            "mean_positives": float(np.mean(counts)), "empty_scenes": int(sum(1 for n in counts if n == 0))}
+
+
+# ---- loading ---------------------------------------------------------------------------------
+@dataclass
+class CornellSample:
+    rgb_path: Path
+    depth_path: Path
+    pos_path: Path
+    meta: dict = field(default_factory=dict)
+
+    @property
+    def name(self) -> str:
+        return self.rgb_path.name[:-5]
+
+    def load(self, depth_scale: float = 1.0):
+        """(rgb uint8 RGB, depth float32 metres, positive rectangles)."""
+        bgr = cv2.imread(str(self.rgb_path), cv2.IMREAD_COLOR)
+        if bgr is None:
+            raise ValueError(f"{self.rgb_path}: not a readable image")
+        depth = cv2.imread(str(self.depth_path), cv2.IMREAD_UNCHANGED)
+        if depth is None:
+            raise ValueError(f"{self.depth_path}: not a readable depth TIFF")
+        return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), depth.astype(np.float32) * depth_scale, read_cornell(self.pos_path)
+
+    def center_px(self, shape) -> tuple[float, float]:
+        """The crop centre: the workspace centre when known (our data), else the image centre."""
+        if "workspace_center_px" in self.meta:
+            return tuple(self.meta["workspace_center_px"])
+        return (shape[1] / 2.0, shape[0] / 2.0)
+
+    def object_key(self):
+        return self.meta.get("objects")
+
+
+def find_samples(root) -> list[CornellSample]:
+    """Every pcdNNNNr.png under root with its d.tiff and cpos.txt (and camera.json if present).
+    Works on the project's data and on a user's own copy of the Cornell dataset."""
+    root = Path(root)
+    if not root.is_dir():
+        raise ValueError(f"{root}: no such dataset folder")
+    samples = []
+    for rgb in sorted(root.rglob("pcd*r.png")):
+        stem = rgb.name[:-5]
+        d, pos, cam = rgb.with_name(stem + "d.tiff"), rgb.with_name(stem + "cpos.txt"), rgb.with_name(stem + "camera.json")
+        if not d.exists() or not pos.exists():
+            continue
+        meta = json.loads(cam.read_text()) if cam.exists() else {}
+        samples.append(CornellSample(rgb, d, pos, meta))
+    if not samples:
+        raise ValueError(f"{root}: no Cornell-format samples (pcdNNNNr.png + pcdNNNNd.tiff + pcdNNNNcpos.txt)")
+    return samples
+
+
+def image_wise_split(samples, test_fraction: float = 0.1, seed: int = 0):
+    """Shuffled images (Cornell's image-wise split); on our data only 'seen'-shape scenes."""
+    pool = [s for s in samples if s.meta.get("split", "seen") == "seen"]
+    idx = np.random.default_rng(seed).permutation(len(pool))
+    n_test = max(1, int(round(len(pool) * test_fraction)))
+    return [pool[i] for i in idx[n_test:]], [pool[i] for i in idx[:n_test]]
+
+
+def object_wise_split(samples):
+    """(train, test) with test = scenes of shapes never seen in training.
+
+    Our data carries the split in camera.json. A real Cornell copy has no object labels here:
+    this raises ValueError saying so (use the image-wise split there)."""
+    if not all("split" in s.meta for s in samples):
+        raise ValueError("object-wise split needs per-sample object labels (camera.json 'split'); "
+                         "this dataset has none — use the image-wise split")
+    return [s for s in samples if s.meta["split"] == "seen"], [s for s in samples if s.meta["split"] == "unseen"]

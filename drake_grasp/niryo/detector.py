@@ -1,0 +1,227 @@
+"""GR-ConvNet grasp detection and grasp pose estimation (sections 1.3 and 1.4), as LeafSystems.
+
+GraspDetector: rgb_image, depth_image, workspace_center_px -> grasps (ranked DetectedGrasp list)
+and inference_ms. It crops 224x224 around the workspace-centre pixel, preprocesses exactly as in
+training, runs the network in an unrestricted update (never in an output Calc), decodes the maps
+(Gaussian filtering, local maxima) and maps the rectangles back to image pixels. Each grasp carries
+the depth of the nearest surface in and around its rectangle (the source substitutes z with the
+lowest value around the grasp centre, so the hand does not drive into the object or the table)
+and the depth of the surface around it.
+
+GraspPoseEstimator: grasps, X_WC -> grasp_poses (a list of planner Grasps), G_r = T_rc(T_ci(G_i))
+(equation 1): T_ci deprojects the centre at the grasp depth with the intrinsics, T_rc is the
+calibrated extrinsics. The approach is the camera's optical axis, the closing axis the rectangle's
+angle, the opening the rectangle width at that depth.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+import torch
+from pydrake.common.value import AbstractValue
+from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.systems.framework import LeafSystem
+from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
+
+from drake_grasp.niryo.planner import Grasp
+from drake_grasp.core.antipodal import FINGERTIP_BEYOND_TCP
+from drake_grasp.niryo.rectangles import GraspRectangle
+from drake_grasp.niryo.grconvnet import GRConvNet, load_model
+from drake_grasp.niryo.preprocess import crop_transform, decode, invert_affine, network_input, transform_rect
+from drake_grasp.core.camera import CameraModel, valid_depth
+from drake_grasp.core.triggers import run_once_when_triggered
+
+from drake_grasp.core.paths import DEFAULT_GRCONVNET as DEFAULT_WEIGHTS
+GRASP_DEPTH = 0.015  # how far past the nearest surface the TCP goes (m)
+TABLE_CLEARANCE = 0.006  # fingertips stop this far above the surface around the grasp (m)
+JAW_MARGIN = 0.012  # the labelled rectangles are this much wider than the object (m)
+
+
+@dataclass(frozen=True)
+class DetectedGrasp:
+    rect: GraspRectangle  # image pixels
+    depth_near: float  # nearest surface in and around the rectangle (m along the optical axis)
+    depth_far: float  # the surface around the grasp (table), m
+
+    def as_dict(self) -> dict:
+        return {**self.rect.as_dict(), "depth_near_m": self.depth_near, "depth_far_m": self.depth_far}
+
+
+@dataclass
+class Detection:
+    grasps: list = field(default_factory=list)
+    inference_ms: float | None = None
+    total_ms: float | None = None
+    ran: bool = False
+    wall_s: tuple | None = None  # (start, end) perf_counter, when triggered
+    image: np.ndarray | None = None  # the RGB image the grasps were detected in
+
+    def __deepcopy__(self, memo):
+        return self
+
+
+def grasp_depths(rect: GraspRectangle, depth: np.ndarray, grow: float = 1.2) -> tuple[float, float] | None:
+    """(nearest, surrounding) depth within the rectangle grown by `grow`; None if no valid pixel."""
+    r = GraspRectangle(rect.x, rect.y, rect.angle, rect.width * grow, max(rect.jaw * grow, 6.0))
+    mask = np.zeros(depth.shape, np.uint8)
+    cv2.fillConvexPoly(mask, np.round(r.corners()).astype(np.int32), 1)
+    vals = depth[(mask > 0) & valid_depth(depth)]
+    if vals.size == 0:
+        return None
+    return float(np.min(vals)), float(np.percentile(vals, 95))
+
+
+def detect(model: GRConvNet, rgb, depth, center_px, n: int = 5) -> Detection:
+    t0 = time.perf_counter()
+    cfg = model.config
+    M = crop_transform(center_px, cfg.size)
+    x = torch.from_numpy(network_input(rgb, depth, M, cfg))[None]
+    t1 = time.perf_counter()
+    with torch.no_grad():
+        out = model(x)
+    t2 = time.perf_counter()
+    rects, _ = decode(out, cfg, n=n)
+    Minv = invert_affine(M)
+    d = np.asarray(depth, dtype=np.float32)
+    grasps = []
+    for r in rects:
+        r_img = transform_rect(r, Minv)
+        depths = grasp_depths(r_img, d)
+        if depths is not None:
+            grasps.append(DetectedGrasp(r_img, *depths))
+    return Detection(grasps, (t2 - t1) * 1000, (time.perf_counter() - t0) * 1000, True, None,
+                     np.array(rgb[:, :, :3]))
+
+
+APPROACHES = ("camera", "vertical")
+
+
+def grasp_pose(g: DetectedGrasp, camera: CameraModel, X_WC: RigidTransform, approach: str = "camera") -> Grasp:
+    """Equation 1 for one grasp: image -> camera -> world.
+
+    approach "camera": along the optical axis (the view the rectangle was predicted in; the
+    training labels are executable that way). "vertical": straight down through the same point,
+    the closing axis laid flat, the TCP height from the nearest surface and the table around it.
+    """
+    if approach not in APPROACHES:
+        raise ValueError(f"approach must be one of {APPROACHES}, not {approach!r}")
+    z = min(g.depth_near + GRASP_DEPTH, g.depth_far - FINGERTIP_BEYOND_TCP - TABLE_CLEARANCE)
+    z = max(z, g.depth_near)  # never stop short of the nearest surface
+    uv = [g.rect.x, g.rect.y]
+    p_C = camera.deproject(uv, z)
+    a = np.array([math.cos(g.rect.angle), -math.sin(g.rect.angle), 0.0])  # closing axis in C
+    opening = g.rect.width * z / camera.fx
+    width = max(opening - JAW_MARGIN, 0.005)
+    if approach == "camera":
+        axis_z = np.array([0.0, 0.0, 1.0])
+        R_CG = RotationMatrix(np.column_stack([np.cross(a, axis_z), a, axis_z]))
+        return Grasp(X_WC @ RigidTransform(R_CG, p_C), width, g.rect.quality)
+    R_WC = X_WC.rotation().matrix()
+    a_W = R_WC @ a
+    a_W[2] = 0.0
+    a_W /= np.linalg.norm(a_W)
+    top = X_WC @ camera.deproject(uv, g.depth_near)
+    floor = X_WC @ camera.deproject(uv, g.depth_far)
+    p_W = X_WC @ p_C
+    p_W[2] = max(top[2] - GRASP_DEPTH, floor[2] + FINGERTIP_BEYOND_TCP + TABLE_CLEARANCE)
+    down = np.array([0.0, 0.0, -1.0])
+    R_WG = RotationMatrix(np.column_stack([np.cross(a_W, down), a_W, down]))
+    return Grasp(RigidTransform(R_WG, p_W), width, g.rect.quality)
+
+
+class GraspDetector(LeafSystem):
+    """Inference runs periodically when `period` is given; once, on the first tick where the
+    "trigger" input exceeds 0.5, when `triggered` (wire it to the calibrator's state); and on
+    `detect_now(context)`. The "state" output is 0 before, 1 with grasps, -1 with none."""
+
+    def __init__(self, camera: CameraModel, model: GRConvNet | None = None, weights=None, n_grasps: int = 5,
+                 period: float | None = None, triggered: bool = False, trigger_period: float = 0.01):
+        super().__init__()
+        self._model = model if model is not None else load_model(weights or DEFAULT_WEIGHTS)
+        torch.set_num_threads(max(1, min(2, torch.get_num_threads())))
+        self._camera = camera
+        self._n = n_grasps
+        self._rgb = self.DeclareAbstractInputPort("rgb_image", AbstractValue.Make(ImageRgba8U(camera.width, camera.height)))
+        self._depth = self.DeclareAbstractInputPort("depth_image", AbstractValue.Make(ImageDepth32F(camera.width, camera.height)))
+        self._center = self.DeclareVectorInputPort("workspace_center_px", 2)
+        self._state = self.DeclareAbstractState(AbstractValue.Make(Detection()))
+        if period:
+            self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._update)
+        self._trigger = None
+        if triggered:
+            self._trigger = self.DeclareVectorInputPort("trigger", 1)
+            self.DeclarePeriodicUnrestrictedUpdateEvent(trigger_period, 0.0, self._triggered_update)
+        st = {self.all_state_ticket()}
+        self.DeclareVectorOutputPort("state", 1, self._calc_state, prerequisites_of_calc=st)
+        self.DeclareAbstractOutputPort("grasps", lambda: AbstractValue.Make([]), self._calc_grasps,
+                                       prerequisites_of_calc=st)
+        self.DeclareVectorOutputPort("inference_ms", 1, self._calc_ms, prerequisites_of_calc=st)
+
+    def _compute(self, context) -> Detection:
+        c = self._center.Eval(context)
+        if not np.all(np.isfinite(c)):
+            return Detection([], None, None, True)  # no calibrated workspace centre: nothing to crop
+        rgb = self._rgb.Eval(context).data[:, :, :3]
+        depth = self._depth.Eval(context).data[:, :, 0]
+        return detect(self._model, rgb, depth, c, self._n)
+
+    def _update(self, context, state):
+        state.get_mutable_abstract_state(int(self._state)).set_value(self._compute(context))
+
+    def _triggered_update(self, context, state):
+        run_once_when_triggered(context, state, int(self._state), self._trigger, self._compute)
+
+    def _calc_state(self, context, output):
+        d = context.get_abstract_state(int(self._state)).get_value()
+        output.SetAtIndex(0, 0.0 if not d.ran else (1.0 if d.grasps else -1.0))
+
+    def detect_now(self, context) -> Detection:
+        result = self._compute(context)
+        context.get_mutable_abstract_state(int(self._state)).set_value(result)
+        return result
+
+    def _calc_grasps(self, context, output):
+        output.set_value(list(context.get_abstract_state(int(self._state)).get_value().grasps))
+
+    def _calc_ms(self, context, output):
+        ms = context.get_abstract_state(int(self._state)).get_value().inference_ms
+        output.SetAtIndex(0, np.nan if ms is None else ms)
+
+
+class GraspPoseEstimator(LeafSystem):
+    """grasps (DetectedGrasp list), X_WC -> grasp_poses (Grasp list, rank order kept)."""
+
+    def __init__(self, camera: CameraModel, approach: str = "camera"):
+        super().__init__()
+        if approach not in APPROACHES:
+            raise ValueError(f"approach must be one of {APPROACHES}, not {approach!r}")
+        self._camera = camera
+        self._approach = approach
+        self._grasps = self.DeclareAbstractInputPort("grasps", AbstractValue.Make([]))
+        self._X = self.DeclareAbstractInputPort("X_WC", AbstractValue.Make(RigidTransform()))
+        self.DeclareAbstractOutputPort("grasp_poses", lambda: AbstractValue.Make([]), self._calc)
+
+    def _calc(self, context, output):
+        X_WC = self._X.Eval(context)
+        output.set_value([grasp_pose(g, self._camera, X_WC, self._approach) for g in self._grasps.Eval(context)])
+
+
+def draw_grasps(rgb, grasps, best_colour=(0, 0, 255)) -> np.ndarray:
+    """BGR image with grasp rectangles (jaw edges green, opening edges red; the top one thicker)."""
+    img = cv2.cvtColor(np.ascontiguousarray(np.asarray(rgb)[:, :, :3]), cv2.COLOR_RGB2BGR)
+    for k, g in reversed(list(enumerate(grasps))):
+        r = g.rect if isinstance(g, DetectedGrasp) else g
+        c = np.round(r.corners()).astype(np.int32)
+        t = 2 if k == 0 else 1
+        cv2.line(img, tuple(c[0]), tuple(c[1]), best_colour if k == 0 else (0, 0, 180), t, cv2.LINE_AA)
+        cv2.line(img, tuple(c[2]), tuple(c[3]), best_colour if k == 0 else (0, 0, 180), t, cv2.LINE_AA)
+        cv2.line(img, tuple(c[1]), tuple(c[2]), (0, 200, 0), t, cv2.LINE_AA)
+        cv2.line(img, tuple(c[3]), tuple(c[0]), (0, 200, 0), t, cv2.LINE_AA)
+        cv2.putText(img, f"{k + 1}:{r.quality:.2f}", tuple(c[1] + [3, 0]), cv2.FONT_HERSHEY_SIMPLEX, 0.4,
+                    (255, 255, 255), 1, cv2.LINE_AA)
+    return img

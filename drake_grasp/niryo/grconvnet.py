@@ -1,0 +1,143 @@
+"""GR-ConvNet (Kumra, Joshi, Sahin 2020): a generative residual network mapping an n-channel image
+to four pixel-wise maps: grasp quality q, cos 2θ, sin 2θ and jaw width.
+
+Layers as published: conv 9x9 (in -> C), conv 4x4 s2 (C -> 2C), conv 4x4 s2 (2C -> 4C), each with
+BN + ReLU; five residual blocks; transposed convs 4x4 s2 (4C -> 2C), 4x4 s2 (2C -> C), 9x9 (C -> C);
+four 2x2 heads; dropout before the heads. 1,900,900 parameters for RGB-D at C = 32.
+
+Weights are saved as a state_dict next to a JSON config (`save_model` / `load_model`), never as a
+pickled module.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import torch
+from torch import nn
+import torch.nn.functional as F
+
+from drake_grasp.core.errors import WeightsError  # noqa: F401  (raised by load_model; re-exported)
+
+
+@dataclass
+class GRConvNetConfig:
+    channels: int = 16  # C
+    modality: str = "rgbd"  # "rgbd" (depth then RGB) or "depth"
+    dropout: float = 0.1
+    size: int = 224
+    width_norm: float = 150.0  # width map = width_px / width_norm, in training and inference alike
+    depth_scale: float = 0.05  # depth input = clip((d - median) / depth_scale, -1, 1)
+
+    @property
+    def in_channels(self) -> int:
+        if self.modality not in ("rgbd", "depth"):
+            raise ValueError(f"modality must be 'rgbd' or 'depth', not {self.modality!r}")
+        return 4 if self.modality == "rgbd" else 1
+
+
+class ResidualBlock(nn.Module):
+    def __init__(self, c: int):
+        super().__init__()
+        self.conv1 = nn.Conv2d(c, c, 3, padding=1)
+        self.bn1 = nn.BatchNorm2d(c)
+        self.conv2 = nn.Conv2d(c, c, 3, padding=1)
+        self.bn2 = nn.BatchNorm2d(c)
+
+    def forward(self, x):
+        y = F.relu(self.bn1(self.conv1(x)))
+        return self.bn2(self.conv2(y)) + x
+
+
+class GRConvNet(nn.Module):
+    def __init__(self, config: GRConvNetConfig | None = None):
+        super().__init__()
+        self.config = config or GRConvNetConfig()
+        c, n = self.config.channels, self.config.in_channels
+        self.conv1 = nn.Conv2d(n, c, 9, stride=1, padding=4)
+        self.bn1 = nn.BatchNorm2d(c)
+        self.conv2 = nn.Conv2d(c, 2 * c, 4, stride=2, padding=1)
+        self.bn2 = nn.BatchNorm2d(2 * c)
+        self.conv3 = nn.Conv2d(2 * c, 4 * c, 4, stride=2, padding=1)
+        self.bn3 = nn.BatchNorm2d(4 * c)
+        self.res = nn.Sequential(*[ResidualBlock(4 * c) for _ in range(5)])
+        self.conv4 = nn.ConvTranspose2d(4 * c, 2 * c, 4, stride=2, padding=1, output_padding=1)
+        self.bn4 = nn.BatchNorm2d(2 * c)
+        self.conv5 = nn.ConvTranspose2d(2 * c, c, 4, stride=2, padding=2, output_padding=1)
+        self.bn5 = nn.BatchNorm2d(c)
+        self.conv6 = nn.ConvTranspose2d(c, c, 9, stride=1, padding=4)
+        self.q = nn.Conv2d(c, 1, 2)
+        self.cos = nn.Conv2d(c, 1, 2)
+        self.sin = nn.Conv2d(c, 1, 2)
+        self.width = nn.Conv2d(c, 1, 2)
+        self.dropout = nn.Dropout(self.config.dropout)
+
+    def forward(self, x):
+        x = F.relu(self.bn1(self.conv1(x)))
+        x = F.relu(self.bn2(self.conv2(x)))
+        x = F.relu(self.bn3(self.conv3(x)))
+        x = self.res(x)
+        x = F.relu(self.bn4(self.conv4(x)))
+        x = F.relu(self.bn5(self.conv5(x)))
+        x = self.dropout(self.conv6(x))
+        return self.q(x), self.cos(x), self.sin(x), self.width(x)
+
+    def loss(self, x, targets, masked: bool = True):
+        """Sum of the four smooth-L1 terms; targets = (q, cos, sin, width) tensors like the outputs.
+
+        masked: the angle and width terms count only where a grasp is (q target > 0), averaged
+        over those pixels. Unmasked (the published loss), the zero background of those maps
+        dominates and on this data the angle heads stayed at zero after three epochs (every
+        prediction near 0 degrees); the decoder reads angle and width only at q peaks anyway."""
+        q, c, s, w = self(x)
+        tq, tc, ts, tw = targets
+        loss = F.smooth_l1_loss(q, tq)
+        if not masked:
+            return loss + F.smooth_l1_loss(c, tc) + F.smooth_l1_loss(s, ts) + F.smooth_l1_loss(w, tw)
+        m = (tq > 0).to(q.dtype)
+        n = m.sum().clamp(min=1.0)
+        for p, t in ((c, tc), (s, ts), (w, tw)):
+            loss = loss + (F.smooth_l1_loss(p, t, reduction="none") * m).sum() / n
+        return loss
+
+
+def count_parameters(model: nn.Module) -> int:
+    return sum(p.numel() for p in model.parameters())
+
+
+def save_model(model: GRConvNet, path, extra: dict | None = None) -> Path:
+    """Writes PATH (state_dict) and PATH with .json (config + extra)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    torch.save(model.state_dict(), path)
+    meta = {"architecture": "GRConvNet", "config": asdict(model.config), **(extra or {})}
+    path.with_suffix(".json").write_text(json.dumps(meta, indent=2))
+    return path
+
+
+def load_model(path) -> GRConvNet:
+    """Loads weights saved by save_model; a missing, corrupt or mismatched file is a WeightsError."""
+    path = Path(path)
+    cfg_path = path.with_suffix(".json")
+    if not path.is_file():
+        raise WeightsError(f"{path}: no such weights file (train one with `drake-grasp train grconvnet`)")
+    if not cfg_path.is_file():
+        raise WeightsError(f"{cfg_path}: missing config next to the weights")
+    try:
+        meta = json.loads(cfg_path.read_text())
+        config = GRConvNetConfig(**meta["config"])
+    except (ValueError, KeyError, TypeError) as e:
+        raise WeightsError(f"{cfg_path}: bad config ({e})") from None
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:
+        raise WeightsError(f"{path}: not a readable state_dict ({type(e).__name__}: {e})") from None
+    model = GRConvNet(config)
+    try:
+        model.load_state_dict(state)
+    except (RuntimeError, TypeError) as e:
+        raise WeightsError(f"{path}: weights do not fit a GR-ConvNet with {config} ({e})") from None
+    model.eval()
+    return model

@@ -1,0 +1,79 @@
+"""The Niryo protocol's metrics (definitions 2.4-2.7) with Wilson 95 % intervals.
+
+Grasp Success Rate (GSR) = successful grasps / trials; Completion Rate (CR) = completed
+trajectories / successful grasps. Mean GSR and Mean CR average the per-(object, pose) rates
+(in percent). A group with no successful grasp has no CR: it is left out of the Mean CR and
+counted in `cr_undefined_groups` (an empty ratio is not a zero).
+
+Intervals: Wilson 95 % intervals of the pooled counts. For GSR the pooled rate equals the mean
+(every group has as many trials). For CR the groups have different numbers of successful grasps,
+so the pooled CR (all completed / all successful) can differ from the Mean CR: both are reported,
+and `pooled_cr_ci95` is the interval of the pooled CR, not of the mean.
+"""
+
+from __future__ import annotations
+
+from collections import Counter, defaultdict
+
+import numpy as np
+
+from drake_grasp.core.stats import Z95, wilson  # noqa: F401  (re-exported: the protocol's intervals)
+
+def rate(k: int, n: int) -> dict:
+    lo, hi = wilson(k, n)
+    return {"k": k, "n": n, "rate": (k / n) if n else None, "ci95": [lo, hi]}
+
+
+def group_rates(records: list[dict]) -> dict:
+    """Per (object, pose): GSR and CR with intervals."""
+    groups = defaultdict(list)
+    for r in records:
+        groups[(r["object"], r["pose"])].append(r)
+    out = {}
+    for (obj, pose), rs in sorted(groups.items()):
+        s = sum(bool(r["success"]) for r in rs)
+        c = sum(bool(r["completed"]) for r in rs)
+        out[f"{obj}/{pose}"] = {"object": obj, "pose": pose, "trials": len(rs), "gsr": rate(s, len(rs)), "cr": rate(c, s)}
+    return out
+
+
+def summarise(records: list[dict]) -> dict:
+    """Mean GSR / CR (percent, definitions 2.5 and 2.7), pooled intervals, failures, timings."""
+    groups = group_rates(records)
+    gsrs = [g["gsr"]["rate"] for g in groups.values()]
+    crs = [g["cr"]["rate"] for g in groups.values() if g["cr"]["rate"] is not None]
+    n = len(records)
+    s = sum(bool(r["success"]) for r in records)
+    c = sum(bool(r["completed"]) for r in records)
+    lo, hi = wilson(s, n)
+    clo, chi = wilson(c, s)
+    failures = Counter(r["failure"] for r in records if r["failure"])
+    return {
+        "trials": n,
+        "mean_gsr": 100 * float(np.mean(gsrs)) if gsrs else None,
+        "mean_gsr_ci95": [None if lo is None else 100 * lo, None if hi is None else 100 * hi],
+        "mean_cr": 100 * float(np.mean(crs)) if crs else None,
+        "pooled_cr": 100 * c / s if s else None,
+        "pooled_cr_ci95": [None if clo is None else 100 * clo, None if chi is None else 100 * chi],
+        "cr_undefined_groups": sum(1 for g in groups.values() if g["cr"]["rate"] is None),
+        "successes": s,
+        "completed": c,
+        "failures": dict(sorted(failures.items())),
+        "inference_ms": timing([r.get("inference_ms") for r in records]),
+        "pose_generation_ms": timing([r.get("pose_generation_ms") for r in records]),
+        "groups": groups,
+    }
+
+
+def timing(values) -> dict:
+    v = np.array([x for x in values if x is not None], dtype=float)
+    if v.size == 0:
+        return {"mean": None, "p95": None, "n": 0}
+    return {"mean": float(v.mean()), "p95": float(np.percentile(v, 95)), "n": int(v.size)}
+
+
+def by_gdp(records: list[dict]) -> dict:
+    out = {}
+    for gdp in sorted({r["gdp"] for r in records}):
+        out[gdp] = summarise([r for r in records if r["gdp"] == gdp])
+    return out

@@ -1,0 +1,74 @@
+"""The Niryo protocol as a seeded, resumable campaign: 5 objects x their catalogue poses x 3 GDPs
+x 7 trials (the source's), each trial's seed derived from the campaign seed and the trial's key,
+so the same trial gets the same seed in any order, after any interruption."""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import traceback
+import zlib
+from pathlib import Path
+
+from drake_grasp.niryo.trial import TrialSpec
+from drake_grasp.core.store import run_stored_campaign
+
+CAMPAIGN = "niryo"
+GDPS = ("perpendicular", "right", "left")
+
+
+def trial_seed(seed: int, key: str) -> int:
+    return zlib.crc32(f"{seed}:{key}".encode()) & 0x7FFFFFFF
+
+
+def niryo_specs(objects, poses: int, gdps, trials: int, seed: int, approach: str = "vertical") -> list[TrialSpec]:
+    from drake_grasp.core.objects import get_object
+
+    specs = []
+    for obj in objects:
+        n_poses = min(poses, len(get_object(obj).rest_poses))
+        for pose in range(n_poses):
+            for gdp in gdps:
+                for t in range(trials):
+                    key = TrialSpec(obj, pose, gdp, t, 0, approach).key
+                    specs.append(TrialSpec(obj, pose, gdp, t, trial_seed(seed, key), approach))
+    return specs
+
+
+_IMAGES = {}
+
+
+def _init_worker(images_dir=None):
+    import torch
+
+    torch.set_num_threads(1)
+    _IMAGES["dir"] = images_dir
+
+
+def run_spec(spec: TrialSpec) -> tuple[dict, dict]:
+    """Worker entry: (spec, record) as plain dicts; a crash becomes a record with its reason."""
+    from drake_grasp.niryo.trial import run_niryo_trial
+
+    image = None
+    if _IMAGES.get("dir"):
+        image = str(Path(_IMAGES["dir"]) / f"{spec.key.replace('/', '_')}.png")
+    try:
+        rec = run_niryo_trial(spec, image_out=image).to_dict()
+    except Exception as e:  # a bug, not a stage failure: keep it visible in the results
+        rec = {"key": spec.key, "object": spec.object, "pose": str(spec.pose), "pose_index": spec.pose, "gdp": spec.gdp,
+               "trial": spec.trial, "seed": spec.seed, "success": False, "completed": False,
+               "failure": f"error: {type(e).__name__}: {e}", "traceback": traceback.format_exc(limit=5)}
+    return dataclasses.asdict(spec), rec
+
+
+def run_campaign(specs: list[TrialSpec], out_dir, workers: int = 2, resume: bool = False, config: dict | None = None,
+                 images: bool = False, progress: bool = True) -> list[dict]:
+    images_dir = str(Path(out_dir) / "images") if images else None
+    fn = run_spec if workers <= 1 else functools.partial(_run_with_images, images_dir)
+    return run_stored_campaign(out_dir, CAMPAIGN, config or {}, specs, fn, workers, resume, progress,
+                               serial_init=lambda: _init_worker(images_dir))
+
+
+def _run_with_images(images_dir, spec):
+    _init_worker(images_dir)
+    return run_spec(spec)

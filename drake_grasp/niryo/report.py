@@ -1,0 +1,138 @@
+"""Figures and tables of a Niryo campaign (the source's figures 15-18 and tables 1-3), and the
+side-by-side with the source's numbers. Everything is computed from the results database."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from drake_grasp.niryo.metrics import summarise  # noqa: E402
+from drake_grasp.core.store import ResultsStore  # noqa: E402
+
+SOURCE = {  # Niryo report, tables 1-3 (NVIDIA Jetson Nano)
+    "perpendicular": {"gsr": 83.0, "cr": 62.0},
+    "lateral": {"gsr": 33.0, "cr": 29.0},
+    "inference_s": 0.46,
+    "pose_generation_s": 0.49,
+}
+
+
+def _pct(v):
+    return "—" if v is None else f"{v:.1f} %"
+
+
+def _ci(ci):
+    return "—" if ci is None or ci[0] is None else f"[{ci[0]:.1f}, {ci[1]:.1f}]"
+
+
+def bar_chart(summary: dict, metric: str, title: str, path: Path) -> Path:
+    groups = list(summary["groups"].values())
+    labels = [f"{g['object']}\n{g['pose']}" for g in groups]
+    vals, lo, hi = [], [], []
+    for g in groups:
+        r = g[metric]
+        v = r["rate"]
+        vals.append(np.nan if v is None else 100 * v)
+        lo.append(0 if v is None else 100 * (v - r["ci95"][0]))
+        hi.append(0 if v is None else 100 * (r["ci95"][1] - v))
+    fig, ax = plt.subplots(figsize=(max(6, 0.7 * len(groups) + 2), 4))
+    x = np.arange(len(groups))
+    ax.bar(x, np.nan_to_num(vals), yerr=[lo, hi], capsize=3, color="#3b7dd8" if metric == "gsr" else "#e08a1e")
+    for xi, v in zip(x, vals):
+        if np.isnan(v):
+            ax.text(xi, 2, "n/a", ha="center", fontsize=7)
+    ax.set_xticks(x, labels, fontsize=7)
+    ax.set_ylim(0, 105)
+    ax.set_ylabel(("Grasp Success Rate" if metric == "gsr" else "Completion Rate") + " (%)")
+    ax.set_title(title + " (Wilson 95 % intervals)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def make_report(run_dir) -> dict:
+    """Writes plots/ and tables/ into run_dir from its results.sqlite; returns the summaries."""
+    run_dir = Path(run_dir)
+    db = run_dir / "results.sqlite"
+    if not db.exists():
+        raise FileNotFoundError(f"{db}: no results database (run `drake-grasp experiment niryo --out {run_dir}`)")
+    store = ResultsStore(db)
+    records = store.records()
+    store.close()
+    if not records:
+        raise ValueError(f"{db}: no finished trials yet")
+    plots, tables = run_dir / "plots", run_dir / "tables"
+    plots.mkdir(exist_ok=True)
+    tables.mkdir(exist_ok=True)
+    sets = {
+        "perpendicular": [r for r in records if r["gdp"] == "perpendicular"],
+        "lateral": [r for r in records if r["gdp"] in ("left", "right")],
+        "all": records,
+    }
+    summaries = {k: summarise(v) for k, v in sets.items() if v}
+    written = []
+    for name, fig_gsr, fig_cr in (("perpendicular", 15, 16), ("lateral", 17, 18)):
+        if name in summaries:
+            written.append(bar_chart(summaries[name], "gsr", f"Fig. {fig_gsr}: GSR per object and pose, {name} GDP", plots / f"gsr_{name}.png"))
+            written.append(bar_chart(summaries[name], "cr", f"Fig. {fig_cr}: CR per object and pose, {name} GDP", plots / f"cr_{name}.png"))
+
+    rows = []
+    for name in ("perpendicular", "lateral"):
+        if name in summaries:
+            s = summaries[name]
+            rows.append({"gdp": name, "trials": s["trials"], "mean_gsr": s["mean_gsr"], "mean_gsr_ci95": s["mean_gsr_ci95"],
+                         "mean_cr": s["mean_cr"], "pooled_cr": s["pooled_cr"], "pooled_cr_ci95": s["pooled_cr_ci95"],
+                         "source_gsr": SOURCE[name]["gsr"], "source_cr": SOURCE[name]["cr"]})
+    t = summaries["all"]
+    md = ["# Niryo GR-ConvNet protocol: results", ""]
+    for i, r in enumerate(rows, 1):
+        md += [f"## Table {i}: {r['gdp']} GDP ({r['trials']} trials)", "",
+               "| metric | this simulation | 95 % CI | source (real robot) |", "|---|---|---|---|",
+               f"| Grasp Success Rate | {_pct(r['mean_gsr'])} | {_ci(r['mean_gsr_ci95'])} | {r['source_gsr']:.0f} % |",
+               f"| Grasp Completion Rate (mean of scenes) | {_pct(r['mean_cr'])} | — | {r['source_cr']:.0f} % |",
+               f"| Grasp Completion Rate (pooled) | {_pct(r['pooled_cr'])} | {_ci(r['pooled_cr_ci95'])} | |", ""]
+    inf, pg = t["inference_ms"], t["pose_generation_ms"]
+    fmt = lambda v: "—" if v is None else f"{v / 1000:.3f}"  # noqa: E731
+    md += ["## Table 3: execution times (s)", "", "| measure | mean | p95 | source (Jetson Nano) |", "|---|---|---|---|",
+           f"| Inference Time | {fmt(inf['mean'])} | {fmt(inf['p95'])} | {SOURCE['inference_s']} |",
+           f"| 6DOF Grasp Pose Generation Time | {fmt(pg['mean'])} | {fmt(pg['p95'])} | {SOURCE['pose_generation_s']} |", "",
+           "## Failures (all trials)", "", "| reason | trials |", "|---|---|"]
+    md += [f"| {k} | {v} |" for k, v in t["failures"].items()] or ["| none | 0 |"]
+    md += ["", "## Per object and pose", "", "| GDP | object | pose | trials | GSR | CR |", "|---|---|---|---|---|---|"]
+    for name in ("perpendicular", "lateral"):
+        if name in summaries:
+            for g in summaries[name]["groups"].values():
+                gsr = g["gsr"]["rate"]
+                cr = g["cr"]["rate"]
+                md.append(f"| {name} | {g['object']} | {g['pose']} | {g['trials']} | {_pct(None if gsr is None else 100 * gsr)} | "
+                          f"{_pct(None if cr is None else 100 * cr)} |")
+    (tables / "report.md").write_text("\n".join(md) + "\n")
+    with open(tables / "summary.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["gdp", "trials", "mean_gsr", "gsr_ci_lo", "gsr_ci_hi", "mean_cr", "pooled_cr", "pooled_cr_ci_lo",
+                    "pooled_cr_ci_hi", "source_gsr", "source_cr"])
+        for r in rows:
+            w.writerow([r["gdp"], r["trials"], r["mean_gsr"], *r["mean_gsr_ci95"], r["mean_cr"], r["pooled_cr"],
+                        *r["pooled_cr_ci95"], r["source_gsr"], r["source_cr"]])
+    with open(tables / "times.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["measure", "mean_ms", "p95_ms", "n", "source_s"])
+        w.writerow(["inference", inf["mean"], inf["p95"], inf["n"], SOURCE["inference_s"]])
+        w.writerow(["pose_generation", pg["mean"], pg["p95"], pg["n"], SOURCE["pose_generation_s"]])
+    with open(tables / "trials.csv", "w", newline="") as f:
+        keys = ["key", "object", "pose", "gdp", "trial", "seed", "success", "completed", "failure", "inference_ms",
+                "pose_generation_ms", "ik_ms", "sim_time_s", "wall_time_s"]
+        w = csv.DictWriter(f, keys, extrasaction="ignore")
+        w.writeheader()
+        for r in records:
+            w.writerow(r)
+    (tables / "summary.json").write_text(json.dumps({k: {kk: vv for kk, vv in v.items()} for k, v in summaries.items()}, indent=1))
+    return {"summaries": summaries, "plots": [str(p) for p in written], "tables": str(tables)}

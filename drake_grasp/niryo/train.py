@@ -1,0 +1,141 @@
+"""Training and evaluation of GR-ConvNet on Cornell-format data (ours or a user's Cornell copy).
+
+Training augments with a random rotation and zoom about the crop centre; evaluation never
+augments. The Cornell metric: the top-ranked prediction is correct when IoU > 0.25 with a
+ground-truth rectangle within 30 degrees. Image-wise = held-out images of seen shapes,
+object-wise = scenes made only of shapes never seen in training.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from dataclasses import asdict, dataclass
+
+import cv2
+import numpy as np
+import torch
+
+from drake_grasp.niryo.rectangles import cornell_correct
+from drake_grasp.niryo.grconvnet import GRConvNet, GRConvNetConfig, count_parameters, save_model
+from drake_grasp.niryo.preprocess import crop_transform, decode, grasp_targets, network_input, transform_rect
+
+REGION = 336  # pixels kept around each crop centre, enough for rotation and zoom-out
+
+
+@dataclass
+class Prepared:
+    rgb: np.ndarray  # (REGION, REGION, 3) uint8
+    depth: np.ndarray  # (REGION, REGION) float32
+    rects: list  # positives in region pixels
+    name: str
+
+
+def prepare(sample) -> Prepared:
+    rgb, depth, rects = sample.load()
+    M = crop_transform(sample.center_px(rgb.shape), REGION)
+    r = cv2.warpAffine(rgb, M, (REGION, REGION), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+    d = cv2.warpAffine(depth, M, (REGION, REGION), flags=cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0.0)
+    return Prepared(r, d, [transform_rect(x, M) for x in rects], sample.name)
+
+
+def example(p: Prepared, config: GRConvNetConfig, rotation: float = 0.0, zoom: float = 1.0):
+    """(input, targets, rectangles in input pixels) for one prepared sample."""
+    M = crop_transform((REGION / 2, REGION / 2), config.size, rotation, zoom)
+    x = network_input(p.rgb, p.depth, M, config)
+    s = config.size
+    rects = [r for r in (transform_rect(r, M) for r in p.rects) if 0 <= r.x < s and 0 <= r.y < s]
+    return x, grasp_targets(rects, config), rects
+
+
+def evaluate(model: GRConvNet, prepared: list[Prepared], config: GRConvNetConfig | None = None) -> dict:
+    config = config or model.config
+    model.eval()
+    correct = images = skipped = 0
+    times = []
+    with torch.no_grad():
+        for p in prepared:
+            x, _, rects = example(p, config)
+            if not rects:
+                skipped += 1
+                continue
+            t0 = time.perf_counter()
+            out = model(torch.from_numpy(x)[None])
+            times.append((time.perf_counter() - t0) * 1000)
+            pred, _ = decode(out, config, n=1)
+            images += 1
+            correct += bool(pred) and cornell_correct(pred[0], rects)
+    return {"accuracy": correct / images if images else None, "images": images, "correct": correct,
+            "skipped_no_ground_truth": skipped, "mean_inference_ms": float(np.mean(times)) if times else None}
+
+
+def train(
+    train_set: list[Prepared],
+    val_set: list[Prepared],
+    config: GRConvNetConfig,
+    epochs: int = 20,
+    batch_size: int = 8,
+    lr: float = 1e-3,
+    seed: int = 0,
+    max_minutes: float | None = None,
+    out_path=None,
+    log=print,
+    bf16: bool = True,
+    init: GRConvNet | None = None,
+) -> tuple[GRConvNet, dict]:
+    """bf16: autocast the forward pass to bfloat16 (about 3x faster on these CPUs); weights,
+    optimiser and evaluation stay float32. init: continue from these weights (same config)."""
+    torch.manual_seed(seed)
+    rng = np.random.default_rng(seed)
+    model = GRConvNet(config)
+    if init is not None:
+        model.load_state_dict(init.state_dict())
+    opt = torch.optim.Adam(model.parameters(), lr=lr)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, max(epochs, 1))
+    best = {"accuracy": -1.0}
+    history = []
+    t_start = time.perf_counter()
+    log(f"GR-ConvNet C={config.channels} {config.modality}: {count_parameters(model):,} parameters; "
+        f"{len(train_set)} training images, {len(val_set)} validation")
+    for epoch in range(1, epochs + 1):
+        model.train()
+        order = rng.permutation(len(train_set))
+        losses = []
+        for b in range(0, len(order), batch_size):
+            xs, ts = [], []
+            for i in order[b : b + batch_size]:
+                x, t, _ = example(train_set[i], config, rotation=float(rng.uniform(-math.pi, math.pi)),
+                                  zoom=float(rng.uniform(0.7, 1.0)))
+                xs.append(x)
+                ts.append(t)
+            x = torch.from_numpy(np.stack(xs))
+            t = torch.from_numpy(np.stack(ts))
+            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+                loss = model.loss(x, [t[:, k : k + 1] for k in range(4)])
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            losses.append(float(loss))
+            if b // batch_size % 25 == 0:
+                sys.stderr.write(f"\repoch {epoch}: {b + len(xs)}/{len(order)} loss {np.mean(losses[-25:]):.4f}   ")
+                sys.stderr.flush()
+        sched.step()
+        val = evaluate(model, val_set, config)
+        elapsed = (time.perf_counter() - t_start) / 60
+        history.append({"epoch": epoch, "loss": float(np.mean(losses)), "val_accuracy": val["accuracy"], "minutes": elapsed})
+        sys.stderr.write("\n")
+        log(f"epoch {epoch}: loss {np.mean(losses):.4f}, validation accuracy {val['accuracy']:.3f} "
+            f"({val['images']} images), {elapsed:.1f} min")
+        if val["accuracy"] is not None and val["accuracy"] > best["accuracy"]:
+            best = {"accuracy": val["accuracy"], "epoch": epoch, "state": {k: v.clone() for k, v in model.state_dict().items()}}
+            if out_path:
+                save_model(model, out_path, {"epoch": epoch, "validation_accuracy": val["accuracy"]})
+        if max_minutes and elapsed * (epoch + 1) / epoch > max_minutes:
+            log(f"stopping: the next epoch would pass the {max_minutes} min budget")
+            break
+    if "state" in best:
+        model.load_state_dict(best["state"])
+    model.eval()
+    return model, {"history": history, "best_epoch": best.get("epoch"), "best_val_accuracy": best["accuracy"],
+                   "config": asdict(config), "train_images": len(train_set), "val_images": len(val_set)}

@@ -1,0 +1,254 @@
+"""The Niryo GR-ConvNet pipeline as one Drake diagram, and one trial of its protocol.
+
+    PickPlanner (MOVE_TO_GDP, then WAIT: perceive = 1 once settled)
+      -> ArucoCalibrator (triggered by perceive) -> X_WC, workspace_center_px, state
+      -> GraspDetector (triggered by the calibrator's state) -> ranked grasps
+      -> GraspPoseEstimator (image -> camera -> world) -> grasp poses
+      -> GraspSelector (first IK-feasible pre-grasp + grasp, triggered by the detector's state)
+      -> PickPlanner.grasp -> pre-grasp, grasp, close, lift, stability sweep, place, open, home
+    OutcomeMonitor judges from the plant; every stage's failure ends the trial with a reason.
+
+Failure reasons: marker_not_found, no_grasp_detected, no_ik_feasible_grasp, missed (the jaws
+closed on nothing), slipped_on_lift, dropped_in_stability, timeout.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder, EventStatus
+
+from drake_grasp.core.outcome import OutcomeMonitor
+from drake_grasp.niryo.pick import add_motion_and_judge, initialize_context
+from drake_grasp.niryo.planner import PickPhase, PickPlanner
+from drake_grasp.niryo.detector import GraspDetector, GraspPoseEstimator, draw_grasps, grasp_pose
+from drake_grasp.niryo.selection import GraspSelector
+from drake_grasp.niryo.aruco import ArucoCalibrator, marker_specs
+from drake_grasp.core.camera import CameraModel, FrameGrabber
+from drake_grasp.niryo.gdp import gdp_positions
+from drake_grasp.core.scenario import Scenario, scenario_for_object
+from drake_grasp.core.station import make_station
+
+FAILURES = ("marker_not_found", "no_grasp_detected", "no_ik_feasible_grasp", "missed", "slipped_on_lift",
+            "dropped_in_stability", "timeout")
+_MONITOR_FAILURES = {"close": "missed", "lift": "slipped_on_lift", "stability": "dropped_in_stability"}
+MAX_TRIAL_SIM_S = 60.0
+JITTER_M = 0.003
+JITTER_DEG = 3.0
+
+
+@dataclass(frozen=True)
+class TrialSpec:
+    object: str
+    pose: int
+    gdp: str
+    trial: int
+    seed: int
+    approach: str = "vertical"
+
+    @property
+    def key(self) -> str:
+        return f"{self.object}/{self.pose}/{self.gdp}/{self.trial}"
+
+
+@dataclass
+class NiryoTrialRecord:
+    key: str
+    object: str
+    pose: str
+    pose_index: int
+    gdp: str
+    trial: int
+    seed: int
+    approach: str
+    success: bool
+    completed: bool
+    failure: str | None
+    phase_reached: str
+    inference_ms: float | None
+    pose_generation_ms: float | None
+    ik_ms: float | None
+    grasp_rank: int | None
+    grasps_detected: int
+    calibration_method: str | None
+    sim_time_s: float
+    wall_time_s: float
+    lift_height_m: float | None = None
+    slip_mm: float | None = None
+    grasp_xyz: list = field(default_factory=list)
+    image: str | None = None
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass
+class NiryoSystem:
+    diagram: object
+    station: object
+    planner: PickPlanner
+    calibrator: ArucoCalibrator
+    detector: GraspDetector
+    estimator: GraspPoseEstimator
+    selector: GraspSelector
+    monitor: OutcomeMonitor
+    diff_ik: object
+    control_plant: object
+    camera: CameraModel
+    grabber: FrameGrabber = None
+
+
+def trial_scenario(spec: TrialSpec) -> Scenario:
+    s = scenario_for_object(spec.object, spec.pose, spec.seed, jitter_m=JITTER_M, jitter_deg=JITTER_DEG)
+    s.camera.enabled = True
+    s.camera.depth_noise = True
+    return s
+
+
+def build_niryo_diagram(scenario: Scenario, gdp: str, model, approach: str = "camera", meshcat=None) -> NiryoSystem:
+    station = make_station(scenario, meshcat=meshcat)
+    sd = station.diagram
+    camera = CameraModel.from_sensor(station.camera)
+    ws = np.array([*scenario.workspace.center, 0.0])
+    b = DiagramBuilder()
+    b.AddSystem(sd)
+    target = next(iter(station.objects))
+    planner, ik, control_plant, monitor = add_motion_and_judge(b, station, PickPlanner(gdp_q=gdp_positions(gdp)), target)
+    grab = b.AddSystem(FrameGrabber(camera.width, camera.height))
+    grab.set_name("frame_grabber")
+    cal = b.AddSystem(ArucoCalibrator(camera, marker_specs(scenario), ws, triggered=True))
+    cal.set_name("aruco_calibrator")
+    det = b.AddSystem(GraspDetector(camera, model=model, triggered=True))
+    det.set_name("grasp_detector")
+    est = b.AddSystem(GraspPoseEstimator(camera, approach))
+    est.set_name("grasp_pose_estimator")
+    gsel = b.AddSystem(GraspSelector(scenario))
+    gsel.set_name("grasp_selector")
+
+    # perception chain
+    # one frame, rendered once, for every stage (the RealSense handler's image bundle)
+    b.Connect(planner.GetOutputPort("perceive"), grab.GetInputPort("trigger"))
+    b.Connect(sd.GetOutputPort("camera.rgb_image"), grab.GetInputPort("rgb_image"))
+    b.Connect(sd.GetOutputPort("camera.depth_image"), grab.GetInputPort("depth_image"))
+    b.Connect(grab.GetOutputPort("state"), cal.GetInputPort("trigger"))
+    b.Connect(grab.GetOutputPort("rgb_image"), cal.GetInputPort("rgb_image"))
+    b.Connect(grab.GetOutputPort("depth_image"), cal.GetInputPort("depth_image"))
+    b.Connect(cal.GetOutputPort("state"), det.GetInputPort("trigger"))
+    b.Connect(grab.GetOutputPort("rgb_image"), det.GetInputPort("rgb_image"))
+    b.Connect(grab.GetOutputPort("depth_image"), det.GetInputPort("depth_image"))
+    b.Connect(cal.GetOutputPort("workspace_center_px"), det.GetInputPort("workspace_center_px"))
+    b.Connect(det.GetOutputPort("grasps"), est.GetInputPort("grasps"))
+    b.Connect(cal.GetOutputPort("X_WC"), est.GetInputPort("X_WC"))
+    b.Connect(est.GetOutputPort("grasp_poses"), gsel.GetInputPort("grasp_poses"))
+    b.Connect(sd.GetOutputPort("arm.state"), gsel.GetInputPort("arm.state"))
+    b.Connect(det.GetOutputPort("state"), gsel.GetInputPort("trigger"))
+    b.Connect(gsel.GetOutputPort("grasp"), planner.GetInputPort("grasp"))
+    diagram = b.Build()
+    diagram.set_name("niryo_grconvnet_pipeline")
+    return NiryoSystem(diagram, station, planner, cal, det, est, gsel, monitor, ik, control_plant, camera, grab)
+
+
+_MODEL = {}
+
+
+def default_model():
+    from drake_grasp.niryo.detector import DEFAULT_WEIGHTS
+    from drake_grasp.niryo.grconvnet import load_model
+
+    if "m" not in _MODEL:
+        _MODEL["m"] = load_model(DEFAULT_WEIGHTS)
+    return _MODEL["m"]
+
+
+def run_niryo_trial(spec: TrialSpec, model=None, image_out=None, record_html=None) -> NiryoTrialRecord:
+    """One trial of the protocol, judged by the physics; never raises for a stage's failure."""
+    wall0 = time.perf_counter()
+    model = model or default_model()
+    scenario = trial_scenario(spec)
+    meshcat = None
+    if record_html:
+        from pydrake.geometry import Meshcat, MeshcatParams
+
+        meshcat = Meshcat(MeshcatParams(host="localhost"))
+    sys_ = build_niryo_diagram(scenario, spec.gdp, model, spec.approach, meshcat)
+    diagram = sys_.diagram
+    ctx = diagram.CreateDefaultContext()
+    initialize_context(sys_.station, sys_.diff_ik, ctx)
+
+    def sub(system):
+        return system.GetMyContextFromRoot(ctx)
+
+    def perception_failure():
+        if sys_.calibrator.GetOutputPort("state").Eval(sub(sys_.calibrator))[0] < 0:
+            return "marker_not_found"
+        sel = sys_.selector.GetOutputPort("selection").Eval(sub(sys_.selector))
+        return sel.failure if sel.ran else None
+
+    def monitor_fn(root):
+        if perception_failure():
+            return EventStatus.ReachedTermination(diagram, "perception failed")
+        out = sys_.monitor.GetOutputPort("outcome").Eval(sub(sys_.monitor))
+        if out.failure is not None:
+            return EventStatus.ReachedTermination(diagram, "failed")
+        if int(sys_.planner.GetOutputPort("phase").Eval(sub(sys_.planner))[0]) == PickPhase.DONE:
+            return EventStatus.ReachedTermination(diagram, "done")
+        return EventStatus.Succeeded()
+
+    sim = Simulator(diagram, ctx)
+    sim.set_monitor(monitor_fn)
+    vis = sys_.station.visualizer
+    if vis is not None:
+        vis.StartRecording()
+    sim.Initialize()
+    sim.AdvanceTo(MAX_TRIAL_SIM_S)
+    if vis is not None:
+        vis.StopRecording()
+        vis.PublishRecording()
+        Path(record_html).parent.mkdir(parents=True, exist_ok=True)
+        Path(record_html).write_text(meshcat.StaticHtml())
+
+    outcome = sys_.monitor.GetOutputPort("outcome").Eval(sub(sys_.monitor))
+    phase = PickPhase(int(sys_.planner.GetOutputPort("phase").Eval(sub(sys_.planner))[0]))
+    cal = sys_.calibrator.GetOutputPort("status").Eval(sub(sys_.calibrator))
+    detection = sub(sys_.detector).get_abstract_state(0).get_value()
+    sel = sys_.selector.GetOutputPort("selection").Eval(sub(sys_.selector))
+    failure = perception_failure()
+    if failure is None and outcome.failure is not None:
+        failure = _MONITOR_FAILURES[outcome.failure]
+    if failure is None and not outcome.completed:
+        failure = "timeout"
+
+    pose_ms = None
+    if cal.wall_s and detection.wall_s:
+        t0 = time.perf_counter()
+        [grasp_pose(g, sys_.camera, cal.X_WC, spec.approach) for g in detection.grasps]
+        est_ms = (time.perf_counter() - t0) * 1000
+        frame = sub(sys_.grabber).get_abstract_state(0).get_value()
+        pose_ms = ((frame.capture_ms or 0.0) + (cal.wall_s[1] - cal.wall_s[0]) * 1000
+                   + (detection.wall_s[1] - detection.wall_s[0]) * 1000 + est_ms)
+    image = None
+    if image_out and detection.ran and detection.image is not None:
+        import cv2
+
+        chosen = [detection.grasps[sel.rank]] if sel.rank is not None else detection.grasps[:1]
+        Path(image_out).parent.mkdir(parents=True, exist_ok=True)
+        cv2.imwrite(str(image_out), draw_grasps(detection.image, chosen))
+        image = str(image_out)
+    from drake_grasp.core.objects import get_object
+
+    return NiryoTrialRecord(
+        key=spec.key, object=spec.object, pose=get_object(spec.object).rest_pose(spec.pose).name, pose_index=spec.pose,
+        gdp=spec.gdp, trial=spec.trial, seed=spec.seed, approach=spec.approach,
+        success=bool(outcome.success), completed=bool(outcome.completed) and failure is None, failure=failure,
+        phase_reached=phase.name.lower(),
+        inference_ms=detection.inference_ms, pose_generation_ms=pose_ms, ik_ms=sel.ik_ms if sel.ran else None,
+        grasp_rank=sel.rank, grasps_detected=len(detection.grasps), calibration_method=cal.method or None,
+        sim_time_s=round(ctx.get_time(), 3), wall_time_s=round(time.perf_counter() - wall0, 3),
+        lift_height_m=outcome.lift_height, slip_mm=outcome.slip_mm,
+        grasp_xyz=[] if sel.grasp is None else [round(float(v), 4) for v in sel.grasp.X_WG.translation()],
+        image=image,
+    )

@@ -1,0 +1,348 @@
+"""Training data of the cost-to-go network (the poster's "Approach" and "Dataset" panels).
+
+Each scene: one object (35 %) or clutter of 2-6 (catalogue objects at 0.85/1/1.15 scale and the
+procedural shapes; 15 % of scenes use only held-out shapes: the object-wise test set), placed at
+random on the table around the visuomotor workspace centre. IMAGES_PER_SCENE wrist-camera poses
+above it: the hand straight down over a random object (+-5 cm), at a random yaw, the camera 12 to
+42 cm above that object's top (the controller's range). Each image is 64x64 depth with the
+RealSense-like noise, and carries OFFSETS_PER_IMAGE hand-frame offsets (x, y, θ): half uniform in
+the action box (+-OFFSET_XY m, +-90 deg), half near true grasps, each labelled with the cost-to-go
+of the hand pose it leads to (`grasping.costtogo`).
+
+Layout: DIR/chunk_NNNNN.npz, each SCENES_PER_CHUNK scenes, arrays
+    depth (n, 64, 64) float16 metres (0 = missing), offsets (n, K, 3), cost (n, K), hand (n, 3),
+    camera_height (n,), scene (n,), unseen (n,) bool, test (n,) bool (image-wise held-out scenes)
+Generation is seeded per chunk and resumable: finished chunks are kept. DIR/collection.json records
+the seed, the command and the cost metric's version (`grasping.costtogo.METRIC_VERSION`); `load`
+refuses labels of another version, and `relabel` rewrites them in place (the scenes are rebuilt from
+the seed, the stored hands and offsets labelled anew; the images and offsets are those a fresh
+generation writes, since neither depends on the metric).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import multiprocessing as mp
+import sys
+import time
+import zlib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+IMAGES_PER_SCENE = 16
+OFFSETS_PER_IMAGE = 10
+SCENES_PER_CHUNK = 8
+OFFSET_XY = 0.05
+CAMERA_DISTANCE = (0.12, 0.42)
+UNSEEN_FRACTION = 0.15
+TEST_FRACTION = 0.1  # of the seen scenes, held out image-wise
+
+
+def offset_box() -> np.ndarray:
+    """(low, high) of the action box: x, y in metres, θ in radians."""
+    return np.array([[-OFFSET_XY, -OFFSET_XY, -math.pi / 2], [OFFSET_XY, OFFSET_XY, math.pi / 2]])
+
+
+def sample_offsets(rng, n: int) -> np.ndarray:
+    lo, hi = offset_box()
+    return rng.uniform(lo, hi, size=(n, 3))
+
+
+def offsets_near_grasps(rng, hand, grasps, n: int) -> np.ndarray:
+    """Offsets leading near true grasps (1 cm, 10 deg of noise), inside the action box; uniform
+    where the scene has no grasp in reach."""
+    from drake_grasp.visuomotor.cost import relative, wrap_half_turn
+
+    lo, hi = offset_box()
+    out = sample_offsets(rng, n)
+    if len(grasps) == 0:
+        return out
+    rel = relative(hand, grasps)
+    inside = np.all((rel[:, :2] >= lo[:2]) & (rel[:, :2] <= hi[:2]), axis=1)
+    if not inside.any():
+        return out
+    rel = rel[inside]
+    pick = rel[rng.integers(len(rel), size=n)]
+    pick[:, :2] += rng.normal(0, 0.01, (n, 2))
+    pick[:, 2] = wrap_half_turn(pick[:, 2] + rng.normal(0, math.radians(10), n))
+    pick[:, :2] = np.clip(pick[:, :2], lo[:2], hi[:2])
+    return pick
+
+
+def hand_camera_pose(hand, tcp_z):
+    """X_WC of the wrist camera for a downward hand at (x, y, θ) with the TCP at height tcp_z."""
+    from pydrake.math import RigidTransform, RotationMatrix
+
+    from drake_grasp.visuomotor.station import CAMERA_BEHIND_TCP
+
+    return RigidTransform(hand_rotation(hand[2]), [hand[0], hand[1], tcp_z + CAMERA_BEHIND_TCP])
+
+
+def hand_rotation(theta: float):
+    """R_WH of a downward hand whose closing axis (y) has yaw θ: columns x, y, z = approach (down)."""
+    from pydrake.math import RotationMatrix
+
+    c, s = math.cos(theta), math.sin(theta)
+    return RotationMatrix(np.array([[-s, c, 0.0], [c, s, 0.0], [0.0, 0.0, -1.0]]).T)
+
+
+_W = {}
+
+
+def _init():
+    from drake_grasp.core.scene import CATALOGUE_SCALES, object_pools
+    from drake_grasp.core.scene import SceneRenderer
+    from drake_grasp.visuomotor.station import visuomotor_scenario, WORKSPACE_CENTER
+
+    seen, unseen = object_pools(CATALOGUE_SCALES)
+    sc = visuomotor_scenario()
+    sc.workspace.center = list(WORKSPACE_CENTER)
+    _W["seen"], _W["unseen"] = list(seen), list(unseen)
+    _W["renderer"] = SceneRenderer({**seen, **unseen}, sc)
+
+
+def place_scene(rng, keys, n: int, renderer):
+    from drake_grasp.core.scene import place_objects
+    from drake_grasp.visuomotor.station import WORKSPACE_CENTER
+
+    half = 0.03 if n == 1 else 0.07
+    return place_objects(rng, keys, n, renderer.pool, WORKSPACE_CENTER, half)
+
+
+def scene_images(rng, placed, renderer, grasps, n_images: int, noise: bool = True) -> dict:
+    from drake_grasp.visuomotor.cost import compose, cost_to_go, object_top
+
+    K = OFFSETS_PER_IMAGE
+    depth = np.zeros((n_images, 64, 64), np.float16)
+    offsets = np.zeros((n_images, K, 3), np.float32)
+    cost = np.zeros((n_images, K), np.float32)
+    hands = np.zeros((n_images, 3), np.float32)
+    heights = np.zeros(n_images, np.float32)
+    for j in range(n_images):
+        target = placed[int(rng.integers(len(placed)))]
+        c = target.X_WO[:2, 3] + np.clip(rng.normal(0, 0.025, 2), -OFFSET_XY, OFFSET_XY)
+        hand = np.array([c[0], c[1], rng.uniform(-math.pi / 2, math.pi / 2)])
+        dist = rng.uniform(*CAMERA_DISTANCE)
+        from drake_grasp.visuomotor.station import CAMERA_BEHIND_TCP
+
+        tcp_z = object_top(target.model, target.X_WO) + dist - CAMERA_BEHIND_TCP
+        _, d = renderer.render(placed, hand_camera_pose(hand, tcp_z), rng, noise=noise)
+        o = np.vstack([sample_offsets(rng, K // 2), offsets_near_grasps(rng, hand, grasps.poses, K - K // 2)])
+        depth[j] = np.where(np.isfinite(d), d, 0.0)
+        offsets[j] = o
+        cost[j] = cost_to_go(compose(hand, o), grasps.poses)
+        hands[j] = hand
+        heights[j] = tcp_z + CAMERA_BEHIND_TCP
+    return {"depth": depth, "offsets": offsets, "cost": cost, "hand": hands, "camera_height": heights}
+
+
+def _chunk(args):
+    from drake_grasp.visuomotor.cost import METRIC_VERSION, true_grasps
+
+    out, c, seed = args
+    r = _W["renderer"]
+    parts = []
+    for s in range(c * SCENES_PER_CHUNK, (c + 1) * SCENES_PER_CHUNK):
+        rng = np.random.default_rng([seed, s])
+        unseen = rng.random() < UNSEEN_FRACTION
+        n = 1 if rng.random() < 0.35 else int(rng.integers(2, 7))
+        placed = place_scene(rng, _W["unseen"] if unseen else _W["seen"], n, r)
+        grasps = true_grasps([(p.model, p.X_WO) for p in placed])
+        part = scene_images(rng, placed, r, grasps, IMAGES_PER_SCENE)
+        m = IMAGES_PER_SCENE
+        test = (not unseen) and (zlib.crc32(f"{seed}:{s}".encode()) % 1000) < TEST_FRACTION * 1000
+        part.update(scene=np.full(m, s, np.int32), unseen=np.full(m, unseen), test=np.full(m, test))
+        parts.append(part)
+    data = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+    data["metric_version"] = np.array(METRIC_VERSION)
+    tmp = Path(out) / f".chunk_{c:05d}.tmp.npz"
+    np.savez_compressed(tmp, **data)
+    tmp.rename(Path(out) / f"chunk_{c:05d}.npz")  # a chunk exists only when complete
+    return c, len(data["cost"])
+
+
+def run_chunks(fn, jobs, workers: int, init, initargs=()):
+    """fn(job) for every job, in this process (workers <= 1) or in a pool whose workers first run
+    init(*initargs); yields the results as they come and closes the pool after the last."""
+    if workers <= 1:
+        init(*initargs)
+        yield from map(fn, jobs)
+        return
+    pool = mp.get_context("forkserver").Pool(workers, initializer=init, initargs=initargs)
+    try:
+        yield from pool.imap_unordered(fn, jobs)
+    finally:
+        pool.close()
+        pool.join()
+
+
+def read_collection(path, error=ValueError) -> dict:
+    """A data folder's collection.json ({} where there is none yet); `error` naming the file if it
+    is not JSON."""
+    path = Path(path)
+    if not path.exists():
+        return {}
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+        raise error(f"{path}: not JSON ({e})") from None
+
+
+def generate(out_dir, images: int, seed: int = 0, workers: int = 2, progress: bool = True) -> dict:
+    """Writes at least `images` images (whole chunks) and DIR/collection.json (seed, images: what
+    model cards cite); resumable, with the same seed only (ValueError naming the folder otherwise).
+    Returns a summary with images/s."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    per_chunk = SCENES_PER_CHUNK * IMAGES_PER_SCENE
+    chunks = math.ceil(images / per_chunk)
+    from drake_grasp.visuomotor.cost import METRIC_VERSION
+
+    mf = out / "collection.json"
+    old = read_collection(mf)
+    if old:
+        if old.get("kind") != OFFLINE_KIND or old.get("seed") != seed:
+            raise ValueError(f"{mf}: {old.get('kind')!r} data of seed {old.get('seed')!r}, not {OFFLINE_KIND!r} "
+                             f"of seed {seed}; use another --out")
+        check_metric(mf, old)
+    n_images = max(chunks * per_chunk, int(old.get("images", 0)))
+    meta = {"kind": OFFLINE_KIND, "seed": seed, "images": n_images, "metric_version": METRIC_VERSION,
+            "command": f"drake-grasp dataset visuomotor --out {out_dir} --images {n_images} --seed {seed}"}
+    mf.write_text(json.dumps(meta, indent=1) + "\n")
+    todo = [c for c in range(chunks) if not (out / f"chunk_{c:05d}.npz").exists()]
+    jobs = [(str(out), c, seed) for c in todo]
+    t0 = time.perf_counter()
+    written = 0
+    for k, (_, n) in enumerate(run_chunks(_chunk, jobs, workers, _init), 1):
+        written += n
+        if progress:
+            rate = written / (time.perf_counter() - t0)
+            sys.stderr.write(f"\rdataset visuomotor: {k}/{len(jobs)} chunks, {written} images, {rate:.0f} images/s, "
+                             f"eta {(len(jobs) - k) * per_chunk / rate:.0f} s   ")
+            sys.stderr.flush()
+    if progress and jobs:
+        sys.stderr.write("\n")
+    wall = time.perf_counter() - t0
+    return {"out": str(out), "images": chunks * per_chunk, "written": written, "wall_s": wall,
+            "images_per_s": written / wall if wall > 0 and written else None, "seed": seed}
+
+
+OFFLINE_KIND = "visuomotor offline"
+# relabel: the median cost of a chunk's offsets drawn near true grasps, at most (1.1-1.3 cm where the
+# scenes rebuilt match, 3.3-4.9 cm measured with another seed's)
+NEAR_COST_LIMIT = 0.022
+
+
+def check_metric(path, collection: dict) -> None:
+    """ValueError naming the collection file if its labels are of another metric version than
+    `grasping.costtogo.METRIC_VERSION` (a collection without the field is of version 1)."""
+    from drake_grasp.visuomotor.cost import METRIC_VERSION
+
+    v = collection.get("metric_version", 1)
+    if v != METRIC_VERSION:
+        fix = (f"relabel it: drake-grasp dataset visuomotor --relabel --out {Path(path).parent}"
+               if collection.get("kind") == OFFLINE_KIND else "collect it again into another folder")
+        raise ValueError(f"{path}: labels of cost metric version {v}, not {METRIC_VERSION}; {fix}")
+
+
+def _relabel_chunk(args):
+    from drake_grasp.visuomotor.cost import METRIC_VERSION, NO_GRASP_COST, compose, cost_to_go, true_grasps
+
+    path, seed = args
+    z = dict(np.load(path))
+    if int(z.get("metric_version", 1)) == METRIC_VERSION:
+        return path, None
+    r = _W["renderer"]
+    cost = np.zeros_like(z["cost"])
+    for s in np.unique(z["scene"]):
+        rng = np.random.default_rng([seed, int(s)])  # the draws of _chunk, up to the placement
+        unseen = rng.random() < UNSEEN_FRACTION
+        n = 1 if rng.random() < 0.35 else int(rng.integers(2, 7))
+        placed = place_scene(rng, _W["unseen"] if unseen else _W["seen"], n, r)
+        poses = true_grasps([(p.model, p.X_WO) for p in placed]).poses
+        for j in np.nonzero(z["scene"] == s)[0]:
+            cost[j] = cost_to_go(compose(z["hand"][j].astype(float), z["offsets"][j].astype(float)), poses)
+    near = float(np.median(cost[:, OFFSETS_PER_IMAGE // 2:]))
+    if near > NEAR_COST_LIMIT:
+        raise ValueError(f"{path}: the scenes rebuilt from seed {seed} do not match the chunk (the offsets drawn "
+                         f"near true grasps cost {near * 100:.1f} cm in the median); generate the data again")
+    z["cost"], z["metric_version"] = cost, np.array(METRIC_VERSION)
+    tmp = Path(path).with_name(f".{Path(path).stem}.tmp.npz")
+    np.savez_compressed(tmp, **z)
+    tmp.rename(path)  # chunk by chunk: an interrupted relabel resumes where it stopped
+    return path, near
+
+
+def relabel(out_dir, workers: int = 2, progress: bool = True) -> dict:
+    """Rewrites the cost labels of an offline data folder with the current metric, in place and
+    resumably; collection.json records the new version when every chunk has it. ValueError naming
+    the folder or the chunk where it cannot."""
+    from drake_grasp.visuomotor.cost import METRIC_VERSION
+
+    out = Path(out_dir)
+    mf = out / "collection.json"
+    meta = read_collection(mf)
+    if meta.get("kind") != OFFLINE_KIND:
+        raise ValueError(f"{mf}: not an offline visuomotor collection ({meta.get('kind')!r}); only those can be "
+                         "relabelled")
+    files = sorted(out.glob("chunk_*.npz"))
+    if not files:
+        raise ValueError(f"{out}: no chunk_*.npz files to relabel")
+    t0 = time.perf_counter()
+    done = 0
+    for k, (_, near) in enumerate(run_chunks(_relabel_chunk, [(str(f), meta["seed"]) for f in files], workers,
+                                             _init), 1):
+        done += near is not None
+        if progress:
+            sys.stderr.write(f"\rdataset visuomotor --relabel: {k}/{len(files)} chunks   ")
+            sys.stderr.flush()
+    if progress:
+        sys.stderr.write("\n")
+    meta["metric_version"] = METRIC_VERSION
+    mf.write_text(json.dumps(meta, indent=1) + "\n")
+    return {"out": str(out), "chunks": len(files), "relabelled": done, "metric_version": METRIC_VERSION,
+            "wall_s": time.perf_counter() - t0}
+
+
+@dataclass
+class CostToGoData:
+    depth: np.ndarray
+    offsets: np.ndarray
+    cost: np.ndarray
+    unseen: np.ndarray
+    test: np.ndarray
+    camera_height: np.ndarray
+
+    def subset(self, mask) -> "CostToGoData":
+        return CostToGoData(self.depth[mask], self.offsets[mask], self.cost[mask], self.unseen[mask], self.test[mask],
+                            self.camera_height[mask])
+
+    def __len__(self):
+        return len(self.cost)
+
+    @staticmethod
+    def concat(parts: list["CostToGoData"]) -> "CostToGoData":
+        return CostToGoData(*(np.concatenate([getattr(p, k) for p in parts])
+                              for k in ("depth", "offsets", "cost", "unseen", "test", "camera_height")))
+
+
+def load(data_dir) -> CostToGoData:
+    d = Path(data_dir)
+    files = sorted(d.glob("chunk_*.npz"))
+    if not files:
+        raise ValueError(f"{d}: no chunk_*.npz files (make them with `drake-grasp dataset visuomotor --out {d}`)")
+    collection = read_collection(d / "collection.json")
+    if collection:
+        check_metric(d / "collection.json", collection)
+    parts = {k: [] for k in ("depth", "offsets", "cost", "unseen", "test", "camera_height")}
+    for f in files:
+        try:
+            z = np.load(f)
+            for k in parts:
+                parts[k].append(z[k])
+        except (OSError, KeyError, ValueError) as e:
+            raise ValueError(f"{f}: not a visuomotor data chunk ({e})") from None
+    return CostToGoData(**{k: np.concatenate(v) for k, v in parts.items()})
