@@ -172,8 +172,12 @@ def cmd_experiment(args) -> int:
         print(f"error: unknown objects {bad}; choose from {list(CATALOGUE)}", file=sys.stderr)
         return 2
     specs = niryo_specs(args.objects, args.poses, args.gdps, args.trials, args.seed, args.approach)
+    from drake_grasp.core.weights import weights_sha256
+    from drake_grasp.niryo.detector import DEFAULT_WEIGHTS
+
+    # what decides the outcomes beyond the specs: the detector's weights
     config = {"objects": args.objects, "poses": args.poses, "gdps": args.gdps, "trials": args.trials, "seed": args.seed,
-              "approach": args.approach}
+              "approach": args.approach, "grconvnet_sha256": weights_sha256(DEFAULT_WEIGHTS)}
     print(f"niryo protocol: {len(specs)} trials -> {args.out}/results.sqlite", flush=True)
     try:
         records = run_campaign(specs, args.out, workers=args.workers, resume=args.resume, config=config,
