@@ -4,12 +4,11 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
 MODELS_DIR = ROOT / "models"
+RESULTS_DIR = ROOT / "results"
 DEFAULT_GRCONVNET = MODELS_DIR / "grconvnet_c16_rgbd.pt"
 DEFAULT_COSTTOGO = MODELS_DIR / "costtogo.pt"
-DEFAULT_COSTTOGO_M2 = MODELS_DIR / "costtogo_m2.pt"  # trained on the labels of cost metric version 2
 # models/costtogo_m2.pt continued through two on-policy (DAgger) rounds with hard negatives
 DEFAULT_COSTTOGO_M2H2 = MODELS_DIR / "costtogo_m2h2.pt"
-# the network methods' default: a pair, combined by control.visuomotor.ENSEMBLE (the larger
-# prediction); results/visuomotor_m2h2 holds its table, results/visuomotor_ens the previous default's
-# (DEFAULT_COSTTOGO, DEFAULT_COSTTOGO_M2)
+# the network methods' default: a pair, their predictions combined by the larger (the policy
+# config's ensemble rule); results/visuomotor_m2h2 holds its table (docs/artifacts.md)
 DEFAULT_VISUOMOTOR_NETWORKS = (DEFAULT_COSTTOGO, DEFAULT_COSTTOGO_M2H2)
