@@ -104,7 +104,7 @@ def test_bundle_round_trip_and_bad_bundle(tmp_path):
 
 
 def test_cli_calibrate_json():
-    out = subprocess.run([sys.executable, "-m", "drake_grasp.cli.main", "calibrate", "--gdp", "left", "--json"],
+    out = subprocess.run([sys.executable, "-m", "drake_grasp.cli.app", "calibrate", "--gdp", "left", "--json"],
                          capture_output=True, text=True, timeout=300, check=True)
     d = json.loads(out.stdout.strip().splitlines()[-1])
     assert d["gdp"] == "left" and d["found"]

@@ -310,7 +310,7 @@ def test_on_policy_collection_and_training_on_it(tmp_path, monkeypatch, capsys):
     tied to the weights that drove it, and training continues from weights on both data sets."""
     import json
 
-    from drake_grasp.cli.main import main
+    from drake_grasp.cli.app import main
     from drake_grasp.visuomotor import onpolicy as onp
     from drake_grasp.visuomotor.dataset import generate, load
     from drake_grasp.visuomotor.trial import trial_pool
@@ -447,7 +447,7 @@ def test_offline_data_records_its_seed_and_cards_cite_extra_data(tmp_path, capsy
     the model card with its own command and held-out figure."""
     import json
 
-    from drake_grasp.cli.main import main
+    from drake_grasp.cli.app import main
     from drake_grasp.visuomotor.dataset import generate
 
     a, b = tmp_path / "a", tmp_path / "b"
@@ -474,7 +474,7 @@ def test_labels_of_another_metric_are_refused_and_relabelled_in_place(tmp_path, 
     generation writes, keeping the images; a second relabel has nothing to do."""
     import json
 
-    from drake_grasp.cli.main import main
+    from drake_grasp.cli.app import main
     from drake_grasp.visuomotor.dataset import generate, load
     from drake_grasp.visuomotor import cost as costtogo
 

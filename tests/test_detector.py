@@ -69,7 +69,7 @@ def test_pose_estimator_keeps_rank_order(model):
 
 
 def test_cli_detect_on_a_capture_bundle(tmp_path):
-    run = lambda *a: subprocess.run([sys.executable, "-m", "drake_grasp.cli.main", *a], capture_output=True, text=True,
+    run = lambda *a: subprocess.run([sys.executable, "-m", "drake_grasp.cli.app", *a], capture_output=True, text=True,
                                     timeout=300)
     out = run("capture", "--gdp", "perpendicular", "--out", str(tmp_path / "b"))
     assert out.returncode == 0, out.stderr

@@ -118,7 +118,7 @@ def test_weights_round_trip_and_clear_errors(tmp_path):
 
 
 def test_continued_training_keeps_its_rounds_and_the_card_shows_them(tmp_path):
-    from drake_grasp.cli.main import _continue_rounds
+    from drake_grasp.niryo.train import continue_rounds as _continue_rounds
     from drake_grasp.niryo.card import write_grconvnet_card
 
     init = tmp_path / "init.json"
@@ -140,7 +140,7 @@ def test_continued_training_keeps_its_rounds_and_the_card_shows_them(tmp_path):
 
 
 def test_extra_data_joins_training_only_and_the_card_names_it(tmp_path):
-    from drake_grasp.cli.main import _extra_training_data
+    from drake_grasp.niryo.train import extra_training_data as _extra_training_data
     from drake_grasp.niryo.card import write_grconvnet_card
 
     write_tiny_cornell(tmp_path / "main", with_meta=True)

@@ -51,7 +51,7 @@ def test_closing_on_air_is_a_failure_not_a_success():
 
 def test_cli_pick_json_last_line():
     out = subprocess.run(
-        [sys.executable, "-m", "drake_grasp.cli.main", "pick", "--object", "cube", "--json"],
+        [sys.executable, "-m", "drake_grasp.cli.app", "pick", "--object", "cube", "--json"],
         capture_output=True, text=True, timeout=300, check=True,
     )
     record = json.loads(out.stdout.strip().splitlines()[-1])
@@ -65,7 +65,7 @@ def test_cli_bad_scenario_reports_file_and_field(tmp_path):
     bad = tmp_path / "bad.yaml"
     bad.write_text("objects:\n  - name: cube\n    xy: [0.5, 0.3]\n")
     out = subprocess.run(
-        [sys.executable, "-m", "drake_grasp.cli.main", "pick", "--scenario", str(bad), "--json"],
+        [sys.executable, "-m", "drake_grasp.cli.app", "pick", "--scenario", str(bad), "--json"],
         capture_output=True, text=True, timeout=120,
     )
     assert out.returncode == 2

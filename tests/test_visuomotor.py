@@ -88,7 +88,7 @@ def test_clutter_moving_moves_the_target_in_the_plant():
 
 
 def test_cli_names_bad_input(tmp_path, capsys):
-    from drake_grasp.cli.main import main
+    from drake_grasp.cli.app import main
 
     assert main(["experiment", "visuomotor", "--iterations", "0", "--trials", "2", "--out", str(tmp_path)]) == 2
     assert "iterations must be >= 1" in capsys.readouterr().err

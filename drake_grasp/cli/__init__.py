@@ -1,3 +1,3 @@
 """drake-grasp: the command line (argument parsing and printing only)."""
 
-from drake_grasp.cli.main import main  # noqa: F401
+from drake_grasp.cli.app import main  # noqa: F401

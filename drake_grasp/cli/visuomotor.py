@@ -1,5 +1,5 @@
-"""The visuomotor subcommands of `drake-grasp` (dataset / train / eval / experiment visuomotor,
-plot visuomotor); wired into the parser by drake_grasp.cli.main."""
+"""The visuomotor system's commands: experiment / dataset / train / eval visuomotor and its plots.
+Argument parsing and printing only: the work is done by drake_grasp.visuomotor."""
 
 from __future__ import annotations
 
@@ -8,6 +8,10 @@ from pathlib import Path
 
 
 from drake_grasp.cli.common import _emit
+from drake_grasp.core.paths import DEFAULT_COSTTOGO
+
+SCENARIOS = ["single", "clutter", "clutter-moving"]
+METHODS = ["ctr", "reg", "reg+ctr", "gpd", "oracle"]
 
 
 def cmd_dataset(args) -> int:
@@ -65,82 +69,45 @@ def _cmd_on_policy(args) -> int:
 def cmd_train(args) -> int:
     import torch
 
-    from drake_grasp.visuomotor.dataset import load
-    from drake_grasp.visuomotor.costtogo import evaluate, save_model, train
-
-    from drake_grasp.visuomotor.costtogo import CostToGoConfig, load_model, training_device
     from drake_grasp.core.errors import WeightsError
+    from drake_grasp.visuomotor.costtogo import CostToGoConfig
+    from drake_grasp.visuomotor.training import train_and_save
 
     torch.set_num_threads(args.threads)
-    try:  # before the data is loaded
-        training_device(args.device)
-    except ValueError as e:
-        print(f"error: --device: {e}", file=sys.stderr)
-        return 2
     if args.offset_frequencies < 0:
         print(f"error: --offset-frequencies must be >= 0, got {args.offset_frequencies}", file=sys.stderr)
         return 2
-    dirs = [str(Path(d).resolve()) for d in [args.data, *args.extra_data]]
-    if len(set(dirs)) < len(dirs):
-        print("error: a data folder is given twice (--data / --extra-data): its images would count twice",
-              file=sys.stderr)
-        return 2
+    cfg = CostToGoConfig(conv1=args.conv1, conv2=args.conv2, hidden=args.hidden, pool2=args.pool2,
+                         offset_frequencies=args.offset_frequencies, offset_gate=args.offset_gate)
     try:
-        data = load(args.data)
-        extra_sets = [load(d) for d in args.extra_data]
+        meta = train_and_save(args.data, args.out, cfg, extra_data=args.extra_data, init_path=args.init,
+                              epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
+                              max_minutes=args.max_minutes, device=args.device,
+                              command="drake-grasp " + " ".join(sys.argv[1:]))
+    except WeightsError as e:
+        print(f"error: --init: {e}", file=sys.stderr)
+        return 2
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    init = None
-    if args.init:
-        try:
-            init = load_model(args.init)
-        except WeightsError as e:
-            print(f"error: --init: {e}", file=sys.stderr)
-            return 2
-    cfg = CostToGoConfig(conv1=args.conv1, conv2=args.conv2, hidden=args.hidden, pool2=args.pool2,
-                         offset_frequencies=args.offset_frequencies, offset_gate=args.offset_gate)
-    model, info = train(data, epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
-                        max_minutes=args.max_minutes, config=cfg, extra=extra_sets, init=init, device=args.device)
-    img = evaluate(model, data.subset(data.test & ~data.unseen))
-    obj = evaluate(model, data.subset(data.unseen))
-    from drake_grasp.visuomotor.cost import METRIC_VERSION
-
-    extra = {"data": str(args.data), "images": len(data), "metric_version": METRIC_VERSION,
-             "seed": args.seed, "lr": args.lr, "batch_size": args.batch_size,
-             "epochs": args.epochs, "image_wise": img, "object_wise": obj,
-             "best_epoch": info["best_epoch"], "history": info["history"], "device": info["device"],
-             "command": "drake-grasp " + " ".join(sys.argv[1:])}
-    if init is not None:
-        extra["init"] = str(args.init)
-    if extra_sets:
-        extra["extra_data"] = [{"data": str(d), "images": len(e), "held_out": evaluate(model, e.subset(e.test))}
-                               for d, e in zip(args.extra_data, extra_sets)]
-    save_model(model, args.out, extra)
-    from drake_grasp.visuomotor.card import write_costtogo_card
-
-    card = write_costtogo_card(args.out)
+    img, obj = meta["image_wise"], meta["object_wise"]
     onp = "".join(f", {_cm(e['held_out']['l1_m'])} cm (held-out images of {e['data']})"
-                  for e in extra.get("extra_data", []))
-    print(f"saved {args.out} and {card}: held-out L1 {_cm(img['l1_m'])} cm (seen shapes), "
+                  for e in meta.get("extra_data", []))
+    print(f"saved {args.out} and {meta['card']}: held-out L1 {_cm(img['l1_m'])} cm (seen shapes), "
           f"{_cm(obj['l1_m'])} cm (unseen shapes){onp}")
-    _emit(args, {k: v for k, v in extra.items() if k != "history"})
+    _emit(args, {k: v for k, v in meta.items() if k not in ("history", "card")})
     return 0
 
 
 def cmd_eval(args) -> int:
-    from drake_grasp.visuomotor.dataset import load
-    from drake_grasp.visuomotor.costtogo import evaluate, load_model
     from drake_grasp.core.errors import WeightsError
+    from drake_grasp.visuomotor.training import evaluate_weights
 
     try:
-        model = load_model(args.weights)
-        data = load(args.data)
+        img, obj = evaluate_weights(args.weights, args.data)
     except (WeightsError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    img = evaluate(model, data.subset(data.test & ~data.unseen))
-    obj = evaluate(model, data.subset(data.unseen))
     print(f"held-out L1: {_cm(img['l1_m'])} cm on {img['images']} images of seen shapes, "
           f"{_cm(obj['l1_m'])} cm on {obj['images']} images of unseen shapes")
     _emit(args, {"image_wise": img, "object_wise": obj, "weights": str(args.weights)})
@@ -192,3 +159,80 @@ def cmd_plot(args) -> int:
     print(f"wrote {', '.join(out['files'])}")
     _emit(args, out)
     return 0
+
+
+# ---- parsers ---------------------------------------------------------------------------------
+def add_experiment(sub) -> None:
+    e = sub.add_parser("visuomotor", help="a visuomotor campaign: one scenario x method x motion noise",
+                       description="Trials of the closed-loop visuomotor controller (or a one-shot baseline) in "
+                                   "one scenario; one SQLite row per trial, resumable.")
+    e.add_argument("--scenario", default="single", choices=SCENARIOS, help="the scene (default single)")
+    e.add_argument("--method", default="ctr", choices=METHODS, help="the controller (default ctr)")
+    e.add_argument("--trials", type=int, default=400, help="trials (default 400)")
+    e.add_argument("--iterations", type=int, default=75, help="control iterations at most (default 75)")
+    e.add_argument("--motion-noise", action="store_true", help="perturb every commanded motion")
+    e.add_argument("--weights", nargs="+", default=None,
+                   help="ctr/reg/reg+ctr: the cost network's weights (default models/costtogo.pt and "
+                        "models/costtogo_m2h2.pt; several files: the larger of their predictions); "
+                        "a campaign is tied to its weights' SHA-256, so other weights need another --out")
+    e.add_argument("--workers", type=int, default=2)
+    e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--out", default="runs/visuomotor", help="campaign folder (default runs/visuomotor)")
+    e.add_argument("--resume", action="store_true", help="skip the trials already in OUT/results.sqlite")
+    e.add_argument("--retry-errors", action="store_true",
+                   help="with --resume: run the stored trials whose record is an error again")
+    e.add_argument("--json", action="store_true")
+    e.set_defaults(func=cmd_experiment)
+
+
+def add_dataset(sub) -> None:
+    ds = sub.add_parser("visuomotor", help="64x64 depth images with cost-to-go labels (offline or on-policy)")
+    ds.add_argument("--out", required=True)
+    ds.add_argument("--images", type=int, default=100000, help="depth images to generate")
+    ds.add_argument("--seed", type=int, default=0)
+    ds.add_argument("--workers", type=int, default=2)
+    ds.add_argument("--relabel", action="store_true", help="rewrite the cost labels in --out with the current cost "
+                    "metric (scenes rebuilt from the collection's seed, no rendering; resumable)")
+    ds.add_argument("--on-policy", action="store_true", help="images of the closed loop driven by --weights in "
+                    "physics trials on training shapes, labelled (a DAgger round)")
+    ds.add_argument("--weights", nargs="+", default=None, help="--on-policy: the cost network(s) driving the loop "
+                    "(several: combined as the experiments do; default the experiments' pair)")
+    ds.add_argument("--trials", type=int, default=400, help="--on-policy: closed-loop approaches")
+    ds.add_argument("--json", action="store_true")
+    ds.set_defaults(func=cmd_dataset)
+
+
+def add_train(sub) -> None:
+    tr = sub.add_parser("visuomotor", help="train the cost-to-go network on a `dataset visuomotor` folder")
+    tr.add_argument("--data", required=True, help="a `dataset visuomotor` folder")
+    tr.add_argument("--out", default=str(DEFAULT_COSTTOGO), help=f"weights to write (default {DEFAULT_COSTTOGO})")
+    tr.add_argument("--epochs", type=int, default=12)
+    tr.add_argument("--batch-size", type=int, default=256)
+    tr.add_argument("--lr", type=float, default=3e-4)
+    tr.add_argument("--max-minutes", type=float, default=None, help="stop before passing this budget")
+    tr.add_argument("--threads", type=int, default=2)
+    tr.add_argument("--device", default="cpu", help="the torch device to train on (cpu, cuda, cuda:1); "
+                    "the result is the same network on the CPU")
+    tr.add_argument("--init", help="continue training from these weights (their config is kept)")
+    tr.add_argument("--extra-data", action="append", default=[], metavar="DIR",
+                    help="a `dataset visuomotor --on-policy` folder added to the training images (repeatable; "
+                    "5 %% of its training images join the validation slice, its held-out trials are reported)")
+    tr.add_argument("--conv1", type=int, default=32, help="filters of the first convolution")
+    tr.add_argument("--conv2", type=int, default=32, help="filters of the second convolution")
+    tr.add_argument("--hidden", type=int, default=256, help="units of the first fully connected layer")
+    tr.add_argument("--pool2", type=int, default=2, help="max-pooling after the second convolution")
+    tr.add_argument("--offset-frequencies", type=int, default=0, help="Fourier terms of the offset encoding "
+                    "(0: x, y, cos 2θ, sin 2θ only)")
+    tr.add_argument("--offset-gate", action="store_true", help="the first layer's offset weights depend on the "
+                    "image; with --init of a plain network, it continues from that one with the gate added at zero")
+    tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("--json", action="store_true")
+    tr.set_defaults(func=cmd_train)
+
+
+def add_eval(sub) -> None:
+    ev = sub.add_parser("visuomotor", help="held-out L1 of a cost-to-go network")
+    ev.add_argument("--data", required=True)
+    ev.add_argument("--weights", default=str(DEFAULT_COSTTOGO), help=f"default {DEFAULT_COSTTOGO}")
+    ev.add_argument("--json", action="store_true")
+    ev.set_defaults(func=cmd_eval)

@@ -8,17 +8,21 @@ object-wise = scenes made only of shapes never seen in training.
 
 from __future__ import annotations
 
+import json
 import math
 import sys
 import time
 from dataclasses import asdict, dataclass
+from pathlib import Path
 
 import cv2
 import numpy as np
 import torch
 
+from drake_grasp.niryo.card import GROUND_TRUTH, write_grconvnet_card
+from drake_grasp.niryo.dataset import data_command, find_samples, image_wise_split, object_wise_split
+from drake_grasp.niryo.grconvnet import GRConvNet, GRConvNetConfig, count_parameters, load_model, save_model
 from drake_grasp.niryo.rectangles import cornell_correct
-from drake_grasp.niryo.grconvnet import GRConvNet, GRConvNetConfig, count_parameters, save_model
 from drake_grasp.niryo.preprocess import crop_transform, decode, grasp_targets, network_input, transform_rect
 
 REGION = 336  # pixels kept around each crop centre, enough for rotation and zoom-out
@@ -139,3 +143,107 @@ def train(
     model.eval()
     return model, {"history": history, "best_epoch": best.get("epoch"), "best_val_accuracy": best["accuracy"],
                    "config": asdict(config), "train_images": len(train_set), "val_images": len(val_set)}
+
+
+# ---- the training run behind `drake-grasp train grconvnet` / `eval grconvnet` -------------------
+def grconvnet_sets(data, seed: int, val_fraction: float):
+    """(training, image-wise test, object-wise test) samples of a Cornell-format folder: an
+    image-wise split of every sample, and the held-out (unseen) shapes where the folder has them."""
+    samples = find_samples(data)
+    train_s, test_s = image_wise_split(samples, val_fraction, seed)
+    try:
+        _, unseen = object_wise_split(samples)
+    except ValueError:
+        unseen = []
+    return train_s, test_s, unseen
+
+
+def extra_training_data(folders, data, train_s) -> list[dict]:
+    """Appends the seen-shape scenes of each --extra-data folder to train_s (training only: the
+    held-out and validation images stay those of --data, so rounds stay comparable and no image the
+    model trained on becomes test data). Returns what was added, for the weights' metadata."""
+    added, seen_folders = [], set()
+    for folder in folders or []:
+        if Path(folder).resolve() == Path(data).resolve():
+            raise ValueError(f"{folder} is --data itself; its held-out images would be trained on")
+        if Path(folder).resolve() in seen_folders:
+            raise ValueError(f"--extra-data {folder} is given twice; its images would count twice")
+        seen_folders.add(Path(folder).resolve())
+        seen = [s for s in find_samples(folder) if s.meta.get("split", "seen") == "seen"]
+        train_s.extend(seen)
+        added.append({"path": str(folder), "images": len(seen), "command": data_command(folder)})
+    return added
+
+
+def continue_rounds(extra: dict, init_json: Path) -> None:
+    """Training continued from --init weights: their rounds and history come first, this run is
+    the next round (epochs numbered round.epoch)."""
+    prev = json.loads(init_json.read_text()) if init_json.exists() else {}
+    rounds = prev.get("training_rounds") or [{"command": c.strip()} for c in prev.get("command", "").split("\n") if c.strip()]
+    r = len(rounds) + 1
+    hist = [dict(h, epoch=f"{r}.{h['epoch']}") for h in extra["history"]]
+    extra["history"] = prev.get("history", []) + hist
+    extra["best_epoch"] = f"{r}.{extra['best_epoch']}"
+    extra["epochs_run"] = len(extra["history"])
+    extra["training_rounds"] = rounds + [{"command": extra["command"], "labels": f"labels: {GROUND_TRUTH}",
+                                          "extra_data": extra.get("extra_data", [])}]
+
+
+def train_and_save(data, out, config: GRConvNetConfig, *, epochs: int, batch_size: int, lr: float, seed: int,
+                   val_fraction: float, max_minutes: float | None, bf16: bool, init_path=None, extra_data=(),
+                   command: str = "", log=print) -> dict:
+    """The whole run: splits, a validation slice of the training images for model selection (never
+    the held-out test set), training, held-out scores, the weights and their model card. Returns the
+    metadata saved beside the weights (with `card`)."""
+    train_s, test_s, unseen = grconvnet_sets(data, seed, val_fraction)
+    init = None
+    if init_path:
+        init = load_model(init_path)
+        config = init.config
+    n_val = max(1, len(train_s) // 10)
+    val_s, train_s = train_s[:n_val], train_s[n_val:]
+    try:
+        added = extra_training_data(extra_data, data, train_s)
+    except ValueError as e:
+        raise ValueError(f"--extra-data: {e}") from None
+    log(f"preparing {len(train_s)} training, {len(val_s)} validation and {len(test_s)} held-out test images ...")
+    train_p = [prepare(s) for s in train_s]
+    val_p = [prepare(s) for s in val_s]
+    test_p = [prepare(s) for s in test_s]
+    model, info = train(train_p, val_p, config, epochs=epochs, batch_size=batch_size, lr=lr, seed=seed,
+                        max_minutes=max_minutes, out_path=out, bf16=bf16, init=init)
+    res_img = evaluate(model, test_p)
+    res_obj = evaluate(model, [prepare(s) for s in unseen]) if unseen else {"accuracy": None, "images": 0}
+    extra = {
+        "data": str(data),
+        "extra_data": added,
+        "seed": seed,
+        "image_wise_accuracy": res_img["accuracy"],
+        "image_wise_images": res_img["images"],
+        "object_wise_accuracy": res_obj["accuracy"],
+        "object_wise_images": res_obj["images"],
+        "best_epoch": info["best_epoch"],
+        "selection": "best epoch by accuracy on a validation slice (10 %) of the training images",
+        "epochs_run": len(info["history"]),
+        "history": info["history"],
+        "command": command,
+    }
+    if init is not None:
+        continue_rounds(extra, Path(init_path).with_suffix(".json"))
+    save_model(model, out, extra)
+    return {**extra, "card": str(write_grconvnet_card(out))}
+
+
+def evaluate_weights(weights, data, *, all_test: bool, seed: int, val_fraction: float) -> tuple[dict, dict]:
+    """(image-wise, object-wise) Cornell scores of `weights` on `data`: its held-out split, or with
+    `all_test` every seen-shape scene (a folder generated only for testing)."""
+    model = load_model(weights)
+    if all_test:
+        samples = find_samples(data)
+        test_s = [s for s in samples if s.meta.get("split", "seen") == "seen"]
+        unseen = [s for s in samples if s.meta.get("split") == "unseen"]
+    else:
+        _, test_s, unseen = grconvnet_sets(data, seed, val_fraction)
+    img = evaluate(model, [prepare(s) for s in test_s])
+    obj = evaluate(model, [prepare(s) for s in unseen]) if unseen else {"accuracy": None, "images": 0}
+    return img, obj

@@ -1,29 +1,20 @@
-"""drake-grasp: command-line entry point. Every subcommand takes --json, which makes the last line
-of stdout one JSON object.
-
-    drake-grasp pick --object cube [--pose K] [--seed N] [--meshcat] [--record FILE.html] [--json]
-    drake-grasp demo [--out DIR] [--json]
-    drake-grasp experiment niryo [--objects ...] [--poses K] [--gdps ...] [--trials 7] [--workers N]
-                                 [--seed S] [--out DIR] [--resume] [--json]
-    drake-grasp plot RUN_DIR
-    drake-grasp calibrate --gdp right|perpendicular|left|all [--json]
-    drake-grasp capture --gdp NAME --out DIR
-    drake-grasp assets [--check]
-"""
+"""The Niryo GR-ConvNet system's commands: pick, demo, experiment niryo, calibrate, capture,
+detect, dataset / train / eval grconvnet, and its plots. Argument parsing and printing only: the work
+is done by drake_grasp.niryo."""
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from pathlib import Path
 
-from drake_grasp.cli.common import _emit
+from drake_grasp.cli.common import _emit, fmt as _fmt
 from drake_grasp.core.objects import CATALOGUE
 from drake_grasp.core.paths import DEFAULT_GRCONVNET
 
 PICK_JITTER_M = 0.003
 PICK_JITTER_DEG = 3.0
+GDPS = ["perpendicular", "right", "left"]
 
 
 def _pick_one(name, pose, seed, args, meshcat=None, record=None, scenario=None):
@@ -149,20 +140,6 @@ def cmd_demo(args) -> int:
 
 
 def cmd_experiment(args) -> int:
-    if args.kind == "visuomotor":
-        from drake_grasp.cli import visuomotor as cli_visuomotor
-
-        args.out = args.out or "runs/visuomotor"
-        args.trials = 400 if args.trials is None else args.trials
-        return cli_visuomotor.cmd_experiment(args)
-    if args.weights is not None:
-        print("error: --weights is for the visuomotor experiment's network methods", file=sys.stderr)
-        return 2
-    if args.retry_errors:
-        print("error: --retry-errors is for the visuomotor experiment", file=sys.stderr)
-        return 2
-    args.out = args.out or "runs/niryo"
-    args.trials = 7 if args.trials is None else args.trials
     from drake_grasp.niryo.protocol import niryo_specs, run_campaign
     from drake_grasp.niryo.metrics import by_gdp, summarise
     from drake_grasp.core.store import StoreError
@@ -206,31 +183,7 @@ def cmd_experiment(args) -> int:
     return 0
 
 
-def _fmt(v):
-    return "n/a" if v is None else f"{v:.1f}"
-
-
-def _has_visuomotor(run_dir) -> bool:
-    from drake_grasp.core.store import ResultsStore, StoreError
-
-    path = Path(run_dir) / "results.sqlite"
-    if not path.exists():
-        return False
-    try:
-        store = ResultsStore(path)
-    except StoreError:
-        return False
-    try:
-        return any(c.startswith("visuomotor/") for c in store.campaigns())
-    finally:
-        store.close()
-
-
 def cmd_plot(args) -> int:
-    if _has_visuomotor(args.run_dir):
-        from drake_grasp.cli import visuomotor as cli_visuomotor
-
-        return cli_visuomotor.cmd_plot(args)
     from drake_grasp.niryo.report import make_report
 
     try:
@@ -310,14 +263,7 @@ def cmd_capture(args) -> int:
 
 
 def cmd_dataset(args) -> int:
-    if args.kind == "visuomotor":
-        from drake_grasp.cli import visuomotor as cli_visuomotor
-
-        return cli_visuomotor.cmd_dataset(args)
-    if args.on_policy:
-        print("error: --on-policy is for visuomotor data only", file=sys.stderr)
-        return 2
-    if args.kind == "grconvnet" and args.relabel:
+    if args.relabel:
         from drake_grasp.niryo.dataset import RelabelError, relabel
 
         try:
@@ -329,183 +275,59 @@ def cmd_dataset(args) -> int:
               f"{summary['mean_positives']:.1f} positive rectangles per scene, {summary['empty_scenes']} without any")
         _emit(args, summary)
         return 0
-    if args.kind == "grconvnet":
-        from drake_grasp.niryo.dataset import DatasetError, generate
+    from drake_grasp.niryo.dataset import DatasetError, generate
 
-        try:
-            summary = generate(args.out, args.scenes, args.seed, args.workers)
-        except DatasetError as e:
-            print(f"error: {e}", file=sys.stderr)
-            return 2
-        print(f"{summary['written']} scenes written to {args.out} in {summary['wall_s']:.0f} s "
-              f"({summary['scenes_per_s'] or 0:.1f}/s); {summary['mean_positives'] or 0:.1f} positive rectangles "
-              f"per scene, {summary['empty_scenes']} scenes without any")
-        _emit(args, summary)
-        return 0
-    print(f"error: dataset kind {args.kind!r} is not available yet", file=sys.stderr)
-    return 2
-
-
-def _grconvnet_sets(data, seed, val_fraction):
-    from drake_grasp.niryo.dataset import find_samples, image_wise_split, object_wise_split
-
-    samples = find_samples(data)
-    train_s, test_s = image_wise_split(samples, val_fraction, seed)
     try:
-        _, unseen = object_wise_split(samples)
-    except ValueError:
-        unseen = []
-    return train_s, test_s, unseen
+        summary = generate(args.out, args.scenes, args.seed, args.workers)
+    except DatasetError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print(f"{summary['written']} scenes written to {args.out} in {summary['wall_s']:.0f} s "
+          f"({summary['scenes_per_s'] or 0:.1f}/s); {summary['mean_positives'] or 0:.1f} positive rectangles "
+          f"per scene, {summary['empty_scenes']} scenes without any")
+    _emit(args, summary)
+    return 0
 
 
 def cmd_train(args) -> int:
-    if args.kind == "visuomotor":
-        from drake_grasp.cli import visuomotor as cli_visuomotor
-        from drake_grasp.core.paths import DEFAULT_COSTTOGO
-
-        args.out = args.out or str(DEFAULT_COSTTOGO)
-        args.batch_size = args.batch_size or 256
-        args.lr = args.lr or 3e-4
-        return cli_visuomotor.cmd_train(args)
-    if args.device != "cpu":
-        print("error: --device is for visuomotor training (grconvnet trains on the CPU)", file=sys.stderr)
-        return 2
-    args.out = args.out or str(DEFAULT_GRCONVNET)
-    args.batch_size = args.batch_size or 8
-    args.lr = args.lr or 1e-3
     import torch
 
-    from drake_grasp.niryo.grconvnet import GRConvNetConfig, save_model
-    from drake_grasp.niryo.train import evaluate, prepare, train
+    from drake_grasp.core.errors import WeightsError
+    from drake_grasp.niryo.grconvnet import GRConvNetConfig
+    from drake_grasp.niryo.train import train_and_save
 
     torch.set_num_threads(args.threads)
     try:
-        train_s, test_s, unseen = _grconvnet_sets(args.data, args.seed, args.val_fraction)
+        extra = train_and_save(args.data, args.out, GRConvNetConfig(channels=args.channels, modality=args.modality),
+                               epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
+                               val_fraction=args.val_fraction, max_minutes=args.max_minutes, bf16=not args.fp32,
+                               init_path=args.init, extra_data=args.extra_data,
+                               command="drake-grasp " + " ".join(sys.argv[1:]), log=lambda m: print(m, flush=True))
+    except WeightsError as e:
+        print(f"error: --init: {e}", file=sys.stderr)
+        return 2
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    cfg = GRConvNetConfig(channels=args.channels, modality=args.modality)
-    init = None
-    if args.init:
-        from drake_grasp.core.errors import WeightsError
-        from drake_grasp.niryo.grconvnet import load_model
-
-        try:
-            init = load_model(args.init)
-        except WeightsError as e:
-            print(f"error: --init: {e}", file=sys.stderr)
-            return 2
-        cfg = init.config
-    # Model selection uses a validation slice of the training images, never the held-out test set.
-    n_val = max(1, len(train_s) // 10)
-    val_s, train_s = train_s[:n_val], train_s[n_val:]
-    try:
-        extra_data = _extra_training_data(args.extra_data, args.data, train_s)
-    except ValueError as e:
-        print(f"error: --extra-data: {e}", file=sys.stderr)
-        return 2
-    print(f"preparing {len(train_s)} training, {len(val_s)} validation and {len(test_s)} held-out test images ...",
-          flush=True)
-    train_p = [prepare(s) for s in train_s]
-    val_p = [prepare(s) for s in val_s]
-    test_p = [prepare(s) for s in test_s]
-    model, info = train(train_p, val_p, cfg, epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
-                        seed=args.seed, max_minutes=args.max_minutes, out_path=args.out, bf16=not args.fp32,
-                        init=init)
-    res_img = evaluate(model, test_p)
-    res_obj = evaluate(model, [prepare(s) for s in unseen]) if unseen else {"accuracy": None, "images": 0}
-    extra = {
-        "data": str(args.data),
-        "extra_data": extra_data,
-        "seed": args.seed,
-        "image_wise_accuracy": res_img["accuracy"],
-        "image_wise_images": res_img["images"],
-        "object_wise_accuracy": res_obj["accuracy"],
-        "object_wise_images": res_obj["images"],
-        "best_epoch": info["best_epoch"],
-        "selection": "best epoch by accuracy on a validation slice (10 %) of the training images",
-        "epochs_run": len(info["history"]),
-        "history": info["history"],
-        "command": "drake-grasp " + " ".join(sys.argv[1:]),
-    }
-    if init is not None:
-        _continue_rounds(extra, Path(args.init).with_suffix(".json"))
-    save_model(model, args.out, extra)
-    from drake_grasp.niryo.card import write_grconvnet_card
-
-    card = write_grconvnet_card(args.out)
-    print(f"saved {args.out} and its model card {card}: image-wise {res_img['accuracy']}, "
-          f"object-wise {res_obj['accuracy']}")
+    print(f"saved {args.out} and its model card {extra['card']}: image-wise {extra['image_wise_accuracy']}, "
+          f"object-wise {extra['object_wise_accuracy']}")
     _emit(args, {k: v for k, v in extra.items() if k != "history"})
     return 0
 
 
-def _extra_training_data(folders, data, train_s) -> list[dict]:
-    """Appends the seen-shape scenes of each --extra-data folder to train_s (training only: the
-    held-out and validation images stay those of --data, so rounds stay comparable and no image the
-    model trained on becomes test data). Returns what was added, for the weights' metadata."""
-    from drake_grasp.niryo.dataset import data_command, find_samples
-
-    added, seen_folders = [], set()
-    for folder in folders or []:
-        if Path(folder).resolve() == Path(data).resolve():
-            raise ValueError(f"{folder} is --data itself; its held-out images would be trained on")
-        if Path(folder).resolve() in seen_folders:
-            raise ValueError(f"--extra-data {folder} is given twice; its images would count twice")
-        seen_folders.add(Path(folder).resolve())
-        seen = [s for s in find_samples(folder) if s.meta.get("split", "seen") == "seen"]
-        train_s.extend(seen)
-        added.append({"path": str(folder), "images": len(seen), "command": data_command(folder)})
-    return added
-
-
-def _continue_rounds(extra: dict, init_json: Path) -> None:
-    """Training continued from --init weights: their rounds and history come first, this run is
-    the next round (epochs numbered round.epoch)."""
-    from drake_grasp.niryo.card import GROUND_TRUTH
-
-    prev = json.loads(init_json.read_text()) if init_json.exists() else {}
-    rounds = prev.get("training_rounds") or [{"command": c.strip()} for c in prev.get("command", "").split("\n") if c.strip()]
-    r = len(rounds) + 1
-    hist = [dict(h, epoch=f"{r}.{h['epoch']}") for h in extra["history"]]
-    extra["history"] = prev.get("history", []) + hist
-    extra["best_epoch"] = f"{r}.{extra['best_epoch']}"
-    extra["epochs_run"] = len(extra["history"])
-    extra["training_rounds"] = rounds + [{"command": extra["command"], "labels": f"labels: {GROUND_TRUTH}",
-                                          "extra_data": extra.get("extra_data", [])}]
-
-
 def cmd_eval(args) -> int:
-    if args.kind == "visuomotor":
-        from drake_grasp.cli import visuomotor as cli_visuomotor
-        from drake_grasp.core.paths import DEFAULT_COSTTOGO
-
-        args.weights = args.weights or str(DEFAULT_COSTTOGO)
-        return cli_visuomotor.cmd_eval(args)
-    args.weights = args.weights or str(DEFAULT_GRCONVNET)
     import torch
 
     from drake_grasp.core.errors import WeightsError
-    from drake_grasp.niryo.grconvnet import load_model
-    from drake_grasp.niryo.train import evaluate, prepare
+    from drake_grasp.niryo.train import evaluate_weights
 
     torch.set_num_threads(args.threads)
     try:
-        model = load_model(args.weights)
-        if args.all:
-            # a folder generated only for testing: every seen-shape scene is image-wise test data
-            from drake_grasp.niryo.dataset import find_samples
-
-            samples = find_samples(args.data)
-            test_s = [s for s in samples if s.meta.get("split", "seen") == "seen"]
-            unseen = [s for s in samples if s.meta.get("split") == "unseen"]
-        else:
-            _, test_s, unseen = _grconvnet_sets(args.data, args.seed, args.val_fraction)
+        img, obj = evaluate_weights(args.weights, args.data, all_test=args.all, seed=args.seed,
+                                    val_fraction=args.val_fraction)
     except (WeightsError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    img = evaluate(model, [prepare(s) for s in test_s])
-    obj = evaluate(model, [prepare(s) for s in unseen]) if unseen else {"accuracy": None, "images": 0}
     print(f"image-wise: {img['accuracy']} on {img['images']} images; object-wise (unseen shapes): "
           f"{obj['accuracy']} on {obj['images']} images; {img['mean_inference_ms']:.1f} ms per image")
     _emit(args, {"image_wise_accuracy": img["accuracy"], "object_wise_accuracy": obj["accuracy"],
@@ -552,17 +374,10 @@ def cmd_detect(args) -> int:
     return 0 if rows else 1
 
 
-def cmd_assets(args) -> int:
-    from drake_grasp.core import assets
-
-    return assets.main(["--check"] if args.check else [])
-
-
-def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="drake-grasp", description="Vision-based grasping in Drake, judged by physics.")
-    sub = ap.add_subparsers(dest="command", required=True)
-
-    p = sub.add_parser("pick", help="pick one object with a grasp from its known geometry")
+# ---- parsers ---------------------------------------------------------------------------------
+def add_commands(sub) -> None:
+    """The Niryo system's top-level commands."""
+    p = sub.add_parser("pick", help="pick one object with a grasp from its known geometry (no perception)")
     p.add_argument("--object", choices=list(CATALOGUE), help="catalogue object")
     p.add_argument("--pose", default="0", help="catalogue pose, by index or name (default 0)")
     p.add_argument("--seed", type=int, default=0, help="seeds the object's pose jitter (+-3 mm, +-3 deg)")
@@ -580,41 +395,6 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--seed", type=int, default=0)
     d.add_argument("--json", action="store_true")
     d.set_defaults(func=cmd_demo)
-
-    e = sub.add_parser("experiment", help="run an experimental protocol")
-    e.add_argument("kind", choices=["niryo", "visuomotor"])
-    e.add_argument("--objects", nargs="+", default=list(CATALOGUE))
-    e.add_argument("--poses", type=int, default=3, help="catalogue poses per object")
-    e.add_argument("--gdps", nargs="+", default=["perpendicular", "right", "left"],
-                   choices=["perpendicular", "right", "left"])
-    e.add_argument("--trials", type=int, default=None, help="niryo: trials per scene and GDP (7); visuomotor: trials (400)")
-    e.add_argument("--approach", choices=["camera", "vertical"], default="vertical",
-                   help="execute grasps straight down (default) or along the camera's optical axis")
-    e.add_argument("--workers", type=int, default=2)
-    e.add_argument("--seed", type=int, default=0)
-    e.add_argument("--out", default=None, help="campaign folder (default runs/niryo or runs/visuomotor)")
-    e.add_argument("--scenario", default="single", choices=["single", "clutter", "clutter-moving"],
-                   help="visuomotor: the scene")
-    e.add_argument("--method", default="ctr", choices=["ctr", "reg", "reg+ctr", "gpd", "oracle"],
-                   help="visuomotor: the controller")
-    e.add_argument("--iterations", type=int, default=75, help="visuomotor: control iterations at most")
-    e.add_argument("--motion-noise", action="store_true", help="visuomotor: perturb every commanded motion")
-    e.add_argument("--weights", nargs="+", default=None,
-                   help="visuomotor ctr/reg/reg+ctr: the cost network's weights (default models/costtogo.pt and "
-                        "models/costtogo_m2h2.pt; several files: the larger of their predictions); "
-                        "a campaign is tied to its weights' SHA-256, so other weights need another --out")
-    e.add_argument("--resume", action="store_true", help="skip the trials already in OUT/results.sqlite")
-    e.add_argument("--retry-errors", action="store_true",
-                   help="visuomotor, with --resume: run the stored trials whose record is an error again "
-                        "(a diverged contact solve is retried at a finer step since RETRY_TIME_STEP)")
-    e.add_argument("--images", action="store_true", help="save each trial's image with its chosen grasp")
-    e.add_argument("--json", action="store_true")
-    e.set_defaults(func=cmd_experiment)
-
-    pl = sub.add_parser("plot", help="plots and tables of a campaign folder")
-    pl.add_argument("run_dir")
-    pl.add_argument("--json", action="store_true")
-    pl.set_defaults(func=cmd_plot)
 
     def perception_args(p):
         p.add_argument("--object", default="cube", choices=list(CATALOGUE), help="object in the scene (default cube)")
@@ -636,93 +416,76 @@ def build_parser() -> argparse.ArgumentParser:
     perception_args(cp)
     cp.set_defaults(func=cmd_capture)
 
-    ds = sub.add_parser("dataset", help="generate a training dataset")
-    ds.add_argument("kind", choices=["grconvnet", "visuomotor"])
-    ds.add_argument("--images", type=int, default=100000, help="visuomotor: depth images to generate")
-    ds.add_argument("--out", required=True)
-    ds.add_argument("--scenes", type=int, default=3500)
-    ds.add_argument("--seed", type=int, default=0)
-    ds.add_argument("--workers", type=int, default=2)
-    ds.add_argument("--relabel", action="store_true", help="grconvnet: rewrite the ground-truth rectangles of "
-                    "the dataset in --out (every executable grasp) from its saved depth images, without rendering; "
-                    "visuomotor: rewrite the cost labels in --out with the current cost metric (scenes rebuilt "
-                    "from the collection's seed, no rendering; resumable)")
-    ds.add_argument("--on-policy", action="store_true", help="visuomotor: images of the closed loop driven by "
-                    "--weights in physics trials on training shapes, labelled (a DAgger round)")
-    ds.add_argument("--weights", nargs="+", default=None, help="visuomotor --on-policy: the cost network(s) "
-                    "driving the loop (several: combined as the experiments do; default the experiments' pair, "
-                    "models/costtogo.pt and models/costtogo_m2h2.pt)")
-    ds.add_argument("--trials", type=int, default=400, help="visuomotor --on-policy: closed-loop approaches")
-    ds.add_argument("--json", action="store_true")
-    ds.set_defaults(func=cmd_dataset)
-
-    from drake_grasp.core.paths import DEFAULT_GRCONVNET as DEFAULT_WEIGHTS
-
-    tr = sub.add_parser("train", help="train a network")
-    tr.add_argument("kind", choices=["grconvnet", "visuomotor"])
-    tr.add_argument("--data", required=True, help="grconvnet: a Cornell-format folder (ours or the real Cornell "
-                    "set); visuomotor: a `dataset visuomotor` folder")
-    tr.add_argument("--out", default=None, help=f"weights to write (default {DEFAULT_WEIGHTS} or models/costtogo.pt)")
-    tr.add_argument("--channels", type=int, default=16)
-    tr.add_argument("--modality", choices=["rgbd", "depth"], default="rgbd")
-    tr.add_argument("--epochs", type=int, default=12)
-    tr.add_argument("--batch-size", type=int, default=None, help="default 8 (grconvnet), 256 (visuomotor)")
-    tr.add_argument("--lr", type=float, default=None, help="default 1e-3 (grconvnet), 3e-4 (visuomotor)")
-    tr.add_argument("--val-fraction", type=float, default=0.1)
-    tr.add_argument("--max-minutes", type=float, default=None, help="stop before passing this budget")
-    tr.add_argument("--threads", type=int, default=2)
-    tr.add_argument("--device", default="cpu", help="visuomotor: the torch device to train on (cpu, cuda, cuda:1); "
-                    "the result is the same network on the CPU")
-    tr.add_argument("--fp32", action="store_true", help="no bfloat16 autocast in training (slower)")
-    tr.add_argument("--init", help="continue training from these weights (their config is kept)")
-    tr.add_argument("--extra-data", action="append", default=[], metavar="DIR",
-                    help="another folder whose seen-shape scenes are added to the training images only "
-                    "(repeatable): grconvnet, a Cornell-format folder (validation and held-out images stay those "
-                    "of --data); visuomotor, a `dataset visuomotor --on-policy` folder (5 %% of its training "
-                    "images join the validation slice, its held-out trials are reported)")
-    tr.add_argument("--conv1", type=int, default=32, help="visuomotor: filters of the first convolution")
-    tr.add_argument("--conv2", type=int, default=32, help="visuomotor: filters of the second convolution")
-    tr.add_argument("--hidden", type=int, default=256, help="visuomotor: units of the first fully connected layer")
-    tr.add_argument("--pool2", type=int, default=2, help="visuomotor: max-pooling after the second convolution")
-    tr.add_argument("--offset-frequencies", type=int, default=0, help="visuomotor: Fourier terms of the offset "
-                    "encoding (nets/costtogo.py:offset_features; 0: x, y, cos 2θ, sin 2θ only)")
-    tr.add_argument("--offset-gate", action="store_true", help="visuomotor: the first layer's offset weights "
-                    "depend on the image (nets/costtogo.py:CostToGoNet.head); with --init of a plain network, "
-                    "it continues from that one with the gate added at zero")
-    tr.add_argument("--seed", type=int, default=0)
-    tr.add_argument("--json", action="store_true")
-    tr.set_defaults(func=cmd_train)
-
-    ev = sub.add_parser("eval", help="evaluate a network with the Cornell metric on held-out data")
-    ev.add_argument("kind", choices=["grconvnet", "visuomotor"])
-    ev.add_argument("--data", required=True)
-    ev.add_argument("--weights", default=None, help=f"default {DEFAULT_WEIGHTS} or models/costtogo.pt")
-    ev.add_argument("--val-fraction", type=float, default=0.1)
-    ev.add_argument("--all", action="store_true", help="grconvnet: every image of --data is test data (a folder "
-                    "generated with another --seed after training, never trained on)")
-    ev.add_argument("--threads", type=int, default=2)
-    ev.add_argument("--seed", type=int, default=0)
-    ev.add_argument("--json", action="store_true")
-    ev.set_defaults(func=cmd_eval)
-
-    dt = sub.add_parser("detect", help="run the grasp detector on a capture bundle")
+    dt = sub.add_parser("detect", help="run the GR-ConvNet grasp detector on a capture bundle")
     dt.add_argument("--bundle", required=True)
-    dt.add_argument("--weights", default=str(DEFAULT_WEIGHTS))
+    dt.add_argument("--weights", default=str(DEFAULT_GRCONVNET))
     dt.add_argument("--n", type=int, default=5, help="grasps to report")
     dt.add_argument("--out", help="PNG to draw into (default BUNDLE/detections.png)")
     dt.add_argument("--json", action="store_true")
     dt.set_defaults(func=cmd_detect)
 
-    a = sub.add_parser("assets", help="regenerate the models in sdf/ (or --check they are current)")
-    a.add_argument("--check", action="store_true")
-    a.set_defaults(func=cmd_assets)
-    return ap
+
+def add_experiment(sub) -> None:
+    e = sub.add_parser("niryo", help="the Niryo GR-ConvNet protocol (5 objects x poses x 3 GDPs x 7 trials)",
+                       description="The source's protocol: every object in each of its catalogue poses, seen from "
+                                   "each grasp detection pose (GDP), 7 trials each; one SQLite row per trial.")
+    e.add_argument("--objects", nargs="+", default=list(CATALOGUE))
+    e.add_argument("--poses", type=int, default=3, help="catalogue poses per object (default 3)")
+    e.add_argument("--gdps", nargs="+", default=GDPS, choices=GDPS)
+    e.add_argument("--trials", type=int, default=7, help="trials per scene and GDP (default 7)")
+    e.add_argument("--approach", choices=["camera", "vertical"], default="vertical",
+                   help="execute grasps straight down (default) or along the camera's optical axis")
+    e.add_argument("--workers", type=int, default=2)
+    e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--out", default="runs/niryo", help="campaign folder (default runs/niryo)")
+    e.add_argument("--resume", action="store_true", help="skip the trials already in OUT/results.sqlite")
+    e.add_argument("--images", action="store_true", help="save each trial's image with its chosen grasp")
+    e.add_argument("--json", action="store_true")
+    e.set_defaults(func=cmd_experiment)
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    return args.func(args)
+def add_dataset(sub) -> None:
+    ds = sub.add_parser("grconvnet", help="rendered RGB-D scenes with grasp rectangles, in the Cornell format")
+    ds.add_argument("--out", required=True)
+    ds.add_argument("--scenes", type=int, default=3500)
+    ds.add_argument("--seed", type=int, default=0)
+    ds.add_argument("--workers", type=int, default=2)
+    ds.add_argument("--relabel", action="store_true", help="rewrite the ground-truth rectangles of the dataset in "
+                    "--out (every executable grasp) from its saved depth images, without rendering")
+    ds.add_argument("--json", action="store_true")
+    ds.set_defaults(func=cmd_dataset)
 
 
-if __name__ == "__main__":
-    sys.exit(main())
+def add_train(sub) -> None:
+    tr = sub.add_parser("grconvnet", help="train GR-ConvNet on a Cornell-format folder")
+    tr.add_argument("--data", required=True, help="a Cornell-format folder (ours or the real Cornell set)")
+    tr.add_argument("--out", default=str(DEFAULT_GRCONVNET), help=f"weights to write (default {DEFAULT_GRCONVNET})")
+    tr.add_argument("--channels", type=int, default=16)
+    tr.add_argument("--modality", choices=["rgbd", "depth"], default="rgbd")
+    tr.add_argument("--epochs", type=int, default=12)
+    tr.add_argument("--batch-size", type=int, default=8)
+    tr.add_argument("--lr", type=float, default=1e-3)
+    tr.add_argument("--val-fraction", type=float, default=0.1)
+    tr.add_argument("--max-minutes", type=float, default=None, help="stop before passing this budget")
+    tr.add_argument("--threads", type=int, default=2)
+    tr.add_argument("--fp32", action="store_true", help="no bfloat16 autocast in training (slower)")
+    tr.add_argument("--init", help="continue training from these weights (their config is kept)")
+    tr.add_argument("--extra-data", action="append", default=[], metavar="DIR",
+                    help="another Cornell-format folder whose seen-shape scenes are added to the training images "
+                    "only (repeatable; validation and held-out images stay those of --data)")
+    tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("--json", action="store_true")
+    tr.set_defaults(func=cmd_train)
+
+
+def add_eval(sub) -> None:
+    ev = sub.add_parser("grconvnet", help="the Cornell metric on held-out data")
+    ev.add_argument("--data", required=True)
+    ev.add_argument("--weights", default=str(DEFAULT_GRCONVNET), help=f"default {DEFAULT_GRCONVNET}")
+    ev.add_argument("--val-fraction", type=float, default=0.1)
+    ev.add_argument("--all", action="store_true", help="every image of --data is test data (a folder generated "
+                    "with another --seed after training, never trained on)")
+    ev.add_argument("--threads", type=int, default=2)
+    ev.add_argument("--seed", type=int, default=0)
+    ev.add_argument("--json", action="store_true")
+    ev.set_defaults(func=cmd_eval)

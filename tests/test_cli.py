@@ -1,0 +1,70 @@
+"""The command line: one sub-command tree per system, and the one error path."""
+
+import pytest
+
+from drake_grasp.cli.app import build_parser, main
+from drake_grasp.core.errors import DrakeGraspError
+
+
+def help_text(capsys, argv) -> str:
+    with pytest.raises(SystemExit) as e:
+        build_parser().parse_args(argv + ["--help"])
+    assert e.value.code == 0
+    return capsys.readouterr().out
+
+
+def test_each_system_shows_only_its_own_options(capsys):
+    niryo = help_text(capsys, ["experiment", "niryo"])
+    visuomotor = help_text(capsys, ["experiment", "visuomotor"])
+    assert "--gdps" in niryo and "--approach" in niryo
+    assert "--method" not in niryo and "--motion-noise" not in niryo and "--weights" not in niryo
+    assert "--method" in visuomotor and "--motion-noise" in visuomotor
+    assert "--gdps" not in visuomotor and "--approach" not in visuomotor
+    assert "--fp32" in help_text(capsys, ["train", "grconvnet"])
+    assert "--fp32" not in help_text(capsys, ["train", "visuomotor"])
+    assert "--on-policy" in help_text(capsys, ["dataset", "visuomotor"])
+    assert "--on-policy" not in help_text(capsys, ["dataset", "grconvnet"])
+
+
+def test_defaults_follow_the_system():
+    ap = build_parser()
+    assert ap.parse_args(["experiment", "niryo"]).trials == 7
+    assert ap.parse_args(["experiment", "visuomotor"]).trials == 400
+    assert ap.parse_args(["train", "grconvnet", "--data", "d"]).batch_size == 8
+    assert ap.parse_args(["train", "visuomotor", "--data", "d"]).batch_size == 256
+
+
+def test_a_project_error_is_one_line_and_exit_2(monkeypatch, capsys):
+    def boom(args):
+        raise DrakeGraspError("scenario.yaml: field objects[0].xy: (5, 5) is off the table")
+
+    monkeypatch.setattr("drake_grasp.cli.app.cmd_assets", boom)
+    monkeypatch.setattr("drake_grasp.cli.app.build_parser", _parser_with(boom))
+    assert main(["assets"]) == 2
+    err = capsys.readouterr().err
+    assert err == "error: scenario.yaml: field objects[0].xy: (5, 5) is off the table\n"
+
+
+def test_a_bug_is_one_line_with_where_the_traceback_went(monkeypatch, capsys, tmp_path):
+    def bug(args):
+        raise KeyError("oops")
+
+    monkeypatch.setattr("drake_grasp.cli.app.tempfile.gettempdir", lambda: str(tmp_path))
+    monkeypatch.setattr("drake_grasp.cli.app.build_parser", _parser_with(bug))
+    assert main(["assets"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: unexpected KeyError") and str(tmp_path) in err[0]
+    assert "Traceback" in (tmp_path / "drake-grasp-error.log").read_text()
+
+
+def _parser_with(func):
+    real = build_parser
+
+    def build():
+        ap = real()
+        ap.set_defaults(func=func)
+        sub = next(a for a in ap._actions if a.dest == "command")
+        sub.choices["assets"].set_defaults(func=func)
+        return ap
+
+    return build
