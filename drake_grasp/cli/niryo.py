@@ -382,7 +382,7 @@ def add_commands(sub) -> None:
     p.add_argument("--pose", default="0", help="catalogue pose, by index or name (default 0)")
     p.add_argument("--seed", type=int, default=0, help="seeds the object's pose jitter (+-3 mm, +-3 deg)")
     p.add_argument("--scenario", help="a scenario YAML file instead of the catalogue pose")
-    p.add_argument("--time-step", type=float, default=None, help="plant time step in seconds (default 0.005)")
+    p.add_argument("--time-step", type=float, default=None, help="plant time step in seconds (default: the scenario's, 0.01)")
     p.add_argument("--meshcat", action="store_true", help="serve a live Meshcat view on localhost")
     p.add_argument("--record", metavar="FILE.html", help="write an offline Meshcat replay")
     p.add_argument("--json", action="store_true", help="last stdout line is a JSON trial record")

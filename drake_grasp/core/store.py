@@ -10,6 +10,7 @@ import json
 import sqlite3
 import time
 from pathlib import Path
+from drake_grasp.core.executor import LocalPoolExecutor, SerialExecutor
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS trials (
@@ -134,7 +135,6 @@ def run_stored_campaign(out_dir, name: str, config: dict, specs: list, fn, worke
     import sys
     import time
 
-    from drake_grasp.core.executor import LocalPoolExecutor, SerialExecutor
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

@@ -27,6 +27,7 @@ from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
 
 from drake_grasp.core import assets
 from drake_grasp.core.camera import CameraModel, valid_depth
+from drake_grasp.core.station import marker_pose
 from drake_grasp.core.triggers import run_once_when_triggered
 
 MIN_PLANE_PIXELS = 60
@@ -66,8 +67,6 @@ class CalibrationResult:
 
 
 def marker_specs(scenario) -> list[MarkerSpec]:
-    from drake_grasp.core.station import marker_pose
-
     return [MarkerSpec(m.id, marker_pose(m)) for m in scenario.markers]
 
 

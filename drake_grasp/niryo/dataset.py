@@ -27,8 +27,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from drake_grasp.core.scene import CATALOGUE_SCALES, object_pools, place_objects
-from drake_grasp.niryo.rectangles import GraspRectangle, angle_difference, read_cornell, write_cornell
+from drake_grasp.core.antipodal import FINGER_WIDTH, grasps_in_world, sample_antipodal
+from drake_grasp.core.camera import CameraModel
+from drake_grasp.core.scenario import Scenario
+from drake_grasp.core.scene import CATALOGUE_SCALES, look_at, object_pools, place_objects, SceneRenderer
+from drake_grasp.niryo.rectangles import angle_difference, GraspRectangle, read_cornell, write_cornell
 
 # Every executable antipodal grasp becomes a rectangle (None = no cap). The first dataset capped
 # them at 30 per object: the other true grasps were then missing both from the training targets
@@ -53,8 +56,6 @@ _WORKER = {}
 
 
 def _worker_init():
-    from drake_grasp.core.scene import SceneRenderer
-
     seen, unseen = object_pools(SCALES)
     _WORKER["seen"], _WORKER["unseen"] = list(seen), list(unseen)
     _WORKER["renderer"] = SceneRenderer({**seen, **unseen})
@@ -62,8 +63,6 @@ def _worker_init():
 
 
 def _grasps_O(key):
-    from drake_grasp.core.antipodal import sample_antipodal
-
     cache = _WORKER["grasps"]
     if key not in cache:
         cache[key] = sample_antipodal(_WORKER["renderer"].pool[key], GT_SURFACE_SAMPLES,
@@ -75,8 +74,6 @@ def rectangles_for_scene(placed, grasps_of, X_WC, camera, depth, rng, max_per_ob
                          approaches=APPROACHES):
     """Ground-truth rectangles: antipodal grasps executable along one of `approaches` ("ray": the
     camera's viewing ray through the grasp; "down": straight down), projected into the image."""
-    from drake_grasp.core.antipodal import FINGER_WIDTH, grasps_in_world
-
     unknown = set(approaches) - {"ray", "down"}
     if unknown or not approaches:
         raise ValueError(f"approaches {approaches!r}: use 'ray' and/or 'down'")
@@ -134,8 +131,6 @@ def negatives_for(rects, camera, center_px, rng, n=None, radius=112):
 
 
 def _sample_camera(rng, ws_center):
-    from drake_grasp.core.scene import look_at
-
     target = np.array([*ws_center, 0.0]) + np.array([*rng.uniform(-0.02, 0.02, 2), 0.0])
     tilt = math.radians(rng.uniform(0.0, 40.0))
     az = rng.uniform(-math.pi, math.pi)
@@ -280,7 +275,6 @@ class RelabelError(ValueError):
 def _relabel_init():
     import types
 
-    from drake_grasp.core.scenario import Scenario
 
     seen, unseen = object_pools(SCALES)
     _WORKER["seen"], _WORKER["unseen"] = list(seen), list(unseen)
@@ -289,8 +283,6 @@ def _relabel_init():
 
 
 def _relabel_one(args):
-    from drake_grasp.core.camera import CameraModel
-
     out, i, seed, unseen_fraction, max_per_object = args
     out = Path(out)
     cam_path = sample_path(out, i, "camera.json")

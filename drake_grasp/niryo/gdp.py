@@ -24,6 +24,16 @@ from pydrake.systems.primitives import ConstantVectorSource, TrajectorySource
 
 from drake_grasp.core import assets
 from drake_grasp.core.camera import CameraModel
+from drake_grasp.core.station import (
+    ARM_VELOCITY_LIMITS,
+    make_arm_control_plant,
+    make_station,
+    set_initial_arm_positions,
+    X_GRIPPER_CAMERA,
+    X_TOOL_GRIPPER,
+)
+from drake_grasp.niryo.aruco import calibrate, marker_specs
+from drake_grasp.niryo.planner import smoothstep
 
 GRASP_DETECTION_POSES = {
     "right": (-0.65, 0.30, -0.40, 0.50, -1.50, 0.0),
@@ -43,8 +53,6 @@ def gdp_positions(name: str) -> np.ndarray:
 
 def camera_pose_at(q) -> RigidTransform:
     """X_WC of the wrist camera at arm positions q (kinematics only)."""
-    from drake_grasp.core.station import X_GRIPPER_CAMERA, X_TOOL_GRIPPER
-
     plant = _control_plant()
     ctx = plant.CreateDefaultContext()
     plant.SetPositions(ctx, np.asarray(q, dtype=float))
@@ -57,8 +65,6 @@ _PLANT = None
 def _control_plant():
     global _PLANT
     if _PLANT is None:
-        from drake_grasp.core.station import make_arm_control_plant
-
         _PLANT = make_arm_control_plant()
     return _PLANT
 
@@ -71,8 +77,6 @@ def tilt_deg(X_WC: RigidTransform) -> float:
 def view_margins(q, scenario, camera: CameraModel | None = None) -> dict:
     """Pixels between the image border and the workspace corners / each marker plate's corners
     (negative = out of view), and the tilt, at arm positions q."""
-    from drake_grasp.niryo.aruco import marker_specs
-
     camera = camera or CameraModel.from_config(scenario.camera)
     X_CW = camera_pose_at(q).inverse()
     cx, cy = scenario.workspace.center
@@ -107,9 +111,6 @@ class Capture:
 
 def joint_move(q0, q1, t0: float = 0.0, speed_fraction: float = 0.4, knots: int = 25) -> PiecewisePolynomial:
     """A smooth (minimum-jerk) joint-space path from q0 to q1 within a fraction of the velocity limits."""
-    from drake_grasp.niryo.planner import smoothstep
-    from drake_grasp.core.station import ARM_VELOCITY_LIMITS
-
     q0, q1 = np.asarray(q0, float), np.asarray(q1, float)
     T = max(float(np.max(1.875 * np.abs(q1 - q0) / (speed_fraction * ARM_VELOCITY_LIMITS))), 0.2)
     ts = np.linspace(0.0, T, knots)
@@ -120,8 +121,6 @@ def joint_move(q0, q1, t0: float = 0.0, speed_fraction: float = 0.4, knots: int 
 def capture_at_gdp(gdp, scenario, meshcat=None) -> Capture:
     """Moves the arm from the scenario's initial positions to `gdp` (a GDP name, or 6 joint
     positions) in physics, settles, and renders one frame."""
-    from drake_grasp.core.station import X_GRIPPER_CAMERA, make_station, set_initial_arm_positions
-
     if isinstance(gdp, str):
         q_target = gdp_positions(gdp)
     else:
@@ -172,8 +171,6 @@ def calibration_errors(result, capture: Capture, p_W_workspace) -> dict:
 
 def calibrate_gdp(gdp: str, scenario, use_depth: bool = True):
     """Capture at `gdp`, calibrate, and compare with the truth: (capture, result, errors)."""
-    from drake_grasp.niryo.aruco import calibrate, marker_specs
-
     capture = capture_at_gdp(gdp, scenario)
     p_ws = np.array([*scenario.workspace.center, 0.0])
     result = calibrate(capture.rgb, capture.depth, capture.camera, marker_specs(scenario), p_ws, use_depth)

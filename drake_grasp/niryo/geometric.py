@@ -12,8 +12,9 @@ import numpy as np
 from pydrake.math import RigidTransform, RotationMatrix
 
 from drake_grasp.core import assets
-from drake_grasp.niryo.planner import Grasp
+from drake_grasp.core.assets import spatial_inertia
 from drake_grasp.core.objects import ObjectModel
+from drake_grasp.niryo.planner import Grasp
 
 # Fingertips reach GRIPPER_TCP_Z + 0.015 m past the TCP; keep them 5 mm above the table.
 FINGERTIP_BELOW_TCP = (assets.GRIPPER_FINGER_Z0 + 0.055) - assets.GRIPPER_TCP_Z
@@ -41,8 +42,6 @@ def top_down_rotation(axis_W: np.ndarray, p_W: np.ndarray) -> RotationMatrix:
 
 def grasp_candidates(model: ObjectModel, X_WO: RigidTransform) -> list[Grasp]:
     """Top-down grasps from the model's grasp sites, best first (high, near the centre of mass)."""
-    from drake_grasp.core.assets import spatial_inertia
-
     com_W = X_WO @ spatial_inertia(model.primitives, model.mass()).get_com()
     scored = []
     for site in model.grasp_sites:

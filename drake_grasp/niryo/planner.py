@@ -27,6 +27,7 @@ from pydrake.systems.framework import LeafSystem
 
 from drake_grasp.core import assets
 from drake_grasp.core.outcome import JudgedPhases
+from drake_grasp.core.station import ARM_VELOCITY_LIMITS
 
 PREGRASP_DISTANCE = 0.05  # m back along the approach axis (the source's pre-grasp)
 LIFT_HEIGHT = 0.10
@@ -214,8 +215,6 @@ class PickPlanner(LeafSystem):
         state.get_mutable_abstract_state(int(self._state)).set_value(PlannerState(seg, None, X, q))
 
     def _joint_segment(self, phase, t, q0, q1, X) -> Segment:
-        from drake_grasp.core.station import ARM_VELOCITY_LIMITS
-
         tm = self._timing
         move = max(float(np.max(1.875 * np.abs(q1 - q0) / (tm.joint_speed_fraction * ARM_VELOCITY_LIMITS))),
                    tm.min_segment_s)

@@ -10,8 +10,9 @@ import traceback
 import zlib
 from pathlib import Path
 
-from drake_grasp.niryo.trial import TrialSpec
+from drake_grasp.core.objects import get_object
 from drake_grasp.core.store import run_stored_campaign
+from drake_grasp.niryo.trial import run_niryo_trial, TrialSpec
 
 CAMPAIGN = "niryo"
 GDPS = ("perpendicular", "right", "left")
@@ -22,8 +23,6 @@ def trial_seed(seed: int, key: str) -> int:
 
 
 def niryo_specs(objects, poses: int, gdps, trials: int, seed: int, approach: str = "vertical") -> list[TrialSpec]:
-    from drake_grasp.core.objects import get_object
-
     specs = []
     for obj in objects:
         n_poses = min(poses, len(get_object(obj).rest_poses))
@@ -47,8 +46,6 @@ def _init_worker(images_dir=None):
 
 def run_spec(spec: TrialSpec) -> tuple[dict, dict]:
     """Worker entry: (spec, record) as plain dicts; a crash becomes a record with its reason."""
-    from drake_grasp.niryo.trial import run_niryo_trial
-
     image = None
     if _IMAGES.get("dir"):
         image = str(Path(_IMAGES["dir"]) / f"{spec.key.replace('/', '_')}.png")

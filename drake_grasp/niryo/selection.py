@@ -22,6 +22,7 @@ from pydrake.solvers import Solve
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 
 from drake_grasp.core import assets
+from drake_grasp.core.station import add_arm, make_parser, marker_pose, SDF_DIR, X_TOOL_GRIPPER
 from drake_grasp.niryo.planner import Grasp, pregrasp_pose
 
 POSITION_TOLERANCE = 0.001
@@ -33,8 +34,6 @@ class GraspIK:
     """IK for the TCP on the arm + gripper, with the table and marker plates as obstacles."""
 
     def __init__(self, scenario):
-        from drake_grasp.core.station import SDF_DIR, X_TOOL_GRIPPER, add_arm, make_parser, marker_pose
-
         builder = DiagramBuilder()
         plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
         parser = make_parser(plant)

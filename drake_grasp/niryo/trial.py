@@ -22,16 +22,18 @@ import numpy as np
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, EventStatus
 
-from drake_grasp.core.outcome import OutcomeMonitor
-from drake_grasp.niryo.pick import add_motion_and_judge, initialize_context
-from drake_grasp.niryo.planner import PickPhase, PickPlanner
-from drake_grasp.niryo.detector import GraspDetector, GraspPoseEstimator, draw_grasps, grasp_pose
-from drake_grasp.niryo.selection import GraspSelector
-from drake_grasp.niryo.aruco import ArucoCalibrator, marker_specs
 from drake_grasp.core.camera import CameraModel, FrameGrabber
-from drake_grasp.niryo.gdp import gdp_positions
+from drake_grasp.core.objects import get_object
+from drake_grasp.core.outcome import OutcomeMonitor
 from drake_grasp.core.scenario import Scenario, scenario_for_object
 from drake_grasp.core.station import make_station
+from drake_grasp.niryo.aruco import ArucoCalibrator, marker_specs
+from drake_grasp.niryo.detector import DEFAULT_WEIGHTS, draw_grasps, grasp_pose, GraspDetector, GraspPoseEstimator
+from drake_grasp.niryo.gdp import gdp_positions
+from drake_grasp.niryo.grconvnet import load_model
+from drake_grasp.niryo.pick import add_motion_and_judge, initialize_context
+from drake_grasp.niryo.planner import PickPhase, PickPlanner
+from drake_grasp.niryo.selection import GraspSelector
 
 FAILURES = ("marker_not_found", "no_grasp_detected", "no_ik_feasible_grasp", "missed", "slipped_on_lift",
             "dropped_in_stability", "timeout")
@@ -156,9 +158,6 @@ _MODEL = {}
 
 
 def default_model():
-    from drake_grasp.niryo.detector import DEFAULT_WEIGHTS
-    from drake_grasp.niryo.grconvnet import load_model
-
     if "m" not in _MODEL:
         _MODEL["m"] = load_model(DEFAULT_WEIGHTS)
     return _MODEL["m"]
@@ -238,7 +237,6 @@ def run_niryo_trial(spec: TrialSpec, model=None, image_out=None, record_html=Non
         Path(image_out).parent.mkdir(parents=True, exist_ok=True)
         cv2.imwrite(str(image_out), draw_grasps(detection.image, chosen))
         image = str(image_out)
-    from drake_grasp.core.objects import get_object
 
     return NiryoTrialRecord(
         key=spec.key, object=spec.object, pose=get_object(spec.object).rest_pose(spec.pose).name, pose_index=spec.pose,
