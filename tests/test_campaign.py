@@ -37,7 +37,7 @@ class Crash(Exception):
 def test_resume_after_a_crash_gives_the_uninterrupted_trial_set(tmp_path, monkeypatch):
     specs = niryo_specs(["cube", "sphere"], 2, ["perpendicular", "left"], 2, seed=4)
     monkeypatch.setattr(campaign, "run_spec", lambda s: (vars(s), fake_trial(s)))
-    full = run_campaign(specs, tmp_path / "full", workers=1, progress=False)
+    full = run_campaign(specs, tmp_path / "full", workers=0, progress=False)
 
     calls = {"n": 0}
 
@@ -49,14 +49,14 @@ def test_resume_after_a_crash_gives_the_uninterrupted_trial_set(tmp_path, monkey
 
     monkeypatch.setattr(campaign, "run_spec", crashing)
     with pytest.raises(Crash):
-        run_campaign(specs, tmp_path / "crashed", workers=1, progress=False)
+        run_campaign(specs, tmp_path / "crashed", workers=0, progress=False)
     # every finished trial is in the database
     assert len(ResultsStore(tmp_path / "crashed" / "results.sqlite").done_keys("niryo")) == 5
     # a plain rerun refuses to clobber; --resume finishes the rest only
     with pytest.raises(StoreError, match="--resume"):
-        run_campaign(specs, tmp_path / "crashed", workers=1, progress=False)
+        run_campaign(specs, tmp_path / "crashed", workers=0, progress=False)
     calls["n"] = -100
-    resumed = run_campaign(specs, tmp_path / "crashed", workers=1, resume=True, progress=False)
+    resumed = run_campaign(specs, tmp_path / "crashed", workers=0, resume=True, progress=False)
     assert sorted(json.dumps(r, sort_keys=True) for r in resumed) == sorted(json.dumps(r, sort_keys=True) for r in full)
     # plots and tables from the database
     rep = make_report(tmp_path / "crashed")
@@ -70,8 +70,10 @@ def test_resume_after_a_crash_gives_the_uninterrupted_trial_set(tmp_path, monkey
 def test_store_rejects_a_changed_configuration(tmp_path):
     st = ResultsStore(tmp_path / "r.sqlite")
     st.register("niryo", {"trials": 7})
-    with pytest.raises(StoreError, match="another configuration"):
+    with pytest.raises(StoreError, match="another configuration: trials: 7 -> 3"):
         st.register("niryo", {"trials": 3})
+    st.register("niryo", {"trials": 9}, growable=("trials",))  # a campaign may grow
+    assert st.config("niryo") == {"trials": 9}
     (tmp_path / "bad.sqlite").write_text("not a database")
     with pytest.raises(StoreError, match="not a usable"):
         ResultsStore(tmp_path / "bad.sqlite")
@@ -94,11 +96,3 @@ def test_two_real_trials_end_to_end(tmp_path):
     assert rows[0] == 2
 
 
-def test_pool_workers_are_replaced_against_the_pydrake_leak():
-    from drake_grasp.core.executor import TASKS_PER_WORKER, LocalPoolExecutor
-
-    ex = LocalPoolExecutor(1)
-    try:
-        assert ex._pool._maxtasksperchild == TASKS_PER_WORKER > 0
-    finally:
-        ex.close()

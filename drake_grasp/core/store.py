@@ -6,10 +6,18 @@ Table trials(campaign, key, spec JSON, record JSON, finished_at); (campaign, key
 
 from __future__ import annotations
 
+import contextlib
+import dataclasses
+import fcntl
 import json
+import os
+import signal
 import sqlite3
+import sys
 import time
 from pathlib import Path
+
+from drake_grasp.core.errors import DrakeGraspError
 from drake_grasp.core.executor import LocalPoolExecutor, SerialExecutor
 
 SCHEMA = """
@@ -29,8 +37,12 @@ CREATE TABLE IF NOT EXISTS campaigns (
 """
 
 
-class StoreError(RuntimeError):
-    pass
+class StoreError(DrakeGraspError, RuntimeError):
+    """A results folder or database that cannot be used as asked (the message names it)."""
+
+
+class Interrupted(DrakeGraspError):
+    """A campaign stopped by SIGINT or SIGTERM: every finished trial is stored."""
 
 
 def _as_stored(config: dict) -> dict:
@@ -38,31 +50,80 @@ def _as_stored(config: dict) -> dict:
     return json.loads(json.dumps(config, sort_keys=True))
 
 
+def config_differences(old: dict, new: dict, prefix: str = "") -> list[str]:
+    """'key: old -> new' for every (nested) key whose value differs between two configs."""
+    out = []
+    for k in sorted(set(old) | set(new)):
+        a, b = old.get(k, "(absent)"), new.get(k, "(absent)")
+        if isinstance(a, dict) and isinstance(b, dict):
+            out += config_differences(a, b, f"{prefix}{k}.")
+        elif a != b:
+            out.append(f"{prefix}{k}: {json.dumps(a)} -> {json.dumps(b)}")
+    return out
+
+
 class ResultsStore:
-    def __init__(self, path):
+    """`readonly`: for reading a store that may not be writable (plots, reports); the schema is
+    then not created and every write fails."""
+
+    def __init__(self, path, readonly: bool = False):
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
+        if self.path.is_dir():
+            raise StoreError(f"{self.path}: is a folder, not a results database")
+        if self.path.exists() and self.path.stat().st_size == 0:
+            raise StoreError(f"{self.path}: is empty (0 bytes), not a results database; remove it to start over")
+        if readonly and not self.path.exists():
+            raise StoreError(f"{self.path}: no results database")
         try:
-            self._db = sqlite3.connect(str(self.path))
-            self._db.executescript(SCHEMA)
-        except sqlite3.DatabaseError as e:
+            if readonly:
+                self._db = sqlite3.connect(f"file:{self.path}?mode=ro", uri=True)
+            else:
+                self.path.parent.mkdir(parents=True, exist_ok=True)
+                self._db = sqlite3.connect(str(self.path))
+                self._db.executescript(SCHEMA)
+            check = self._db.execute("PRAGMA quick_check").fetchone()[0]
+            if check != "ok":
+                raise sqlite3.DatabaseError(check)
+            tables = {r[0] for r in self._db.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+            if not {"trials", "campaigns"} <= tables:
+                raise sqlite3.DatabaseError("no trials/campaigns tables")
+        except (sqlite3.DatabaseError, OSError) as e:
             raise StoreError(f"{self.path}: not a usable results database ({e})") from None
+
+    def check_writable(self) -> None:
+        """Fails now, before any trial runs, where a write would fail after the first trial."""
+        try:
+            with self._db:  # a real write (the header's user version, unchanged)
+                v = self._db.execute("PRAGMA user_version").fetchone()[0]
+                self._db.execute(f"PRAGMA user_version = {int(v)}")
+        except sqlite3.OperationalError as e:
+            raise StoreError(f"{self.path}: cannot be written ({e}); choose another --out") from None
 
     def close(self):
         self._db.close()
 
-    def register(self, campaign: str, config: dict) -> dict:
-        """Records the campaign's config; an existing campaign must have the same config."""
+    def register(self, campaign: str, config: dict, growable=()) -> dict:
+        """Records the campaign's config; an existing campaign must have the same config, except
+        for the `growable` keys (e.g. the number of trials: each trial's seed comes from its key, so
+        a campaign can grow), whose stored value is then updated. A refusal names each key that
+        differs, with the stored and the new value."""
         row = self._db.execute("SELECT config FROM campaigns WHERE campaign = ?", (campaign,)).fetchone()
         if row is None:
-            self._db.execute("INSERT INTO campaigns VALUES (?, ?, ?)", (campaign, json.dumps(config, sort_keys=True), time.time()))
-            self._db.commit()
+            with self._db:
+                self._db.execute("INSERT INTO campaigns VALUES (?, ?, ?)",
+                                 (campaign, json.dumps(config, sort_keys=True), time.time()))
             return config
-        old = json.loads(row[0])
-        if old != _as_stored(config):
-            raise StoreError(f"{self.path}: campaign {campaign!r} was started with another configuration "
-                             f"({old}); use a new --out folder or the same options")
-        return old
+        old, new = json.loads(row[0]), _as_stored(config)
+        if old == new:
+            return old
+        fixed = {k: v for k, v in old.items() if k not in growable}
+        if fixed != {k: v for k, v in new.items() if k not in growable}:
+            diff = config_differences(fixed, {k: v for k, v in new.items() if k not in growable})
+            raise StoreError(f"{self.path}: campaign {campaign!r} was run with another configuration: "
+                             f"{'; '.join(diff)}; use the same options or a new --out folder")
+        with self._db:
+            self._db.execute("UPDATE campaigns SET config = ? WHERE campaign = ?", (json.dumps(new, sort_keys=True), campaign))
+        return new
 
     def done_keys(self, campaign: str) -> set:
         return {r[0] for r in self._db.execute("SELECT key FROM trials WHERE campaign = ?", (campaign,))}
@@ -111,7 +172,7 @@ def reuse_campaign(src_dir, store: ResultsStore, name: str, config: dict, keys) 
     path = Path(src_dir) / "results.sqlite"
     if not path.is_file():
         raise StoreError(f"{path}: no results database to reuse campaigns from")
-    src = ResultsStore(path)
+    src = ResultsStore(path, readonly=True)
     try:
         if src.config(name) != _as_stored(config):
             return 0
@@ -121,54 +182,137 @@ def reuse_campaign(src_dir, store: ResultsStore, name: str, config: dict, keys) 
         src.close()
 
 
+class FolderLock:
+    """An exclusive lock on a campaign folder (OUT/.lock, with the holder's pid): a second process
+    writing the same folder is refused instead of running every trial twice."""
+
+    def __init__(self, folder: Path):
+        self.path = Path(folder) / ".lock"
+        self._f = None
+
+    def __enter__(self):
+        self._f = open(self.path, "a+")
+        try:
+            fcntl.flock(self._f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            self._f.seek(0)
+            holder = self._f.read().strip() or "?"
+            self._f.close()
+            raise StoreError(f"{self.path.parent}: another process (pid {holder}) is running a campaign into this "
+                             "folder; wait for it to finish or choose another --out") from None
+        self._f.seek(0)
+        self._f.truncate()
+        self._f.write(str(os.getpid()))
+        self._f.flush()
+        return self
+
+    def __exit__(self, *exc):
+        self._f.close()  # the lock goes with the descriptor
+        self.path.unlink(missing_ok=True)
+
+
+def error_record(spec, reason: str) -> tuple[dict, dict]:
+    """(spec dict, record) of a trial that could not be run to its end (its worker died, or the
+    trial raised): an error record with the reason, kept visible in the results."""
+    d = dataclasses.asdict(spec) if dataclasses.is_dataclass(spec) else dict(vars(spec))
+    return d, {"key": spec.key, **d, "success": False, "completed": False, "failure": f"error: {reason}"}
+
+
+@contextlib.contextmanager
+def _sigterm_as_interrupt():
+    """SIGTERM stops a campaign as Ctrl-C does (workers stopped, finished trials kept)."""
+    def handler(signum, frame):
+        raise KeyboardInterrupt
+    try:
+        old = signal.signal(signal.SIGTERM, handler)
+    except ValueError:  # not the main thread: leave it
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
 def run_stored_campaign(out_dir, name: str, config: dict, specs: list, fn, workers: int = 2, resume: bool = False,
                         progress: bool = True, serial_init=None, retry_errors: bool = False,
-                        reuse=()) -> list[dict]:
+                        reuse=(), growable=("trials",), worker_init=None) -> list[dict]:
     """Runs the specs (each with a .key) not yet in OUT/results.sqlite under campaign `name` through
     `fn(spec) -> (spec dict, record dict)`, storing each record as it finishes; returns the records
     of `specs`. Refuses a folder that already holds trials of the campaign unless `resume`, and a
-    resume with another config. serial_init: called once before a serial (workers <= 1) run.
-    retry_errors: with resume, the stored trials whose record is an error are run again (their new
-    records replace the old).
-    A serial run is in this process (tests, debugging): pydrake's leak (executor.TASKS_PER_WORKER)
-    makes it grow by about 12 MB a visuomotor trial; long campaigns want the pool (workers >= 2)."""
-    import sys
-    import time
-
-
+    resume with another config (naming the keys that differ; `growable` keys may differ: a
+    campaign grows). Checks the folder, the database and its lock before any trial runs.
+    workers >= 1: that many worker processes, recycled against pydrake's leak (one for a serial
+    run, so its memory stays flat); a worker that dies mid-trial has its trial run once more on a
+    fresh one, then stored as an error naming the signal or exit code. workers 0: in this process
+    (tests, debugging; serial_init is called once first; it grows ~10 MB a visuomotor trial).
+    retry_errors: with resume, the stored trials whose record is an error are run again.
+    SIGINT / SIGTERM: the workers are stopped, nothing partial is stored, and Interrupted says how
+    many trials are stored."""
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    store = ResultsStore(out / "results.sqlite")
+    if out.exists() and not out.is_dir():
+        raise StoreError(f"{out}: is a file, not a folder (--out names the campaign folder)")
     try:
-        done = store.done_keys(name)
-        if done and not resume:
-            raise StoreError(f"{out}: campaign {name} has {len(done)} trials already; pass --resume to continue, "
-                             "or choose another --out")
-        store.register(name, config)
-        for src in reuse:
-            n = reuse_campaign(src, store, name, config, {s.key for s in specs})
-            if progress and n:
-                sys.stderr.write(f"{name}: {n} trials reused from {src}\n")
-        done = store.done_keys(name)
-        if retry_errors:
-            done = done - store.error_keys(name)
-        todo = [s for s in specs if s.key not in done]
-        if workers <= 1 and serial_init:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise StoreError(f"{out}: cannot create the campaign folder ({e.strerror})") from None
+    if not os.access(out, os.W_OK):
+        raise StoreError(f"{out}: the folder is not writable; choose another --out")
+    with FolderLock(out):
+        store = ResultsStore(out / "results.sqlite")
+        try:
+            return _run(store, out, name, config, specs, fn, workers, resume, progress, serial_init, retry_errors,
+                        reuse, growable, worker_init)
+        finally:
+            store.close()
+
+
+def _run(store, out, name, config, specs, fn, workers, resume, progress, serial_init, retry_errors, reuse,
+         growable, worker_init):
+    store.check_writable()
+    done = store.done_keys(name)
+    if done and not resume:
+        raise StoreError(f"{out}: campaign {name} has {len(done)} trials already; pass --resume to continue, "
+                         "or choose another --out")
+    store.register(name, config, growable)
+    for src in reuse:
+        n = reuse_campaign(src, store, name, config, {s.key for s in specs})
+        if progress and n:
+            sys.stderr.write(f"{name}: {n} trials reused from {src}\n")
+    done = store.done_keys(name)
+    if retry_errors:
+        done = done - store.error_keys(name)
+    todo = [s for s in specs if s.key not in done]
+    if not todo:  # every trial stored (or reused): no worker to start
+        ex = SerialExecutor()
+    elif workers <= 0:
+        if serial_init:
             serial_init()
-        # every trial stored (or reused): no worker pool to start
-        ex = SerialExecutor() if workers <= 1 or not todo else LocalPoolExecutor(workers)
-        t0 = time.perf_counter()
-        for k, (spec, rec) in enumerate(ex.map_unordered(fn, todo), 1):
-            store.add(name, rec["key"], spec, rec)
-            if progress:
-                el = time.perf_counter() - t0
-                sys.stderr.write(f"\r{name}: trials {len(done) + k}/{len(specs)} ({k / el:.2f}/s, "
-                                 f"eta {(len(todo) - k) * el / k:.0f} s)   ")
-                sys.stderr.flush()
+        ex = SerialExecutor()
+    else:
+        ex = LocalPoolExecutor(min(workers, len(todo)), initializer=worker_init,
+                               on_lost=lambda spec, reason: error_record(spec, reason))
+    t0 = time.perf_counter()
+    k = 0
+    try:
+        with _sigterm_as_interrupt():
+            for k, (spec, rec) in enumerate(ex.map_unordered(fn, todo), 1):
+                store.add(name, rec["key"], spec, rec)
+                if progress:
+                    el = time.perf_counter() - t0
+                    sys.stderr.write(f"\r{name}: trials {len(done) + k}/{len(specs)} ({k / el:.2f}/s, "
+                                     f"eta {(len(todo) - k) * el / k:.0f} s)   ")
+                    sys.stderr.flush()
+    except KeyboardInterrupt:
         ex.close()
-        if progress and todo:
+        stored = len(store.done_keys(name))
+        if progress:
             sys.stderr.write("\n")
-        keys = {s.key for s in specs}
-        return [r for r in store.records(name) if r["key"] in keys]
+        raise Interrupted(f"interrupted: {stored} of {len(specs)} trials of {name} are stored in {out}; "
+                          "rerun the same command with --resume to finish") from None
     finally:
-        store.close()
+        ex.close()
+    if progress and todo:
+        sys.stderr.write("\n")
+    keys = {s.key for s in specs}
+    return [r for r in store.records(name) if r["key"] in keys]

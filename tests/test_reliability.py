@@ -1,0 +1,235 @@
+"""Reliability: nothing lost or hung when a worker dies, a bad results folder or database is found
+before any trial runs, a second process on the same folder is refused, an interrupted campaign
+says how many trials it stored."""
+
+import dataclasses
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import pytest
+
+from drake_grasp.core.executor import LocalPoolExecutor, WorkerLost, check_workers, exit_reason
+from drake_grasp.core.store import FolderLock, Interrupted, ResultsStore, StoreError, run_stored_campaign
+
+
+@dataclasses.dataclass(frozen=True)
+class Spec:
+    trial: int
+    seed: int = 0
+
+    @property
+    def key(self) -> str:
+        return f"t/{self.trial:03d}"
+
+
+def square(x):
+    return x * x
+
+
+def pid_of(_):
+    return os.getpid()
+
+
+def die_on(item):
+    """Item 3 kills its own worker every time; item 5 only on its first try (a marker file says)."""
+    x, folder = item
+    marker = Path(folder) / f"tried_{x}"
+    if x == 3 or (x == 5 and not marker.exists()):
+        marker.touch()
+        os.kill(os.getpid(), signal.SIGKILL)
+    return x
+
+
+def raises(x):
+    if x == 2:
+        raise ValueError("a bad item")
+    return x
+
+
+def trial_dying_on_2(spec):
+    if spec.trial == 2:
+        os.kill(os.getpid(), signal.SIGKILL)
+    return dataclasses.asdict(spec), {"key": spec.key, "trial": spec.trial, "success": True}
+
+
+def test_the_pool_maps_every_item():
+    ex = LocalPoolExecutor(2)
+    assert sorted(ex.map_unordered(square, range(7))) == [x * x for x in range(7)]
+
+
+def test_workers_are_replaced_after_their_tasks_against_the_pydrake_leak():
+    ex = LocalPoolExecutor(1, tasks_per_worker=2)
+    pids = list(ex.map_unordered(pid_of, range(5)))
+    assert len(set(pids)) == 3 and os.getpid() not in pids
+
+
+def test_a_dead_worker_s_item_is_retried_once_then_given_up_with_the_signal(tmp_path):
+    ex = LocalPoolExecutor(2, on_lost=lambda item, reason: ("lost", item[0], reason))
+    out = list(ex.map_unordered(die_on, [(x, str(tmp_path)) for x in range(8)]))
+    lost = [o for o in out if isinstance(o, tuple)]
+    assert sorted(o for o in out if not isinstance(o, tuple)) == [0, 1, 2, 4, 5, 6, 7]  # 5 held on its retry
+    assert lost == [("lost", 3, "worker killed by signal 9 (SIGKILL) (tried 2 times)")]
+
+
+def test_an_item_that_raises_is_reported_not_retried():
+    with pytest.raises(WorkerLost, match="raised ValueError: a bad item"):
+        list(LocalPoolExecutor(1).map_unordered(raises, range(4)))
+
+
+def test_exit_reasons_and_worker_checks():
+    assert exit_reason(-9) == "killed by signal 9 (SIGKILL)" and exit_reason(3) == "exit code 3"
+    with pytest.raises(ValueError, match="--workers must be >= 1, not 0"):
+        check_workers(0)
+    with pytest.raises(ValueError, match="each worker holds about 800 MB"):
+        check_workers(100000)
+    n, warning = check_workers((os.cpu_count() or 1) + 1)
+    assert "cores" in warning
+    assert check_workers(2, trials=1) == (1, None)
+
+
+def test_a_campaign_whose_worker_dies_ends_with_every_other_trial_stored(tmp_path):
+    specs = [Spec(t) for t in range(6)]
+    recs = run_stored_campaign(tmp_path, "c", {}, specs, trial_dying_on_2, workers=2, progress=False)
+    assert len(recs) == 6
+    by = {r["trial"]: r for r in recs}
+    assert all(by[t]["success"] for t in (0, 1, 3, 4, 5))
+    assert by[2]["failure"] == "error: worker killed by signal 9 (SIGKILL) (tried 2 times)"
+
+
+@pytest.mark.parametrize("content, why", [(b"", "is empty"), (b"garbage" * 100, "not a usable"),
+                                          (None, "not a usable")])
+def test_a_bad_database_is_refused_before_any_trial(tmp_path, content, why):
+    db = tmp_path / "results.sqlite"
+    if content is None:  # a real store, truncated
+        st = ResultsStore(db)
+        st.register("c", {})
+        for t in range(200):
+            st.add("c", f"k{t}", {}, {"key": f"k{t}", "pad": "x" * 500})
+        st.close()
+        db.write_bytes(db.read_bytes()[: db.stat().st_size // 2])
+    else:
+        db.write_bytes(content)
+    ran = []
+    with pytest.raises(StoreError, match=why):
+        run_stored_campaign(tmp_path, "c", {}, [Spec(0)], lambda s: ran.append(s), workers=0, progress=False)
+    assert ran == [] and db.exists()  # nothing run, nothing deleted
+
+
+def test_an_out_that_is_a_file_or_read_only_is_refused(tmp_path):
+    f = tmp_path / "file"
+    f.write_text("x")
+    with pytest.raises(StoreError, match="is a file, not a folder"):
+        run_stored_campaign(f, "c", {}, [Spec(0)], lambda s: None, workers=0, progress=False)
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o555)
+    try:
+        if os.access(ro, os.W_OK):
+            pytest.skip("running as a user who can write anywhere (root)")
+        with pytest.raises(StoreError, match="not writable"):
+            run_stored_campaign(ro, "c", {}, [Spec(0)], lambda s: None, workers=0, progress=False)
+    finally:
+        ro.chmod(0o755)
+
+
+def test_a_read_only_database_is_found_before_a_trial_runs(tmp_path):
+    st = ResultsStore(tmp_path / "results.sqlite")
+    st.close()
+    ran = []
+    import drake_grasp.core.store as store_module
+
+    real = store_module.ResultsStore.check_writable
+
+    def read_only(self):  # as sqlite answers for a file it may not write (root may write any file)
+        self._db.close()
+        self._db = sqlite3.connect(f"file:{self.path}?mode=ro", uri=True)
+        real(self)
+
+    store_module.ResultsStore.check_writable = read_only
+    try:
+        with pytest.raises(StoreError, match="cannot be written"):
+            run_stored_campaign(tmp_path, "c", {}, [Spec(0)], lambda s: ran.append(s), workers=0, progress=False)
+    finally:
+        store_module.ResultsStore.check_writable = real
+    assert ran == []
+
+
+def test_a_second_process_on_the_same_folder_is_refused(tmp_path):
+    with FolderLock(tmp_path):
+        with pytest.raises(StoreError, match=f"another process \\(pid {os.getpid()}\\)"):
+            run_stored_campaign(tmp_path, "c", {}, [Spec(0)], lambda s: None, workers=0, progress=False)
+    assert not (tmp_path / ".lock").exists()
+
+
+def test_an_interrupted_campaign_keeps_its_trials_and_says_so(tmp_path):
+    def fn(spec):
+        if spec.trial == 3:
+            raise KeyboardInterrupt
+        return dataclasses.asdict(spec), {"key": spec.key, "trial": spec.trial}
+
+    specs = [Spec(t) for t in range(6)]
+    with pytest.raises(Interrupted, match="interrupted: 3 of 6 trials of c are stored in .*--resume"):
+        run_stored_campaign(tmp_path, "c", {}, specs, fn, workers=0, progress=False)
+    recs = run_stored_campaign(tmp_path, "c", {}, specs, lambda s: (dataclasses.asdict(s), {"key": s.key}),
+                               workers=0, resume=True, progress=False)
+    assert len(recs) == 6
+
+
+LEADER = textwrap.dedent("""
+    import dataclasses, sys, time
+    sys.path.insert(0, {tests!r})
+    from test_reliability import Spec, slow_trial
+    from drake_grasp.core.store import Interrupted, run_stored_campaign
+    try:
+        run_stored_campaign({out!r}, "c", {{}}, [Spec(t) for t in range(40)], slow_trial, workers=2, progress=False)
+    except Interrupted as e:
+        print(e, flush=True)
+        sys.exit(130)
+""")
+
+
+def slow_trial(spec):
+    time.sleep(0.3)
+    return dataclasses.asdict(spec), {"key": spec.key, "trial": spec.trial}
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_to_the_leader_stops_the_workers_and_keeps_the_finished_trials(tmp_path, sig):
+    code = LEADER.format(tests=str(Path(__file__).parent), out=str(tmp_path))
+    p = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    db = tmp_path / "results.sqlite"
+    deadline = time.time() + 60
+    while time.time() < deadline:
+        time.sleep(0.2)
+        if db.exists() and sqlite3.connect(db).execute("SELECT COUNT(*) FROM trials").fetchone()[0] >= 3:
+            break
+    children = _children(p.pid)
+    p.send_signal(sig)
+    out, err = p.communicate(timeout=30)
+    assert p.returncode == 130, err
+    stored = sqlite3.connect(db).execute("SELECT COUNT(*) FROM trials").fetchone()[0]
+    assert 3 <= stored < 40
+    assert out.strip() == f"interrupted: {stored} of 40 trials of c are stored in {tmp_path}; rerun the same command with --resume to finish"
+    assert "Traceback" not in err
+    time.sleep(1.0)
+    assert [c for c in children if _alive(c)] == []  # no orphaned worker or forkserver
+
+
+def _children(pid: int) -> list[int]:
+    out = subprocess.run(["ps", "-o", "pid=", "--ppid", str(pid)], capture_output=True, text=True).stdout
+    kids = [int(x) for x in out.split()]
+    return kids + [g for k in kids for g in _children(k)]
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/status") as f:
+            return "State:\tZ" not in f.read()
+    except OSError:
+        return False
