@@ -108,7 +108,17 @@ def test_weights_round_trip_and_clear_errors(tmp_path):
     torch.testing.assert_close(back(x)[0], net(x)[0])
     with pytest.raises(WeightsError, match="no such weights"):
         load_model(tmp_path / "missing.pt")
+    # the JSON ties itself to its weights file and to its own config
+    meta = json.loads((tmp_path / "w.json").read_text())
+    (tmp_path / "w.json").write_text(json.dumps({**meta, "config": {**meta["config"], "dropout": 0.5}}))
+    with pytest.raises(WeightsError, match="its config was edited after training"):
+        load_model(p)
+    (tmp_path / "w.json").write_text(json.dumps(meta))
     (tmp_path / "w.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(WeightsError, match="is not the weights file its w.json was written for"):
+        load_model(p)
+    # a JSON of before the hashes: the file itself is checked
+    (tmp_path / "w.json").write_text(json.dumps({k: v for k, v in meta.items() if not k.endswith("sha256")}))
     with pytest.raises(WeightsError, match="not a readable state_dict"):
         load_model(p)
     save_model(GRConvNet(GRConvNetConfig(channels=4)), tmp_path / "x.pt")

@@ -23,6 +23,7 @@ from pathlib import Path
 from drake_grasp.cli import niryo, visuomotor
 from drake_grasp.cli.common import _emit
 from drake_grasp.core.errors import DrakeGraspError
+from drake_grasp.core.store import Interrupted
 
 
 def _has_visuomotor(run_dir) -> bool:
@@ -52,8 +53,16 @@ def cmd_assets(args) -> int:
     return assets.main(["--check"] if args.check else [])
 
 
+class Parser(argparse.ArgumentParser):
+    """A bad flag or value is one line (argparse prints the whole usage before it): the command,
+    the flag and the value, and where the options are listed. Sub-command parsers inherit this."""
+
+    def error(self, message):
+        self.exit(2, f"error: {self.prog}: {message} (see `{self.prog} --help`)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="drake-grasp", description="Vision-based grasping in Drake, judged by physics.")
+    ap = Parser(prog="drake-grasp", description="Vision-based grasping in Drake, judged by physics.")
     sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
     niryo.add_commands(sub)
 
@@ -83,6 +92,9 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
+    except Interrupted as e:  # Ctrl-C or SIGTERM mid-campaign: what is stored, and how to go on
+        print(e, file=sys.stderr)
+        return 130
     except DrakeGraspError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

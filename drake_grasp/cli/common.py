@@ -2,9 +2,15 @@
 
 from __future__ import annotations
 
+import argparse
 import json
+import math
+import os
+import sys
+from pathlib import Path
 
 from drake_grasp.core.errors import DrakeGraspError
+from drake_grasp.core.executor import check_workers
 
 
 class UsageError(DrakeGraspError):
@@ -18,3 +24,68 @@ def _emit(args, summary: dict) -> None:
 
 def fmt(v):
     return "n/a" if v is None else f"{v:.1f}"
+
+
+# ---- argument types: a bad value is argparse's one-line error naming the flag and the value ------
+def _number(kind, lo=None, hi=None, lo_open=False, what=""):
+    def parse(text: str):
+        try:
+            v = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not {'an integer' if kind is int else 'a number'}") from None
+        if kind is float and not math.isfinite(v):
+            raise argparse.ArgumentTypeError(f"{text!r} is not a finite number")
+        if lo is not None and (v <= lo if lo_open else v < lo):
+            raise argparse.ArgumentTypeError(f"must be {'>' if lo_open else '>='} {lo}{what}, not {text}")
+        if hi is not None and v > hi:
+            raise argparse.ArgumentTypeError(f"must be <= {hi}{what}, not {text}")
+        return v
+
+    return parse
+
+
+count = _number(int, lo=1)  # trials, scenes, images, epochs, workers...
+seed = _number(int, lo=0, hi=2**32 - 1)
+nonnegative = _number(int, lo=0)
+positive = _number(float, lo=0.0, lo_open=True)
+fraction = _number(float, lo=0.0, hi=0.9, lo_open=True)
+# the plant's step: the contact model holds grasps at 1-10 ms (docs/niryo.md); beyond 50 ms nothing does
+time_step = _number(float, lo=0.0, hi=0.05, lo_open=True, what=" s")
+
+
+def checked_workers(workers: int, trials: int | None = None) -> int:
+    """--workers against this machine's cores and memory (a warning line, or UsageError)."""
+    try:
+        n, warning = check_workers(workers, trials)
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+    if warning:
+        print(f"warning: {warning}", file=sys.stderr)
+    return n
+
+
+def writable_file(path, flag: str) -> Path:
+    """A file a command is about to write: its folder must exist and be writable, and it must not be
+    a folder (checked before the work)."""
+    p = Path(path)
+    if p.is_dir():
+        raise UsageError(f"{flag} {p}: is a folder; name a file")
+    if not p.parent.is_dir():
+        raise UsageError(f"{flag} {p}: the folder {p.parent} does not exist")
+    if not os.access(p.parent, os.W_OK):
+        raise UsageError(f"{flag} {p}: the folder {p.parent} is not writable")
+    return p
+
+
+def output_folder(path, flag: str = "--out") -> Path:
+    """A folder a command writes into: not a file, creatable and writable (checked before the work)."""
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise UsageError(f"{flag} {p}: is a file, not a folder")
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise UsageError(f"{flag} {p}: cannot create the folder ({e.strerror})") from None
+    if not os.access(p, os.W_OK):
+        raise UsageError(f"{flag} {p}: the folder is not writable")
+    return p

@@ -8,7 +8,20 @@ import json
 import sys
 from pathlib import Path
 
-from drake_grasp.cli.common import _emit, fmt as _fmt
+from drake_grasp.cli.common import (
+    UsageError,
+    _emit,
+    checked_workers,
+    count,
+    fraction,
+    nonnegative,
+    output_folder,
+    positive,
+    seed,
+    time_step,
+    writable_file,
+)
+from drake_grasp.cli.common import fmt as _fmt
 from drake_grasp.core.objects import CATALOGUE
 from drake_grasp.core.paths import DEFAULT_GRCONVNET
 
@@ -86,6 +99,47 @@ def cmd_pick(args) -> int:
     return 0
 
 
+DEMO_OUTPUTS = ("results.sqlite", "images", "plots", "tables")
+
+
+def _replace_demo_folder(out: Path, force: bool) -> None:
+    """The demo rebuilds its folder: it replaces a previous demo's outputs there, and refuses (without
+    --force) a folder that holds anything else, such as a campaign's results."""
+    import shutil
+
+    from drake_grasp.core.store import ResultsStore, StoreError
+
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {out}: is a file, not a folder")
+    if not out.exists():
+        return
+    ours = [p for p in out.iterdir() if p.name in DEMO_OUTPUTS or (p.name.startswith("replay_") and p.suffix == ".html")]
+    other = sorted(p.name for p in out.iterdir() if p not in ours and p.name != ".lock")
+    not_demo = []
+    db = out / "results.sqlite"
+    if db.exists():
+        try:
+            st = ResultsStore(db, readonly=True)
+            try:
+                not_demo = [c for c in st.campaigns() if not (st.config(c) or {}).get("demo")]
+            finally:
+                st.close()
+        except StoreError:
+            not_demo = ["(an unreadable results.sqlite)"]
+    if (other or not_demo) and not force:
+        what = ", ".join([f"campaign {c}" for c in not_demo] + other)
+        raise UsageError(f"--out {out}: holds {what}, not a previous demo's outputs; the demo replaces its "
+                         "folder's results: choose another --out, or pass --force to replace them")
+    if ours:
+        print(f"demo: replacing the previous outputs in {out}/ ({', '.join(sorted(p.name for p in ours))})"
+              + (f"; keeping {', '.join(other)}" if other else ""), flush=True)
+    for p in ours:
+        if p.is_dir():
+            shutil.rmtree(p)
+        else:
+            p.unlink()
+
+
 def cmd_demo(args) -> int:
     """The main job: one trial of the whole GR-ConvNet pipeline per object from the perpendicular GDP."""
     import shutil
@@ -103,13 +157,9 @@ def cmd_demo(args) -> int:
         print(f"error: {DEFAULT_GRCONVNET}: the GR-ConvNet weights are missing", file=sys.stderr)
         return 2
     out = Path(args.out)
-    for old in ("results.sqlite", "images", "plots", "tables"):  # the demo folder is rebuilt each run
-        p = out / old
-        if p.is_dir():
-            shutil.rmtree(p)
-        elif p.exists():
-            p.unlink()
+    _replace_demo_folder(out, args.force)
     specs = niryo_specs(args.objects, 1, ["perpendicular"], 1, args.seed)
+    args.workers = checked_workers(args.workers, len(specs))
     print(f"demo: {len(specs)} trials of the full pipeline (ArUco calibration, GR-ConvNet, IK, pick, "
           f"stability sweep, place) from the perpendicular GDP -> {out}/", flush=True)
     # The first trial runs here with a Meshcat recording (its replay) and goes into the store;
@@ -149,6 +199,9 @@ def cmd_experiment(args) -> int:
         print(f"error: unknown objects {bad}; choose from {list(CATALOGUE)}", file=sys.stderr)
         return 2
     specs = niryo_specs(args.objects, args.poses, args.gdps, args.trials, args.seed, args.approach)
+    workers = checked_workers(args.workers, len(specs))
+    if args.retry_errors and not args.resume:
+        raise UsageError("--retry-errors needs --resume (it reruns stored trials)")
     from drake_grasp.core.weights import weights_sha256
     from drake_grasp.niryo.detector import DEFAULT_WEIGHTS
 
@@ -157,8 +210,8 @@ def cmd_experiment(args) -> int:
               "approach": args.approach, "grconvnet_sha256": weights_sha256(DEFAULT_WEIGHTS)}
     print(f"niryo protocol: {len(specs)} trials -> {args.out}/results.sqlite", flush=True)
     try:
-        records = run_campaign(specs, args.out, workers=args.workers, resume=args.resume, config=config,
-                               images=args.images, progress=True)
+        records = run_campaign(specs, args.out, workers=workers, resume=args.resume, config=config,
+                               images=args.images, progress=True, retry_errors=args.retry_errors)
     except StoreError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -244,6 +297,7 @@ def cmd_capture(args) -> int:
     from drake_grasp.niryo.bundle import write_bundle
     from drake_grasp.niryo.gdp import calibration_errors, capture_at_gdp
 
+    output_folder(args.out)  # before the simulation
     scenario = _perception_scenario(args)
     if scenario is None:
         return 2
@@ -263,6 +317,8 @@ def cmd_capture(args) -> int:
 
 
 def cmd_dataset(args) -> int:
+    args.workers = checked_workers(args.workers)
+    output_folder(args.out)
     if args.relabel:
         from drake_grasp.niryo.dataset import RelabelError, relabel
 
@@ -338,6 +394,7 @@ def cmd_eval(args) -> int:
 
 def cmd_detect(args) -> int:
     import cv2
+    import numpy as np
     from pydrake.math import RollPitchYaw
 
     from drake_grasp.niryo.detector import detect, draw_grasps, grasp_pose
@@ -351,6 +408,7 @@ def cmd_detect(args) -> int:
     except (BundleError, WeightsError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    out_png = writable_file(args.out if args.out else bundle.path / "detections.png", "--out")
     cal = bundle.calibration
     if not cal.get("found") or bundle.X_WC is None or not cal.get("workspace_center_px"):
         print(f"error: {bundle.path}: the bundle's calibration found no marker ({cal.get('reason')}); "
@@ -363,12 +421,15 @@ def cmd_detect(args) -> int:
         rows.append({**g.as_dict(), "X_WG": {"xyz": [float(v) for v in G.X_WG.translation()],
                                              "rpy": [float(v) for v in RollPitchYaw(G.X_WG.rotation()).vector()]},
                      "opening_m": G.width})
-    out_png = Path(args.out) if args.out else bundle.path / "detections.png"
-    cv2.imwrite(str(out_png), draw_grasps(bundle.rgb, det.grasps))
+    if not cv2.imwrite(str(out_png), draw_grasps(bundle.rgb, det.grasps)):
+        raise UsageError(f"--out {out_png}: could not be written (an image file name: .png, .jpg)")
     for k, r in enumerate(rows, 1):
         print(f"{k}. q={r['quality']:.2f} centre=({r['center_px'][0]:.0f}, {r['center_px'][1]:.0f}) px "
               f"angle={r['angle_deg']:.0f} deg width={r['width_px']:.0f} px -> "
               f"xyz=({', '.join(f'{v:.3f}' for v in r['X_WG']['xyz'])}) m")
+    if not rows and not np.isfinite(bundle.depth).any() or not rows and not (np.nan_to_num(bundle.depth) > 0).any():
+        print(f"note: {bundle.path}: the depth image has no valid pixel (all zero, NaN or inf): nothing to detect on",
+              file=sys.stderr)
     print(f"{len(rows)} grasps, inference {det.inference_ms:.1f} ms; drawn in {out_png}")
     _emit(args, {"grasps": rows, "inference_ms": det.inference_ms, "total_ms": det.total_ms, "image": str(out_png)})
     return 0 if rows else 1
@@ -380,9 +441,9 @@ def add_commands(sub) -> None:
     p = sub.add_parser("pick", help="pick one object with a grasp from its known geometry (no perception)")
     p.add_argument("--object", choices=list(CATALOGUE), help="catalogue object")
     p.add_argument("--pose", default="0", help="catalogue pose, by index or name (default 0)")
-    p.add_argument("--seed", type=int, default=0, help="seeds the object's pose jitter (+-3 mm, +-3 deg)")
+    p.add_argument("--seed", type=seed, default=0, help="seeds the object's pose jitter (+-3 mm, +-3 deg)")
     p.add_argument("--scenario", help="a scenario YAML file instead of the catalogue pose")
-    p.add_argument("--time-step", type=float, default=None, help="plant time step in seconds (default: the scenario's, 0.01)")
+    p.add_argument("--time-step", type=time_step, default=None, help="plant time step in seconds (default: the scenario's, 0.01)")
     p.add_argument("--meshcat", action="store_true", help="serve a live Meshcat view on localhost")
     p.add_argument("--record", metavar="FILE.html", help="write an offline Meshcat replay")
     p.add_argument("--json", action="store_true", help="last stdout line is a JSON trial record")
@@ -390,9 +451,10 @@ def add_commands(sub) -> None:
 
     d = sub.add_parser("demo", help="the main job: the full GR-ConvNet pipeline, one trial per object")
     d.add_argument("--objects", nargs="+", default=list(CATALOGUE), choices=list(CATALOGUE))
-    d.add_argument("--out", default="runs/demo", help="output folder (rebuilt each run)")
-    d.add_argument("--workers", type=int, default=2)
-    d.add_argument("--seed", type=int, default=0)
+    d.add_argument("--out", default="runs/demo", help="output folder (a previous demo's outputs there are replaced)")
+    d.add_argument("--force", action="store_true", help="replace the results in --out even if they are not a demo's")
+    d.add_argument("--workers", type=count, default=2)
+    d.add_argument("--seed", type=seed, default=0)
     d.add_argument("--json", action="store_true")
     d.set_defaults(func=cmd_demo)
 
@@ -400,7 +462,7 @@ def add_commands(sub) -> None:
         p.add_argument("--object", default="cube", choices=list(CATALOGUE), help="object in the scene (default cube)")
         p.add_argument("--pose", default="0", help="its catalogue pose")
         p.add_argument("--scenario", help="a scenario YAML file instead of --object/--pose")
-        p.add_argument("--seed", type=int, default=0, help="seeds the depth noise")
+        p.add_argument("--seed", type=seed, default=0, help="seeds the depth noise")
         p.add_argument("--no-noise", action="store_true", help="turn the RealSense-like depth noise off")
         p.add_argument("--json", action="store_true")
 
@@ -419,7 +481,7 @@ def add_commands(sub) -> None:
     dt = sub.add_parser("detect", help="run the GR-ConvNet grasp detector on a capture bundle")
     dt.add_argument("--bundle", required=True)
     dt.add_argument("--weights", default=str(DEFAULT_GRCONVNET))
-    dt.add_argument("--n", type=int, default=5, help="grasps to report")
+    dt.add_argument("--n", type=count, default=5, help="grasps to report")
     dt.add_argument("--out", help="PNG to draw into (default BUNDLE/detections.png)")
     dt.add_argument("--json", action="store_true")
     dt.set_defaults(func=cmd_detect)
@@ -430,15 +492,17 @@ def add_experiment(sub) -> None:
                        description="The source's protocol: every object in each of its catalogue poses, seen from "
                                    "each grasp detection pose (GDP), 7 trials each; one SQLite row per trial.")
     e.add_argument("--objects", nargs="+", default=list(CATALOGUE))
-    e.add_argument("--poses", type=int, default=3, help="catalogue poses per object (default 3)")
+    e.add_argument("--poses", type=count, default=3, help="catalogue poses per object (default 3)")
     e.add_argument("--gdps", nargs="+", default=GDPS, choices=GDPS)
-    e.add_argument("--trials", type=int, default=7, help="trials per scene and GDP (default 7)")
+    e.add_argument("--trials", type=count, default=7, help="trials per scene and GDP (default 7)")
     e.add_argument("--approach", choices=["camera", "vertical"], default="vertical",
                    help="execute grasps straight down (default) or along the camera's optical axis")
-    e.add_argument("--workers", type=int, default=2)
-    e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--workers", type=count, default=2)
+    e.add_argument("--seed", type=seed, default=0)
     e.add_argument("--out", default="runs/niryo", help="campaign folder (default runs/niryo)")
     e.add_argument("--resume", action="store_true", help="skip the trials already in OUT/results.sqlite")
+    e.add_argument("--retry-errors", action="store_true",
+                   help="with --resume: run the stored trials whose record is an error again")
     e.add_argument("--images", action="store_true", help="save each trial's image with its chosen grasp")
     e.add_argument("--json", action="store_true")
     e.set_defaults(func=cmd_experiment)
@@ -447,9 +511,9 @@ def add_experiment(sub) -> None:
 def add_dataset(sub) -> None:
     ds = sub.add_parser("grconvnet", help="rendered RGB-D scenes with grasp rectangles, in the Cornell format")
     ds.add_argument("--out", required=True)
-    ds.add_argument("--scenes", type=int, default=3500)
-    ds.add_argument("--seed", type=int, default=0)
-    ds.add_argument("--workers", type=int, default=2)
+    ds.add_argument("--scenes", type=count, default=3500)
+    ds.add_argument("--seed", type=seed, default=0)
+    ds.add_argument("--workers", type=count, default=2)
     ds.add_argument("--relabel", action="store_true", help="rewrite the ground-truth rectangles of the dataset in "
                     "--out (every executable grasp) from its saved depth images, without rendering")
     ds.add_argument("--json", action="store_true")
@@ -460,20 +524,20 @@ def add_train(sub) -> None:
     tr = sub.add_parser("grconvnet", help="train GR-ConvNet on a Cornell-format folder")
     tr.add_argument("--data", required=True, help="a Cornell-format folder (ours or the real Cornell set)")
     tr.add_argument("--out", default=str(DEFAULT_GRCONVNET), help=f"weights to write (default {DEFAULT_GRCONVNET})")
-    tr.add_argument("--channels", type=int, default=16)
+    tr.add_argument("--channels", type=count, default=16)
     tr.add_argument("--modality", choices=["rgbd", "depth"], default="rgbd")
-    tr.add_argument("--epochs", type=int, default=12)
-    tr.add_argument("--batch-size", type=int, default=8)
-    tr.add_argument("--lr", type=float, default=1e-3)
-    tr.add_argument("--val-fraction", type=float, default=0.1)
-    tr.add_argument("--max-minutes", type=float, default=None, help="stop before passing this budget")
-    tr.add_argument("--threads", type=int, default=2)
+    tr.add_argument("--epochs", type=count, default=12)
+    tr.add_argument("--batch-size", type=count, default=8)
+    tr.add_argument("--lr", type=positive, default=1e-3)
+    tr.add_argument("--val-fraction", type=fraction, default=0.1)
+    tr.add_argument("--max-minutes", type=positive, default=None, help="stop before passing this budget")
+    tr.add_argument("--threads", type=count, default=2)
     tr.add_argument("--fp32", action="store_true", help="no bfloat16 autocast in training (slower)")
     tr.add_argument("--init", help="continue training from these weights (their config is kept)")
     tr.add_argument("--extra-data", action="append", default=[], metavar="DIR",
                     help="another Cornell-format folder whose seen-shape scenes are added to the training images "
                     "only (repeatable; validation and held-out images stay those of --data)")
-    tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("--seed", type=seed, default=0)
     tr.add_argument("--json", action="store_true")
     tr.set_defaults(func=cmd_train)
 
@@ -482,10 +546,10 @@ def add_eval(sub) -> None:
     ev = sub.add_parser("grconvnet", help="the Cornell metric on held-out data")
     ev.add_argument("--data", required=True)
     ev.add_argument("--weights", default=str(DEFAULT_GRCONVNET), help=f"default {DEFAULT_GRCONVNET}")
-    ev.add_argument("--val-fraction", type=float, default=0.1)
+    ev.add_argument("--val-fraction", type=fraction, default=0.1)
     ev.add_argument("--all", action="store_true", help="every image of --data is test data (a folder generated "
                     "with another --seed after training, never trained on)")
-    ev.add_argument("--threads", type=int, default=2)
-    ev.add_argument("--seed", type=int, default=0)
+    ev.add_argument("--threads", type=count, default=2)
+    ev.add_argument("--seed", type=seed, default=0)
     ev.add_argument("--json", action="store_true")
     ev.set_defaults(func=cmd_eval)

@@ -7,7 +7,19 @@ import sys
 from pathlib import Path
 
 
-from drake_grasp.cli.common import _emit
+from drake_grasp.cli.common import (
+    UsageError,
+    _emit,
+    checked_workers,
+    count,
+    fraction,
+    nonnegative,
+    output_folder,
+    positive,
+    seed,
+    time_step,
+    writable_file,
+)
 from drake_grasp.core.paths import DEFAULT_COSTTOGO
 
 SCENARIOS = ["single", "clutter", "clutter-moving"]
@@ -15,6 +27,8 @@ METHODS = ["ctr", "reg", "reg+ctr", "gpd", "oracle"]
 
 
 def cmd_dataset(args) -> int:
+    args.workers = checked_workers(args.workers)
+    output_folder(args.out)
     from drake_grasp.visuomotor.dataset import generate
 
     if args.on_policy:
@@ -118,6 +132,25 @@ def _cm(v):
     return "n/a" if v is None else f"{v * 100:.2f}"
 
 
+def _check_weights(args) -> None:
+    """Every weights file of a network campaign loaded once before any trial: a bad file (empty,
+    truncated, another network's, a missing or edited .json) is one error now, not an error record
+    per trial in a store then tied to the bad file's SHA-256."""
+    from drake_grasp.core.errors import WeightsError
+    from drake_grasp.visuomotor.costtogo import load_model
+    from drake_grasp.visuomotor.trial import NETWORK_METHODS, weight_paths
+
+    if args.method not in NETWORK_METHODS:
+        if args.weights:
+            raise UsageError(f"--weights: {args.method} uses no network (the network methods: {', '.join(NETWORK_METHODS)})")
+        return
+    for w in weight_paths(args.weights):
+        try:
+            load_model(w)
+        except WeightsError as e:
+            raise UsageError(f"--weights: {e}") from None
+
+
 def cmd_experiment(args) -> int:
     from drake_grasp.core.store import StoreError
     from drake_grasp.visuomotor.trial import run_campaign, summarise, visuomotor_specs
@@ -131,6 +164,8 @@ def cmd_experiment(args) -> int:
     if args.retry_errors and not args.resume:
         print("error: --retry-errors needs --resume (it reruns stored trials)", file=sys.stderr)
         return 2
+    args.workers = checked_workers(args.workers, len(specs))
+    _check_weights(args)
     print(f"visuomotor {args.scenario} / {args.method} / motion noise {'on' if args.motion_noise else 'off'}: "
           f"{len(specs)} trials of up to {args.iterations} iterations -> {args.out}/results.sqlite", flush=True)
     try:
@@ -168,15 +203,15 @@ def add_experiment(sub) -> None:
                                    "one scenario; one SQLite row per trial, resumable.")
     e.add_argument("--scenario", default="single", choices=SCENARIOS, help="the scene (default single)")
     e.add_argument("--method", default="ctr", choices=METHODS, help="the controller (default ctr)")
-    e.add_argument("--trials", type=int, default=400, help="trials (default 400)")
-    e.add_argument("--iterations", type=int, default=75, help="control iterations at most (default 75)")
+    e.add_argument("--trials", type=count, default=400, help="trials (default 400)")
+    e.add_argument("--iterations", type=count, default=75, help="control iterations at most (default 75)")
     e.add_argument("--motion-noise", action="store_true", help="perturb every commanded motion")
     e.add_argument("--weights", nargs="+", default=None,
                    help="ctr/reg/reg+ctr: the cost network's weights (default models/costtogo.pt and "
                         "models/costtogo_m2h2.pt; several files: the larger of their predictions); "
                         "a campaign is tied to its weights' SHA-256, so other weights need another --out")
-    e.add_argument("--workers", type=int, default=2)
-    e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--workers", type=count, default=2)
+    e.add_argument("--seed", type=seed, default=0)
     e.add_argument("--out", default="runs/visuomotor", help="campaign folder (default runs/visuomotor)")
     e.add_argument("--resume", action="store_true", help="skip the trials already in OUT/results.sqlite")
     e.add_argument("--retry-errors", action="store_true",
@@ -188,16 +223,16 @@ def add_experiment(sub) -> None:
 def add_dataset(sub) -> None:
     ds = sub.add_parser("visuomotor", help="64x64 depth images with cost-to-go labels (offline or on-policy)")
     ds.add_argument("--out", required=True)
-    ds.add_argument("--images", type=int, default=100000, help="depth images to generate")
-    ds.add_argument("--seed", type=int, default=0)
-    ds.add_argument("--workers", type=int, default=2)
+    ds.add_argument("--images", type=count, default=100000, help="depth images to generate")
+    ds.add_argument("--seed", type=seed, default=0)
+    ds.add_argument("--workers", type=count, default=2)
     ds.add_argument("--relabel", action="store_true", help="rewrite the cost labels in --out with the current cost "
                     "metric (scenes rebuilt from the collection's seed, no rendering; resumable)")
     ds.add_argument("--on-policy", action="store_true", help="images of the closed loop driven by --weights in "
                     "physics trials on training shapes, labelled (a DAgger round)")
     ds.add_argument("--weights", nargs="+", default=None, help="--on-policy: the cost network(s) driving the loop "
                     "(several: combined as the experiments do; default the experiments' pair)")
-    ds.add_argument("--trials", type=int, default=400, help="--on-policy: closed-loop approaches")
+    ds.add_argument("--trials", type=count, default=400, help="--on-policy: closed-loop approaches")
     ds.add_argument("--json", action="store_true")
     ds.set_defaults(func=cmd_dataset)
 
@@ -206,26 +241,26 @@ def add_train(sub) -> None:
     tr = sub.add_parser("visuomotor", help="train the cost-to-go network on a `dataset visuomotor` folder")
     tr.add_argument("--data", required=True, help="a `dataset visuomotor` folder")
     tr.add_argument("--out", default=str(DEFAULT_COSTTOGO), help=f"weights to write (default {DEFAULT_COSTTOGO})")
-    tr.add_argument("--epochs", type=int, default=12)
-    tr.add_argument("--batch-size", type=int, default=256)
-    tr.add_argument("--lr", type=float, default=3e-4)
-    tr.add_argument("--max-minutes", type=float, default=None, help="stop before passing this budget")
-    tr.add_argument("--threads", type=int, default=2)
+    tr.add_argument("--epochs", type=count, default=12)
+    tr.add_argument("--batch-size", type=count, default=256)
+    tr.add_argument("--lr", type=positive, default=3e-4)
+    tr.add_argument("--max-minutes", type=positive, default=None, help="stop before passing this budget")
+    tr.add_argument("--threads", type=count, default=2)
     tr.add_argument("--device", default="cpu", help="the torch device to train on (cpu, cuda, cuda:1); "
                     "the result is the same network on the CPU")
     tr.add_argument("--init", help="continue training from these weights (their config is kept)")
     tr.add_argument("--extra-data", action="append", default=[], metavar="DIR",
                     help="a `dataset visuomotor --on-policy` folder added to the training images (repeatable; "
                     "5 %% of its training images join the validation slice, its held-out trials are reported)")
-    tr.add_argument("--conv1", type=int, default=32, help="filters of the first convolution")
-    tr.add_argument("--conv2", type=int, default=32, help="filters of the second convolution")
-    tr.add_argument("--hidden", type=int, default=256, help="units of the first fully connected layer")
-    tr.add_argument("--pool2", type=int, default=2, help="max-pooling after the second convolution")
-    tr.add_argument("--offset-frequencies", type=int, default=0, help="Fourier terms of the offset encoding "
+    tr.add_argument("--conv1", type=count, default=32, help="filters of the first convolution")
+    tr.add_argument("--conv2", type=count, default=32, help="filters of the second convolution")
+    tr.add_argument("--hidden", type=count, default=256, help="units of the first fully connected layer")
+    tr.add_argument("--pool2", type=count, default=2, help="max-pooling after the second convolution")
+    tr.add_argument("--offset-frequencies", type=nonnegative, default=0, help="Fourier terms of the offset encoding "
                     "(0: x, y, cos 2θ, sin 2θ only)")
     tr.add_argument("--offset-gate", action="store_true", help="the first layer's offset weights depend on the "
                     "image; with --init of a plain network, it continues from that one with the gate added at zero")
-    tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("--seed", type=seed, default=0)
     tr.add_argument("--json", action="store_true")
     tr.set_defaults(func=cmd_train)
 

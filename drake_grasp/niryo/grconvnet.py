@@ -20,6 +20,7 @@ from torch import nn
 import torch.nn.functional as F
 
 from drake_grasp.core.errors import WeightsError  # noqa: F401  (raised by load_model; re-exported)
+from drake_grasp.core.weights import check_pairing, pairing
 
 
 @dataclass
@@ -112,7 +113,8 @@ def save_model(model: GRConvNet, path, extra: dict | None = None) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     torch.save(model.state_dict(), path)
-    meta = {"architecture": "GRConvNet", "config": asdict(model.config), **(extra or {})}
+    meta = {"architecture": "GRConvNet", "config": asdict(model.config), **(extra or {}),
+            **pairing(path, asdict(model.config))}
     path.with_suffix(".json").write_text(json.dumps(meta, indent=2))
     return path
 
@@ -130,6 +132,7 @@ def load_model(path) -> GRConvNet:
         config = GRConvNetConfig(**meta["config"])
     except (ValueError, KeyError, TypeError) as e:
         raise WeightsError(f"{cfg_path}: bad config ({e})") from None
+    check_pairing(path, meta)
     try:
         state = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as e:

@@ -59,13 +59,13 @@ def run_spec(spec: TrialSpec) -> tuple[dict, dict]:
 
 
 def run_campaign(specs: list[TrialSpec], out_dir, workers: int = 2, resume: bool = False, config: dict | None = None,
-                 images: bool = False, progress: bool = True) -> list[dict]:
+                 images: bool = False, progress: bool = True, retry_errors: bool = False) -> list[dict]:
     """workers >= 1: worker processes (one for a serial run; recycled, so memory stays flat);
     0: in this process (tests, debugging)."""
     images_dir = str(Path(out_dir) / "images") if images else None
     fn = run_spec if workers <= 0 else functools.partial(_run_with_images, images_dir)
     return run_stored_campaign(out_dir, CAMPAIGN, config or {}, specs, fn, workers, resume, progress,
-                               serial_init=lambda: _init_worker(images_dir))
+                               serial_init=lambda: _init_worker(images_dir), retry_errors=retry_errors)
 
 
 def _run_with_images(images_dir, spec):
