@@ -22,12 +22,13 @@ from pydrake.math import RigidTransform
 
 from drake_grasp.niryo.aruco import CalibrationResult, MarkerSpec
 from drake_grasp.core.camera import CameraModel, valid_depth
+from drake_grasp.core.errors import DrakeGraspError
 
 BUNDLE_FILES = ("rgb.png", "depth.npy", "depth_mm.png", "camera.json", "calibration.json", "overlay.png")
 
 
-class BundleError(ValueError):
-    pass
+class BundleError(DrakeGraspError, ValueError):
+    """A capture bundle that cannot be read (the message names the file)."""
 
 
 def draw_overlay(rgb, camera: CameraModel, result: CalibrationResult, markers: list[MarkerSpec], workspace_center,
@@ -122,14 +123,22 @@ def read_bundle(path) -> Bundle:
         cam = json.loads((path / "camera.json").read_text())
         camera = CameraModel(int(cam["width"]), int(cam["height"]), float(cam["fx"]), float(cam["fy"]),
                              float(cam["cx"]), float(cam["cy"]))
-    except (KeyError, ValueError, TypeError) as e:
+    except (KeyError, ValueError, TypeError, UnicodeDecodeError) as e:
         raise BundleError(f"{path / 'camera.json'}: bad or missing field ({e})") from None
     try:
         cal = json.loads((path / "calibration.json").read_text())
-    except ValueError as e:
+    except (ValueError, UnicodeDecodeError) as e:
         raise BundleError(f"{path / 'calibration.json'}: not JSON ({e})") from None
     if bgr.shape[:2] != (camera.height, camera.width) or depth.shape != (camera.height, camera.width):
         raise BundleError(f"{path}: rgb {bgr.shape[:2]} / depth {depth.shape} do not match camera.json "
                           f"{camera.height}x{camera.width}")
-    X = RigidTransform(np.array(cal["X_WC"])) if cal.get("X_WC") else None
+    if not isinstance(cal, dict):
+        raise BundleError(f"{path / 'calibration.json'}: expected a JSON object, got {type(cal).__name__}")
+    try:
+        X = RigidTransform(np.array(cal["X_WC"], dtype=float)) if cal.get("X_WC") else None
+        centre = cal.get("workspace_center_px")
+        if centre is not None and (len(centre) != 2 or not np.all(np.isfinite(np.asarray(centre, dtype=float)))):
+            raise ValueError(f"workspace_center_px {centre!r} is not a pixel (u, v)")
+    except (ValueError, TypeError, RuntimeError) as e:
+        raise BundleError(f"{path / 'calibration.json'}: bad field ({e})") from None
     return Bundle(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), depth.astype(np.float32), camera, cal, X, path)

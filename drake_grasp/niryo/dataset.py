@@ -29,6 +29,7 @@ import numpy as np
 
 from drake_grasp.core.antipodal import FINGER_WIDTH, grasps_in_world, sample_antipodal
 from drake_grasp.core.camera import CameraModel
+from drake_grasp.core.errors import DrakeGraspError
 from drake_grasp.core.scenario import Scenario
 from drake_grasp.core.scene import CATALOGUE_SCALES, look_at, object_pools, place_objects, SceneRenderer
 from drake_grasp.niryo.rectangles import angle_difference, GraspRectangle, read_cornell, write_cornell
@@ -199,8 +200,8 @@ def _map_scenes(fn, init, jobs, workers: int, chunksize: int):
         pool.join()
 
 
-class DatasetError(ValueError):
-    pass
+class DatasetError(DrakeGraspError, ValueError):
+    """A dataset folder or file that cannot be used (the message names it)."""
 
 
 def dataset_info(out_dir) -> dict | None:
@@ -268,7 +269,7 @@ def generate(out_dir, scenes: int, seed: int = 0, workers: int = 2, unseen_fract
             "empty_scenes": int(sum(1 for p in positives if p == 0))}
 
 
-class RelabelError(ValueError):
+class RelabelError(DrakeGraspError, ValueError):
     pass
 
 
@@ -343,11 +344,18 @@ class CornellSample:
         """(rgb uint8 RGB, depth float32 metres, positive rectangles)."""
         bgr = cv2.imread(str(self.rgb_path), cv2.IMREAD_COLOR)
         if bgr is None:
-            raise ValueError(f"{self.rgb_path}: not a readable image")
+            raise DatasetError(f"{self.rgb_path}: not a readable image")
         depth = cv2.imread(str(self.depth_path), cv2.IMREAD_UNCHANGED)
         if depth is None:
-            raise ValueError(f"{self.depth_path}: not a readable depth TIFF")
-        return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), depth.astype(np.float32) * depth_scale, read_cornell(self.pos_path)
+            raise DatasetError(f"{self.depth_path}: not a readable depth TIFF")
+        if depth.shape[:2] != bgr.shape[:2]:
+            raise DatasetError(f"{self.depth_path}: {depth.shape[1]}x{depth.shape[0]} depth beside a "
+                               f"{bgr.shape[1]}x{bgr.shape[0]} image")
+        try:
+            rects = read_cornell(self.pos_path)
+        except (ValueError, UnicodeDecodeError) as e:
+            raise DatasetError(str(e)) from None
+        return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), depth.astype(np.float32) * depth_scale, rects
 
     def center_px(self, shape) -> tuple[float, float]:
         """The crop centre: the workspace centre when known (our data), else the image centre."""
@@ -364,17 +372,24 @@ def find_samples(root) -> list[CornellSample]:
     Works on the project's data and on a user's own copy of the Cornell dataset."""
     root = Path(root)
     if not root.is_dir():
-        raise ValueError(f"{root}: no such dataset folder")
+        raise DatasetError(f"{root}: no such dataset folder")
     samples = []
     for rgb in sorted(root.rglob("pcd*r.png")):
         stem = rgb.name[:-5]
         d, pos, cam = rgb.with_name(stem + "d.tiff"), rgb.with_name(stem + "cpos.txt"), rgb.with_name(stem + "camera.json")
-        if not d.exists() or not pos.exists():
-            continue
-        meta = json.loads(cam.read_text()) if cam.exists() else {}
+        for need in (d, pos):
+            if not need.exists():
+                raise DatasetError(f"{need}: missing (every pcdNNNNr.png needs its pcdNNNNd.tiff and pcdNNNNcpos.txt); "
+                                   "a sample left out would change the scores silently")
+        try:
+            meta = json.loads(cam.read_text()) if cam.exists() else {}
+        except (ValueError, UnicodeDecodeError) as e:
+            raise DatasetError(f"{cam}: not valid JSON ({e})") from None
+        if not isinstance(meta, dict):
+            raise DatasetError(f"{cam}: expected a JSON object, got {type(meta).__name__}")
         samples.append(CornellSample(rgb, d, pos, meta))
     if not samples:
-        raise ValueError(f"{root}: no Cornell-format samples (pcdNNNNr.png + pcdNNNNd.tiff + pcdNNNNcpos.txt)")
+        raise DatasetError(f"{root}: no Cornell-format samples (pcdNNNNr.png + pcdNNNNd.tiff + pcdNNNNcpos.txt)")
     return samples
 
 

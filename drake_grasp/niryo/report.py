@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import json
+import sys
 from pathlib import Path
 
 import matplotlib
@@ -14,6 +15,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from drake_grasp.niryo.metrics import summarise  # noqa: E402
+from drake_grasp.core.errors import DrakeGraspError  # noqa: E402
 from drake_grasp.core.store import ResultsStore  # noqa: E402
 
 SOURCE = {  # Niryo report, tables 1-3 (NVIDIA Jetson Nano)
@@ -58,17 +60,28 @@ def bar_chart(summary: dict, metric: str, title: str, path: Path) -> Path:
     return path
 
 
+class PlotError(DrakeGraspError, ValueError):
+    """A store with nothing a plot could honestly show."""
+
+
 def make_report(run_dir) -> dict:
     """Writes plots/ and tables/ into run_dir from its results.sqlite; returns the summaries."""
     run_dir = Path(run_dir)
     db = run_dir / "results.sqlite"
     if not db.exists():
         raise FileNotFoundError(f"{db}: no results database (run `drake-grasp experiment niryo --out {run_dir}`)")
-    store = ResultsStore(db)
+    store = ResultsStore(db, readonly=True)
     records = store.records()
     store.close()
     if not records:
         raise ValueError(f"{db}: no finished trials yet")
+    errors = [r for r in records if str(r.get("failure") or "").startswith("error")]
+    if len(errors) == len(records):
+        raise PlotError(f"{db}: all {len(records)} trials are errors (the first: {errors[0]['failure'][:200]}); "
+                        "there is no outcome to plot: fix the cause, then rerun them with --resume --retry-errors")
+    if errors:
+        print(f"warning: {db}: {len(errors)} of {len(records)} trials are errors, counted as failed grasps "
+              "(rerun them with --resume --retry-errors)", file=sys.stderr)
     plots, tables = run_dir / "plots", run_dir / "tables"
     plots.mkdir(exist_ok=True)
     tables.mkdir(exist_ok=True)
