@@ -2,17 +2,29 @@
 
 A scenario says what stands in the cell (objects and where), how the plant is simulated and what
 the wrist camera is. Every error names the file and the field: `ScenarioError`.
+
+`plant:` is Drake's MultibodyPlantConfig (its field names are the ones scenario files always used:
+time_step, discrete_contact_approximation, contact_model; the rest of Drake's fields now work too).
+`camera:` keeps the project's names (fx, cx, depth_min, enabled, depth_noise ...): it is laid over
+the cell's Drake sensors.CameraConfig by `CameraConfig.to_drake` (core.cell builds the camera).
 """
 
 
+import copy
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Optional
 
 import numpy as np
+import yaml  # PyYAML: a syntax check first, which reports line numbers
+from pydrake.common.yaml import yaml_load_typed
+from pydrake.math import RollPitchYaw, RotationMatrix
+from pydrake.multibody.plant import MultibodyPlantConfig
+from pydrake.systems import sensors
 
 from drake_grasp.core import objects
+from drake_grasp.core.assets import MARKER_IDS
 
 
 class ScenarioError(ValueError):
@@ -75,18 +87,32 @@ class CameraConfig:
     cy: float = 239.5
     depth_min: float = 0.10
     depth_max: float = 3.0
-    # RealSense-like depth noise (perception.camera.DepthNoiseModel): off for unit tests, on in
+    # RealSense-like depth noise (core.camera.DepthNoiseModel): off for unit tests, on in
     # experiments and the calibrate/capture commands.
     depth_noise: bool = False
 
+    def to_drake(self, base: sensors.CameraConfig) -> sensors.CameraConfig:
+        """`base` (a cell's camera: pose, renderer, name, images) with these intrinsics and depth range."""
+        cfg = copy.deepcopy(base)
+        cfg.width, cfg.height = int(self.width), int(self.height)
+        cfg.focal = sensors.CameraConfig.FocalLength(x=float(self.fx), y=float(self.fy))
+        cfg.center_x, cfg.center_y = float(self.cx), float(self.cy)
+        cfg.z_near, cfg.z_far = float(self.depth_min), float(self.depth_max)
+        return cfg
 
-@dataclass
-class PlantConfig:
+    @classmethod
+    def from_drake(cls, cfg: sensors.CameraConfig, enabled: bool = True, depth_noise: bool = False):
+        """The settings of a Drake CameraConfig, in these names."""
+        cx, cy = cfg.principal_point()
+        return cls(enabled, int(cfg.width), int(cfg.height), float(cfg.focal_x()), float(cfg.focal_y()), float(cx),
+                   float(cy), float(cfg.z_near), float(cfg.z_far), depth_noise)
+
+
+def default_plant_config() -> MultibodyPlantConfig:
     # 10 ms: every catalogue pick holds (slip < 1 mm but for the drill) at > 4x real time; see
-    # benchmarks/pick_realtime.py for 2 and 5 ms side by side.
-    time_step: float = 0.01
-    discrete_contact_approximation: str = "lagged"
-    contact_model: str = "hydroelastic_with_fallback"
+    # benchmarks/pick_realtime.py for 2 and 5 ms side by side. (The Niryo cell's plant_config.)
+    return MultibodyPlantConfig(time_step=0.01, discrete_contact_approximation="lagged",
+                                contact_model="hydroelastic_with_fallback")
 
 
 @dataclass
@@ -96,7 +122,7 @@ class Scenario:
     workspace: WorkspaceConfig = field(default_factory=WorkspaceConfig)
     markers: list[MarkerConfig] = field(default_factory=_default_markers)
     camera: CameraConfig = field(default_factory=CameraConfig)
-    plant: PlantConfig = field(default_factory=PlantConfig)
+    plant: MultibodyPlantConfig = field(default_factory=default_plant_config)
     # Joint configuration (rad) the arm starts in; default: the perpendicular grasp detection pose.
     initial_arm_positions: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0, 0.0, -1.57, 0.0])
 
@@ -108,8 +134,6 @@ _CONTACT_MODELS = ("hydroelastic_with_fallback", "hydroelastic", "point")
 
 def load_scenario(path: str | Path | None = None, *, data: str | None = None) -> Scenario:
     """Loads and validates a scenario from a YAML file (or a YAML string via `data`)."""
-    import yaml  # PyYAML: used first for a syntax check that reports line numbers
-
     source = str(path) if path is not None else "<string>"
     if (path is None) == (data is None):
         raise ScenarioError("load_scenario needs exactly one of a path or data")
@@ -135,8 +159,6 @@ def load_scenario(path: str | Path | None = None, *, data: str | None = None) ->
         for key in _REQUIRED["objects[]"]:
             if key not in o:
                 raise ScenarioError(f"{source}: field objects[{i}].{key} is missing (required)")
-    from pydrake.common.yaml import yaml_load_typed
-
     try:
         scenario = yaml_load_typed(schema=Scenario, data=data, allow_schema_with_no_yaml=True)
     except Exception as e:  # yaml_load_typed names the field in its message
@@ -155,7 +177,6 @@ def validate(s: Scenario, source: str = "<scenario>") -> None:
         fail("workspace.center", f"needs 2 numbers (x, y), got {s.workspace.center}")
     if not 0.02 <= s.workspace.size <= 0.5:
         fail("workspace.size", f"{s.workspace.size} m is outside 0.02..0.5 m")
-    from drake_grasp.core.assets import MARKER_IDS
 
     seen = set()
     for i, m in enumerate(s.markers):
@@ -220,8 +241,6 @@ def resolve_placements(s: Scenario, rng: np.random.Generator | None = None) -> l
     A random placement keeps the object's footprint inside the workspace, as far as its rest
     footprint (radius around O) allows.
     """
-    from pydrake.math import RollPitchYaw, RotationMatrix
-
     rng = rng or np.random.default_rng(s.seed)
     out = []
     for o in s.objects:

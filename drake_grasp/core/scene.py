@@ -1,6 +1,7 @@
-"""A render-only scene for generating data: table, workspace square, marker plates and a pool of
-objects that are moved into view (or parked out of sight) per sample; the camera is posed per
-sample through its context parameter. Nothing is simulated: placements rest on the table by
+"""A render-only scene for generating data: the Niryo cell's table, the scenario's workspace square
+and marker plates (the same model directives as the station's) and a pool of objects that are moved
+into view (or parked out of sight) per sample; the camera is posed per sample through its context
+parameter. Nothing is simulated: placements rest on the table by
 construction (support height of the chosen orientation), and never overlap.
 """
 
@@ -10,18 +11,19 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from pydrake.geometry import MakeRenderEngineVtk, RenderEngineVtkParams
 from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.multibody.parsing import ModelDirectives, ProcessModelDirectives
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.sensors import RgbdSensor
 
 from drake_grasp.core import assets
+from drake_grasp.core.cell import ensure_renderer, make_parser
 from drake_grasp.core.objects import CATALOGUE, ObjectModel, _rpy_matrix
 from drake_grasp.core.shapes import procedural_shapes, split_shapes
 from drake_grasp.core.camera import CameraModel, DepthNoiseModel
 from drake_grasp.core.scenario import Scenario
-from drake_grasp.core.station import SDF_DIR, camera_models, make_parser, marker_pose
+from drake_grasp.core.station import niryo_cell, scenario_directives
 
 PARK_Z = -2.0  # unused objects wait under the floor, out of every view
 AXIS_ORIENTATIONS = ((0.0, 0.0, 0.0), (math.pi / 2, 0.0, 0.0), (0.0, math.pi / 2, 0.0), (math.pi, 0.0, 0.0))
@@ -41,13 +43,9 @@ class SceneRenderer:
         builder = DiagramBuilder()
         plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
         parser = make_parser(plant)
-        parser.AddModels(str(SDF_DIR / "table.sdf"))
-        ws = parser.AddModels(str(SDF_DIR / "workspace.sdf"))[0]
-        plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("square", ws),
-                         RigidTransform([*scenario.workspace.center, 0.0]))
-        for m in scenario.markers:
-            plate = parser.AddModels(str(SDF_DIR / "marker" / f"aruco_plate_{m.id}.sdf"))[0]
-            plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("plate", plate), marker_pose(m))
+        cell = niryo_cell()  # its fixtures (the table) and camera settings, without the robot
+        ProcessModelDirectives(ModelDirectives(directives=[*cell.fixtures, *scenario_directives(scenario)]),
+                               plant, parser)
         self.pool = dict(pool)
         self._bodies = {}
         for key, model in self.pool.items():
@@ -55,8 +53,9 @@ class SceneRenderer:
             inst = parser.AddModelsFromString(sdf, "sdf")[0]
             self._bodies[key] = plant.GetBodyByName("body", inst)
         plant.Finalize()
-        scene_graph.AddRenderer("vtk", MakeRenderEngineVtk(RenderEngineVtkParams(backend="EGL")))
-        color, depth = camera_models(scenario.camera)
+        camera = scenario.camera.to_drake(cell.camera)
+        ensure_renderer(scene_graph, camera)
+        color, depth = camera.MakeCameras()
         self.sensor = builder.AddSystem(RgbdSensor(scene_graph.world_frame_id(), RigidTransform(), color, depth))
         builder.Connect(scene_graph.get_query_output_port(), self.sensor.query_object_input_port())
         self.diagram = builder.Build()
