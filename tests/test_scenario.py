@@ -33,6 +33,9 @@ def test_valid_scenario_loads(tmp_path):
         ("objects:\n  - name: cylinder\n    pose: upside_down\n", "objects[0].pose"),
         ("objects:\n  - name: cube\n    colour: red\n", "colour"),
         ("plant:\n  time_step: -1\n", "plant.time_step"),
+        ("plant:\n  time_step: fast\n", "plant"),
+        ("plant:\n  time_stepp: 0.01\n", "time_stepp"),
+        ("camera:\n  fx: wide\n", "camera"),
     ],
 )
 def test_bad_scenario_names_file_and_field(tmp_path, text, field):

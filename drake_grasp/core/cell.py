@@ -157,31 +157,27 @@ def load_cell(path: str | Path | None = None, *, data: str | None = None) -> Cel
     try:
         cell = yaml_load_typed(schema=Cell, data=data, allow_schema_with_no_yaml=True)
     except Exception as e:  # noqa: BLE001 - Drake's yaml errors are RuntimeError or ValueError
-        raise CellError(f"{source}: {_field_of(data, raw, e)}{_one_line(e)}") from None
+        raise CellError(f"{source}: {typed_load_error(Cell, data, raw, e)}") from None
     _validate(cell, source)
     return cell
 
 
-def _one_line(e: Exception) -> str:
-    return " ".join(str(e).split())
-
-
-def _field_of(data: str, raw: dict, error: Exception) -> str:
-    """'field NAME: ' for the top-level field whose value fails alone (Drake's message names an
-    unknown key, not always where a bad value is)."""
-    if not isinstance(error, RuntimeError) or "unknown to the schema" not in str(error):
-        lines = data.splitlines()
-        for key in raw:
-            start = next((i for i, l in enumerate(lines) if l.startswith(f"{key}:")), None)
-            if start is None:
-                continue
-            end = next((i for i in range(start + 1, len(lines)) if lines[i][:1] not in ("", " ", "-", "#")),
-                       len(lines))
-            try:
-                yaml_load_typed(schema=Cell, data="\n".join(lines[start:end]), allow_schema_with_no_yaml=True)
-            except Exception:  # noqa: BLE001
-                return f"field {key}: "
-    return ""
+def typed_load_error(schema, data: str, raw: dict, error: Exception) -> str:
+    """yaml_load_typed's error on one line, led by 'field NAME: ' for the top-level field whose
+    value fails on its own (Drake's message names an unknown key but not where it is, and a value
+    of the wrong type not at all)."""
+    message = " ".join(str(error).split())
+    lines = data.splitlines()
+    for key in raw:
+        start = next((i for i, line in enumerate(lines) if line.startswith(f"{key}:")), None)
+        if start is None:
+            continue
+        end = next((i for i in range(start + 1, len(lines)) if lines[i][:1] not in ("", " ", "-", "#")), len(lines))
+        try:
+            yaml_load_typed(schema=schema, data="\n".join(lines[start:end]), allow_schema_with_no_yaml=True)
+        except Exception:  # noqa: BLE001
+            return f"field {key}: {message}"
+    return message
 
 
 def _validate(cell: Cell, source: str) -> None:

@@ -25,6 +25,7 @@ from pydrake.systems import sensors
 
 from drake_grasp.core import objects
 from drake_grasp.core.assets import MARKER_IDS
+from drake_grasp.core.cell import typed_load_error
 
 
 class ScenarioError(ValueError):
@@ -161,8 +162,8 @@ def load_scenario(path: str | Path | None = None, *, data: str | None = None) ->
                 raise ScenarioError(f"{source}: field objects[{i}].{key} is missing (required)")
     try:
         scenario = yaml_load_typed(schema=Scenario, data=data, allow_schema_with_no_yaml=True)
-    except Exception as e:  # yaml_load_typed names the field in its message
-        raise ScenarioError(f"{source}: {e}") from None
+    except Exception as e:  # noqa: BLE001 - yaml_load_typed names an unknown field; typed_load_error a bad value's
+        raise ScenarioError(f"{source}: {typed_load_error(Scenario, data, raw, e)}") from None
     validate(scenario, source)
     return scenario
 
