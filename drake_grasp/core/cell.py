@@ -117,6 +117,8 @@ class FloorConfig:
 
 @dataclass
 class Cell:
+    """A robot cell (see the module doc for each field)."""
+
     directives: list[ModelDirective] = field(default_factory=list)
     fixtures: list[ModelDirective] = field(default_factory=list)
     plant_config: MultibodyPlantConfig = field(default_factory=MultibodyPlantConfig)
@@ -128,12 +130,19 @@ class Cell:
 
 
 class _AnyTagLoader(yaml.SafeLoader):
-    """PyYAML that reads Drake's tags (!Rpy, !FocalLength, ...) as plain nodes: for the field check."""
+    """PyYAML that reads Drake's tags (!Rpy, !FocalLength, ...) as untagged nodes: for the syntax
+    check, which reports line numbers."""
 
 
-_AnyTagLoader.add_multi_constructor(
-    "!", lambda loader, suffix, node: loader.construct_mapping(node) if isinstance(node, yaml.MappingNode)
-    else loader.construct_sequence(node) if isinstance(node, yaml.SequenceNode) else loader.construct_scalar(node))
+def _untagged(loader, _suffix, node):
+    if isinstance(node, yaml.MappingNode):
+        return loader.construct_mapping(node)
+    if isinstance(node, yaml.SequenceNode):
+        return loader.construct_sequence(node)
+    return loader.construct_scalar(node)
+
+
+_AnyTagLoader.add_multi_constructor("!", _untagged)
 
 
 def load_cell(path: str | Path | None = None, *, data: str | None = None) -> Cell:

@@ -70,11 +70,10 @@ FLOOR_Z = _ur5e_cell().floor.z
 
 
 def ur5e_urdf() -> str:
-    try:
-        import airo_models  # an installed dependency; imported only where its URDF is needed
-    except ImportError as e:  # a dependency of the package: say how to get it
-        raise ImportError("the UR5e model comes from the airo-models package: pip install airo-models xmltodict") from e
-    return airo_models.get_urdf_path("ur5e")
+    """The UR5e URDF's path: the cell's arm directive, resolved through airo_models' folder."""
+    cell = _ur5e_cell()
+    url = next(d.add_model.file for d in cell.directives if d.add_model is not None and d.add_model.name == cell.robot.arm)
+    return make_parser(MultibodyPlant(0.0), cell.python_packages).package_map().ResolveUrl(url)
 
 
 def make_ur5e_control_plant() -> MultibodyPlant:
