@@ -233,3 +233,106 @@ def _alive(pid: int) -> bool:
             return "State:\tZ" not in f.read()
     except OSError:
         return False
+
+
+# ---- bad input through the command line: exit 2, one line naming the problem, nothing run -------
+SCENARIOS = {
+    "empty.yaml": (b"", "field objects: the scenario has no object to pick"),
+    "binary.yaml": (b"\xff\xfe\x00bad", "not UTF-8 text"),
+    "inf.yaml": (b"objects:\n  - name: cube\n    xy: [.inf, 0]\n", "field objects[0].xy: [inf, 0.0] has a value that is not a finite number"),
+    "nan.yaml": (b"objects:\n  - name: cube\nplant:\n  time_step: .nan\n", "field plant.time_step: nan s is outside"),
+    "unknown.yaml": (b"objects:\n  - name: cube\nworkspace:\n  centre: [0.2, 0]\n", "field workspace: The fields ['centre'] were unknown"),
+    "overlap.yaml": (b"objects:\n  - {name: cube, xy: [0.26, 0.0]}\n  - {name: sphere, xy: [0.265, 0.0]}\n",
+                     "field objects[1].xy: sphere at (0.265, 0.000) overlaps objects[0]"),
+    "far.yaml": (b"workspace: {center: [5, 5]}\nobjects:\n  - {name: cube, xy: [5, 5]}\n", "field workspace: the 15 cm square at (5.000, 5.000) is not on the table"),
+    "crowd.yaml": (b"objects:\n" + b"  - {name: cube}\n" * 50, "no spot in the 15 cm workspace keeps cube clear"),
+    "malformed.yaml": (b"objects: [\n", "malformed YAML at line"),
+}
+
+
+@pytest.mark.parametrize("name", sorted(SCENARIOS))
+def test_a_bad_scenario_file_is_one_line(tmp_path, capsys, name):
+    from drake_grasp.cli import main
+
+    content, message = SCENARIOS[name]
+    (tmp_path / name).write_bytes(content)
+    assert main(["pick", "--scenario", str(tmp_path / name)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"error: {tmp_path / name}") and message in err[0], err
+
+
+def test_the_same_object_twice_gets_two_instances():
+    from drake_grasp.core.scenario import load_scenario
+    from drake_grasp.core.station import make_station
+
+    s = load_scenario(data="objects:\n  - {name: cube}\n  - {name: cube}\n")
+    st = make_station(s)
+    assert list(st.objects) == ["cube", "cube_1"]
+    a, b = (st.plant.GetDefaultFloatingBaseBodyPose(st.object_body(k)).translation() for k in st.objects)
+    assert abs(a[0] - b[0]) > 0.04 or abs(a[1] - b[1]) > 0.04  # apart: 5 cm cubes side by side at least
+
+
+FLAGS = [
+    (["experiment", "niryo", "--trials", "0"], "argument --trials: must be >= 1, not 0"),
+    (["experiment", "niryo", "--trials", "-3"], "argument --trials: must be >= 1, not -3"),
+    (["experiment", "niryo", "--poses", "0"], "argument --poses: must be >= 1, not 0"),
+    (["experiment", "visuomotor", "--trials", "0"], "argument --trials: must be >= 1, not 0"),
+    (["dataset", "grconvnet", "--out", "x", "--scenes", "-1"], "argument --scenes: must be >= 1, not -1"),
+    (["pick", "--object", "cube", "--seed", "-1"], "argument --seed: must be >= 0, not -1"),
+    (["pick", "--object", "cube", "--time-step", "0"], "argument --time-step: must be > 0.0 s, not 0"),
+    (["pick", "--object", "cube", "--time-step", "nan"], "argument --time-step: 'nan' is not a finite number"),
+    (["pick", "--object", "cube", "--time-step", "1"], "argument --time-step: must be <= 0.05 s, not 1"),
+    (["detect", "--bundle", "b", "--n", "-1"], "argument --n: must be >= 1, not -1"),
+    (["experiment", "niryo", "--workers", "100000"], "--workers 100000: each worker holds about 800 MB"),
+]
+
+
+@pytest.mark.parametrize("argv, message", FLAGS, ids=lambda v: " ".join(v) if isinstance(v, list) else "")
+def test_a_bad_flag_is_one_line(capsys, argv, message, tmp_path):
+    from drake_grasp.cli import main
+
+    if argv[:2] == ["experiment", "niryo"]:
+        argv = argv + ["--out", str(tmp_path / "out")]
+    try:
+        rc = main(argv)
+    except SystemExit as e:
+        rc = e.code
+    assert rc == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ") and message in err[0], err
+    assert not (tmp_path / "out" / "results.sqlite").exists()  # nothing registered
+
+
+def test_demo_refuses_a_folder_that_is_not_a_demo_s(tmp_path, capsys):
+    from drake_grasp.cli import main
+
+    st = ResultsStore(tmp_path / "results.sqlite")
+    st.register("niryo", {"trials": 7})
+    st.add("niryo", "k", {}, {"key": "k"})
+    st.close()
+    before = (tmp_path / "results.sqlite").read_bytes()
+    assert main(["demo", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "holds campaign niryo, not a previous demo's outputs" in err and "--force" in err
+    assert (tmp_path / "results.sqlite").read_bytes() == before  # nothing deleted
+
+
+def test_bad_weights_are_found_before_any_trial(tmp_path, capsys):
+    from drake_grasp.cli import main
+
+    for name, content in (("empty.pt", b""), ("random.pt", os.urandom(2000))):
+        (tmp_path / name).write_bytes(content)
+        out = tmp_path / f"out_{name}"
+        assert main(["experiment", "visuomotor", "--trials", "2", "--weights", str(tmp_path / name), "--out", str(out)]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("error: --weights:"), err
+        assert not out.exists()
+    assert main(["experiment", "visuomotor", "--method", "gpd", "--weights", "models/costtogo.pt", "--out", str(tmp_path / "g")]) == 2
+    assert "weights are for the network methods" in capsys.readouterr().err
+
+
+def test_detect_into_a_missing_folder_is_refused_before_the_network(tmp_path, capsys):
+    from drake_grasp.cli import main
+
+    assert main(["detect", "--bundle", str(tmp_path / "nothing")]) == 2
+    assert "not a bundle folder" in capsys.readouterr().err

@@ -336,14 +336,21 @@ def build_station(cell: Cell, objects: Sequence[CellObject] = (), *, extra_direc
 def add_objects(plant: MultibodyPlant, parser: Parser, objects: Sequence[CellObject]) -> dict:
     """Adds each object (renamed to its key where its model has another name); key -> instance."""
     instances = {}
-    for o in objects:
-        if o.key in instances:
-            raise ValueError(f"object key {o.key!r} appears twice in the scene")
-        inst = parser.AddModels(o.file)[0] if o.file is not None else parser.AddModelsFromString(o.sdf, "sdf")[0]
-        if plant.GetModelInstanceName(inst) != o.key:
-            plant.RenameModelInstance(inst, o.key)
-        instances[o.key] = inst
-        plant.SetDefaultFloatingBaseBodyPose(plant.GetBodyByName("body", inst), o.X_WO)
+    # a second copy of a model would clash with the first's instance name before it is renamed to
+    # its key: the parser names it uniquely, then it takes its key
+    renaming = parser.GetAutoRenaming()
+    parser.SetAutoRenaming(True)
+    try:
+        for o in objects:
+            if o.key in instances:
+                raise ValueError(f"object key {o.key!r} appears twice in the scene")
+            inst = parser.AddModels(o.file)[0] if o.file is not None else parser.AddModelsFromString(o.sdf, "sdf")[0]
+            if plant.GetModelInstanceName(inst) != o.key:
+                plant.RenameModelInstance(inst, o.key)
+            instances[o.key] = inst
+            plant.SetDefaultFloatingBaseBodyPose(plant.GetBodyByName("body", inst), o.X_WO)
+    finally:
+        parser.SetAutoRenaming(renaming)
     return instances
 
 

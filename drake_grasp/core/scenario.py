@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Optional
 
+import cv2
 import numpy as np
 import yaml  # PyYAML: a syntax check first, which reports line numbers
 from pydrake.common.yaml import yaml_load_typed
@@ -24,11 +25,12 @@ from pydrake.multibody.plant import MultibodyPlantConfig
 from pydrake.systems import sensors
 
 from drake_grasp.core import objects
-from drake_grasp.core.assets import MARKER_IDS
+from drake_grasp.core.assets import MARKER_IDS, TABLE_CENTER, TABLE_SIZE
 from drake_grasp.core.cell import typed_load_error
+from drake_grasp.core.errors import DrakeGraspError
 
 
-class ScenarioError(ValueError):
+class ScenarioError(DrakeGraspError, ValueError):
     """A scenario that cannot be used; the message names the source (file) and the field."""
 
 
@@ -140,9 +142,11 @@ def load_scenario(path: str | Path | None = None, *, data: str | None = None) ->
         raise ScenarioError("load_scenario needs exactly one of a path or data")
     if path is not None:
         try:
-            data = Path(path).read_text()
+            data = Path(path).read_text(encoding="utf-8")
         except OSError as e:
             raise ScenarioError(f"{source}: cannot read scenario file ({e.strerror})") from None
+        except UnicodeDecodeError as e:
+            raise ScenarioError(f"{source}: not UTF-8 text (byte {e.start}: {e.reason}); a scenario is a YAML file") from None
     try:
         raw = yaml.safe_load(data)
     except yaml.YAMLError as e:
@@ -150,8 +154,8 @@ def load_scenario(path: str | Path | None = None, *, data: str | None = None) ->
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
         problem = getattr(e, "problem", None) or str(e)
         raise ScenarioError(f"{source}: malformed YAML{where}: {problem}") from None
-    if raw is None:
-        raw = {}
+    if raw is None:  # an empty file: the default scenario (no object)
+        raw, data = {}, "{}"
     if not isinstance(raw, dict):
         raise ScenarioError(f"{source}: the top level must be a mapping of fields, not {type(raw).__name__}")
     for i, o in enumerate(raw.get("objects") or []):
@@ -165,6 +169,11 @@ def load_scenario(path: str | Path | None = None, *, data: str | None = None) ->
     except Exception as e:  # noqa: BLE001 - yaml_load_typed names an unknown field; typed_load_error a bad value's
         raise ScenarioError(f"{source}: {typed_load_error(Scenario, data, raw, e)}") from None
     validate(scenario, source)
+    if len(scenario.objects) > 1:  # random spots that cannot all be found: said now, with the file
+        try:
+            resolve_placements(scenario)
+        except ScenarioError as e:
+            raise ScenarioError(f"{source}: {e}") from None
     return scenario
 
 
@@ -174,15 +183,31 @@ def validate(s: Scenario, source: str = "<scenario>") -> None:
     def fail(fld: str, msg: str):
         raise ScenarioError(f"{source}: field {fld}: {msg}")
 
+    def finite(fld: str, values):
+        vals = list(values) if isinstance(values, (list, tuple)) else [values]
+        if not all(isinstance(v, (int, float)) and math.isfinite(v) for v in vals):
+            fail(fld, f"{values} is not finite" if len(vals) == 1 else f"{values} has a value that is not a finite number")
+
     if len(s.workspace.center) != 2:
         fail("workspace.center", f"needs 2 numbers (x, y), got {s.workspace.center}")
+    finite("workspace.center", s.workspace.center)
+    finite("workspace.size", s.workspace.size)
     if not 0.02 <= s.workspace.size <= 0.5:
         fail("workspace.size", f"{s.workspace.size} m is outside 0.02..0.5 m")
+    if not on_table(s.workspace.center, s.workspace.size / 2):
+        fail("workspace", f"the {s.workspace.size * 100:.0f} cm square at ({s.workspace.center[0]:.3f}, "
+                          f"{s.workspace.center[1]:.3f}) is not on the table (x {TABLE_X[0]:.2f}..{TABLE_X[1]:.2f}, "
+                          f"y {TABLE_Y[0]:.2f}..{TABLE_Y[1]:.2f} m)")
+    if math.hypot(*s.workspace.center) > REACH_M:
+        fail("workspace.center", f"({s.workspace.center[0]:.3f}, {s.workspace.center[1]:.3f}) is "
+                                 f"{math.hypot(*s.workspace.center):.2f} m from the arm's base, beyond its {REACH_M} m reach")
 
     seen = set()
     for i, m in enumerate(s.markers):
         if len(m.xyz) != 3 or len(m.rpy_deg) != 3:
             fail(f"markers[{i}]", "xyz and rpy_deg need 3 numbers each")
+        finite(f"markers[{i}].xyz", m.xyz)
+        finite(f"markers[{i}].rpy_deg", m.rpy_deg)
         if m.id not in MARKER_IDS:
             fail(f"markers[{i}].id", f"no plate model for marker id {m.id}; available: {list(MARKER_IDS)}")
         if m.id in seen:
@@ -190,13 +215,16 @@ def validate(s: Scenario, source: str = "<scenario>") -> None:
         seen.add(m.id)
     if len(s.initial_arm_positions) != 6:
         fail("initial_arm_positions", f"needs 6 joint angles, got {len(s.initial_arm_positions)}")
-    if s.plant.time_step <= 0 or s.plant.time_step > 0.02:
+    finite("initial_arm_positions", s.initial_arm_positions)
+    if not 0 < s.plant.time_step <= 0.02:  # (NaN fails this too)
         fail("plant.time_step", f"{s.plant.time_step} s is outside (0, 0.02]")
     if s.plant.discrete_contact_approximation not in _CONTACT_APPROXIMATIONS:
         fail("plant.discrete_contact_approximation", f"{s.plant.discrete_contact_approximation!r} is not one of {_CONTACT_APPROXIMATIONS}")
     if s.plant.contact_model not in _CONTACT_MODELS:
         fail("plant.contact_model", f"{s.plant.contact_model!r} is not one of {_CONTACT_MODELS}")
     c = s.camera
+    for name in ("fx", "fy", "cx", "cy", "depth_min", "depth_max"):
+        finite(f"camera.{name}", getattr(c, name))
     if c.width <= 0 or c.height <= 0 or c.fx <= 0 or c.fy <= 0:
         fail("camera", f"width, height, fx, fy must be positive (got {c.width}x{c.height}, fx={c.fx}, fy={c.fy})")
     if not 0 < c.depth_min < c.depth_max:
@@ -210,15 +238,55 @@ def validate(s: Scenario, source: str = "<scenario>") -> None:
             objects.get_object(o.name).rest_pose(o.pose or 0)
         except ValueError as e:
             fail(f"objects[{i}].pose", str(e))
+        if o.yaw_deg is not None:
+            finite(f"objects[{i}].yaw_deg", o.yaw_deg)
         if o.xy is not None:
             if len(o.xy) != 2:
                 fail(f"objects[{i}].xy", f"needs 2 numbers (x, y), got {o.xy}")
+            finite(f"objects[{i}].xy", o.xy)
             if not in_workspace(s.workspace, o.xy):
                 fail(
                     f"objects[{i}].xy",
                     f"({o.xy[0]:.3f}, {o.xy[1]:.3f}) is outside the {s.workspace.size * 100:.0f} cm workspace "
                     f"centred at ({s.workspace.center[0]:.3f}, {s.workspace.center[1]:.3f})",
                 )
+
+
+    fixed = [(i, o) for i, o in enumerate(s.objects) if o.xy is not None]
+    for a in range(len(fixed)):
+        for b in range(a + 1, len(fixed)):
+            (i, oi), (j, oj) = fixed[a], fixed[b]
+            if footprints_overlap(footprint(oi), footprint(oj)):
+                fail(f"objects[{j}].xy", f"{oj.name} at ({oj.xy[0]:.3f}, {oj.xy[1]:.3f}) overlaps objects[{i}] "
+                                         f"({oi.name} at ({oi.xy[0]:.3f}, {oi.xy[1]:.3f})) on the table")
+
+
+# the table (core.assets: TABLE_SIZE about TABLE_CENTER) and the Niryo One's reach (440 mm)
+TABLE_X = (TABLE_CENTER[0] - TABLE_SIZE[0] / 2, TABLE_CENTER[0] + TABLE_SIZE[0] / 2)
+TABLE_Y = (TABLE_CENTER[1] - TABLE_SIZE[1] / 2, TABLE_CENTER[1] + TABLE_SIZE[1] / 2)
+REACH_M = 0.44
+
+
+def on_table(xy, half: float = 0.0) -> bool:
+    return TABLE_X[0] <= xy[0] - half and xy[0] + half <= TABLE_X[1] and TABLE_Y[0] <= xy[1] - half and xy[1] + half <= TABLE_Y[1]
+
+
+def footprint(o: "ObjectPlacement", xy=None, yaw_deg=None) -> np.ndarray:
+    """The object's footprint on the table at its placement: the convex hull (K, 2) of its surface
+    points in its rest pose, turned by its yaw, at xy (world, metres)."""
+    model = objects.get_object(o.name)
+    rest = model.rest_pose(o.pose or 0)
+    yaw = math.radians((rest.yaw_deg if o.yaw_deg is None else o.yaw_deg) if yaw_deg is None else yaw_deg)
+    pts = (model.surface_points() @ objects._rpy_matrix(rest.rpy).T)[:, :2]
+    c, s_ = math.cos(yaw), math.sin(yaw)
+    pts = pts @ np.array([[c, s_], [-s_, c]]) + np.asarray(o.xy if xy is None else xy, dtype=float)
+    return cv2.convexHull(pts.astype(np.float32)).reshape(-1, 2)
+
+
+def footprints_overlap(a: np.ndarray, b: np.ndarray, min_area_m2: float = 1e-6) -> bool:
+    """Whether two convex footprints share more than `min_area_m2` (1 mm x 1 mm: touching is fine)."""
+    area, _ = cv2.intersectConvexConvex((a * 1000).astype(np.float32), (b * 1000).astype(np.float32))
+    return area * 1e-6 > min_area_m2
 
 
 def in_workspace(ws: WorkspaceConfig, xy) -> bool:
@@ -243,8 +311,8 @@ def resolve_placements(s: Scenario, rng: np.random.Generator | None = None) -> l
     footprint (radius around O) allows.
     """
     rng = rng or np.random.default_rng(s.seed)
-    out = []
-    for o in s.objects:
+    out, placed = [], []
+    for i, o in enumerate(s.objects):
         model = objects.get_object(o.name)
         rest = model.rest_pose(o.pose or 0)
         yaw = rest.yaw_deg if o.yaw_deg is None else o.yaw_deg
@@ -252,11 +320,20 @@ def resolve_placements(s: Scenario, rng: np.random.Generator | None = None) -> l
             pts = model.surface_points() @ objects._rpy_matrix(rest.rpy).T
             reach = float(np.max(np.linalg.norm(pts[:, :2], axis=1)))
             half = max(s.workspace.size / 2 - reach, 0.0)
-            xy = np.asarray(s.workspace.center) + rng.uniform(-half, half, size=2)
-            if o.yaw_deg is None:
-                yaw = float(rng.uniform(-180.0, 180.0))
+            for _attempt in range(50):  # a spot clear of the objects placed before (one object: the first draw)
+                xy = np.asarray(s.workspace.center) + rng.uniform(-half, half, size=2)
+                if o.yaw_deg is None:
+                    yaw = float(rng.uniform(-180.0, 180.0))
+                here = footprint(o, xy, yaw) if placed else None
+                if not placed or not any(footprints_overlap(here, f) for f in placed):
+                    break
+            else:
+                raise ScenarioError(f"field objects[{i}]: no spot in the {s.workspace.size * 100:.0f} cm workspace keeps "
+                                    f"{o.name} clear of the {len(placed)} objects placed before it; give it an xy "
+                                    "or a larger workspace.size")
         else:
             xy = np.asarray(o.xy, dtype=float)
+        placed.append(footprint(o, xy, yaw))
         R = RotationMatrix.MakeZRotation(math.radians(yaw)) @ RotationMatrix(RollPitchYaw(rest.rpy))
         z = model.rest_height(rest.rpy) + 0.0005  # dropped from half a millimetre
         rpy = RollPitchYaw(R).vector()
