@@ -296,12 +296,10 @@ def test_symmetric_prediction_maps_offsets_with_the_image():
     d, o = depths[0], offs[0]
     assert np.allclose(net.predict(d[::-1, ::-1].copy(), o * [-1, -1, 1], symmetric=True),
                        net.predict(d, o, symmetric=True), atol=1e-5)
-    # the pessimistic cost: the four views' mean plus `spread` of their sample standard deviation
+    # the symmetric cost is the four views' mean
     four = np.stack([net.predict(d, o)] + [net.predict(d[view].copy(), o * sign)
                                            for view, sign in list(views.values())[:3]])
-    assert np.allclose(net.predictor(d, symmetric=True, spread=1.5)(o), four.mean(0) + 1.5 * four.std(0, ddof=1),
-                       atol=1e-5)
-    assert np.allclose(net.predictor(d, symmetric=True, spread=0.0)(o), four.mean(0), atol=1e-5)
+    assert np.allclose(net.predictor(d, symmetric=True)(o), four.mean(0), atol=1e-5)
 
 
 def test_on_policy_collection_and_training_on_it(tmp_path, monkeypatch, capsys):
@@ -330,11 +328,11 @@ def test_on_policy_collection_and_training_on_it(tmp_path, monkeypatch, capsys):
     assert z["depth"].shape == (6, 64, 64) and z["cost"].shape == (6, 10) and not z["unseen"].any()
     # the last HARD_OFFSETS offsets of an image are the driving pair's favourites: cheaper, as the
     # controller costs them, than nine in ten offsets of the action box
-    from drake_grasp.visuomotor.controller import TURN_COST
+    from drake_grasp.visuomotor.config import PolicyConfig
     from drake_grasp.visuomotor.dataset import sample_offsets
     from drake_grasp.visuomotor.trial import default_model
 
-    pair, rng = default_model(), np.random.default_rng(0)
+    pair, rng, TURN_COST = default_model(), np.random.default_rng(0), PolicyConfig().turn_cost_m_per_rad
     for d, o in zip(z["depth"].astype(np.float32), z["offsets"]):
         f = pair.predictor(d, symmetric=True)
         u = sample_offsets(rng, 1000)
@@ -407,38 +405,6 @@ def test_grasp_clearance_cases():
     assert grasp_clearance(tall, np.array([[0.0, 0.0, math.pi / 2]]))[0]
     # no points above the table: nothing is clear
     assert not grasp_clearance(np.zeros((0, 3)), across).any()
-
-
-def test_veto_keeps_true_grasps_and_blocks_empty_ones():
-    """In rendered views of a cube and a cylinder, the grasp motion at the true grasps is mostly
-    clear and at offsets far from any object never; the veto adds exactly its cost where blocked."""
-    from drake_grasp.visuomotor import controller as vm
-    from drake_grasp.visuomotor import dataset as vd
-    from drake_grasp.visuomotor.cost import relative
-    from drake_grasp.visuomotor.station import CAMERA_BEHIND_TCP
-
-    rng = np.random.default_rng(5)
-    data, grasps = _cube_and_cylinder_views(rng, 6)
-    near_clear, far_clear = [], []
-    for depth, hand, cam_z in zip(data["depth"], data["hand"], data["camera_height"]):
-        believed = np.array([*hand, cam_z - CAMERA_BEHIND_TCP], dtype=float)
-        clear = vm.clearance_fn(depth.astype(float), believed)
-        rel = relative(hand, grasps.poses)
-        lo, hi = vd.offset_box()
-        rel = rel[np.all((rel >= lo) & (rel <= hi), axis=1)]
-        if len(rel):
-            near_clear.extend(clear(rel))
-        o = vd.sample_offsets(rng, 256)
-        far = cost_to_go(compose(hand, o), grasps.poses) > 0.06
-        if far.any():
-            far_clear.extend(clear(o[far]))
-        raw = lambda x: np.zeros(len(x))
-        model = type("M", (), {"predictor": lambda self, d, symmetric, spread: raw})()
-        cost = vm.network_cost(model, depth.astype(float), believed, veto=0.02)(o)
-        assert set(np.round(cost, 6)) <= {0.0, 0.02}
-        assert np.array_equal(cost > 0, ~clear(o))
-    assert len(near_clear) > 20 and np.mean(near_clear) > 0.8
-    assert len(far_clear) > 20 and np.mean(far_clear) < 0.1
 
 
 def test_offline_data_records_its_seed_and_cards_cite_extra_data(tmp_path, capsys):

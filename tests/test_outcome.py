@@ -132,3 +132,46 @@ def test_closing_on_nothing_is_reported_at_close(station):
         (PickPhase.LIFT, resting, resting_contacts),
     ])
     assert out.failure == "close" and out.success is False and out.contacts_at_close == (False, False)
+
+
+def test_several_objects_and_no_close_check(station):
+    """Judging several objects (a cluttered scene): any one lifted and held by both fingers is a
+    success, `held` names which; without a close check a close on nothing is judged at the lift."""
+    from drake_grasp.core.outcome import JudgedPhases
+
+    X_start, resting, resting_contacts = plant_inputs(station, held=False, lift=0.0)
+    _, held, held_contacts = plant_inputs(station, held=True, lift=0.0)
+    cube = station.object_body("cube")
+    base = station.plant.GetBodyByName("base", station.gripper)  # rises with nothing: a second "object"
+    phases = JudgedPhases(initial=PickPhase.MOVE_TO_GDP, start=PickPhase.APPROACH, close=None, lift=PickPhase.LIFT)
+
+    def monitor(every_step):
+        m = OutcomeMonitor(station.plant, station.scene_graph, [base, cube], station.finger_bodies(), base, phases,
+                           period=0.01, every_step=every_step)
+        return m, m.CreateDefaultContext()
+
+    # (every_step: the first tick comes at the first step at or after one period: the inputs of the
+    # second AdvanceTo)
+    for every_step in (False, True):
+        m, ctx = monitor(every_step)
+        out = step_phases(m, ctx, [
+            (PickPhase.APPROACH, resting, resting_contacts),
+            (PickPhase.APPROACH, resting, resting_contacts),
+            (PickPhase.CLOSE, held, held_contacts),
+            (PickPhase.LIFT, held, held_contacts),
+            (PickPhase.STABILITY, held, held_contacts),
+        ])
+        assert out.success is True and out.held == 1 and out.failure is None and out.completed is None
+        assert out.contacts_at_close is None  # no close check
+        assert out.lifts[0] == (pytest.approx(0.0, abs=1e-3), 0) and out.lifts[1][1] == 2
+        assert out.lift_height == pytest.approx(out.lifts[1][0]) and out.lift_height > 0.05
+        m, ctx = monitor(every_step)
+        out = step_phases(m, ctx, [
+            (PickPhase.APPROACH, resting, resting_contacts),
+            (PickPhase.APPROACH, resting, resting_contacts),
+            (PickPhase.CLOSE, resting, resting_contacts),
+            (PickPhase.LIFT, resting, resting_contacts),
+            (PickPhase.STABILITY, resting, resting_contacts),
+        ])
+        assert out.success is False and out.failure == "lift" and out.held is None
+

@@ -6,8 +6,10 @@ import numpy as np
 import pytest
 from pydrake.math import RigidTransform
 
-from drake_grasp.visuomotor.controller import STOP_DISTANCE, object_distance, table_distance
+from drake_grasp.visuomotor.config import ControllerConfig, PolicyConfig
+from drake_grasp.visuomotor.controller import object_distance, table_distance
 from drake_grasp.visuomotor.dataset import hand_rotation
+from drake_grasp.visuomotor.policies import NetworkPolicy, Observation
 from drake_grasp.visuomotor.trial import VisuomotorSpec, run_visuomotor_trial, visuomotor_specs
 from drake_grasp.visuomotor.station import (
     CAMERA_BEHIND_TCP,
@@ -16,6 +18,8 @@ from drake_grasp.visuomotor.station import (
     solve_arm_for_tcp,
     visuomotor_scenario,
 )
+
+STOP_DISTANCE = ControllerConfig().stop_distance_m
 
 
 def test_wrist_camera_sees_the_table_not_the_gripper():
@@ -62,7 +66,7 @@ def test_table_distance_is_the_far_plane_near_where_the_table_is_believed():
 
 @pytest.mark.slow
 def test_oracle_closed_loop_reaches_a_true_grasp_and_stops_at_12_cm():
-    rec = run_visuomotor_trial(visuomotor_specs("single", "oracle", 1, seed=3)[0])
+    rec = run_visuomotor_trial(visuomotor_specs("single", "oracle", 1, seed=3)[0]).to_dict()
     assert rec["stop"] == "distance"
     assert STOP_DISTANCE - 0.02 < rec["stop_distance_m"] <= STOP_DISTANCE
     assert rec["final_distance_m"] < 0.01 < rec["init_distance_m"] or rec["final_distance_m"] < 0.005
@@ -72,8 +76,8 @@ def test_oracle_closed_loop_reaches_a_true_grasp_and_stops_at_12_cm():
 
 @pytest.mark.slow
 def test_motion_noise_moves_the_arm_away_from_its_belief():
-    clean = run_visuomotor_trial(visuomotor_specs("single", "gpd", 1, seed=5)[0])
-    noisy = run_visuomotor_trial(visuomotor_specs("single", "gpd", 1, seed=5, motion_noise=True)[0])
+    clean = run_visuomotor_trial(visuomotor_specs("single", "gpd", 1, seed=5)[0]).to_dict()
+    noisy = run_visuomotor_trial(visuomotor_specs("single", "gpd", 1, seed=5, motion_noise=True)[0]).to_dict()
     # measured on the plant: the TCP's actual pose against the integral of the commands
     assert clean["believed_error_m"] < 0.002
     assert noisy["believed_error_m"] > 0.004
@@ -81,7 +85,7 @@ def test_motion_noise_moves_the_arm_away_from_its_belief():
 
 @pytest.mark.slow
 def test_clutter_moving_moves_the_target_in_the_plant():
-    rec = run_visuomotor_trial(visuomotor_specs("clutter-moving", "oracle", 1, seed=2)[0])
+    rec = run_visuomotor_trial(visuomotor_specs("clutter-moving", "oracle", 1, seed=2)[0]).to_dict()
     assert len(rec["objects"]) == 5
     assert rec["moved"] is not None
     assert rec["moved"]["displacement_in_plant_m"] > 0.025
@@ -146,7 +150,7 @@ def test_clutter_scene_settles_before_the_trial():
 class _StandIn:
     """A stand-in cost network: `predict(depth, offsets, symmetric)`; `predictor` as the real one's."""
 
-    def predictor(self, depth, symmetric=False, spread=0.0):  # views agree: no spread
+    def predictor(self, depth, symmetric=False):
         return lambda offsets: self.predict(depth, offsets, symmetric)
 
 
@@ -165,37 +169,41 @@ class _TwoGrasps(_StandIn):
         return np.minimum(a, hand_distance(p, self.B[None])[:, 0] + self.bias)
 
 
+def _observe(depth, hand, k):
+    return Observation(depth, np.asarray(hand, float), k, object_distance(depth), STOP_DISTANCE)
+
+
 def _goals(policy, model, depth, biases, gone_after=None):
     from drake_grasp.visuomotor.cost import compose
 
-    out = []
+    out, memory, rng = [], policy.initial_state(), np.random.default_rng(0)
     for k, b in enumerate(biases):
         model.bias, model.A_gone = b, gone_after is not None and k >= gone_after
-        out.append(compose(model.hand[:3], policy(depth, model.hand, k)[None])[0])
+        off, memory = policy.choose(_observe(depth, model.hand, k), memory, rng)
+        out.append(compose(model.hand[:3], off[None])[0])
     return np.array(out)
 
 
 def test_network_policy_commits_to_a_goal_and_gives_it_up_when_it_goes():
-    from drake_grasp.visuomotor.controller import LATE_SWITCH, SWITCH_MARGIN, NetworkPolicy
-
+    LATE_SWITCH, SWITCH_MARGIN = PolicyConfig().late_switch_m, PolicyConfig().switch_margin_m
     hand = np.array([0.0, 0.0, 0.0, 0.3])
     A, B = [0.03, 0.0, 0.0], [-0.03, 0.0, 0.0]
     model = _TwoGrasps(hand, A, B)
     far = np.full((64, 64), STOP_DISTANCE + LATE_SWITCH + 0.1, np.float32)
     # A and B win in turn by less than the margin: the pure argmin flips, the policy does not
     flip = [-0.4 * SWITCH_MARGIN, 0.4 * SWITCH_MARGIN] * 5
-    plain = _goals(NetworkPolicy(model, np.random.default_rng(0), switch_margin=0.0), model, far, flip)
+    plain = _goals(NetworkPolicy(model, PolicyConfig(switch_margin_m=0.0)), model, far, flip)
     assert len({int(g[0] > 0) for g in plain}) == 2
-    committed = _goals(NetworkPolicy(model, np.random.default_rng(0)), model, far, flip)
+    committed = _goals(NetworkPolicy(model), model, far, flip)
     assert np.all(np.abs(committed[:, 0] - committed[0, 0]) < 0.01), committed
     # committed to A (B dearer at first), then A is taken away (its cost rises by far more than
     # the margin): the policy jumps to B with the first image after
     first_a = [0.4 * SWITCH_MARGIN] * 3 + [0.0] * 3
-    gone = _goals(NetworkPolicy(model, np.random.default_rng(0)), model, far, first_a, gone_after=3)
+    gone = _goals(NetworkPolicy(model), model, far, first_a, gone_after=3)
     assert gone[2, 0] > 0.02 and gone[3, 0] < -0.02, gone
     # near the stop there is no jump: the goal is only refined about where it was
     near = np.full((64, 64), STOP_DISTANCE + LATE_SWITCH - 0.01, np.float32)
-    late = _goals(NetworkPolicy(model, np.random.default_rng(0)), model, near, first_a, gone_after=3)
+    late = _goals(NetworkPolicy(model), model, near, first_a, gone_after=3)
     assert late[2, 0] > 0.02 and late[3, 0] > 0.015, late
 
 
@@ -211,8 +219,8 @@ def test_network_campaigns_are_tied_to_their_weights(tmp_path):
     save_model(CostToGoNet(), tmp_path / "b.pt")  # other random weights
     ctr = visuomotor_specs("clutter", "ctr", 3)
     a, b = campaign_config(ctr, tmp_path / "a.pt"), campaign_config(ctr, tmp_path / "b.pt")
-    assert a["network"]["weights_sha256"] != b["network"]["weights_sha256"]
-    assert "network" not in campaign_config(visuomotor_specs("clutter", "gpd", 3))
+    assert a["weights_sha256"] != b["weights_sha256"]
+    assert "weights_sha256" not in campaign_config(visuomotor_specs("clutter", "gpd", 3))
     # --weights: every spec carries the file, the config its SHA-256, a worker loads it by path
     from drake_grasp.visuomotor.trial import default_model
 
@@ -223,19 +231,19 @@ def test_network_campaigns_are_tied_to_their_weights(tmp_path):
     wb.load_state_dict(torch.load(tmp_path / "b.pt", weights_only=True))
     got = default_model(with_b[0].weights).state_dict()
     assert all(torch.equal(got[k], v) for k, v in wb.state_dict().items())
-    # several files: the larger of their predictions (ENSEMBLE), both SHA-256s and the combination
-    # in the config
+    # several files: the larger of their predictions (policy.ensemble), both SHA-256s and the
+    # combination in the config
     both = visuomotor_specs("clutter", "ctr", 3, weights=[tmp_path / "a.pt", tmp_path / "b.pt"])
     ens = default_model(both[0].weights)
     depth, offs = np.full((64, 64), 0.3, np.float32), np.random.default_rng(0).uniform(-0.05, 0.05, (5, 3))
     pa, pb = default_model(tmp_path / "a.pt").predict(depth, offs), default_model(tmp_path / "b.pt").predict(depth, offs)
     assert np.allclose(ens.predict(depth, offs), np.maximum(pa, pb))
-    net = campaign_config(both, both[0].weights)["network"]
-    assert net["weights_sha256"] == [a["network"]["weights_sha256"], b["network"]["weights_sha256"]]
-    assert net["ensemble"] == "max" and "ensemble" not in a["network"]
+    net = campaign_config(both, both[0].weights)
+    assert net["weights_sha256"] == a["weights_sha256"] + b["weights_sha256"] and len(a["weights_sha256"]) == 1
+    assert net["policy"]["ensemble"] == "max"
     # no --weights: the default pair
-    pair = campaign_config(ctr)["network"]
-    assert len(pair["weights_sha256"]) == 2 and pair["ensemble"] == "max"
+    pair = campaign_config(ctr)
+    assert len(pair["weights_sha256"]) == 2 and pair["policy"]["ensemble"] == "max"
     with pytest.raises(ValueError, match="not found"):
         visuomotor_specs("clutter", "ctr", 3, weights=tmp_path / "c.pt")
     with pytest.raises(ValueError, match="network methods"):
@@ -258,16 +266,15 @@ class _ViewRelativeYaw(_StandIn):
         return np.hypot(o[:, 0], o[:, 1]) + 0.005 * np.minimum(off40 / 0.7, 1.0) ** 2
 
 
-def test_closed_loop_does_not_chase_a_view_relative_yaw(monkeypatch):
-    import drake_grasp.visuomotor.controller as vm
-
+def test_closed_loop_does_not_chase_a_view_relative_yaw():
     far = np.full((64, 64), 0.4, np.float32)
 
     def turned(turn_cost):
-        monkeypatch.setattr(vm, "TURN_COST", turn_cost)
-        policy, hand = vm.NetworkPolicy(_ViewRelativeYaw(), np.random.default_rng(0)), np.array([0.0, 0.0, 0.0, 0.3])
+        policy = NetworkPolicy(_ViewRelativeYaw(), PolicyConfig(turn_cost_m_per_rad=turn_cost))
+        hand, memory, rng = np.array([0.0, 0.0, 0.0, 0.3]), policy.initial_state(), np.random.default_rng(0)
         for k in range(40):
-            hand[2] += vm.GAIN * policy(far, hand.copy(), k)[2]  # the hand turns as the controller steps
+            off, memory = policy.choose(_observe(far, hand.copy(), k), memory, rng)
+            hand[2] += ControllerConfig().gain * off[2]  # the hand turns as the controller steps
         return abs(hand[2])
 
     assert turned(0.0) > math.radians(120)  # without a cost for turning it winds round
@@ -297,109 +304,94 @@ def test_comparison_table_puts_methods_side_by_side(tmp_path):
     assert "controller version N" in text
 
 
-def test_stop_check_puts_off_a_grasp_on_nothing(monkeypatch):
-    """At the stop, a pose whose pads would close on nothing (here a bare table under the hand) is
-    not grasped at once: a network policy gets up to STOP_CHECKS more iterations at that height,
-    with the veto on and goal switching allowed; an open-loop policy grasps as before."""
-    from pydrake.systems.analysis import Simulator
-    from pydrake.systems.sensors import ImageDepth32F
+class _Still:
+    """A stand-in policy: stay put."""
 
-    import drake_grasp.visuomotor.controller as vm
+    needs_truth = False
 
-    monkeypatch.setattr(vm, "STOP_CHECKS", 3)
-    hand = np.array([0.0, 0.0, 0.0, 0.3])
-    model = _TwoGrasps(hand, [0.03, 0.0, 0.0], [-0.03, 0.0, 0.0])
+    def initial_state(self):
+        return None
 
-    def run(policy):
-        ctrl = vm.VisuomotorController(policy, hand, iterations=20)
-        ctx = ctrl.CreateDefaultContext()
-        img = ImageDepth32F(64, 64)
-        img.mutable_data[:] = STOP_DISTANCE - 0.01  # a flat view closer than the stop: nothing stands out
-        ctrl.get_input_port(0).FixValue(ctx, img)
-        Simulator(ctrl, ctx).AdvanceTo(0.75)
-        return ctrl.GetOutputPort("status").Eval(ctx)
-
-    net = vm.NetworkPolicy(model, np.random.default_rng(0))
-    st = run(net)
-    assert st.stop_checks == 3 and st.phase >= vm.Phase.DESCEND and st.iteration == 3
-    assert net.veto == vm.STOP_VETO and net.insist
-    one_shot = run(vm.OneShotPolicy(lambda depth, h: np.asarray(h[:3])))
-    assert one_shot.stop_checks == 0 and one_shot.iteration == 0 and one_shot.phase >= vm.Phase.DESCEND
-    # insisting, the policy may switch goals near the stop (without, it only refines: the test above)
-    near = np.full((64, 64), STOP_DISTANCE + vm.LATE_SWITCH - 0.01, np.float32)
-    insisting = vm.NetworkPolicy(model, np.random.default_rng(0))
-    insisting.insist_on_clearance()
-    jumped = _goals(insisting, model, near, [0.004] * 3 + [0.0] * 3, gone_after=3)
-    assert jumped[2, 0] > 0.02 and jumped[3, 0] < -0.02, jumped
+    def choose(self, obs, memory, rng):
+        return np.zeros(3), memory
 
 
-def test_the_gripper_command_ramps_shut_at_the_close_speed(monkeypatch):
-    """The close is a ramp from the pre-shape at CLOSE_SPEED (a step slams the fingers in at up to
-    0.7 m/s and shoves an object 1-2 cm off the centre line out of the jaw); the command is read
+def test_the_gripper_command_ramps_shut_at_the_close_speed():
+    """The close is a ramp from the pre-shape at close_speed_m_s (a step slams the fingers in at up
+    to 0.7 m/s and shoves an object 1-2 cm off the centre line out of the jaw); the command is read
     at every plant step, so it moves between the controller's 0.1 s updates."""
     from dataclasses import replace
 
     import drake_grasp.visuomotor.controller as vm
 
-    ctrl = vm.VisuomotorController(lambda *a: np.zeros(3), np.array([0.5, 0.1, 0.0, 0.3]))
-    ctx = ctrl.CreateDefaultContext()
-    closing = vm.ControllerState(phase=vm.Phase.CLOSE, gripper=0.0, close_from=0.03, close_start=1.0)
-    ctx.get_mutable_abstract_state(0).set_value(closing)
+    def controller(speed):
+        ctrl = vm.VisuomotorController(_Still(), np.array([0.5, 0.1, 0.0, 0.3]), ControllerConfig(close_speed_m_s=speed))
+        return ctrl, ctrl.CreateDefaultContext()
 
-    def command(t):
+    closing = vm.ControllerState(phase=vm.Phase.CLOSE, gripper=0.0, close_from=0.03, close_start=1.0)
+
+    def command(ctrl, ctx, state, t):
+        ctx.get_mutable_abstract_state(0).set_value(state)
         ctx.SetTime(t)
         return float(ctrl.GetOutputPort("gripper_position").Eval(ctx)[0])
 
-    monkeypatch.setattr(vm, "CLOSE_SPEED", 0.075)
-    assert command(1.0) == pytest.approx(0.03)
-    assert command(1.2) == pytest.approx(0.03 - 0.075 * 0.2)
-    assert command(1.6) == 0.0  # shut, and stays there
-    ctx.get_mutable_abstract_state(0).set_value(replace(closing, phase=vm.Phase.LIFT, phase_start=1.8))
-    assert command(1.9) == 0.0
-    ctx.get_mutable_abstract_state(0).set_value(replace(closing, phase=vm.Phase.DESCEND, gripper=0.03))
-    assert command(1.2) == pytest.approx(0.03)  # open until the close
-    monkeypatch.setattr(vm, "CLOSE_SPEED", None)
-    ctx.get_mutable_abstract_state(0).set_value(closing)
-    assert command(1.0) == 0.0  # a step
+    ctrl, ctx = controller(0.075)
+    assert command(ctrl, ctx, closing, 1.0) == pytest.approx(0.03)
+    assert command(ctrl, ctx, closing, 1.2) == pytest.approx(0.03 - 0.075 * 0.2)
+    assert command(ctrl, ctx, closing, 1.6) == 0.0  # shut, and stays there
+    assert command(ctrl, ctx, replace(closing, phase=vm.Phase.LIFT, phase_start=1.8), 1.9) == 0.0
+    assert command(ctrl, ctx, replace(closing, phase=vm.Phase.DESCEND, gripper=0.03), 1.2) == pytest.approx(0.03)
+    ctrl, ctx = controller(0.0)
+    assert command(ctrl, ctx, closing, 1.0) == 0.0  # a step
 
 
-def test_smooth_phases_move_the_tcp_target_between_updates(monkeypatch):
-    """SMOOTH_PHASES: the descent's and the lift's TCP targets are read at every plant step and
-    move on between the controller's 0.1 s updates (a smoothstep lift, a linear descent), ending
-    where the stepped motion ends; the executed pose keeps its offset from the believed one (motion
-    noise); off, the target holds between updates; an unknown phase is refused by name."""
-    from dataclasses import replace
+def test_the_controllers_state_lives_in_its_context():
+    """Two contexts of one controller run apart: the phase machine, the policy's memory and the
+    random streams are the Context's (a fresh context starts over and repeats the first)."""
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.sensors import ImageDepth32F
 
     import drake_grasp.visuomotor.controller as vm
-    from drake_grasp.visuomotor.trial import campaign_config
+    from drake_grasp.visuomotor.config import MotionNoise
 
-    ctrl = vm.VisuomotorController(lambda *a: np.zeros(3), np.array([0.5, 0.1, 0.0, 0.3]))
-    ctx = ctrl.CreateDefaultContext()
-    offset = 0.004  # the executed height differs from the believed one by this much (noise)
-    lift = vm.ControllerState(phase=vm.Phase.LIFT, phase_start=2.0, descend_from=0.05,
-                              believed=np.array([0.5, 0.1, 0.0, 0.06]), executed=np.array([0.51, 0.1, 0.0, 0.064]))
-    ctx.get_mutable_abstract_state(0).set_value(lift)
+    hand = np.array([0.0, 0.0, 0.0, 0.3])
+    model = _TwoGrasps(hand, [0.03, 0.0, 0.0], [-0.03, 0.0, 0.0])
+    ctrl = vm.VisuomotorController(NetworkPolicy(model), hand, iterations=20, motion_noise=MotionNoise(), seed=3)
 
-    def z(t):
-        ctx.SetTime(t)
-        return float(ctrl.GetOutputPort("X_WE_desired").Eval(ctx).translation()[2])
+    def run(t):
+        ctx = ctrl.CreateDefaultContext()
+        img = ImageDepth32F(64, 64)
+        img.mutable_data[:] = 0.4
+        ctrl.get_input_port(0).FixValue(ctx, img)
+        Simulator(ctrl, ctx).AdvanceTo(t)
+        return ctx
 
-    assert z(2.15) == pytest.approx(0.064)  # off: the last update's target
-    monkeypatch.setattr(vm, "SMOOTH_PHASES", ("lift",))
-    a = 0.15 / vm.LIFT_S
-    assert z(2.15) == pytest.approx(0.05 + offset + a * a * (3 - 2 * a) * vm.LIFT_HEIGHT)
-    assert z(2.0) == pytest.approx(0.05 + offset)
-    assert z(2.0 + vm.LIFT_S + 0.3) == pytest.approx(0.05 + offset + vm.LIFT_HEIGHT)
-    descend = replace(lift, phase=vm.Phase.DESCEND, descend_from=0.2, descend_to=0.03,
-                      believed=np.array([0.5, 0.1, 0.0, 0.2]), executed=np.array([0.5, 0.1, 0.0, 0.2 + offset]))
-    ctx.get_mutable_abstract_state(0).set_value(descend)
-    assert z(2.05) == pytest.approx(0.2 + offset)  # "descend" not among them
-    monkeypatch.setattr(vm, "SMOOTH_PHASES", ("descend", "lift"))
-    assert z(2.05) == pytest.approx(0.2 + offset + 0.05 / vm.DESCEND_S * (0.03 - 0.2))
-    assert campaign_config(visuomotor_specs("single", "gpd", 1))["smooth_phases"] == ["descend", "lift"]
-    monkeypatch.setattr(vm, "SMOOTH_PHASES", ("lifting",))
-    with pytest.raises(ValueError, match="lifting"):
-        vm.VisuomotorController(lambda *a: np.zeros(3), np.array([0.5, 0.1, 0.0, 0.3]))
+    a, b = run(0.45), run(0.45)
+    sa, sb = ctrl.status(a), ctrl.status(b)
+    assert sa.iteration == 5 and np.array_equal(sa.executed, sb.executed)
+    assert not np.allclose(sa.executed, sa.believed)  # the motion noise drew
+    memory = a.get_abstract_state(1).get_value()
+    assert memory.pose is not None and np.array_equal(memory.pose, b.get_abstract_state(1).get_value().pose)
+    fresh = ctrl.CreateDefaultContext()
+    assert ctrl.status(fresh).iteration == 0 and fresh.get_abstract_state(1).get_value().pose is None
+    assert (a.get_abstract_state(ctrl.stream_index).get_value()
+            != fresh.get_abstract_state(ctrl.stream_index).get_value())
+
+
+@pytest.mark.slow
+def test_a_fresh_context_of_the_same_diagram_gives_the_same_trial():
+    """The trial is the diagram and its Context: run again from a new context of the same diagram
+    (clutter-moving: the push draws from the stream in the Context), it gives the same record."""
+    from drake_grasp.visuomotor.trial import build_visuomotor_diagram, simulate_trial
+
+    spec = visuomotor_specs("clutter-moving", "gpd", 2, motion_noise=True)[1]
+    system = build_visuomotor_diagram(spec)
+    first = simulate_trial(system).record.to_dict()
+    again = simulate_trial(system, system.new_context()).record.to_dict()
+    for d in (first, again):
+        d.pop("wall_s"), d.pop("sim_wall_s")
+    assert first["moved"] is not None and first["failure"] != "not_finished"
+    assert again == first
 
 
 def test_preshape_opens_past_the_object_under_the_tcp_not_to_its_neighbour():
@@ -431,182 +423,33 @@ def test_preshape_opens_past_the_object_under_the_tcp_not_to_its_neighbour():
     assert preshape_half_open(np.zeros((0, 3)), pose, tcp_z=0.02) == HALF_OPEN
 
 
-def test_finger_clearance_stops_the_descent_above_what_stands_under_the_fingers():
-    """The fingers' footprints: the lowest TCP height puts the fingertips `clear` above the highest
-    point under either finger opened to the half-opening; the object between the fingers and what
-    stands beside the footprints do not count; nothing under them: no limit."""
-    from drake_grasp.visuomotor.controller import finger_clear_tcp_z
-    from drake_grasp.core.antipodal import FINGERTIP_BEYOND_TCP
-
-    def block(u0, u1, top, step=0.002):  # points on a block's top, along the closing axis (world y at θ = π/2)
-        u, t = np.meshgrid(np.arange(u0, u1 + 1e-9, step), np.arange(-0.015, 0.015 + 1e-9, step))
-        return np.column_stack([-t.ravel(), u.ravel(), np.full(u.size, top)])
-
-    pose = np.array([0.0, 0.0, math.pi / 2])
-    battery = block(-0.011, 0.011, 0.05)  # what the fingers grip, 2.2 cm across
-    assert finger_clear_tcp_z(battery, pose, half_open=0.02, clear=0.003) == -math.inf
-    handle = block(0.012, 0.08, 0.039)  # lower, right beside it, under one finger
-    z = finger_clear_tcp_z(np.vstack([battery, handle]), pose, half_open=0.02, clear=0.003)
-    assert z == pytest.approx(0.039 + FINGERTIP_BEYOND_TCP + 0.003)
-    assert finger_clear_tcp_z(np.vstack([battery, -handle * [1, 1, -1]]), pose, 0.02, 0.003) == pytest.approx(z)
-    far = block(0.05, 0.08, 0.06)  # past the finger's thickness
-    assert finger_clear_tcp_z(np.vstack([battery, far]), pose, half_open=0.02, clear=0.003) == -math.inf
-    beside = block(0.012, 0.08, 0.06) + [0.05, 0.0, 0.0]  # across the axis, beside the fingers
-    assert finger_clear_tcp_z(np.vstack([battery, beside]), pose, half_open=0.02, clear=0.003) == -math.inf
-
-
-def test_centring_shift_moves_the_tcp_to_the_middle_of_what_stands_under_it():
-    """The stop's centring: a disc 5 cm across whose centre is off the TCP axis gives the hand-frame
-    offset that puts the axis on that centre, at any yaw; clipped to the limit; a run with no end
-    within the gripper's reach (a long object, or neighbours joined) and nothing under the TCP
-    give no shift on that axis; a neighbour past a gap does not count."""
-    from drake_grasp.visuomotor.controller import centring_shift
-    from drake_grasp.visuomotor.cost import compose
-
-    g = np.arange(-0.1, 0.1, 0.002)
-    X, Y = np.meshgrid(g, g)
-
-    def disc(cx, cy, r=0.025, top=0.06):
-        m = (X - cx) ** 2 + (Y - cy) ** 2 < r * r
-        return np.column_stack([X[m], Y[m], np.full(m.sum(), top)])
-
-    obj = disc(0.012, -0.008)
-    for yaw in (0.0, 0.7, math.pi / 2, -2.0):
-        pose = np.array([0.0, 0.0, yaw])
-        shift = centring_shift(obj, pose, tcp_z=0.04, limit=0.02)
-        assert shift[2] == 0.0
-        assert compose(pose, shift[None])[0][:2] == pytest.approx([0.012, -0.008], abs=0.002)
-    # a neighbour 1 cm past the disc's edge along world x does not move the centre
-    both = np.vstack([obj, disc(0.072, -0.008, r=0.025)])
-    assert compose(np.zeros(3), centring_shift(both, np.zeros(3), 0.04, 0.02)[None])[0][:2] == pytest.approx(
-        [0.012, -0.008], abs=0.002)
-    assert np.abs(centring_shift(obj, np.zeros(3), 0.04, limit=0.005)).max() == pytest.approx(0.005)
-    # a bar 16 cm long along the closing axis (world x at yaw 0): centred across it only
-    m = (np.abs(X) < 0.08) & (np.abs(Y - 0.006) < 0.015)
-    bar = np.column_stack([X[m], Y[m], np.full(m.sum(), 0.05)])
-    assert centring_shift(bar, np.zeros(3), 0.04, 0.02) == pytest.approx([0.006, 0.0, 0.0], abs=0.002)
-    assert not centring_shift(disc(0.06, 0.06), np.zeros(3), 0.04, 0.02).any()  # nothing under the TCP
-    assert not centring_shift(obj, np.zeros(3), tcp_z=0.08, limit=0.02).any()  # all below the fingertips
-
-
-def test_finger_clearance_raises_the_descent_and_is_recorded(monkeypatch):
-    """FINGER_CLEARANCE: at the stop the descent's target is raised to `finger_clear_tcp_z` of the
-    last image at the pre-shape's opening, never lowered, and the campaign config records it; off
-    (the default), the descent goes to GRASP_DEPTH below the top seen."""
-    import drake_grasp.visuomotor.controller as vm
-    from drake_grasp.visuomotor.trial import campaign_config
-
-    start = np.array([0.5, 0.1, 0.3, 0.2])
-    seen = {}
-
-    def fake_clear(points, pose, half_open, clear):
-        seen.update(half_open=half_open, clear=clear)
-        return seen["z"]
-
-    monkeypatch.setattr(vm, "finger_clear_tcp_z", fake_clear)
-    monkeypatch.setattr(vm, "_points_above_table", lambda *a: np.zeros((0, 3)))
-    monkeypatch.setattr(vm, "preshape_half_open", lambda *a: 0.021)
-    depth = np.full((vm.IMAGE_SIZE, vm.IMAGE_SIZE), 0.1, dtype=np.float32)  # at the stop distance
-    depth[:4, :4] = 0.25  # the table's corner
-
-    def descend_to():
-        from pydrake.systems.analysis import Simulator
-        from pydrake.systems.sensors import ImageDepth32F
-
-        ctrl = vm.VisuomotorController(vm.OraclePolicy(lambda: None, lambda: None, None), start.copy())
-        ctx = ctrl.CreateDefaultContext()
-        img = ImageDepth32F(vm.IMAGE_SIZE, vm.IMAGE_SIZE)
-        img.mutable_data[:, :, 0] = depth
-        ctrl.get_input_port(0).FixValue(ctx, img)
-        Simulator(ctrl, ctx).AdvanceTo(0.05)  # the update at t = 0 only: the stop
-        st = ctrl.GetOutputPort("status").Eval(ctx)
-        assert st.phase == vm.Phase.DESCEND
-        return st.descend_to
-
-    assert vm.FINGER_CLEARANCE is None
-    seen["z"] = 1.0
-    base = descend_to()
-    assert "clear" not in seen and base < 0.3
-    monkeypatch.setattr(vm, "FINGER_CLEARANCE", 0.003)
-    seen["z"] = base + 0.012
-    assert descend_to() == pytest.approx(base + 0.012)
-    assert seen == {"z": base + 0.012, "half_open": 0.021, "clear": 0.003}
-    seen["z"] = base - 0.05  # lower than the top's: the descent is not deepened
-    assert descend_to() == pytest.approx(base)
-    assert campaign_config(visuomotor_specs("single", "gpd", 1))["finger_clearance_m"] == 0.003
-
-
-def test_stop_centring_moves_believed_and_executed_hands_before_the_descent(monkeypatch):
-    """STOP_CENTRING: at the stop of a closed loop the controller shifts the hand by
-    `centring_shift` of the last image (believed and executed together, without noise), keeps the
-    shift in its state, and the campaign config records the limit; off, or a one-shot method, the
-    hand stays where the loop stopped."""
-    import drake_grasp.visuomotor.controller as vm
-    from drake_grasp.visuomotor.trial import campaign_config
-
-    start = np.array([0.5, 0.1, 0.3, 0.2])
-    seen = {}
-
-    def fake_shift(points, pose, tcp_z, limit):
-        seen["limit"] = limit
-        return np.array([0.004, -0.006, 0.0])
-
-    monkeypatch.setattr(vm, "centring_shift", fake_shift)
-    monkeypatch.setattr(vm, "_points_above_table", lambda *a: np.zeros((0, 3)))
-    depth = np.full((vm.IMAGE_SIZE, vm.IMAGE_SIZE), 0.1, dtype=np.float32)  # at the stop distance
-    depth[:4, :4] = 0.25  # the table's corner
-
-    def stopped(policy=None):
-        from pydrake.systems.analysis import Simulator
-        from pydrake.systems.sensors import ImageDepth32F
-
-        ctrl = vm.VisuomotorController(policy or vm.OraclePolicy(lambda: None, lambda: None, None), start.copy())
-        ctx = ctrl.CreateDefaultContext()
-        img = ImageDepth32F(vm.IMAGE_SIZE, vm.IMAGE_SIZE)
-        img.mutable_data[:, :, 0] = depth
-        ctrl.get_input_port(0).FixValue(ctx, img)
-        Simulator(ctrl, ctx).AdvanceTo(0.05)  # the update at t = 0 only: the stop
-        return ctrl.GetOutputPort("status").Eval(ctx)
-
-    off = stopped()
-    assert off.phase == vm.Phase.DESCEND and off.centring is None
-    assert off.believed[:3] == pytest.approx(start[:3])
-    monkeypatch.setattr(vm, "STOP_CENTRING", 0.015)
-    on = stopped()
-    assert seen["limit"] == 0.015 and on.centring == pytest.approx([0.004, -0.006, 0.0])
-    want = vm.compose(start[:3], np.array([[0.004, -0.006, 0.0]]), wrap=False)[0]
-    assert on.believed[:3] == pytest.approx(want) and on.executed[:3] == pytest.approx(want)
-    assert campaign_config(visuomotor_specs("single", "gpd", 1))["stop_centring_m"] == 0.015
-    # the one-shot methods stay open loop; reg+ctr's closed loop is centred
-    one_shot = stopped(vm.OneShotPolicy(lambda depth, h: np.asarray(h[:3])))
-    assert one_shot.centring is None and one_shot.believed[:3] == pytest.approx(start[:3])
-    then = vm.SwitchPolicy(vm.OneShotPolicy(lambda depth, h: None), vm.OraclePolicy(None, None, None), 0)
-    assert stopped(then).centring is not None
-
-
-def test_campaign_config_records_the_preshape_the_close_speed_and_the_metric(monkeypatch):
-    """The pre-shape and the close's speed change every method's grasp motion: a campaign run with
-    other ones is not the stored one (resuming across is refused by the config check); off (as in
-    controller version 2), the config carries neither key."""
-    import drake_grasp.visuomotor.controller as vm
+def test_campaign_config_is_the_serialised_config_and_the_versions(tmp_path):
+    """A campaign's identity is its config (every controller, policy and noise field), its trial 0
+    seed and the code versions: a campaign run with another close speed or pre-shape is not the
+    stored one (resuming across is refused by the config check)."""
+    from drake_grasp.core.store import ResultsStore, StoreError
+    from drake_grasp.visuomotor.config import VisuomotorConfig, config_of_identity, load_config
+    from drake_grasp.visuomotor.cost import METRIC_VERSION
     from drake_grasp.visuomotor.trial import campaign_config
 
     specs = visuomotor_specs("single", "gpd", 1)
     config = campaign_config(specs)
-    assert config["preshape_half_open"] == "adaptive" and config["close_speed_m_s"] == vm.CLOSE_SPEED
-    assert config["controller_version"] == 3
-    # the recorded distances are of the current cost metric; a version-1 campaign has no key
-    import drake_grasp.visuomotor.cost as ctg
-
-    assert config["metric_version"] == ctg.METRIC_VERSION == 2
-    monkeypatch.setattr(ctg, "METRIC_VERSION", 1)
-    assert "metric_version" not in campaign_config(specs)
-    monkeypatch.setattr(vm, "CLOSE_SPEED", 0.04)
-    assert campaign_config(specs)["close_speed_m_s"] == 0.04
-    monkeypatch.setattr(vm, "PRESHAPE_HALF_OPEN", None)
-    monkeypatch.setattr(vm, "CLOSE_SPEED", None)
-    assert not {"preshape_half_open", "close_speed_m_s"} & set(campaign_config(specs))
-    assert "smooth_phases" not in config  # off by default
+    assert config["controller"]["preshape"] == "adaptive" and config["controller"]["close_speed_m_s"] == 0.075
+    assert config["versions"] == {"controller": 3, "policy": 3, "scene": 2, "metric": METRIC_VERSION}
+    assert config["trial0_seed"] == specs[0].seed and config["policy"] == PolicyConfig().__dict__
+    slow = load_config(data="controller: {close_speed_m_s: 0.04, preshape: open}")
+    other = campaign_config(visuomotor_specs("single", "gpd", 1, config=slow))
+    assert other["controller"]["close_speed_m_s"] == 0.04 and other["controller"]["preshape"] == "open"
+    assert {k for k in config if config[k] != other[k]} == {"controller"}
+    # the identity gives the config back
+    back = config_of_identity(other)
+    assert back.controller == slow.controller and back.method == "gpd" and back == VisuomotorConfig(
+        scenario="single", method="gpd", controller=slow.controller)
+    store = ResultsStore(tmp_path / "results.sqlite")
+    store.register("visuomotor/single/gpd/clean", config)
+    with pytest.raises(StoreError, match="another configuration"):
+        store.register("visuomotor/single/gpd/clean", other)
+    store.close()
 
 
 def test_failure_kinds_read_from_the_records():

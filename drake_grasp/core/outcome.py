@@ -5,7 +5,9 @@ It reads the planner's phase, the plant's body poses, contact results and finger
 - grasp success (definition 2.4): at the end of LIFT the object is >= 5 cm above where it stood
   when the approach began and touches both fingers;
 - completion (definition 2.6): at the end of STABILITY it still does.
-The first check that fails names the phase in `failure`.
+The first check that fails names the phase in `failure`. Several objects may be judged (a cluttered
+scene): success is then any one of them lifted and held by both fingers (`Outcome.held` says which);
+the close and stability checks follow the first (the target) and either may be left out.
 """
 
 from __future__ import annotations
@@ -31,7 +33,7 @@ class JudgedPhases:
 
     initial: int
     start: int
-    close: int
+    close: int | None  # None: no close check
     lift: int
     stability: int | None = None
 
@@ -49,6 +51,12 @@ class Outcome:
     slip_mm: float | None = None
     slip_deg: float | None = None
     X_HO_close: RigidTransform | None = None
+    # every judged object (in the monitor's order): its height when the approach ended, and at the
+    # lift check its rise and how many fingers touch it; `held`: the index of the one held (the last
+    # of them if several are)
+    z_starts: tuple[float, ...] | None = None
+    lifts: tuple[tuple[float, int], ...] | None = None
+    held: int | None = None
 
     def __deepcopy__(self, memo):
         # Updates replace the outcome (copy.copy, then assign); it is never mutated in place.
@@ -87,10 +95,17 @@ def body_contacts(results: ContactResults, body_of_geometry: dict, body) -> set:
 
 
 class OutcomeMonitor(LeafSystem):
-    """Latches an `Outcome` (abstract output "outcome") from phase, poses and contacts."""
+    """Latches an `Outcome` (abstract output "outcome") from phase, poses and contacts.
+
+    `object_body`: the body judged, or a sequence of them (any one lifted and held is a success).
+    Ticks: periodic every `period` s; with `every_step`, instead at the start of the first simulator
+    step at or after each instant 0 + period + period + ... (accumulated, as a loop of
+    `AdvanceTo(t + period)` stops): the state a tick reads is then the one such a loop observed
+    there (the events due at that instant not yet handled), so the judgement agrees with it to the
+    bit wherever periodic event times and the accumulated instants differ by a rounding."""
 
     def __init__(self, plant, scene_graph, object_body, finger_bodies, hand_body, phases: JudgedPhases,
-                 period: float = 0.01):
+                 period: float = 0.01, every_step: bool = False):
         super().__init__()
         inspector = scene_graph.model_inspector()
         self._body_of_geometry = {}
@@ -98,29 +113,60 @@ class OutcomeMonitor(LeafSystem):
             body = plant.GetBodyFromFrameId(inspector.GetFrameId(gid))
             if body is not None:
                 self._body_of_geometry[gid] = int(body.index())
-        self._object = int(object_body.index())
+        bodies = object_body if isinstance(object_body, (list, tuple)) else [object_body]
+        self._objects = tuple(int(b.index()) for b in bodies)
+        self._object = self._objects[0]
         self._fingers = tuple(int(b.index()) for b in finger_bodies)
         self._hand = int(hand_body.index())
         self._phases = phases
+        self._period = float(period)
         self._phase_port = self.DeclareVectorInputPort("phase", 1)
         self._poses_port = self.DeclareAbstractInputPort("body_poses", AbstractValue.Make([RigidTransform()]))
         self._contacts_port = self.DeclareAbstractInputPort("contact_results", AbstractValue.Make(ContactResults()))
         self._state = self.DeclareAbstractState(AbstractValue.Make(Outcome()))
         self._last_phase = self.DeclareAbstractState(AbstractValue.Make(int(phases.initial)))
-        self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._update)
+        if every_step:
+            self._next_tick = self.DeclareAbstractState(AbstractValue.Make(float(period)))
+            self.DeclarePerStepUnrestrictedUpdateEvent(self._step)
+        else:
+            self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._update)
         self.DeclareAbstractOutputPort("outcome", lambda: AbstractValue.Make(Outcome()), self._calc,
-                                       prerequisites_of_calc={self.all_state_ticket()})
+                                       prerequisites_of_calc={self.abstract_state_ticket(self._state)})
 
-    def touching_fingers(self, context) -> tuple[bool, bool]:
-        touching = body_contacts(self._contacts_port.Eval(context), self._body_of_geometry, self._object)
+    def touching_fingers(self, context, body: int | None = None) -> tuple[bool, bool]:
+        touching = body_contacts(self._contacts_port.Eval(context), self._body_of_geometry,
+                                 self._object if body is None else body)
         return tuple(f in touching for f in self._fingers)
 
-    def object_z(self, context) -> float:
-        return float(self._poses_port.Eval(context)[self._object].translation()[2])
+    def object_z(self, context, body: int | None = None) -> float:
+        return float(self._poses_port.Eval(context)[self._object if body is None else body].translation()[2])
+
+    def object_heights(self, context) -> tuple[float, ...]:
+        poses = self._poses_port.Eval(context)
+        return tuple(float(poses[b].translation()[2]) for b in self._objects)
+
+    def judge_lift(self, context, z_starts) -> tuple[int | None, tuple[tuple[float, int], ...]]:
+        """(the index of the object held, or None; each object's (rise, fingers touching)): held is
+        risen >= LIFT_SUCCESS_HEIGHT above its `z_starts` and touching both fingers (the last such)."""
+        held, lifts = None, []
+        for k, (b, z0) in enumerate(zip(self._objects, z_starts)):
+            rise = self.object_z(context, b) - z0
+            fingers = sum(self.touching_fingers(context, b))
+            lifts.append((float(rise), int(fingers)))
+            if rise >= LIFT_SUCCESS_HEIGHT and fingers == len(self._fingers):
+                held = k
+        return held, tuple(lifts)
 
     def X_HO(self, context) -> RigidTransform:
         poses = self._poses_port.Eval(context)
         return poses[self._hand].inverse() @ poses[self._object]
+
+    def _step(self, context, state):
+        tick = context.get_abstract_state(int(self._next_tick)).get_value()
+        if context.get_time() < tick:
+            return
+        state.get_mutable_abstract_state(int(self._next_tick)).set_value(tick + self._period)
+        self._update(context, state)
 
     def _update(self, context, state):
         phase = int(self._phase_port.Eval(context)[0])
@@ -131,19 +177,20 @@ class OutcomeMonitor(LeafSystem):
         t = context.get_time()
         P = self._phases
         if out.z_start is None and phase >= P.start:
-            out.z_start = self.object_z(context)
+            out.z_starts = self.object_heights(context)
+            out.z_start = out.z_starts[0]
         if out.failure is None:
             # Each check runs on the first tick after its phase ended (phases may be skipped).
-            if last <= P.close < phase and out.contacts_at_close is None:
+            if P.close is not None and last <= P.close < phase and out.contacts_at_close is None:
                 out.contacts_at_close = self.touching_fingers(context)
                 out.X_HO_close = self.X_HO(context)
                 out.judged_at = t
                 if not all(out.contacts_at_close):
                     out.failure, out.success = "close", False
             if out.failure is None and last <= P.lift < phase and out.success is None:
-                out.lift_height = self.object_z(context) - out.z_start
-                held = all(self.touching_fingers(context))
-                out.success = bool(held and out.lift_height >= LIFT_SUCCESS_HEIGHT)
+                out.held, out.lifts = self.judge_lift(context, out.z_starts)
+                out.lift_height = out.lifts[0 if out.held is None else out.held][0]
+                out.success = out.held is not None
                 out.judged_at = t
                 if not out.success:
                     out.failure = "lift"

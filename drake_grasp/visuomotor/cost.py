@@ -107,6 +107,10 @@ class TrueGrasps:
     width: np.ndarray
     object_index: np.ndarray
 
+    @classmethod
+    def empty(cls) -> "TrueGrasps":
+        return cls(np.zeros((0, 3)), np.zeros(0), np.zeros(0), np.zeros(0, dtype=int))
+
     def __len__(self) -> int:
         return len(self.poses)
 

@@ -120,17 +120,14 @@ class CostToGoNet(nn.Module):
         return self.head(self.image_features(depth), offsets)
 
     @torch.no_grad()
-    def predictor(self, depth, symmetric: bool = False, spread: float = 0.0):
+    def predictor(self, depth, symmetric: bool = False):
         """The image part of one raw depth image (64, 64, metres), computed once; returns a function
         offsets (K, 3) -> predicted costs (K,) (a controller scores several batches per image).
 
         symmetric: the mean prediction over the image's four symmetric views (as it is, mirrored
         in u, mirrored in v, turned half a turn), each with its offsets mapped alike; the true cost
         is the same in all four (a mirror maps x -> -x or y -> -y and θ -> -θ; half a turn of a
-        parallel-jaw hand is the same hand), so the mean only averages out the network's error.
-        spread: with symmetric, add this many (sample) standard deviations of the four views' predictions
-        (a pessimistic cost where the views disagree: the minimum over many offsets otherwise
-        favours the ones the network is most wrong about)."""
+        parallel-jaw hand is the same hand), so the mean only averages out the network's error."""
         self.eval()
         d = encode_depth(depth)
         if symmetric:
@@ -143,10 +140,7 @@ class CostToGoNet(nn.Module):
             o = np.asarray(offsets, dtype=np.float32)
             enc = torch.from_numpy(np.stack([o * k for k in signs]))
             with torch.no_grad():
-                c = self.head(features, enc)
-                if symmetric and spread:
-                    return (c.mean(0) + spread * c.std(0)).numpy()
-                return c.mean(0).numpy()
+                return self.head(features, enc).mean(0).numpy()
 
         return costs
 
@@ -172,8 +166,8 @@ class CostToGoEnsemble:
             raise ValueError(f"ensemble combine {combine!r}: not one of {sorted(ENSEMBLE_COMBINES)}")
         self.combine = combine
 
-    def predictor(self, depth, symmetric: bool = False, spread: float = 0.0):
-        parts = [m.predictor(depth, symmetric, spread) for m in self.models]
+    def predictor(self, depth, symmetric: bool = False):
+        parts = [m.predictor(depth, symmetric) for m in self.models]
         f = ENSEMBLE_COMBINES[self.combine]
         return lambda offsets: f([p(offsets) for p in parts], axis=0)
 

@@ -34,16 +34,25 @@ from pathlib import Path
 
 import numpy as np
 
+from drake_grasp.core.paths import ROOT
+from drake_grasp.core.scene import CATALOGUE_SCALES, object_pools
+from drake_grasp.core.weights import weights_sha256
+from drake_grasp.visuomotor.config import PolicyConfig
+from drake_grasp.visuomotor.cost import METRIC_VERSION, compose, cost_to_go
 from drake_grasp.visuomotor.dataset import (
     OFFSETS_PER_IMAGE, TEST_FRACTION, offsets_near_grasps, read_collection, run_chunks, sample_offsets,
 )
+from drake_grasp.visuomotor.policies import network_cost
+from drake_grasp.visuomotor.station import CAMERA_BEHIND_TCP
+from drake_grasp.visuomotor.trial import VisuomotorSpec, default_model, run_visuomotor_trial, trial_seed, weight_paths
 
 SCENARIO_MIX = (("clutter", 0.5), ("clutter-moving", 0.25), ("single", 0.25))
 NOISE_FRACTION = 0.5
 TRIALS_PER_CHUNK = 4
 ITERATIONS = 75
 HARD_OFFSETS = 3  # of OFFSETS_PER_IMAGE: the driving network's lowest predicted (the rest: half uniform, half near grasps)
-HARD_POOL = 256  # uniform offsets the hard ones are the lowest predicted of (the closed loop samples SAMPLES = 256)
+HARD_POOL = 256  # uniform offsets the hard ones are the lowest predicted of (the closed loop samples 256)
+POLICY = PolicyConfig()  # the driving loop's policy (its turn cost and ensemble rule)
 
 _W = {}
 
@@ -55,8 +64,6 @@ class CollectionError(ValueError):
 def training_pool() -> dict:
     """The objects of the offline training data (seen shapes): catalogue objects at three scales and
     the procedural training shapes. Keys with "@" are placed in their catalogue rest poses."""
-    from drake_grasp.core.scene import CATALOGUE_SCALES, object_pools
-
     seen, _ = object_pools(CATALOGUE_SCALES)
     return dict(seen)
 
@@ -70,53 +77,44 @@ def trial_plan(seed: int, trial: int) -> tuple[str, bool]:
 
 
 def _init(weights):
+    # torch in the collection's workers only: one thread each (the pool is the parallelism)
     import torch
 
-    from drake_grasp.visuomotor.trial import default_model
-
     torch.set_num_threads(1)
-    _W["model"] = default_model(weights)
+    _W["model"] = default_model(weights, POLICY.ensemble)
     _W["pool"] = training_pool()
 
 
 def collect_trial(seed: int, trial: int, model, pool) -> dict:
     """Runs one closed-loop approach; returns its labelled images (arrays as in the offline data)."""
-    from drake_grasp.visuomotor.controller import TURN_COST, network_cost
-    from drake_grasp.visuomotor.trial import VisuomotorSpec, run_visuomotor_trial, trial_seed
-    from drake_grasp.visuomotor.cost import compose, cost_to_go, hand_pose_of
-    from drake_grasp.visuomotor.station import CAMERA_BEHIND_TCP
-
     scenario, noise = trial_plan(seed, trial)
-    spec = VisuomotorSpec(scenario, "ctr", trial, trial_seed(seed + 7919, scenario, trial), ITERATIONS, noise)
+    spec = VisuomotorSpec(scenario, "ctr", trial, trial_seed(seed + 7919, scenario, trial), ITERATIONS, noise,
+                          policy=POLICY)
     rng = np.random.default_rng([seed, trial, 9])
     rows = []
     K = OFFSETS_PER_IMAGE
 
-    def observe(depth, believed, system):
-        sd = system.station.diagram
-        X = sd.GetOutputPort("tcp.pose").Eval(sd.GetMyContextFromRoot(system.context))
-        hand = hand_pose_of(X.rotation().matrix(), X.translation())  # the actual hand, as _actual_hand
-        truth = system.truth_ref[0].poses
+    def observe(obs):
+        hand, truth = obs.actual_hand[:3], obs.true_poses  # the camera rides on the actual hand
         n_uniform = (K - HARD_OFFSETS) // 2
         o = [sample_offsets(rng, n_uniform), offsets_near_grasps(rng, hand, truth, K - HARD_OFFSETS - n_uniform)]
         if HARD_OFFSETS:
             pool_o = sample_offsets(rng, HARD_POOL)
-            raw = network_cost(model, depth, believed)(pool_o)  # as the controller costs them
-            o.append(pool_o[np.argsort(raw + TURN_COST * np.abs(pool_o[:, 2]))[:HARD_OFFSETS]])
+            raw = network_cost(model, obs.depth)(pool_o)  # as the controller costs them
+            o.append(pool_o[np.argsort(raw + POLICY.turn_cost_m_per_rad * np.abs(pool_o[:, 2]))[:HARD_OFFSETS]])
         o = np.vstack(o)
+        depth = obs.depth
         rows.append((np.where(np.isfinite(depth) & (depth > 0), depth, 0.0).astype(np.float16), o.astype(np.float32),
                      cost_to_go(compose(hand, o), truth).astype(np.float32), hand.astype(np.float32),
-                     float(X.translation()[2] + CAMERA_BEHIND_TCP)))
+                     float(obs.actual_hand[3] + CAMERA_BEHIND_TCP)))
 
     rec = run_visuomotor_trial(spec, model, pool=pool, observe=observe, approach_only=True)
-    if str(rec.get("failure", "")).startswith("error"):
-        raise RuntimeError(f"collection trial {trial} ({spec.key}): {rec['failure']}")
     if not rows:
         return {}
     return {"depth": np.stack([r[0] for r in rows]), "offsets": np.stack([r[1] for r in rows]),
             "cost": np.stack([r[2] for r in rows]), "hand": np.stack([r[3] for r in rows]),
             "camera_height": np.array([r[4] for r in rows], np.float32),
-            "final_distance_m": rec["final_distance_m"]}
+            "final_distance_m": rec.final_distance_m}
 
 
 def _chunk(args):
@@ -145,19 +143,13 @@ def collect(out_dir, trials: int, weights, seed: int = 0, workers: int = 2, prog
     summary with images/s and the approaches' mean final distance to the closest true grasp."""
     if trials < 1:
         raise CollectionError(f"trials must be >= 1, not {trials}")
-    from drake_grasp.visuomotor.trial import weight_paths, weights_sha256
-
     paths = weight_paths(weights)
     for w in paths:
         if not Path(w).is_file():
             raise CollectionError(f"weights file not found: {w}")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    from drake_grasp.visuomotor.cost import METRIC_VERSION
-
     shas = [weights_sha256(w) for w in paths]
-    from drake_grasp.core.paths import ROOT
-
     # as a command names them: the project's own files relative to its root (the default pair is absolute)
     named = [str(Path(w).resolve().relative_to(ROOT)) if Path(w).resolve().is_relative_to(ROOT) else w for w in paths]
     meta = {"kind": "visuomotor on-policy", "weights": named[0] if len(named) == 1 else named,
@@ -165,9 +157,7 @@ def collect(out_dir, trials: int, weights, seed: int = 0, workers: int = 2, prog
             "metric_version": METRIC_VERSION, "seed": seed, "iterations": ITERATIONS, "scenario_mix": dict(SCENARIO_MIX),
             "noise_fraction": NOISE_FRACTION, "hard_offsets": HARD_OFFSETS}
     if len(paths) > 1:
-        from drake_grasp.visuomotor.controller import ENSEMBLE
-
-        meta["ensemble"] = ENSEMBLE
+        meta["ensemble"] = POLICY.ensemble
     mf = out / "collection.json"
     old = read_collection(mf, CollectionError)
     if old:

@@ -16,6 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
+from drake_grasp.core.store import ResultsStore
+from drake_grasp.visuomotor.record import summarise
+
 SOURCE = {"single": (97.5, 97.5), "clutter": (88.89, 94.79), "clutter-moving": (77.33, 22.45)}  # CTR, GPD
 SCENARIO_ORDER = ("single", "clutter", "clutter-moving")
 METHOD_ORDER = ("ctr", "reg", "reg+ctr", "gpd", "oracle")
@@ -24,8 +27,6 @@ METHOD_ORDER = ("ctr", "reg", "reg+ctr", "gpd", "oracle")
 def _load(run_dir, configs: dict | None = None) -> dict:
     """{(scenario, method, noisy): records} of the folder's visuomotor campaigns (and their configs
     into `configs`, if given)."""
-    from drake_grasp.core.store import ResultsStore
-
     path = Path(run_dir) / "results.sqlite"
     if not path.exists():
         raise FileNotFoundError(f"{path}: no results database (run `drake-grasp experiment visuomotor --out {run_dir}`)")
@@ -43,7 +44,14 @@ def _load(run_dir, configs: dict | None = None) -> dict:
         store.close()
 
 
+def controller_version(config: dict) -> int | None:
+    """The controller version a stored campaign config records (the typed form's `versions`, or
+    the key of configs before it)."""
+    return (config.get("versions") or {}).get("controller", config.get("controller_version"))
+
+
 def _hist(series: dict, title: str, path: Path) -> Path:
+    # matplotlib is heavy and only the figures need it
     import matplotlib
 
     matplotlib.use("Agg")
@@ -73,8 +81,6 @@ def _kinds(kinds: dict) -> str:
 
 
 def make_report(run_dir) -> dict:
-    from drake_grasp.visuomotor.trial import summarise
-
     run_dir = Path(run_dir)
     configs = {}
     runs = _load(run_dir, configs)
@@ -127,7 +133,7 @@ def make_report(run_dir) -> dict:
 
 def _comparison(rows: list[dict], configs: dict) -> str:
     """CTR beside the baselines, one row per scenario and noise: success [95 % Wilson] (trials)."""
-    versions = {k: c.get("controller_version") for k, c in configs.items()}
+    versions = {k: controller_version(c) for k, c in configs.items()}
     latest = max((v for v in versions.values() if v is not None), default=None)
     methods = [m for m in METHOD_ORDER if any(r["method"] == m for r in rows)]
     cell = {(r["scenario"], r["motion_noise"], r["method"]): r for r in rows}

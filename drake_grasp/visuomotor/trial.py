@@ -4,16 +4,18 @@ a physics-judged grasp; campaigns of trials in the same resumable results store 
 Scenarios (the poster's): single (one object), clutter (5 objects), clutter-moving (5 objects; at a
 third of the iterations the object nearest the hand is pushed 3-5 cm and turned up to 30 degrees
 on the table: its pose in the plant state is changed, as a person moving it would). Every scene
-first settles under physics with the arm held above it (a shape drawn balanced on a tip
-falls over then, not during the approach). Motion noise
-(`MotionNoise`) is an option on any of them. Objects: the five catalogue objects and the held-out
-procedural shapes (never in the training data), drawn at random.
+first settles under physics with the arm held above it (a shape drawn balanced on a tip falls over
+then, not during the approach). Motion noise (`MotionNoise`) is an option on any of them. Objects:
+the five catalogue objects and the held-out procedural shapes (never in the training data).
 
-A trial's record: success (physics: after the lift an object is >= 5 cm above where it was and
-touches both fingers), the initial and final distance of the hand to the closest true grasp (the
-final one taken when the approach ends, against the true grasps of the scene as it is then),
-iterations run, why the approach stopped, timing. Heights are measured against where each object
-is when the approach ends (after anything settled or was moved).
+A trial is one Diagram (`build_visuomotor_diagram`): station <- differential IK <- controller, the
+core OutcomeMonitor judging every object, and the scene's truth (true grasps) for the oracle. It
+runs under a Simulator monitor (`_TrialWatch`) that reads the scene when the approach ends and
+ends the run once the OutcomeMonitor has judged. A trial's record (`VisuomotorRecord`): success
+(physics: after the lift an object is >= 5 cm above where it was and touches both fingers), the
+initial and final distance of the hand to the closest true grasp (the final one taken when the
+approach ends, against the true grasps of the scene as it is then), iterations run, why the
+approach stopped, timing.
 """
 
 from __future__ import annotations
@@ -22,25 +24,43 @@ import math
 import time
 import traceback
 import zlib
-from collections import Counter
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
-from types import SimpleNamespace
 
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.math import RigidTransform
+from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.math import SpatialVelocity
 from pydrake.systems.analysis import Simulator
-from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.framework import DiagramBuilder, EventStatus, LeafSystem
 from pydrake.systems.primitives import ConstantValueSource
 
-from drake_grasp.core.weights import weights_sha256  # noqa: F401  (re-exported)
-from drake_grasp.core.outcome import LIFT_SUCCESS_HEIGHT, body_contacts
-from drake_grasp.visuomotor.controller import CONTROLLER_VERSION
+from drake_grasp.core.camera import CameraModel
+from drake_grasp.core.control import make_diff_ik
+from drake_grasp.core.errors import WeightsError
+from drake_grasp.core.objects import CATALOGUE
+from drake_grasp.core.outcome import JudgedPhases, OutcomeMonitor
+from drake_grasp.core.paths import DEFAULT_VISUOMOTOR_NETWORKS, MODELS_DIR
+from drake_grasp.core.scene import footprint_radius, place_objects
+from drake_grasp.core.shapes import procedural_shapes, split_shapes
+from drake_grasp.core.store import ResultsStore, StoreError, run_stored_campaign
+from drake_grasp.core.weights import weights_sha256
+from drake_grasp.visuomotor.config import (  # noqa: F401  (SCENARIOS, METHODS re-exported)
+    METHODS, NETWORK_METHODS, SCENARIOS, ControllerConfig, MotionNoise, PolicyConfig, VisuomotorConfig,
+    campaign_identity,
+)
+from drake_grasp.visuomotor.controller import Phase, VisuomotorController, generator_of
+from drake_grasp.visuomotor.cost import TrueGrasps, cost_to_go, hand_pose_of, true_grasps
+from drake_grasp.visuomotor.dataset import hand_rotation
+from drake_grasp.visuomotor.policies import build_policy
+from drake_grasp.visuomotor.record import (  # noqa: F401  (failure_kind, summarise, CLOSED_Q re-exported)
+    CLOSED_Q, VisuomotorRecord, error_record, failure_kind, summarise,
+)
+from drake_grasp.visuomotor.station import (
+    CAMERA_BEHIND_TCP, UR5E_LOWER, UR5E_UPPER, UR5E_VELOCITY_LIMITS, WORKSPACE_CENTER, hold_arm,
+    make_ur5e_control_plant, make_ur5e_station, set_arm_positions, solve_arm_for_tcp, visuomotor_scenario,
+)
 
-SCENARIOS = ("single", "clutter", "clutter-moving")
-METHODS = ("ctr", "reg", "reg+ctr", "gpd", "oracle")
 CLUTTER_OBJECTS = 5
 START_CAMERA_HEIGHT = 0.45  # camera above the table at the start
 MOVE_DISTANCE = (0.03, 0.05)
@@ -57,45 +77,46 @@ SCENE_ATTEMPTS = 5  # scenes re-drawn when an object rolls off the table while s
 # A numerical failure is not a physical outcome; the finer step is the same contact model
 RETRY_TIME_STEP = 0.005
 _DIVERGENCE_MARKS = ("NaN", "non-finite")
-SCENE_VERSION = 2  # 2: scenes settle before the trial; recorded in each campaign's config
 
 
 @dataclass(frozen=True)
 class VisuomotorSpec:
+    """One trial: which scene (seed), which method, and the configs it runs with. Plain data: it
+    crosses to the worker processes, which build the trial's diagram from it."""
+
     scenario: str
     method: str
     trial: int
     seed: int
     iterations: int = 75
     motion_noise: bool = False
-    # the network methods' cost network (state_dict files; several: combined by control.visuomotor.ENSEMBLE);
+    # the network methods' cost network (state_dict files; several: combined by policy.ensemble);
     # None: the default pair (paths.DEFAULT_VISUOMOTOR_NETWORKS)
     weights: tuple[str, ...] | None = None
+    controller: ControllerConfig = ControllerConfig()
+    policy: PolicyConfig = PolicyConfig()
+    noise_model: MotionNoise = MotionNoise()
 
     @property
     def key(self) -> str:
         return f"{self.scenario}/{self.method}/{'noise' if self.motion_noise else 'clean'}/{self.trial:04d}"
 
+    def as_dict(self) -> dict:
+        """The spec as the store holds it (the campaign's config holds the rest)."""
+        return {"scenario": self.scenario, "method": self.method, "trial": self.trial, "seed": self.seed,
+                "iterations": self.iterations, "motion_noise": self.motion_noise,
+                "weights": None if self.weights is None else list(self.weights)}
+
+    def config(self) -> VisuomotorConfig:
+        return VisuomotorConfig(scenario=self.scenario, method=self.method, iterations=self.iterations,
+                                motion_noise=self.motion_noise, weights=tuple(self.weights or ()),
+                                controller=self.controller, policy=self.policy, noise_model=self.noise_model)
+
     def validate(self):
-        if self.scenario not in SCENARIOS:
-            raise ValueError(f"scenario {self.scenario!r}: choose one of {', '.join(SCENARIOS)}")
-        if self.method not in METHODS:
-            raise ValueError(f"method {self.method!r}: choose one of {', '.join(METHODS)}")
-        if self.iterations < 1:
-            raise ValueError(f"iterations must be >= 1, not {self.iterations}")
-        if self.weights is not None:
-            if self.method not in NETWORK_METHODS:
-                raise ValueError(f"weights are for the network methods ({', '.join(NETWORK_METHODS)}), "
-                                 f"not {self.method!r}")
-            for w in self.weights:
-                if not Path(w).is_file():
-                    raise ValueError(f"weights file not found: {w}")
+        self.config().validate()
 
 
 def trial_pool():
-    from drake_grasp.core.objects import CATALOGUE
-    from drake_grasp.core.shapes import procedural_shapes, split_shapes
-
     _, held = split_shapes(procedural_shapes())
     pool = {f"{m.name}@1": m for m in CATALOGUE.values()}  # "@": placed in their catalogue rest poses
     pool.update({m.name: m for m in held})
@@ -105,10 +126,8 @@ def trial_pool():
 def trial_scene(spec: VisuomotorSpec, pool=None, attempt: int = 0):
     """(placed objects, start hand (x, y, θ, tcp z), rng) of a trial, all from its seed (and the
     attempt number: a scene whose objects leave the table while settling is drawn again). The
-    poses are as drawn, before settling (`build_visuomotor_diagram` settles them)."""
-    from drake_grasp.core.scene import place_objects
-    from drake_grasp.visuomotor.station import CAMERA_BEHIND_TCP, WORKSPACE_CENTER
-
+    poses are as drawn, before settling (`build_visuomotor_diagram` settles them). The rng's stream
+    goes on in the trial (the policies, the push)."""
     pool = pool or trial_pool()
     rng = np.random.default_rng([spec.seed, 11] if attempt == 0 else [spec.seed, 11, attempt])
     n = 1 if spec.scenario == "single" else CLUTTER_OBJECTS
@@ -125,174 +144,120 @@ def trial_scene(spec: VisuomotorSpec, pool=None, attempt: int = 0):
     return placed, start, rng
 
 
-def _scene_now(station, context, placed):
-    plant_ctx = station.plant.GetMyContextFromRoot(context)
-    return [(p.model, station.plant.EvalBodyPoseInWorld(plant_ctx, station.object_body(p.key)).GetAsMatrix4())
-            for p in placed]
-
-
-def _actual_hand(station, context) -> np.ndarray:
-    from drake_grasp.visuomotor.cost import hand_pose_of
-
-    X = station.diagram.GetOutputPort("tcp.pose").Eval(station.diagram.GetMyContextFromRoot(context))
-    return hand_pose_of(X.rotation().matrix(), X.translation())
-
-
-def build_policy(spec: VisuomotorSpec, model, rng, station=None, context_ref=None, truth_ref=None):
-    from drake_grasp.visuomotor import controller as vm
-
-    if spec.method == "ctr":
-        return vm.NetworkPolicy(model, rng)
-    if spec.method == "reg":
-        return vm.OneShotPolicy(vm.network_one_shot(model, rng))
-    if spec.method == "reg+ctr":
-        return vm.SwitchPolicy(vm.OneShotPolicy(vm.network_one_shot(model, rng)), vm.NetworkPolicy(model, rng),
-                               spec.iterations // 2)
-    if spec.method == "gpd":
-        return vm.OneShotPolicy(gpd_choose(station, rng))
-    if spec.method == "oracle":
-        return vm.OraclePolicy(lambda: truth_ref[0].poses, lambda: _actual_hand(station, context_ref[0]), rng)
-    raise ValueError(spec.method)
-
-
-def gpd_choose(station, rng):
-    from drake_grasp.visuomotor.dataset import hand_camera_pose
-    from drake_grasp.core.pointcloud import depth_to_world, detect_top_grasps
-    from drake_grasp.core.camera import CameraModel
-
-    camera = CameraModel.from_sensor(station.camera)
-
-    def choose(depth, believed):
-        pts = depth_to_world(depth, camera, hand_camera_pose(believed[:3], believed[3]))
-        found = detect_top_grasps(pts, rng)
-        return found[0][0] if found else np.array(believed[:3])
-
-    return choose
-
-
+# ---- the network --------------------------------------------------------------------------------
 _MODEL = {}
-NETWORK_METHODS = ("ctr", "reg", "reg+ctr")
-# 2: ctr (and the oracle) commit to a goal (switch margin, no switch near the stop) and every
-# network method averages the prediction over the image's symmetric views
-# (`CostToGoNet.predict(symmetric=True)`)
-# 3: and they pay TURN_COST for turning (version 2 chased a yaw preferred relative to the view)
-NETWORK_POLICY_VERSION = 3  # and the campaign config records VIEW_SPREAD (and VETO_COST if not 0) beside it
 
 
 def weight_paths(weights=None) -> list[str]:
     """The weights files a network campaign names: a file, several, or None (the default pair,
     paths.DEFAULT_VISUOMOTOR_NETWORKS: models/costtogo.pt and models/costtogo_m2h2.pt)."""
-    from drake_grasp.core.paths import DEFAULT_VISUOMOTOR_NETWORKS
-
     if not weights:
         return [str(p) for p in DEFAULT_VISUOMOTOR_NETWORKS]
     return [str(weights)] if isinstance(weights, (str, Path)) else [str(w) for w in weights]
 
 
-def network_identity(path=None) -> dict:
-    """What a network campaign's results depend on beyond the scenes: the weights (SHA-256 of the
-    state_dict file) and the version of the policies that use them."""
-    from drake_grasp.visuomotor.controller import ENSEMBLE, STOP_CHECKS, STOP_VETO, VETO_COST, VIEW_SPREAD
-
-    shas = [weights_sha256(p) for p in weight_paths(path)]
-    # one file: its SHA-256 (as campaigns before ensembles); several: the list
-    identity = {"weights_sha256": shas[0] if len(shas) == 1 else shas, "policy_version": NETWORK_POLICY_VERSION,
-                "view_spread": VIEW_SPREAD}
-    if len(shas) > 1 and ENSEMBLE != "mean":  # how several networks combine (campaigns before: the mean)
-        identity["ensemble"] = ENSEMBLE
-    if VETO_COST:  # the geometric veto, off by default (campaigns before it carry no such key)
-        identity["veto_cost"] = VETO_COST
-    if STOP_CHECKS:  # the stop check, off by default (likewise)
-        identity["stop_checks"], identity["stop_veto"] = STOP_CHECKS, STOP_VETO
-    return identity
-
-
-def stored_campaign_weights(store_dir, campaign: str) -> list[str] | None:
-    """The weights files in models/ that drove campaign `campaign` of the results folder
-    `store_dir`, found by the SHA-256s its config records (in that order); None for a campaign of
-    a method without a network. Raises ValueError naming the folder, the campaign and the SHA-256s
-    no file in models/ has (pass the files themselves then)."""
-    from drake_grasp.core.store import ResultsStore
-    from drake_grasp.core.paths import MODELS_DIR
-
-    path = Path(store_dir) / "results.sqlite"
-    if not path.is_file():
-        raise ValueError(f"{path}: no results database")
-    store = ResultsStore(path)
-    try:
-        config = store.config(campaign)
-    finally:
-        store.close()
-    if config is None:
-        raise ValueError(f"{path}: no campaign {campaign!r}")
-    if "network" not in config:
-        return None
-    shas = config["network"]["weights_sha256"]
-    shas = [shas] if isinstance(shas, str) else list(shas)
-    by_sha = {weights_sha256(f): f for f in sorted(MODELS_DIR.glob("*.pt"))}
-    missing = [h for h in shas if h not in by_sha]
-    if missing:
-        raise ValueError(f"{path}: campaign {campaign!r} was driven by weights of SHA-256 {', '.join(missing)}, "
-                         f"which no file in {MODELS_DIR} has: pass them with --weights")
-    return [str(by_sha[h]) for h in shas]
-
-
-def default_model(weights=None):
-    """The cost network of `weights` (a file or several; None: the default pair), loaded once per
-    process; several files give a CostToGoEnsemble (combined by control.visuomotor.ENSEMBLE)."""
+def default_model(weights=None, ensemble: str = PolicyConfig.ensemble):
+    """The cost network of `weights` (a file or several; None: the default pair), each file loaded
+    once per process; several files give a CostToGoEnsemble combined by `ensemble`."""
+    # torch is heavy, and only the network methods need it (plot, gpd and the oracle do not)
     from drake_grasp.visuomotor.costtogo import CostToGoEnsemble, load_model
 
     paths = weight_paths(weights)
     for p in paths:
         if p not in _MODEL:
             _MODEL[p] = load_model(p)
-    from drake_grasp.visuomotor.controller import ENSEMBLE
+    return _MODEL[paths[0]] if len(paths) == 1 else CostToGoEnsemble([_MODEL[p] for p in paths], ensemble)
 
-    return _MODEL[paths[0]] if len(paths) == 1 else CostToGoEnsemble([_MODEL[p] for p in paths], ENSEMBLE)
+
+# ---- the trial's diagram ------------------------------------------------------------------------
+class SceneTruth(LeafSystem):
+    """The true grasps of the scene as the trial knows it (abstract state: those of the settled
+    scene, set anew by the scenario's push); output true_grasps (TrueGrasps)."""
+
+    def __init__(self, truth: TrueGrasps):
+        super().__init__()
+        self._state = self.DeclareAbstractState(AbstractValue.Make(truth))
+        self.DeclareAbstractOutputPort("true_grasps", lambda: AbstractValue.Make(TrueGrasps.empty()),
+                                       lambda context, out: out.set_value(self.get(context)),
+                                       prerequisites_of_calc={self.abstract_state_ticket(self._state)})
+
+    def get(self, context) -> TrueGrasps:
+        return context.get_abstract_state(self._state).get_value()
+
+    def set(self, context, truth: TrueGrasps) -> None:
+        context.get_mutable_abstract_state(self._state).set_value(truth)
 
 
 @dataclass
 class VisuomotorSystem:
-    """A built trial: the diagram and its parts, the scene and the start, and a context ready to run."""
+    """A built trial: the diagram and its parts, the scene and the start, and a context ready to
+    run (`new_context()` gives another, from the same initial conditions)."""
 
+    spec: VisuomotorSpec
     diagram: object
     context: object
     station: object
-    controller: object
+    controller: VisuomotorController
+    monitor: OutcomeMonitor
+    truth: SceneTruth
     diff_ik: object
     placed: list
     start: np.ndarray
-    rng: np.random.Generator
-    truth_ref: list  # [TrueGrasps of the scene as the policies may see it]
+    q0: np.ndarray
     scene_attempt: int = 0  # how many drawn scenes had an object roll off the table first
     settle_s: float = 0.0  # physics simulated for the scene to come to rest
 
+    def new_context(self):
+        """A fresh Context of the diagram at the trial's start: the arm at q0, the objects settled;
+        the controller, policy, random streams and monitor at their defaults."""
+        context = self.diagram.CreateDefaultContext()
+        set_arm_positions(self.station, context, self.q0)
+        self.diff_ik.SetPositions(self.diff_ik.GetMyMutableContextFromRoot(context), self.q0)
+        plant_ctx = self.station.plant.GetMyMutableContextFromRoot(context)
+        for p in self.placed:
+            self.station.plant.SetFreeBodyPose(plant_ctx, self.station.object_body(p.key), RigidTransform(p.X_WO))
+        return context
+
+    @property
+    def push_after(self) -> int | None:
+        """clutter-moving: the object nearest the hand is pushed at the first observation at which
+        the approach has run this many iterations."""
+        return self.spec.iterations // 3 if self.spec.scenario == "clutter-moving" else None
+
+    def actual_hand(self, context) -> np.ndarray:
+        """The plant's TCP as (x, y, θ)."""
+        sd = self.station.diagram
+        X = sd.GetOutputPort("tcp.pose").Eval(sd.GetMyContextFromRoot(context))
+        return hand_pose_of(X.rotation().matrix(), X.translation())
+
+    def scene_now(self, context) -> list:
+        plant = self.station.plant
+        plant_ctx = plant.GetMyContextFromRoot(context)
+        return [(p.model, plant.EvalBodyPoseInWorld(plant_ctx, self.station.object_body(p.key)).GetAsMatrix4())
+                for p in self.placed]
+
+    def gripper_q(self, context) -> float:
+        plant = self.station.plant
+        return float(plant.GetPositions(plant.GetMyContextFromRoot(context), self.station.gripper)[0])
+
 
 def build_visuomotor_diagram(spec: VisuomotorSpec, model=None, meshcat=None, pool=None, observe=None,
-                             time_step: float | None = None) -> VisuomotorSystem:
+                             time_step: float | None = None, policy=None) -> VisuomotorSystem:
     """station (UR5e + gripper + wrist depth camera + objects) <- differential IK <- controller:
 
         camera.depth_image -> VisuomotorController.depth_image
         VisuomotorController.X_WE_desired -> DifferentialInverseKinematicsIntegrator -> arm.position
         VisuomotorController.gripper_position -> gripper.position
+        tcp.pose, SceneTruth.true_grasps -> VisuomotorController.true_hand, true_grasps
+        VisuomotorController.phase, body_poses, contact_results -> OutcomeMonitor
 
     The arm starts with the camera above the objects (joint positions from IK on the start pose).
     `pool` (key -> ObjectModel): the objects scenes are drawn from (default `trial_pool()`, the
-    held-out shapes); `observe(depth, believed, system)`, if given, is called before every choice
-    of the policy with the image it is given, the believed hand and this VisuomotorSystem (its
-    context then at the time of the image). `time_step`: the plant's (None: the scenario's, 10 ms)."""
-    from drake_grasp.core.control import make_diff_ik
-    from drake_grasp.visuomotor.controller import MotionNoise, VisuomotorController
-    from drake_grasp.visuomotor.dataset import hand_rotation
-    from drake_grasp.visuomotor.cost import true_grasps
-    from drake_grasp.visuomotor.station import (
-        UR5E_LOWER, UR5E_UPPER, UR5E_VELOCITY_LIMITS, make_ur5e_control_plant, make_ur5e_station,
-        set_arm_positions, solve_arm_for_tcp, visuomotor_scenario,
-    )
-
+    held-out shapes); `observe(obs)`, if given, sees every Observation the policy is given;
+    `time_step`: the plant's (None: the scenario's, 10 ms); `policy`: instead of the spec method's."""
     spec.validate()
-    if model is None and spec.method in NETWORK_METHODS:
-        model = default_model(spec.weights)
+    if model is None and spec.method in NETWORK_METHODS and policy is None:
+        model = default_model(spec.weights, spec.policy.ensemble)
     control_plant = make_ur5e_control_plant()
     for attempt in range(SCENE_ATTEMPTS):
         placed, start, rng = trial_scene(spec, pool, attempt=attempt)
@@ -308,54 +273,43 @@ def build_visuomotor_diagram(spec: VisuomotorSpec, model=None, meshcat=None, poo
             if attempt == SCENE_ATTEMPTS - 1:
                 raise
     builder = DiagramBuilder()
-    builder.AddSystem(station.diagram)
+    sd = builder.AddSystem(station.diagram)
     ik, _ = make_diff_ik(station.scenario.plant.time_step, station.scenario.initial_arm_positions, control_plant,
                          UR5E_LOWER, UR5E_UPPER, UR5E_VELOCITY_LIMITS)
     ik.set_name("diff_ik")
     builder.AddSystem(ik)
-    context_ref, truth_ref = [None], [true_grasps([(p.model, p.X_WO) for p in placed])]
-    policy = build_policy(spec, model, rng, station, context_ref, truth_ref)
-    if observe is not None:
-        policy = _Observed(policy, observe)
-    ctrl = builder.AddSystem(VisuomotorController(policy, start, spec.iterations,
-                                                  MotionNoise() if spec.motion_noise else None, spec.seed))
+    truth = builder.AddSystem(SceneTruth(true_grasps([(p.model, p.X_WO) for p in placed])))
+    truth.set_name("scene_truth")
+    policy = policy or build_policy(spec.method, spec.policy, spec.iterations, model,
+                                    CameraModel.from_sensor(station.camera))
+    ctrl = builder.AddSystem(VisuomotorController(
+        policy, start, spec.controller, spec.iterations, spec.noise_model if spec.motion_noise else None, spec.seed,
+        stream=rng.bit_generator.state, observe=observe))
     ctrl.set_name("visuomotor_controller")
-    sd = station.diagram
+    phases = JudgedPhases(initial=Phase.APPROACH, start=Phase.DESCEND, close=None, lift=Phase.LIFT)
+    monitor = builder.AddSystem(OutcomeMonitor(
+        station.plant, station.scene_graph, [station.object_body(p.key) for p in placed], station.finger_bodies(),
+        station.plant.GetBodyByName("base", station.gripper), phases, period=spec.controller.period_s,
+        every_step=True))
+    monitor.set_name("outcome_monitor")
     builder.Connect(sd.GetOutputPort("camera.depth_image"), ctrl.GetInputPort("depth_image"))
+    builder.Connect(sd.GetOutputPort("tcp.pose"), ctrl.GetInputPort("true_hand"))
+    builder.Connect(truth.get_output_port(), ctrl.GetInputPort("true_grasps"))
     builder.Connect(ctrl.GetOutputPort("X_WE_desired"), ik.GetInputPort("X_AE_desired"))
     builder.Connect(sd.GetOutputPort("arm.state"), ik.GetInputPort("robot_state"))
     false = builder.AddSystem(ConstantValueSource(AbstractValue.Make(False)))
     builder.Connect(false.get_output_port(), ik.GetInputPort("use_robot_state"))
     builder.Connect(ik.get_output_port(), sd.GetInputPort("arm.position"))
     builder.Connect(ctrl.GetOutputPort("gripper_position"), sd.GetInputPort("gripper.position"))
+    builder.Connect(ctrl.GetOutputPort("phase"), monitor.GetInputPort("phase"))
+    builder.Connect(sd.GetOutputPort("body_poses"), monitor.GetInputPort("body_poses"))
+    builder.Connect(sd.GetOutputPort("contact_results"), monitor.GetInputPort("contact_results"))
     diagram = builder.Build()
     diagram.set_name("visuomotor_trial")
-    context = diagram.CreateDefaultContext()
-    context_ref[0] = context
-    set_arm_positions(station, context, q0)
-    ik.SetPositions(ik.GetMyMutableContextFromRoot(context), q0)
-    plant_ctx = station.plant.GetMyMutableContextFromRoot(context)
-    for p in placed:
-        station.plant.SetFreeBodyPose(plant_ctx, station.object_body(p.key), RigidTransform(p.X_WO))
-    system = VisuomotorSystem(diagram, context, station, ctrl, ik, placed, start, rng, truth_ref, attempt, settle_s)
-    if observe is not None:
-        policy.system = system
+    system = VisuomotorSystem(spec, diagram, None, station, ctrl, monitor, truth, ik, placed, start, q0, attempt,
+                              settle_s)
+    system.context = system.new_context()
     return system
-
-
-class _Observed:
-    """A policy that first shows each image to `observe` (with the built trial, `system`)."""
-
-    def __init__(self, policy, observe):
-        self.policy, self.observe, self.system = policy, observe, None
-
-    def __call__(self, depth, hand, iteration):
-        self.observe(depth, hand, self.system)
-        return self.policy(depth, hand, iteration)
-
-    def insist_on_clearance(self) -> bool:
-        f = getattr(self.policy, "insist_on_clearance", None)
-        return bool(f and f())
 
 
 class SceneLeftTable(RuntimeError):
@@ -364,14 +318,10 @@ class SceneLeftTable(RuntimeError):
 
 def settle_objects(station, q_arm, placed, rng) -> tuple[list, float]:
     """The objects' poses once at rest under physics with the arm held at q_arm (well above
-    them; SETTLE_* bound the time): a procedural shape drawn standing on a tip or an end falls over here, before the trial,
-    and not under the camera during the approach (then the truth the trial is judged against
-    would be stale). Returns (new Placed objects, seconds simulated); raises SceneLeftTable if one
-    leaves the table."""
-    from dataclasses import replace as dc_replace
-
-    from drake_grasp.visuomotor.station import hold_arm
-
+    them; SETTLE_* bound the time): a procedural shape drawn standing on a tip or an end falls over
+    here, before the trial, and not under the camera during the approach (then the truth the trial
+    is judged against would be stale). Returns (new Placed objects, seconds simulated); raises
+    SceneLeftTable if one leaves the table."""
     sd = station.diagram  # simulated alone here, with its own context (it is a subsystem of the trial)
     ctx = sd.CreateDefaultContext()
     hold_arm(station, ctx, q_arm)
@@ -403,193 +353,256 @@ def settle_objects(station, q_arm, placed, rng) -> tuple[list, float]:
         X = station.plant.EvalBodyPoseInWorld(plant_ctx, body).GetAsMatrix4()
         if X[2, 3] < -0.01:
             raise SceneLeftTable(f"object {p.key} fell off the table while the scene settled")
-        out.append(dc_replace(p, X_WO=X))
+        out.append(replace(p, X_WO=X))
     return out, float(ctx.get_time())
 
 
-def run_visuomotor_trial(spec: VisuomotorSpec, model=None, meshcat=None, pool=None, observe=None,
-                         approach_only: bool = False, time_step: float | None = None) -> dict:
-    """Builds and simulates one trial; returns its record (a dict). `pool`, `observe`, `time_step`:
-    as in `build_visuomotor_diagram`; `approach_only`: end when the approach does (no grasp,
-    success None)."""
-    from drake_grasp.visuomotor.controller import Phase
-    from drake_grasp.core.scene import footprint_radius
-    from drake_grasp.visuomotor.cost import cost_to_go, true_grasps
+# ---- running a trial ----------------------------------------------------------------------------
+@dataclass
+class StopSnapshot:
+    """The scene when the approach ended (the first observation in the descent)."""
 
+    time: float
+    hand: np.ndarray  # the plant's TCP (x, y, θ)
+    truth: TrueGrasps  # the true grasps of the scene then
+    z0: tuple  # the objects' heights then
+    distance: float  # of the hand to the closest of them
+    iterations: int
+    stop: str
+    stop_distance_m: float
+    believed_error_m: float
+
+
+class _TrialWatch:
+    """The trial's Simulator monitor. It observes the trial every controller period, at the first
+    simulator step ending at or after 0 + period + period + ... (accumulated so, the instants of the
+    0.1 s polling loop this replaced: the state it reads is the one that loop read, so the records
+    are those of the campaigns run with it). It snapshots the scene when the approach ends and the
+    fingers' opening when the lift begins; it stops the simulation for clutter-moving's push
+    (`push_due`: the runner pushes, then goes on), and ends the run: at the approach's end
+    (approach_only), once the OutcomeMonitor has judged the grasp motion's end (DONE), or at
+    MAX_SIM_S."""
+
+    def __init__(self, system: VisuomotorSystem, approach_only: bool):
+        self.system, self.approach_only = system, approach_only
+        self.period = system.spec.controller.period_s
+        self.next_at = 0.0 + self.period
+        self.stop: StopSnapshot | None = None
+        self.q_closed = None
+        self.end_time = self.end_q = None  # the observation that ended the trial
+        self.done = False
+        self.push_due = None  # the observation time of a push the runner is to make
+        self.pushed = False
+        self.moved = None  # the push, set by the runner
+
+    @property
+    def ended(self) -> bool:
+        return self.end_time is not None
+
+    def __call__(self, context):
+        s = self.system
+        if self.done:  # the grasp motion ended: wait for the OutcomeMonitor's judgement of it
+            judged = s.monitor.get_output_port().Eval(s.monitor.GetMyContextFromRoot(context)).success is not None
+            return EventStatus.ReachedTermination(s.diagram, "judged") if judged else EventStatus.DidNothing()
+        if context.get_time() < self.next_at:
+            return EventStatus.DidNothing()
+        at, self.next_at = self.next_at, self.next_at + self.period
+        st = s.controller.status(s.controller.GetMyContextFromRoot(context))
+        if (s.push_after is not None and not self.pushed and st.phase == Phase.APPROACH
+                and st.iteration >= s.push_after and at < MAX_SIM_S):
+            self.push_due, self.pushed = at, True
+            return EventStatus.ReachedTermination(s.diagram, "push")
+        if self.stop is None and st.phase >= Phase.DESCEND:
+            self.stop = self._snapshot(context, st, at)
+            if self.approach_only:
+                return self._end(context, at)
+        if self.q_closed is None and st.phase >= Phase.LIFT:  # what the fingers closed on, before the lift
+            self.q_closed = s.gripper_q(context)
+        if st.phase == Phase.DONE:
+            self._end(context, at)
+            self.done = True
+            return EventStatus.DidNothing()
+        if at >= MAX_SIM_S:
+            return self._end(context, at)
+        return EventStatus.DidNothing()
+
+    def _end(self, context, at: float):
+        self.end_time, self.end_q = at, self.system.gripper_q(context)
+        return EventStatus.ReachedTermination(self.system.diagram, "trial ended")
+
+    def _snapshot(self, context, st, at: float) -> StopSnapshot:
+        s = self.system
+        hand = s.actual_hand(context)
+        # the scene as it is when the approach ends (an object may have been pushed by the fingers
+        # or moved by the scenario)
+        truth = true_grasps(s.scene_now(context))
+        mc = s.monitor.GetMyContextFromRoot(context)
+        if self.moved is not None:
+            plant = s.station.plant
+            X_now = plant.EvalBodyPoseInWorld(plant.GetMyContextFromRoot(context), s.station.object_body(self.moved["object"]))
+            X_start = next(p.X_WO for p in s.placed if p.key == self.moved["object"])
+            self.moved["displacement_in_plant_m"] = float(np.hypot(*(X_now.translation()[:2] - X_start[:2, 3])))
+        return StopSnapshot(at, hand, truth, s.monitor.object_heights(mc), float(cost_to_go(hand[None], truth.poses)[0]),
+                            st.iteration, st.stop_reason, st.last_distance,
+                            float(np.hypot(*(st.believed[:2] - hand[:2]))))
+
+
+@dataclass
+class TrialRun:
+    record: VisuomotorRecord
+    stop: StopSnapshot | None
+
+
+def simulate_trial(system: VisuomotorSystem, context=None, approach_only: bool = False,
+                   t_wall: float | None = None) -> TrialRun:
+    """Simulates a built trial from `context` (default system.context) to its end; returns its
+    record and the scene when the approach ended. `approach_only`: end when the approach does (no
+    grasp, success None); `t_wall`: when the trial's wall time began (default: now)."""
+    t_wall = time.perf_counter() if t_wall is None else t_wall
+    context = context or system.context
+    spec, placed = system.spec, system.placed
+    init_distance = float(cost_to_go(system.start[None, :3], system.truth.get(system.truth.GetMyContextFromRoot(context)).poses)[0])
+    watch = _TrialWatch(system, approach_only)
+    sim = Simulator(system.diagram, context)
+    sim.set_monitor(watch)
+    sim.Initialize()
+    t_sim = time.perf_counter()
+    sim.AdvanceTo(MAX_SIM_S + 1.0)
+    if watch.push_due is not None:  # clutter-moving: the push, between two legs of the simulation
+        watch.moved = _move_target(system, context, watch.push_due)
+        sim.AdvanceTo(MAX_SIM_S + 1.0)
+    sim_wall = time.perf_counter() - t_sim
+    mc = system.monitor.GetMyContextFromRoot(context)
+    outcome = system.monitor.get_output_port().Eval(mc)
+    if outcome.success is not None:
+        held, lifts = outcome.held, outcome.lifts
+    else:  # not judged (the approach only, or out of time): as the objects are at the end
+        z0 = watch.stop.z0 if watch.stop is not None else tuple(p.X_WO[2, 3] for p in placed)
+        held, lifts = system.monitor.judge_lift(mc, z0)
+    st = system.controller.status(system.controller.GetMyContextFromRoot(context))
+    held_key = None if held is None else placed[held].key
+    stop = watch.stop
+    record = VisuomotorRecord(
+        key=spec.key, **spec.as_dict(), objects=[p.key for p in placed],
+        success=None if approach_only else held_key is not None, held=held_key,
+        lifts={p.key: {"rise_m": rise, "fingers_touching": n} for p, (rise, n) in zip(placed, lifts)},
+        gripper_q=watch.end_q if watch.end_q is not None else system.gripper_q(context),
+        gripper_q_closed=watch.q_closed,
+        failure=("approach_only" if approach_only else None if held_key is not None
+                 else "not_finished" if st.phase != Phase.DONE else "not_lifted"),
+        init_distance_m=init_distance, final_distance_m=stop.distance if stop else None,
+        iterations_run=stop.iterations if stop else st.iteration, stop=stop.stop if stop else "timeout",
+        stop_distance_m=stop.stop_distance_m if stop else None,
+        believed_error_m=stop.believed_error_m if stop else None,
+        true_grasps=len(system.truth.get(system.truth.GetMyContextFromRoot(context))),
+        scene_attempt=system.scene_attempt, settle_s=system.settle_s, moved=watch.moved,
+        sim_s=float(watch.end_time if watch.end_time is not None else context.get_time()), sim_wall_s=sim_wall,
+        wall_s=time.perf_counter() - t_wall)
+    return TrialRun(record, stop)
+
+
+def run_visuomotor_trial(spec: VisuomotorSpec, model=None, meshcat=None, pool=None, observe=None,
+                         approach_only: bool = False, time_step: float | None = None) -> VisuomotorRecord:
+    """Builds and simulates one trial; returns its record. `pool`, `observe`, `time_step`: as in
+    `build_visuomotor_diagram`; `approach_only`: end when the approach does (no grasp, success None)."""
     t_wall = time.perf_counter()
     system = build_visuomotor_diagram(spec, model, meshcat, pool, observe, time_step)
-    diagram, context, station, ctrl = system.diagram, system.context, system.station, system.controller
-    placed, start, rng, truth_ref = system.placed, system.start, system.rng, system.truth_ref
-    sd = station.diagram
-    init_distance = float(cost_to_go(start[None, :3], truth_ref[0].poses)[0])
-    z0 = {p.key: p.X_WO[2, 3] for p in placed}
-
-    sim = Simulator(diagram, context)
-    sim.Initialize()
-    status_port = ctrl.GetOutputPort("status")
-    moved, move_info, final, q_closed = False, None, None, None
-    move_at = spec.iterations // 3 if spec.scenario == "clutter-moving" else None
-    t_sim = time.perf_counter()
-    while context.get_time() < MAX_SIM_S:
-        sim.AdvanceTo(context.get_time() + 0.1)
-        st = status_port.Eval(ctrl.GetMyContextFromRoot(context))
-        if move_at is not None and not moved and st.phase == Phase.APPROACH and st.iteration >= move_at:
-            move_info = _move_target(station, context, placed, rng, footprint_radius)
-            truth_ref[0] = true_grasps(_scene_now(station, context, placed))
-            moved = True
-        if final is None and st.phase >= Phase.DESCEND:
-            hand = _actual_hand(station, context)
-            # the scene as it is when the approach ends (an object may have been pushed by the
-            # fingers or moved by the scenario)
-            truth_now = true_grasps(_scene_now(station, context, placed))
-            z0 = {p.key: station.plant.EvalBodyPoseInWorld(station.plant.GetMyContextFromRoot(context),
-                                                           station.object_body(p.key)).translation()[2] for p in placed}
-            if move_info is not None:
-                target = station.object_body(move_info["object"])
-                X_now = station.plant.EvalBodyPoseInWorld(station.plant.GetMyContextFromRoot(context), target)
-                X_start = next(p.X_WO for p in placed if p.key == move_info["object"])
-                move_info["displacement_in_plant_m"] = float(np.hypot(*(X_now.translation()[:2] - X_start[:2, 3])))
-            final = {"hand": hand, "distance": float(cost_to_go(hand[None], truth_now.poses)[0]),
-                     "iterations": st.iteration, "stop": st.stop_reason, "stop_distance_m": st.last_distance,
-                     "stop_checks": st.stop_checks,
-                     "believed_error_m": float(np.hypot(*(st.believed[:2] - hand[:2])))}
-        if final is not None and st.centring is not None and "centring_m" not in final and st.phase >= Phase.CLOSE:
-            # the stop's centring moved the hand during the descent: where it closes
-            hand_c = _actual_hand(station, context)
-            final["centring_m"] = [float(v) for v in st.centring[:2]]
-            final["close_distance"] = float(cost_to_go(hand_c[None], truth_now.poses)[0])
-        if q_closed is None and st.phase >= Phase.LIFT:  # what the fingers closed on, before the lift
-            q_closed = float(station.plant.GetPositions(station.plant.GetMyContextFromRoot(context), station.gripper)[0])
-        if st.phase == Phase.DONE or (approach_only and final is not None):
-            break
-    sim_wall = time.perf_counter() - t_sim
-    plant_ctx = station.plant.GetMyContextFromRoot(context)
-    contacts = sd.GetOutputPort("contact_results").Eval(sd.GetMyContextFromRoot(context))
-    inspector = station.scene_graph.model_inspector()
-    body_of = {gid: int(station.plant.GetBodyFromFrameId(inspector.GetFrameId(gid)).index())
-               for gid in inspector.GetAllGeometryIds()
-               if station.plant.GetBodyFromFrameId(inspector.GetFrameId(gid)) is not None}
-    fingers = station.finger_bodies()
-    held, lifts = None, {}
-    for p in placed:
-        body = station.object_body(p.key)
-        z = station.plant.EvalBodyPoseInWorld(plant_ctx, body).translation()[2]
-        touching = body_contacts(contacts, body_of, body.index())
-        n_fingers = sum(int(f.index()) in touching for f in fingers)
-        lifts[p.key] = {"rise_m": float(z - z0[p.key]), "fingers_touching": n_fingers}
-        if z - z0[p.key] >= LIFT_SUCCESS_HEIGHT and n_fingers == 2:
-            held = p.key
-    st = status_port.Eval(ctrl.GetMyContextFromRoot(context))
-    return {
-        "key": spec.key, **asdict(spec), "objects": [p.key for p in placed],
-        "success": None if approach_only else held is not None, "held": held, "lifts": lifts,
-        "gripper_q": float(station.plant.GetPositions(plant_ctx, station.gripper)[0]),
-        "gripper_q_closed": q_closed,
-        "failure": ("approach_only" if approach_only else None if held is not None
-                    else "not_finished" if st.phase != Phase.DONE else "not_lifted"),
-        "init_distance_m": init_distance,
-        "final_distance_m": final["distance"] if final else None,
-        "iterations_run": final["iterations"] if final else st.iteration,
-        "stop": final["stop"] if final else "timeout",
-        "stop_distance_m": final["stop_distance_m"] if final else None,
-        "stop_checks": final["stop_checks"] if final else None,
-        "believed_error_m": final["believed_error_m"] if final else None,
-        **({"centring_m": final["centring_m"], "close_distance_m": final["close_distance"]}
-           if final and "centring_m" in final else {}),
-        "true_grasps": len(truth_ref[0]),
-        "scene_attempt": system.scene_attempt, "settle_s": system.settle_s,
-        "moved": move_info,
-        "sim_s": float(context.get_time()), "sim_wall_s": sim_wall, "wall_s": time.perf_counter() - t_wall,
-    }
+    return simulate_trial(system, approach_only=approach_only, t_wall=t_wall).record
 
 
-def _move_target(station, context, placed, rng, footprint_radius):
-    """Pushes the object nearest the hand 3-5 cm across the table (and turns it), clear of the others."""
+def _move_target(system: VisuomotorSystem, context, at: float) -> dict | None:
+    """Pushes the object nearest the hand 3-5 cm across the table (and turns it), clear of the
+    others, drawing from the trial's stream in the controller's Context; the scene's truth is then
+    that of the moved scene. `at`: the observation's time (recorded)."""
+    station, placed = system.station, system.placed
     plant = station.plant
     plant_ctx = plant.GetMyMutableContextFromRoot(context)
-    hand = _actual_hand(station, context)
+    ctrl_ctx = system.controller.GetMyMutableContextFromRoot(context)
+    rng = generator_of(ctrl_ctx.get_abstract_state(system.controller.stream_index).get_value())
+    hand = system.actual_hand(context)
     poses = {p.key: plant.EvalBodyPoseInWorld(plant_ctx, station.object_body(p.key)) for p in placed}
     target = min(placed, key=lambda p: np.hypot(*(poses[p.key].translation()[:2] - hand[:2])))
     X = poses[target.key]
     r = footprint_radius(target.model, X.GetAsMatrix4())
+    moved = None
     for _ in range(30):
         ang = rng.uniform(-math.pi, math.pi)
         dist = rng.uniform(*MOVE_DISTANCE)
         xy = X.translation()[:2] + dist * np.array([math.cos(ang), math.sin(ang)])
         if all(np.hypot(*(xy - poses[p.key].translation()[:2])) > r + footprint_radius(p.model, poses[p.key].GetAsMatrix4()) + 0.004
                for p in placed if p.key != target.key):
-            from pydrake.math import RotationMatrix
-
             yaw = rng.uniform(-math.radians(30), math.radians(30))
             R = RotationMatrix.MakeZRotation(yaw) @ X.rotation()
             plant.SetFreeBodyPose(plant_ctx, station.object_body(target.key),
                                   RigidTransform(R, [xy[0], xy[1], X.translation()[2]]))
             plant.SetFreeBodySpatialVelocity(plant_ctx, station.object_body(target.key), SpatialVelocity.Zero())
-            return {"object": target.key, "distance_m": float(dist), "yaw_deg": math.degrees(yaw),
-                    "at_s": float(context.get_time())}
-    return None
-
-
-# ---- campaigns ---------------------------------------------------------------------------------
-def trial_seed(seed: int, scenario: str, trial: int) -> int:
-    # The same scenes for every method and noise setting: methods are compared on equal ground.
-    return zlib.crc32(f"{seed}:{scenario}:{trial}".encode())
-
-
-def visuomotor_specs(scenario: str, method: str, trials: int, seed: int = 0, iterations: int = 75,
-                     motion_noise: bool = False, weights=None) -> list[VisuomotorSpec]:
-    """`weights` (network methods only: a file or several, combined by control.visuomotor.ENSEMBLE;
-    None: the default pair) is recorded in each spec, and its SHA-256 in the campaign's config."""
-    weights = None if weights is None else tuple(weight_paths(weights))
-    specs = [VisuomotorSpec(scenario, method, t, trial_seed(seed, scenario, t), iterations, motion_noise, weights)
-             for t in range(trials)]
-    for s in specs[:1]:
-        s.validate()
-    return specs
+            moved = {"object": target.key, "distance_m": float(dist), "yaw_deg": math.degrees(yaw),
+                     "at_s": float(at)}
+            break
+    ctrl_ctx.get_mutable_abstract_state(system.controller.stream_index).set_value(rng.bit_generator.state)
+    system.truth.set(system.truth.GetMyMutableContextFromRoot(context), true_grasps(system.scene_now(context)))
+    return moved
 
 
 def is_divergence(error: BaseException) -> bool:
     """Whether an exception of a trial is the contact solve diverging (Drake's NaN checks: the
     solver's line search, SceneGraph's pose inputs), not a bug. The project's own RuntimeErrors
     (weights, store, a scene off the table) are not."""
-    from drake_grasp.core.store import StoreError
-    from drake_grasp.core.errors import WeightsError
-
     if not isinstance(error, RuntimeError) or isinstance(error, (WeightsError, StoreError, SceneLeftTable)):
         return False
     return any(m in str(error) for m in _DIVERGENCE_MARKS)
 
 
 def run_trial_record(spec: VisuomotorSpec, run=None) -> dict:
-    """A trial's record, whatever happens: a diverged contact solve is run again once at
+    """A trial's stored record, whatever happens: a diverged contact solve is run again once at
     RETRY_TIME_STEP (the record's `physics_retry` says so and keeps the first error); any other
     exception, or a second failure, becomes an error record (a bug, not an outcome: kept visible in
-    the results). `run(spec, time_step)`: the trial (default `run_visuomotor_trial`)."""
-    run = run or (lambda s, time_step: run_visuomotor_trial(s, time_step=time_step))
+    the results). `run(spec, time_step) -> record dict`: the trial (default `run_visuomotor_trial`)."""
+    run = run or (lambda s, time_step: run_visuomotor_trial(s, time_step=time_step).to_dict())
 
-    def error_record(e):
-        return {"key": spec.key, **asdict(spec), "success": False, "failure": f"error: {type(e).__name__}: {e}",
-                "traceback": traceback.format_exc(limit=5)}
+    def failed(e):
+        return error_record(spec.as_dict(), spec.key, e, traceback.format_exc(limit=5))
 
     try:
         return run(spec, None)
     except Exception as e:
         if not is_divergence(e):
-            return error_record(e)
-        retry = {"time_step": RETRY_TIME_STEP, "first_error": error_record(e)["failure"][:500]}
+            return failed(e)
+        retry = {"time_step": RETRY_TIME_STEP, "first_error": failed(e)["failure"][:500]}
     try:
         rec = run(spec, RETRY_TIME_STEP)
     except Exception as e:
-        rec = error_record(e)
+        rec = failed(e)
     rec["physics_retry"] = retry
     return rec
 
 
-def _run_spec(spec: VisuomotorSpec):
-    import torch
+# ---- campaigns ----------------------------------------------------------------------------------
+def trial_seed(seed: int, scenario: str, trial: int) -> int:
+    # The same scenes for every method and noise setting: methods are compared on equal ground.
+    return zlib.crc32(f"{seed}:{scenario}:{trial}".encode())
 
-    torch.set_num_threads(1)
-    return asdict(spec), run_trial_record(spec)
+
+def specs_of(config: VisuomotorConfig) -> list[VisuomotorSpec]:
+    """The trials of a campaign config."""
+    config.validate()
+    weights = tuple(weight_paths(config.weights)) if config.weights else None
+    return [VisuomotorSpec(config.scenario, config.method, t, trial_seed(config.seed, config.scenario, t),
+                           config.iterations, config.motion_noise, weights, config.controller, config.policy,
+                           config.noise_model)
+            for t in range(config.trials)]
+
+
+def visuomotor_specs(scenario: str, method: str, trials: int, seed: int = 0, iterations: int = 75,
+                     motion_noise: bool = False, weights=None, config: VisuomotorConfig | None = None
+                     ) -> list[VisuomotorSpec]:
+    """The trials of `config` (default: the default config) with these fields set. `weights`
+    (network methods only: a file or several, combined by policy.ensemble; None: the config's, else
+    the default pair) is recorded in each spec, and its SHA-256 in the campaign's config."""
+    base = config or VisuomotorConfig()
+    w = base.weights if weights is None else tuple(weight_paths(weights))
+    return specs_of(replace(base, scenario=scenario, method=method, trials=trials, seed=seed, iterations=iterations,
+                            motion_noise=motion_noise, weights=w))
 
 
 def trial_seed_of(specs) -> int | None:
@@ -602,98 +615,64 @@ def campaign_name(scenario: str, method: str, motion_noise: bool) -> str:
 
 
 def campaign_config(specs: list[VisuomotorSpec], weights=None) -> dict:
-    """What a campaign's trials depend on; resuming a campaign with another config is refused."""
+    """A campaign's identity (`config.campaign_identity`): its config serialised, the weights'
+    SHA-256s (those of `weights`, default the specs'), the code versions. Resuming with another is
+    refused."""
     s0 = specs[0]
-    config = {"scenario": s0.scenario, "method": s0.method, "motion_noise": s0.motion_noise,
-              # trial seeds derive from (seed, scenario, trial): trial 0's identifies the campaign's
-              # seed, and a campaign may grow (more trials) on resume
-              "iterations": s0.iterations, "trial0_seed": trial_seed_of(specs),
-              # trials of scenes that did not settle first (before SCENE_VERSION 2) are not comparable
-              "scene_version": SCENE_VERSION,
-              # the stop and the grasp motion, shared by every method
-              "controller_version": CONTROLLER_VERSION}
-    from drake_grasp.visuomotor.controller import (
-        CLOSE_SPEED,
-        FINGER_CLEARANCE,
-        PRESHAPE_HALF_OPEN,
-        SMOOTH_PHASES,
-        STOP_CENTRING,
-    )
-
-    # the gripper pre-shape and the close's speed (campaigns of version 2 carry no such keys:
-    # fully open, a step)
-    if PRESHAPE_HALF_OPEN is not None:
-        config["preshape_half_open"] = PRESHAPE_HALF_OPEN
-    if CLOSE_SPEED:
-        config["close_speed_m_s"] = CLOSE_SPEED
-    if SMOOTH_PHASES:  # off by default (campaigns before it carry no such key)
-        config["smooth_phases"] = sorted(SMOOTH_PHASES)
-    if STOP_CENTRING:  # off by default (likewise)
-        config["stop_centring_m"] = STOP_CENTRING
-    if FINGER_CLEARANCE is not None:  # off by default (likewise)
-        config["finger_clearance_m"] = FINGER_CLEARANCE
-    from drake_grasp.visuomotor.cost import METRIC_VERSION
-
-    # the recorded distances to the closest true grasp (and the oracle's cost) are of this metric
-    # (campaigns without the key: version 1)
-    if METRIC_VERSION != 1:
-        config["metric_version"] = METRIC_VERSION
+    shas = None
     if s0.method in NETWORK_METHODS:
-        # trials of other weights or of another way of using them are not comparable either
-        config["network"] = network_identity(weights)
-    elif s0.method == "oracle":
-        config["policy_version"] = NETWORK_POLICY_VERSION  # the oracle commits to its goal as ctr does
-    return config
+        shas = [weights_sha256(p) for p in weight_paths(weights if weights is not None else s0.weights)]
+    return campaign_identity(s0.config(), trial_seed_of(specs), shas)
+
+
+def _run_spec(spec: VisuomotorSpec):
+    # torch only in the workers that run trials: one thread each (the pool is the parallelism)
+    import torch
+
+    torch.set_num_threads(1)
+    return spec.as_dict(), run_trial_record(spec)
 
 
 def run_campaign(specs: list[VisuomotorSpec], out_dir, workers: int = 2, resume: bool = False,
                  progress: bool = True, retry_errors: bool = False, reuse=()) -> list[dict]:
     """retry_errors (with resume): stored error trials are run again (as `run_trial_record` would
     now: trials stored before RETRY_TIME_STEP existed kept the divergence as an error).
-    reuse: results folders whose trials of the same campaign and config are copied rather than run
-    (gpd's config names no network, so a folder run with other weights has the same gpd rows)."""
-    from drake_grasp.core.store import run_stored_campaign
-
+    reuse: results folders whose trials of the same campaign and config are copied rather than run."""
     s0 = specs[0]
-    return run_stored_campaign(out_dir, campaign_name(s0.scenario, s0.method, s0.motion_noise), campaign_config(specs, s0.weights),
-                               specs, _run_spec, workers, resume, progress, retry_errors=retry_errors, reuse=reuse)
+    return run_stored_campaign(out_dir, campaign_name(s0.scenario, s0.method, s0.motion_noise),
+                               campaign_config(specs), specs, _run_spec, workers, resume, progress,
+                               retry_errors=retry_errors, reuse=reuse)
 
 
-CLOSED_Q = 0.002  # m: a finger this near the centre line has closed on nothing
-
-
-def failure_kind(record: dict) -> str | None:
-    """What a failed trial's record shows happened (None for a success): "error" (the simulation
-    failed), "two lifted" (two or more objects rose, none held by both fingers), "not held" (one
-    rose without both fingers on it), "dropped" (the gripper closed on something and shut fully
-    during the lift: the object slid or turned out of the pads; records before `gripper_q_closed`
-    count these as closing on nothing), "closed on nothing" (the gripper shut fully), "not lifted"
-    (it closed on something that did not rise)."""
-    if record.get("success"):
+def stored_identity_weights(config: dict) -> list[str] | None:
+    """The weights SHA-256s a stored campaign config records (either form); None without a network."""
+    shas = config.get("weights_sha256", (config.get("network") or {}).get("weights_sha256"))
+    if shas is None:
         return None
-    if str(record.get("failure", "")).startswith("error"):
-        return "error"
-    risen = [v for v in record.get("lifts", {}).values() if v["rise_m"] >= LIFT_SUCCESS_HEIGHT]
-    if len(risen) >= 2:
-        return "two lifted"
-    if risen:
-        return "not held"
-    if record.get("gripper_q", 1.0) >= CLOSED_Q:
-        return "not lifted"
-    return "dropped" if (record.get("gripper_q_closed") or 0.0) >= CLOSED_Q else "closed on nothing"
+    return [shas] if isinstance(shas, str) else list(shas)
 
 
-def summarise(records: list[dict]) -> dict:
-    from drake_grasp.core.stats import wilson
-
-    n = len(records)
-    k = sum(1 for r in records if r.get("success"))
-    lo, hi = wilson(k, n)
-    fd = [r["final_distance_m"] for r in records if r.get("final_distance_m") is not None]
-    idist = [r["init_distance_m"] for r in records if r.get("init_distance_m") is not None]
-    errors = sum(1 for r in records if str(r.get("failure", "")).startswith("error"))
-    return {"trials": n, "successes": k, "success_rate": k / n if n else None, "success_rate_ci95": [lo, hi],
-            "mean_final_distance_m": float(np.mean(fd)) if fd else None,
-            "mean_init_distance_m": float(np.mean(idist)) if idist else None, "errors": errors,
-            "physics_retries": sum(1 for r in records if r.get("physics_retry")),
-            "failure_kinds": dict(Counter(k for k in map(failure_kind, records) if k))}
+def stored_campaign_weights(store_dir, campaign: str) -> list[str] | None:
+    """The weights files in models/ that drove campaign `campaign` of the results folder
+    `store_dir`, found by the SHA-256s its config records (in that order); None for a campaign of
+    a method without a network. Raises ValueError naming the folder, the campaign and the SHA-256s
+    no file in models/ has (pass the files themselves then)."""
+    path = Path(store_dir) / "results.sqlite"
+    if not path.is_file():
+        raise ValueError(f"{path}: no results database")
+    store = ResultsStore(path)
+    try:
+        config = store.config(campaign)
+    finally:
+        store.close()
+    if config is None:
+        raise ValueError(f"{path}: no campaign {campaign!r}")
+    shas = stored_identity_weights(config)
+    if shas is None:
+        return None
+    by_sha = {weights_sha256(f): f for f in sorted(MODELS_DIR.glob("*.pt"))}
+    missing = [h for h in shas if h not in by_sha]
+    if missing:
+        raise ValueError(f"{path}: campaign {campaign!r} was driven by weights of SHA-256 {', '.join(missing)}, "
+                         f"which no file in {MODELS_DIR} has: pass them with --weights")
+    return [str(by_sha[h]) for h in shas]
