@@ -6,9 +6,11 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-def _collection(data_dir) -> dict:
-    from drake_grasp.visuomotor.dataset import read_collection
+from drake_grasp.visuomotor.cost import METRIC_VERSION
+from drake_grasp.visuomotor.dataset import OFFLINE_KIND, read_collection
 
+
+def _collection(data_dir) -> dict:
     try:
         return read_collection(Path(data_dir) / "collection.json")
     except (OSError, ValueError):  # a card is still written; it names the data by its folder then
@@ -31,8 +33,6 @@ def _hard(collection: dict) -> str:
 
 def write_costtogo_card(weights, data_command: str = COSTTOGO_DATA_COMMAND) -> Path:
     """models/X.md from X.json; `data_command` names the data where its folder has no collection.json."""
-    from drake_grasp.visuomotor.dataset import OFFLINE_KIND
-
     weights = Path(weights)
     if weights.is_absolute() and weights.is_relative_to(Path.cwd()):
         weights = weights.relative_to(Path.cwd())  # the card names it as a command run here would
@@ -84,7 +84,6 @@ sha256 {_words(c.get('weights_sha256', '?'))}{_hard(c)}, labelled from the actua
     metric = {1: "1: position + 0.03 m/rad x yaw", 2: "2: across the grasp's closing axis + 0.5 x along it + "
               "0.05 m/rad x yaw"}.get(meta.get("metric_version", 1), str(meta.get("metric_version")))
     metric += ", yaw modulo 180 degrees"
-    from drake_grasp.visuomotor.cost import METRIC_VERSION
 
     old_labels = ("" if meta.get("metric_version", 1) == METRIC_VERSION else
                   f"\nIts labels are of cost metric version {meta.get('metric_version', 1)}; the command above now writes "

@@ -13,7 +13,7 @@ first pad to touch pushes it toward the other); a hand more than a pad's half-wi
 across it closes beside the object. ANGLE_WEIGHT = 0.05 m/rad: 1 cm across counts as much as 11
 degrees of yaw. (Metric version 1, the labels of controller versions 1-3: |Δxy| + 0.03 m/rad x |Δθ|;
 of the 24 static-clutter failures of controller version 3 the final hand was > 1 cm off across in 12
-and > 20 degrees off in yaw in 11, `benchmarks/visuomotor_stops.py`, while successes held errors
+and > 20 degrees off in yaw in 11, `python -m drake_grasp.visuomotor.analysis.stops`, while successes held errors
 along the axis of up to 1.6 cm.) The cost-to-go of a
 hand pose is its distance to the closest true grasp.
 

@@ -22,6 +22,8 @@ the shipped networks use F = 0. Depth encoding: missing pixels (0) become FAR;
 from __future__ import annotations
 
 import json
+import sys
+import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
@@ -30,6 +32,7 @@ import torch
 from torch import nn
 
 from drake_grasp.core.errors import WeightsError
+from drake_grasp.visuomotor.dataset import CostToGoData
 
 NEAR, FAR = 0.05, 0.80
 # offset signs (x, y, θ) of the image's symmetric views: as it is, mirrored in u (the hand's x),
@@ -232,11 +235,6 @@ def train(data, epochs: int = 10, batch_size: int = 256, lr: float = 3e-4, seed:
     images stay in host memory, a batch at a time goes over). Returns (model, info), the model on
     the CPU: validation is the last 5 % (by scene) of the training images of `data` and of each
     of `extra`; held-out images (test, unseen) are never used."""
-    import sys
-    import time
-
-    from drake_grasp.visuomotor.dataset import CostToGoData
-
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
     trains, vals = [], []

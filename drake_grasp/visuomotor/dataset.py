@@ -31,6 +31,13 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from pydrake.math import RigidTransform, RotationMatrix
+
+from drake_grasp.core.scene import CATALOGUE_SCALES, SceneRenderer, object_pools, place_objects
+from drake_grasp.visuomotor.cost import (
+    METRIC_VERSION, compose, cost_to_go, object_top, relative, true_grasps, wrap_half_turn,
+)
+from drake_grasp.visuomotor.station import CAMERA_BEHIND_TCP, WORKSPACE_CENTER, visuomotor_scenario
 
 IMAGES_PER_SCENE = 16
 OFFSETS_PER_IMAGE = 10
@@ -54,8 +61,6 @@ def sample_offsets(rng, n: int) -> np.ndarray:
 def offsets_near_grasps(rng, hand, grasps, n: int) -> np.ndarray:
     """Offsets leading near true grasps (1 cm, 10 deg of noise), inside the action box; uniform
     where the scene has no grasp in reach."""
-    from drake_grasp.visuomotor.cost import relative, wrap_half_turn
-
     lo, hi = offset_box()
     out = sample_offsets(rng, n)
     if len(grasps) == 0:
@@ -74,17 +79,11 @@ def offsets_near_grasps(rng, hand, grasps, n: int) -> np.ndarray:
 
 def hand_camera_pose(hand, tcp_z):
     """X_WC of the wrist camera for a downward hand at (x, y, θ) with the TCP at height tcp_z."""
-    from pydrake.math import RigidTransform, RotationMatrix
-
-    from drake_grasp.visuomotor.station import CAMERA_BEHIND_TCP
-
     return RigidTransform(hand_rotation(hand[2]), [hand[0], hand[1], tcp_z + CAMERA_BEHIND_TCP])
 
 
 def hand_rotation(theta: float):
     """R_WH of a downward hand whose closing axis (y) has yaw θ: columns x, y, z = approach (down)."""
-    from pydrake.math import RotationMatrix
-
     c, s = math.cos(theta), math.sin(theta)
     return RotationMatrix(np.array([[-s, c, 0.0], [c, s, 0.0], [0.0, 0.0, -1.0]]).T)
 
@@ -93,10 +92,6 @@ _W = {}
 
 
 def _init():
-    from drake_grasp.core.scene import CATALOGUE_SCALES, object_pools
-    from drake_grasp.core.scene import SceneRenderer
-    from drake_grasp.visuomotor.station import visuomotor_scenario, WORKSPACE_CENTER
-
     seen, unseen = object_pools(CATALOGUE_SCALES)
     sc = visuomotor_scenario()
     sc.workspace.center = list(WORKSPACE_CENTER)
@@ -105,16 +100,11 @@ def _init():
 
 
 def place_scene(rng, keys, n: int, renderer):
-    from drake_grasp.core.scene import place_objects
-    from drake_grasp.visuomotor.station import WORKSPACE_CENTER
-
     half = 0.03 if n == 1 else 0.07
     return place_objects(rng, keys, n, renderer.pool, WORKSPACE_CENTER, half)
 
 
 def scene_images(rng, placed, renderer, grasps, n_images: int, noise: bool = True) -> dict:
-    from drake_grasp.visuomotor.cost import compose, cost_to_go, object_top
-
     K = OFFSETS_PER_IMAGE
     depth = np.zeros((n_images, 64, 64), np.float16)
     offsets = np.zeros((n_images, K, 3), np.float32)
@@ -126,7 +116,6 @@ def scene_images(rng, placed, renderer, grasps, n_images: int, noise: bool = Tru
         c = target.X_WO[:2, 3] + np.clip(rng.normal(0, 0.025, 2), -OFFSET_XY, OFFSET_XY)
         hand = np.array([c[0], c[1], rng.uniform(-math.pi / 2, math.pi / 2)])
         dist = rng.uniform(*CAMERA_DISTANCE)
-        from drake_grasp.visuomotor.station import CAMERA_BEHIND_TCP
 
         tcp_z = object_top(target.model, target.X_WO) + dist - CAMERA_BEHIND_TCP
         _, d = renderer.render(placed, hand_camera_pose(hand, tcp_z), rng, noise=noise)
@@ -140,8 +129,6 @@ def scene_images(rng, placed, renderer, grasps, n_images: int, noise: bool = Tru
 
 
 def _chunk(args):
-    from drake_grasp.visuomotor.cost import METRIC_VERSION, true_grasps
-
     out, c, seed = args
     r = _W["renderer"]
     parts = []
@@ -199,7 +186,6 @@ def generate(out_dir, images: int, seed: int = 0, workers: int = 2, progress: bo
     out.mkdir(parents=True, exist_ok=True)
     per_chunk = SCENES_PER_CHUNK * IMAGES_PER_SCENE
     chunks = math.ceil(images / per_chunk)
-    from drake_grasp.visuomotor.cost import METRIC_VERSION
 
     mf = out / "collection.json"
     old = read_collection(mf)
@@ -239,8 +225,6 @@ NEAR_COST_LIMIT = 0.022
 def check_metric(path, collection: dict) -> None:
     """ValueError naming the collection file if its labels are of another metric version than
     `grasping.costtogo.METRIC_VERSION` (a collection without the field is of version 1)."""
-    from drake_grasp.visuomotor.cost import METRIC_VERSION
-
     v = collection.get("metric_version", 1)
     if v != METRIC_VERSION:
         fix = (f"relabel it: drake-grasp dataset visuomotor --relabel --out {Path(path).parent}"
@@ -249,8 +233,6 @@ def check_metric(path, collection: dict) -> None:
 
 
 def _relabel_chunk(args):
-    from drake_grasp.visuomotor.cost import METRIC_VERSION, NO_GRASP_COST, compose, cost_to_go, true_grasps
-
     path, seed = args
     z = dict(np.load(path))
     if int(z.get("metric_version", 1)) == METRIC_VERSION:
@@ -280,8 +262,6 @@ def relabel(out_dir, workers: int = 2, progress: bool = True) -> dict:
     """Rewrites the cost labels of an offline data folder with the current metric, in place and
     resumably; collection.json records the new version when every chunk has it. ValueError naming
     the folder or the chunk where it cannot."""
-    from drake_grasp.visuomotor.cost import METRIC_VERSION
-
     out = Path(out_dir)
     mf = out / "collection.json"
     meta = read_collection(mf)
