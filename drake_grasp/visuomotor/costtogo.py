@@ -22,6 +22,8 @@ the shipped networks use F = 0. Depth encoding: missing pixels (0) become FAR;
 from __future__ import annotations
 
 import json
+import sys
+import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
@@ -30,6 +32,7 @@ import torch
 from torch import nn
 
 from drake_grasp.core.errors import WeightsError
+from drake_grasp.visuomotor.dataset import CostToGoData
 
 NEAR, FAR = 0.05, 0.80
 # offset signs (x, y, θ) of the image's symmetric views: as it is, mirrored in u (the hand's x),
@@ -120,17 +123,14 @@ class CostToGoNet(nn.Module):
         return self.head(self.image_features(depth), offsets)
 
     @torch.no_grad()
-    def predictor(self, depth, symmetric: bool = False, spread: float = 0.0):
+    def predictor(self, depth, symmetric: bool = False):
         """The image part of one raw depth image (64, 64, metres), computed once; returns a function
         offsets (K, 3) -> predicted costs (K,) (a controller scores several batches per image).
 
         symmetric: the mean prediction over the image's four symmetric views (as it is, mirrored
         in u, mirrored in v, turned half a turn), each with its offsets mapped alike; the true cost
         is the same in all four (a mirror maps x -> -x or y -> -y and θ -> -θ; half a turn of a
-        parallel-jaw hand is the same hand), so the mean only averages out the network's error.
-        spread: with symmetric, add this many (sample) standard deviations of the four views' predictions
-        (a pessimistic cost where the views disagree: the minimum over many offsets otherwise
-        favours the ones the network is most wrong about)."""
+        parallel-jaw hand is the same hand), so the mean only averages out the network's error."""
         self.eval()
         d = encode_depth(depth)
         if symmetric:
@@ -143,10 +143,7 @@ class CostToGoNet(nn.Module):
             o = np.asarray(offsets, dtype=np.float32)
             enc = torch.from_numpy(np.stack([o * k for k in signs]))
             with torch.no_grad():
-                c = self.head(features, enc)
-                if symmetric and spread:
-                    return (c.mean(0) + spread * c.std(0)).numpy()
-                return c.mean(0).numpy()
+                return self.head(features, enc).mean(0).numpy()
 
         return costs
 
@@ -172,8 +169,8 @@ class CostToGoEnsemble:
             raise ValueError(f"ensemble combine {combine!r}: not one of {sorted(ENSEMBLE_COMBINES)}")
         self.combine = combine
 
-    def predictor(self, depth, symmetric: bool = False, spread: float = 0.0):
-        parts = [m.predictor(depth, symmetric, spread) for m in self.models]
+    def predictor(self, depth, symmetric: bool = False):
+        parts = [m.predictor(depth, symmetric) for m in self.models]
         f = ENSEMBLE_COMBINES[self.combine]
         return lambda offsets: f([p(offsets) for p in parts], axis=0)
 
@@ -238,11 +235,6 @@ def train(data, epochs: int = 10, batch_size: int = 256, lr: float = 3e-4, seed:
     images stay in host memory, a batch at a time goes over). Returns (model, info), the model on
     the CPU: validation is the last 5 % (by scene) of the training images of `data` and of each
     of `extra`; held-out images (test, unseen) are never used."""
-    import sys
-    import time
-
-    from drake_grasp.visuomotor.dataset import CostToGoData
-
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
     trains, vals = [], []
