@@ -293,11 +293,7 @@ def test_a_bad_flag_is_one_line(capsys, argv, message, tmp_path):
 
     if argv[:2] == ["experiment", "niryo"]:
         argv = argv + ["--out", str(tmp_path / "out")]
-    try:
-        rc = main(argv)
-    except SystemExit as e:
-        rc = e.code
-    assert rc == 2
+    assert main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error: ") and message in err[0], err
     assert not (tmp_path / "out" / "results.sqlite").exists()  # nothing registered

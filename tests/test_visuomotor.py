@@ -95,7 +95,7 @@ def test_cli_names_bad_input(tmp_path, capsys):
     from drake_grasp.cli.app import main
 
     assert main(["experiment", "visuomotor", "--iterations", "0", "--trials", "2", "--out", str(tmp_path)]) == 2
-    assert "iterations must be >= 1" in capsys.readouterr().err
+    assert "argument --iterations: must be >= 1, not 0" in capsys.readouterr().err
     assert main(["train", "visuomotor", "--data", str(tmp_path / "none")]) == 2
     assert "no chunk_*.npz files" in capsys.readouterr().err
     assert main(["eval", "visuomotor", "--data", str(tmp_path), "--weights", str(tmp_path / "w.pt")]) == 2
@@ -515,16 +515,16 @@ def test_a_diverged_contact_solve_is_run_again_at_a_finer_step_and_only_that(tmp
         ran.append(s.trial)
         return {"trial": s.trial}, {"key": s.key, "failure": None if outcome[s.trial] == "ok" else "error: x"}
 
-    run_stored_campaign(tmp_path, "c", {}, specs, fn, workers=1, progress=False)
+    run_stored_campaign(tmp_path, "c", {}, specs, fn, workers=0, progress=False)
     assert ran == [0, 1, 2]
     store = ResultsStore(tmp_path / "results.sqlite")
     assert store.error_keys("c") == {specs[1].key}
     store.close()
     outcome[1] = "ok"
     ran.clear()
-    run_stored_campaign(tmp_path, "c", {}, specs, fn, workers=1, resume=True, progress=False)
+    run_stored_campaign(tmp_path, "c", {}, specs, fn, workers=0, resume=True, progress=False)
     assert ran == []  # a plain resume keeps what is stored
-    recs = run_stored_campaign(tmp_path, "c", {}, specs, fn, workers=1, resume=True, progress=False, retry_errors=True)
+    recs = run_stored_campaign(tmp_path, "c", {}, specs, fn, workers=0, resume=True, progress=False, retry_errors=True)
     assert ran == [1] and [r["failure"] for r in recs] == [None, None, None]
 
 
@@ -539,21 +539,21 @@ def test_a_campaign_of_the_same_config_is_reused_from_another_folder_and_only_th
         return {"trial": s.trial}, {"key": s.key, "success": s.trial != 1, "where": str(len(ran))}
 
     src, same, other = tmp_path / "src", tmp_path / "same", tmp_path / "other"
-    run_stored_campaign(src, "c", {"net": None}, specs[:2], fn, workers=1, progress=False)
+    run_stored_campaign(src, "c", {"net": None}, specs[:2], fn, workers=0, progress=False)
     assert ran == [0, 1]
     ran.clear()
     # the same config: the stored trials are copied as they were, only the missing one runs
-    recs = run_stored_campaign(same, "c", {"net": None}, specs, fn, workers=1, progress=False, reuse=[src])
+    recs = run_stored_campaign(same, "c", {"net": None}, specs, fn, workers=0, progress=False, reuse=[src])
     assert ran == [2] and [r["success"] for r in recs] == [True, False, True]
     assert [r["where"] for r in recs[:2]] == ["1", "2"]
     store = ResultsStore(same / "results.sqlite")
     assert store.config("c") == {"net": None} and len(store.rows("c")) == 3
     store.close()
     ran.clear()  # another config (other weights, another code version): nothing is reused
-    run_stored_campaign(other, "c", {"net": "w"}, specs, fn, workers=1, progress=False, reuse=[src])
+    run_stored_campaign(other, "c", {"net": "w"}, specs, fn, workers=0, progress=False, reuse=[src])
     assert ran == [0, 1, 2]
     with pytest.raises(StoreError, match="no results database"):
-        run_stored_campaign(tmp_path / "x", "c", {}, specs, fn, workers=1, progress=False, reuse=[tmp_path / "missing"])
+        run_stored_campaign(tmp_path / "x", "c", {}, specs, fn, workers=0, progress=False, reuse=[tmp_path / "missing"])
 
 
 def test_a_replay_finds_the_weights_that_drove_a_stored_campaign_by_their_sha256(tmp_path):

@@ -89,7 +89,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    try:
+        args = build_parser().parse_args(argv)
+    except SystemExit as e:  # --help (0) or a bad flag (2, its one line already printed)
+        return int(e.code or 0)
     try:
         return args.func(args)
     except Interrupted as e:  # Ctrl-C or SIGTERM mid-campaign: what is stored, and how to go on

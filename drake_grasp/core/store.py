@@ -214,7 +214,8 @@ class FolderLock:
 def error_record(spec, reason: str) -> tuple[dict, dict]:
     """(spec dict, record) of a trial that could not be run to its end (its worker died, or the
     trial raised): an error record with the reason, kept visible in the results."""
-    d = dataclasses.asdict(spec) if dataclasses.is_dataclass(spec) else dict(vars(spec))
+    d = (spec.as_dict() if hasattr(spec, "as_dict") else
+         dataclasses.asdict(spec) if dataclasses.is_dataclass(spec) else dict(vars(spec)))
     return d, {"key": spec.key, **d, "success": False, "completed": False, "failure": f"error: {reason}"}
 
 
