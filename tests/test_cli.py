@@ -29,7 +29,7 @@ def test_each_system_shows_only_its_own_options(capsys):
 def test_defaults_follow_the_system():
     ap = build_parser()
     assert ap.parse_args(["experiment", "niryo"]).trials == 7
-    assert ap.parse_args(["experiment", "visuomotor"]).trials == 400
+    assert ap.parse_args(["experiment", "visuomotor"]).trials is None  # the config's (400) unless given
     assert ap.parse_args(["train", "grconvnet", "--data", "d"]).batch_size == 8
     assert ap.parse_args(["train", "visuomotor", "--data", "d"]).batch_size == 256
 
@@ -68,3 +68,25 @@ def _parser_with(func):
         return ap
 
     return build
+
+
+def test_a_visuomotor_config_file_with_flags_laid_over_it(tmp_path, capsys, monkeypatch):
+    from drake_grasp.visuomotor import trial
+
+    seen = {}
+
+    def fake_run_campaign(specs, out, **kw):  # the campaign itself is tested elsewhere
+        seen["specs"] = specs
+        return [{"key": s.key, "success": True, "final_distance_m": 0.01, "init_distance_m": 0.05} for s in specs]
+
+    monkeypatch.setattr(trial, "run_campaign", fake_run_campaign)
+    cfg = tmp_path / "study.yaml"
+    cfg.write_text("method: gpd\ntrials: 3\ncontroller: {close_speed_m_s: 0.05}\n")
+    assert main(["experiment", "visuomotor", "--config", str(cfg), "--scenario", "clutter", "--out", str(tmp_path / "o")]) == 0
+    specs = seen["specs"]
+    assert len(specs) == 3 and {(s.scenario, s.method) for s in specs} == {("clutter", "gpd")}
+    assert specs[0].controller.close_speed_m_s == 0.05
+    cfg.write_text("controller: {close_sped: 0.05}\n")
+    assert main(["experiment", "visuomotor", "--config", str(cfg), "--out", str(tmp_path / "p")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ") and "close_sped" in err[0], err

@@ -132,7 +132,7 @@ def _cm(v):
     return "n/a" if v is None else f"{v * 100:.2f}"
 
 
-def _check_weights(args) -> None:
+def _check_weights(method: str, weights) -> None:
     """Every weights file of a network campaign loaded once before any trial: a bad file (empty,
     truncated, another network's, a missing or edited .json) is one error now, not an error record
     per trial in a store then tied to the bad file's SHA-256."""
@@ -140,11 +140,9 @@ def _check_weights(args) -> None:
     from drake_grasp.visuomotor.costtogo import load_model
     from drake_grasp.visuomotor.trial import NETWORK_METHODS, weight_paths
 
-    if args.method not in NETWORK_METHODS:
-        if args.weights:
-            raise UsageError(f"--weights: {args.method} uses no network (the network methods: {', '.join(NETWORK_METHODS)})")
+    if method not in NETWORK_METHODS:
         return
-    for w in weight_paths(args.weights):
+    for w in weight_paths(weights or None):
         try:
             load_model(w)
         except WeightsError as e:
@@ -153,24 +151,31 @@ def _check_weights(args) -> None:
 
 def cmd_experiment(args) -> int:
     from drake_grasp.core.store import StoreError
-    from drake_grasp.visuomotor.trial import run_campaign, summarise, visuomotor_specs
+    from drake_grasp.visuomotor.config import load_config
+    from drake_grasp.visuomotor.trial import run_campaign, summarise, visuomotor_specs, weight_paths
 
     try:
-        specs = visuomotor_specs(args.scenario, args.method, args.trials, args.seed, args.iterations, args.motion_noise,
-                                  args.weights)
+        # the config file (default: the defaults), with the flags given laid over it
+        config = load_config(args.config, scenario=args.scenario, method=args.method, trials=args.trials,
+                             seed=args.seed, iterations=args.iterations, motion_noise=args.motion_noise,
+                             weights=None if args.weights is None else tuple(weight_paths(args.weights)))
+        specs = visuomotor_specs(config.scenario, config.method, config.trials, config.seed, config.iterations,
+                                 config.motion_noise, config=config)
     except ValueError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+        raise UsageError(str(e)) from None
+    if args.print_config:
+        from drake_grasp.visuomotor.config import dump_config
+
+        print(dump_config(config), end="")
+        return 0
     if args.retry_errors and not args.resume:
-        print("error: --retry-errors needs --resume (it reruns stored trials)", file=sys.stderr)
-        return 2
-    args.workers = checked_workers(args.workers, len(specs))
-    _check_weights(args)
-    print(f"visuomotor {args.scenario} / {args.method} / motion noise {'on' if args.motion_noise else 'off'}: "
-          f"{len(specs)} trials of up to {args.iterations} iterations -> {args.out}/results.sqlite", flush=True)
+        raise UsageError("--retry-errors needs --resume (it reruns stored trials)")
+    workers = checked_workers(args.workers, len(specs))
+    _check_weights(config.method, config.weights)
+    print(f"visuomotor {config.scenario} / {config.method} / motion noise {'on' if config.motion_noise else 'off'}: "
+          f"{len(specs)} trials of up to {config.iterations} iterations -> {args.out}/results.sqlite", flush=True)
     try:
-        records = run_campaign(specs, args.out, workers=args.workers, resume=args.resume,
-                               retry_errors=args.retry_errors)
+        records = run_campaign(specs, args.out, workers=workers, resume=args.resume, retry_errors=args.retry_errors)
     except StoreError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -179,7 +184,7 @@ def cmd_experiment(args) -> int:
     print(f"success {s['successes']}/{s['trials']} = {s['success_rate'] * 100:.1f} % [{lo * 100:.1f}, {hi * 100:.1f}]; "
           f"mean distance to the closest true grasp {_cm(s['mean_init_distance_m'])} cm at the start, "
           f"{_cm(s['mean_final_distance_m'])} cm at the end; {s['errors']} errors")
-    _emit(args, {"scenario": args.scenario, "method": args.method, "motion_noise": args.motion_noise, **s})
+    _emit(args, {"scenario": config.scenario, "method": config.method, "motion_noise": config.motion_noise, **s})
     return 0 if s["errors"] == 0 else 1
 
 
@@ -201,17 +206,21 @@ def add_experiment(sub) -> None:
     e = sub.add_parser("visuomotor", help="a visuomotor campaign: one scenario x method x motion noise",
                        description="Trials of the closed-loop visuomotor controller (or a one-shot baseline) in "
                                    "one scenario; one SQLite row per trial, resumable.")
-    e.add_argument("--scenario", default="single", choices=SCENARIOS, help="the scene (default single)")
-    e.add_argument("--method", default="ctr", choices=METHODS, help="the controller (default ctr)")
-    e.add_argument("--trials", type=count, default=400, help="trials (default 400)")
-    e.add_argument("--iterations", type=count, default=75, help="control iterations at most (default 75)")
-    e.add_argument("--motion-noise", action="store_true", help="perturb every commanded motion")
+    e.add_argument("--config", metavar="FILE.yaml", help="a visuomotor configuration (docs/configuration.md): the "
+                   "controller, policy and motion-noise settings and the campaign; the flags given lay over it")
+    e.add_argument("--print-config", action="store_true", help="print the configuration these options give, as "
+                   "YAML (a starting point for a --config file), and run nothing")
+    e.add_argument("--scenario", default=None, choices=SCENARIOS, help="the scene (default: the config's, single)")
+    e.add_argument("--method", default=None, choices=METHODS, help="the controller (default: the config's, ctr)")
+    e.add_argument("--trials", type=count, default=None, help="trials (default: the config's, 400)")
+    e.add_argument("--iterations", type=count, default=None, help="control iterations at most (default: the config's, 75)")
+    e.add_argument("--motion-noise", action="store_true", default=None, help="perturb every commanded motion")
     e.add_argument("--weights", nargs="+", default=None,
                    help="ctr/reg/reg+ctr: the cost network's weights (default models/costtogo.pt and "
                         "models/costtogo_m2h2.pt; several files: the larger of their predictions); "
                         "a campaign is tied to its weights' SHA-256, so other weights need another --out")
     e.add_argument("--workers", type=count, default=2)
-    e.add_argument("--seed", type=seed, default=0)
+    e.add_argument("--seed", type=seed, default=None, help="the campaign's seed (default: the config's, 0)")
     e.add_argument("--out", default="runs/visuomotor", help="campaign folder (default runs/visuomotor)")
     e.add_argument("--resume", action="store_true", help="skip the trials already in OUT/results.sqlite")
     e.add_argument("--retry-errors", action="store_true",
