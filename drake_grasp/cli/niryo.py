@@ -1,6 +1,9 @@
 """The Niryo GR-ConvNet system's commands: pick, demo, experiment niryo, calibrate, capture,
 detect, dataset / train / eval grconvnet, and its plots. Argument parsing and printing only: the work
-is done by drake_grasp.niryo."""
+is done by drake_grasp.niryo.
+
+Each command imports the package modules it runs inside its function: pydrake and torch cost seconds
+to import, and `--help` or an unrelated command should not pay for them."""
 
 from __future__ import annotations
 

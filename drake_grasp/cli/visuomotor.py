@@ -1,5 +1,8 @@
 """The visuomotor system's commands: experiment / dataset / train / eval visuomotor and its plots.
-Argument parsing and printing only: the work is done by drake_grasp.visuomotor."""
+Argument parsing and printing only: the work is done by drake_grasp.visuomotor.
+
+Each command imports the package modules it runs inside its function: pydrake and torch cost seconds
+to import, and `--help` or an unrelated command should not pay for them."""
 
 from __future__ import annotations
 

@@ -50,7 +50,7 @@ def write_grconvnet_card(weights, data_command: str = DATA_COMMAND) -> Path:
     notes = f"\n## Status and caveats\n{notes}" if notes else ""
     text = f"""# {weights.name}: GR-ConvNet, C = {cfg['channels']}, {cfg['modality'].upper()}
 
-Generative residual grasp network (Kumra et al. 2020) as in `drake_grasp/nets/grconvnet.py`;
+Generative residual grasp network (Kumra et al. 2020) as in `drake_grasp/niryo/grconvnet.py`;
 {weights.name} is a state_dict ({size_mb:.1f} MB), its config is in {weights.with_suffix('.json').name}.
 Load with `drake_grasp.niryo.grconvnet.load_model`.
 

@@ -64,7 +64,7 @@ Plus the training images (seen shapes, not held out) of {c['images']} more gener
                               f"{d.get('images')} |\n")
             continue
         onpolicy_data += f"""
-Plus {e['images']} on-policy images (a DAgger round, `drake_grasp/datasets/visuomotor_onpolicy.py`): every
+Plus {e['images']} on-policy images (a DAgger round, `drake_grasp/visuomotor/onpolicy.py`): every
 image the closed loop (ctr) was given in {c.get('trials', '?')} physics approaches on scenes of training shapes
 (clutter, clutter-moving, single; motion noise on half), the loop driven by the weights of
 sha256 {_words(c.get('weights_sha256', '?'))}{_hard(c)}, labelled from the actual hand pose:
@@ -91,9 +91,9 @@ sha256 {_words(c.get('weights_sha256', '?'))}{_hard(c)}, labelled from the actua
     text = f"""# {weights.name}: CostToGoNet (visuomotor cost-to-go)
 
 Two convolutional ({cfg['conv1']} and {cfg['conv2']} 5x5 filters, ReLU, 2x2 max-pooling) and two fully
-connected layers ({cfg['hidden']} hidden units, then 1) as in `drake_grasp/nets/costtogo.py`; input a
+connected layers ({cfg['hidden']} hidden units, then 1) as in `drake_grasp/visuomotor/costtogo.py`; input a
 64x64 depth image and a hand-frame grasp offset (x, y, θ){fourier}, output the distance (m) from the pose it
-leads to, to the closest true grasp (`drake_grasp/grasping/costtogo.py`, cost metric version
+leads to, to the closest true grasp (`drake_grasp/visuomotor/cost.py`, cost metric version
 {metric}). {weights.name} is a state_dict ({size_mb:.1f} MB), its config is in
 {weights.with_suffix('.json').name}. Load with `drake_grasp.visuomotor.costtogo.load_model`.
 {chr(10) + meta['note'] + chr(10) if meta.get('note') else ''}
