@@ -26,7 +26,9 @@ TIMING_KEYS = ("wall_s", "sim_wall_s", "wall_time_s")
 def campaign(out: Path, trials: int, resume: bool = False) -> subprocess.Popen:
     argv = CLI + ["experiment", "visuomotor", "--method", "gpd", "--trials", str(trials), "--workers", "2",
                   "--out", str(out)] + (["--resume"] if resume else [])
-    return subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # SIGINT as a terminal sends it: a shell's background job inherits it ignored, which Python keeps
+    return subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
 
 
 def stored(out: Path) -> list[tuple[str, dict]]:

@@ -383,15 +383,31 @@ def cmd_eval(args) -> int:
     torch.set_num_threads(args.threads)
     try:
         img, obj = evaluate_weights(args.weights, args.data, all_test=args.all, seed=args.seed,
-                                    val_fraction=args.val_fraction)
+                                    val_fraction=args.val_fraction, metric=args.metric)
     except (WeightsError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    print(f"image-wise: {img['accuracy']} on {img['images']} images; object-wise (unseen shapes): "
-          f"{obj['accuracy']} on {obj['images']} images; {img['mean_inference_ms']:.1f} ms per image")
-    _emit(args, {"image_wise_accuracy": img["accuracy"], "object_wise_accuracy": obj["accuracy"],
-                 "images": img["images"], "object_wise_images": obj["images"],
-                 "mean_inference_ms": img["mean_inference_ms"], "weights": str(args.weights)})
+
+    def line(name, r):
+        return f"{name}: {r['accuracy']} on {r['images']} images"
+
+    if args.metric == "reference":
+        print(f"reference metric: {line('image-wise', img)}; {line('object-wise (unseen shapes)', obj)}")
+    else:
+        print(f"{line('image-wise', img)}; {line('object-wise (unseen shapes)', obj)}; "
+              f"{img['mean_inference_ms']:.1f} ms per image")
+        if args.metric == "both":
+            print(f"reference metric: {line('image-wise', img['reference'])}; "
+                  f"{line('object-wise (unseen shapes)', obj['reference'])}")
+    out = {"metric": args.metric, "image_wise_accuracy": img["accuracy"], "object_wise_accuracy": obj["accuracy"],
+           "images": img["images"], "object_wise_images": obj["images"], "weights": str(args.weights)}
+    if args.metric != "reference":
+        out["mean_inference_ms"] = img["mean_inference_ms"]
+    if args.metric == "both":
+        out["reference"] = {"image_wise_accuracy": img["reference"]["accuracy"], "images": img["reference"]["images"],
+                            "object_wise_accuracy": obj["reference"]["accuracy"],
+                            "object_wise_images": obj["reference"]["images"]}
+    _emit(args, out)
     return 0
 
 
@@ -552,6 +568,10 @@ def add_eval(sub) -> None:
     ev.add_argument("--val-fraction", type=fraction, default=0.1)
     ev.add_argument("--all", action="store_true", help="every image of --data is test data (a folder generated "
                     "with another --seed after training, never trained on)")
+    ev.add_argument("--metric", choices=["exact", "reference", "both"], default="exact",
+                    help="exact: the project's Cornell metric (crops with ground truth, rectangles in the crop); "
+                    "reference: as the GR-ConvNet reference code scores it (border-excluded peaks, pixel-counted IoU, "
+                    "rounded corners, every image and all its ground truth); both")
     ev.add_argument("--threads", type=count, default=2)
     ev.add_argument("--seed", type=seed, default=0)
     ev.add_argument("--json", action="store_true")

@@ -60,15 +60,19 @@ def _worker_main(conn, initializer):
     while True:
         try:
             msg = conn.recv()
-        except EOFError:
+        except (EOFError, OSError):  # the leader is gone
             return
         if msg is None:
             return
         fn, item = msg
         try:
-            conn.send(("ok", fn(item)))
+            result = ("ok", fn(item))
         except Exception as e:  # the item's own error, not a dead worker: reported, not retried
-            conn.send(("raised", f"{type(e).__name__}: {e}\n{traceback.format_exc(limit=5)}"))
+            result = ("raised", f"{type(e).__name__}: {e}\n{traceback.format_exc(limit=5)}")
+        try:
+            conn.send(result)
+        except (BrokenPipeError, OSError):  # the leader died while this item ran: nothing to report to
+            return
 
 
 def exit_reason(exitcode: int | None) -> str:

@@ -23,6 +23,7 @@ from drake_grasp.niryo.card import GROUND_TRUTH, write_grconvnet_card
 from drake_grasp.niryo.dataset import data_command, find_samples, image_wise_split, object_wise_split
 from drake_grasp.niryo.grconvnet import GRConvNet, GRConvNetConfig, count_parameters, load_model, save_model
 from drake_grasp.niryo.rectangles import cornell_correct
+from drake_grasp.niryo.reference_metric import evaluate_reference
 from drake_grasp.niryo.preprocess import crop_transform, decode, grasp_targets, network_input, transform_rect
 
 REGION = 336  # pixels kept around each crop centre, enough for rotation and zoom-out
@@ -234,9 +235,14 @@ def train_and_save(data, out, config: GRConvNetConfig, *, epochs: int, batch_siz
     return {**extra, "card": str(write_grconvnet_card(out))}
 
 
-def evaluate_weights(weights, data, *, all_test: bool, seed: int, val_fraction: float) -> tuple[dict, dict]:
+def evaluate_weights(weights, data, *, all_test: bool, seed: int, val_fraction: float,
+                     metric: str = "exact") -> tuple[dict, dict]:
     """(image-wise, object-wise) Cornell scores of `weights` on `data`: its held-out split, or with
-    `all_test` every seen-shape scene (a folder generated only for testing)."""
+    `all_test` every seen-shape scene (a folder generated only for testing). metric "exact": the
+    project's (niryo/train.py evaluate); "reference": as the GR-ConvNet reference code scores
+    (niryo/reference_metric.py); "both": each score carries the other under "reference"."""
+    if metric not in ("exact", "reference", "both"):
+        raise ValueError(f"--metric {metric!r}: choose exact, reference or both")
     model = load_model(weights)
     if all_test:
         samples = find_samples(data)
@@ -244,6 +250,12 @@ def evaluate_weights(weights, data, *, all_test: bool, seed: int, val_fraction: 
         unseen = [s for s in samples if s.meta.get("split") == "unseen"]
     else:
         _, test_s, unseen = grconvnet_sets(data, seed, val_fraction)
+    none = {"accuracy": None, "images": 0}
+    if metric == "reference":
+        return (evaluate_reference(model, test_s), evaluate_reference(model, unseen) if unseen else none)
     img = evaluate(model, [prepare(s) for s in test_s])
-    obj = evaluate(model, [prepare(s) for s in unseen]) if unseen else {"accuracy": None, "images": 0}
+    obj = evaluate(model, [prepare(s) for s in unseen]) if unseen else dict(none)
+    if metric == "both":
+        img["reference"] = evaluate_reference(model, test_s)
+        obj["reference"] = evaluate_reference(model, unseen) if unseen else none
     return img, obj
