@@ -332,3 +332,17 @@ def test_detect_into_a_missing_folder_is_refused_before_the_network(tmp_path, ca
 
     assert main(["detect", "--bundle", str(tmp_path / "nothing")]) == 2
     assert "not a bundle folder" in capsys.readouterr().err
+
+
+def test_training_never_replaces_weights_or_a_bundle_silently(tmp_path, capsys):
+    from drake_grasp.cli import main
+
+    w = tmp_path / "w.pt"
+    w.write_bytes(b"weights")
+    for system in ("grconvnet", "visuomotor"):
+        assert main(["train", system, "--data", str(tmp_path), "--out", str(w)]) == 2
+        assert f"--out {w}: exists; pass --force" in capsys.readouterr().err
+    assert w.read_bytes() == b"weights"
+    (tmp_path / "rgb.png").write_bytes(b"x")
+    assert main(["capture", "--gdp", "left", "--out", str(tmp_path)]) == 2
+    assert "holds a bundle already (rgb.png); pass --force" in capsys.readouterr().err

@@ -89,3 +89,12 @@ def output_folder(path, flag: str = "--out") -> Path:
     if not os.access(p, os.W_OK):
         raise UsageError(f"{flag} {p}: the folder is not writable")
     return p
+
+
+def new_file(path, flag: str, force: bool) -> Path:
+    """A file a command will write that must not silently replace an existing one (weights, a
+    bundle): refused where it exists, unless --force."""
+    p = writable_file(path, flag)
+    if p.exists() and not force:
+        raise UsageError(f"{flag} {p}: exists; pass --force to replace it (or name another file)")
+    return p

@@ -19,6 +19,7 @@ from drake_grasp.cli.common import (
     fraction,
     nonnegative,
     output_folder,
+    new_file,
     positive,
     seed,
     time_step,
@@ -300,7 +301,10 @@ def cmd_capture(args) -> int:
     from drake_grasp.niryo.bundle import write_bundle
     from drake_grasp.niryo.gdp import calibration_errors, capture_at_gdp
 
-    output_folder(args.out)  # before the simulation
+    out = output_folder(args.out)  # before the simulation
+    held = [n for n in ("rgb.png", "depth.npy", "calibration.json") if (out / n).exists()]
+    if held and not args.force:
+        raise UsageError(f"--out {out}: holds a bundle already ({', '.join(held)}); pass --force to replace it")
     scenario = _perception_scenario(args)
     if scenario is None:
         return 2
@@ -355,6 +359,7 @@ def cmd_train(args) -> int:
     from drake_grasp.niryo.grconvnet import GRConvNetConfig
     from drake_grasp.niryo.train import train_and_save
 
+    new_file(args.out, "--out", args.force)  # the shipped weights are the default --out: never replaced silently
     torch.set_num_threads(args.threads)
     try:
         extra = train_and_save(args.data, args.out, GRConvNetConfig(channels=args.channels, modality=args.modality),
@@ -494,6 +499,7 @@ def add_commands(sub) -> None:
     cp = sub.add_parser("capture", help="capture an RGB-D bundle from a grasp detection pose")
     cp.add_argument("--gdp", required=True, choices=["right", "perpendicular", "left"])
     cp.add_argument("--out", required=True, help="output folder")
+    cp.add_argument("--force", action="store_true", help="replace a bundle already in --out")
     perception_args(cp)
     cp.set_defaults(func=cmd_capture)
 
@@ -553,6 +559,7 @@ def add_train(sub) -> None:
     tr.add_argument("--threads", type=count, default=2)
     tr.add_argument("--fp32", action="store_true", help="no bfloat16 autocast in training (slower)")
     tr.add_argument("--init", help="continue training from these weights (their config is kept)")
+    tr.add_argument("--force", action="store_true", help="replace the weights file --out if it exists")
     tr.add_argument("--extra-data", action="append", default=[], metavar="DIR",
                     help="another Cornell-format folder whose seen-shape scenes are added to the training images "
                     "only (repeatable; validation and held-out images stay those of --data)")

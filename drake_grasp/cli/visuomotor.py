@@ -18,6 +18,7 @@ from drake_grasp.cli.common import (
     fraction,
     nonnegative,
     output_folder,
+    new_file,
     positive,
     seed,
     time_step,
@@ -90,6 +91,7 @@ def cmd_train(args) -> int:
     from drake_grasp.visuomotor.costtogo import CostToGoConfig
     from drake_grasp.visuomotor.training import train_and_save
 
+    new_file(args.out, "--out", args.force)  # the shipped weights are the default --out: never replaced silently
     torch.set_num_threads(args.threads)
     if args.offset_frequencies < 0:
         print(f"error: --offset-frequencies must be >= 0, got {args.offset_frequencies}", file=sys.stderr)
@@ -261,6 +263,7 @@ def add_train(sub) -> None:
     tr.add_argument("--device", default="cpu", help="the torch device to train on (cpu, cuda, cuda:1); "
                     "the result is the same network on the CPU")
     tr.add_argument("--init", help="continue training from these weights (their config is kept)")
+    tr.add_argument("--force", action="store_true", help="replace the weights file --out if it exists")
     tr.add_argument("--extra-data", action="append", default=[], metavar="DIR",
                     help="a `dataset visuomotor --on-policy` folder added to the training images (repeatable; "
                     "5 %% of its training images join the validation slice, its held-out trials are reported)")

@@ -284,6 +284,10 @@ def _run(store, out, name, config, specs, fn, workers, resume, progress, serial_
     if retry_errors:
         done = done - store.error_keys(name)
     todo = [s for s in specs if s.key not in done]
+    if progress and done:  # a resume says what it keeps and what it runs
+        kept = len({s.key for s in specs} & done)
+        sys.stderr.write(f"{name}: {kept} of {len(specs)} trials are stored in {out} and kept; running {len(todo)}"
+                         + (f" (the {len(store.error_keys(name))} error trials again)" if retry_errors else "") + "\n")
     if not todo:  # every trial stored (or reused): no worker to start
         ex = SerialExecutor()
     elif workers <= 0:
