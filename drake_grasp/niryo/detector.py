@@ -33,6 +33,7 @@ from drake_grasp.core.antipodal import FINGERTIP_BEYOND_TCP
 from drake_grasp.niryo.rectangles import GraspRectangle
 from drake_grasp.niryo.grconvnet import GRConvNet, load_model
 from drake_grasp.niryo.preprocess import crop_transform, decode, invert_affine, network_input, transform_rect
+from drake_grasp.niryo.runtime import InferenceConfig, runtime_model
 from drake_grasp.core.camera import CameraModel, valid_depth
 from drake_grasp.core.triggers import run_once_when_triggered
 
@@ -77,6 +78,7 @@ def grasp_depths(rect: GraspRectangle, depth: np.ndarray, grow: float = 1.2) -> 
 
 
 def detect(model: GRConvNet, rgb, depth, center_px, n: int = 5) -> Detection:
+    """model: the torch GRConvNet or a runtime model of it (drake_grasp.niryo.runtime)."""
     t0 = time.perf_counter()
     cfg = model.config
     M = crop_transform(center_px, cfg.size)
@@ -140,10 +142,15 @@ class GraspDetector(LeafSystem):
     `detect_now(context)`. The "state" output is 0 before, 1 with grasps, -1 with none."""
 
     def __init__(self, camera: CameraModel, model: GRConvNet | None = None, weights=None, n_grasps: int = 5,
-                 period: float | None = None, triggered: bool = False, trigger_period: float = 0.01):
+                 period: float | None = None, triggered: bool = False, trigger_period: float = 0.01,
+                 inference: InferenceConfig | None = None):
         super().__init__()
-        self._model = model if model is not None else load_model(weights or DEFAULT_WEIGHTS)
         torch.set_num_threads(max(1, min(2, torch.get_num_threads())))
+        if model is None:
+            model = load_model(weights or DEFAULT_WEIGHTS)
+        # a torch module runs as given unless `inference` asks for another runtime; a runtime model
+        # (runtime_model(...)) passes through
+        self._model = model if inference is None else runtime_model(model, inference)
         self._camera = camera
         self._n = n_grasps
         self._rgb = self.DeclareAbstractInputPort("rgb_image", AbstractValue.Make(ImageRgba8U(camera.width, camera.height)))

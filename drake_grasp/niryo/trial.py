@@ -33,6 +33,7 @@ from drake_grasp.niryo.gdp import gdp_positions
 from drake_grasp.niryo.grconvnet import load_model
 from drake_grasp.niryo.pick import add_motion_and_judge, initialize_context
 from drake_grasp.niryo.planner import PickPhase, PickPlanner
+from drake_grasp.niryo.runtime import InferenceConfig, resolve_threads, runtime_model, warm_up
 from drake_grasp.niryo.selection import GraspSelector
 
 FAILURES = ("marker_not_found", "no_grasp_detected", "no_ik_feasible_grasp", "missed", "slipped_on_lift",
@@ -155,18 +156,31 @@ def build_niryo_diagram(scenario: Scenario, gdp: str, model, approach: str = "ca
 
 
 _MODEL = {}
+# Protocol trials run the torch module unless told otherwise: the stored results and the golden
+# trials were taken with it, and a dropped object's slip amplifies the ONNX graph's 1e-6 map
+# differences (outcomes stay the same; slip_mm moves). InferenceConfig(runtime="onnx") is the fast one.
+TRIAL_INFERENCE = InferenceConfig(runtime="torch")
 
 
-def default_model():
-    if "m" not in _MODEL:
-        _MODEL["m"] = load_model(DEFAULT_WEIGHTS)
-    return _MODEL["m"]
+def default_model(inference: InferenceConfig | None = None):
+    """The shipped GR-ConvNet, loaded once per process and per inference setting, run by the
+    configured runtime (ONNX Runtime by default, torch as the fallback) and warmed up, so that no
+    trial pays the first call's cost."""
+    inference = inference or TRIAL_INFERENCE
+    key = (inference, resolve_threads(inference.threads))
+    if key not in _MODEL:
+        model = runtime_model(load_model(DEFAULT_WEIGHTS), inference)
+        warm_up(model)
+        _MODEL[key] = model
+    return _MODEL[key]
 
 
-def run_niryo_trial(spec: TrialSpec, model=None, image_out=None, record_html=None) -> NiryoTrialRecord:
-    """One trial of the protocol, judged by the physics; never raises for a stage's failure."""
+def run_niryo_trial(spec: TrialSpec, model=None, image_out=None, record_html=None,
+                    inference: InferenceConfig | None = None) -> NiryoTrialRecord:
+    """One trial of the protocol, judged by the physics; never raises for a stage's failure.
+    inference: the runtime of the default model (ignored when `model` is given)."""
     wall0 = time.perf_counter()
-    model = model or default_model()
+    model = model or default_model(inference)
     scenario = trial_scenario(spec)
     meshcat = None
     if record_html:
