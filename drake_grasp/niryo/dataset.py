@@ -27,7 +27,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from drake_grasp.core.antipodal import FINGER_WIDTH, grasps_in_world, sample_antipodal
+from drake_grasp.core.antipodal import (FINGER_THICKNESS, FINGER_WIDTH, FINGERTIP_BEYOND_TCP, PALM_BEHIND_TCP, TCP_SHIFTS,
+                                       _finger_grid, grasps_in_world, sample_antipodal)
 from drake_grasp.core.camera import CameraModel
 from drake_grasp.core.errors import DrakeGraspError
 from drake_grasp.core.scenario import Scenario
@@ -71,8 +72,97 @@ def _grasps_O(key):
     return cache[key]
 
 
+# ---- labelling, culled --------------------------------------------------------------------------
+# `grasps_in_world` (core.antipodal) tests every finger sample of every candidate grasp against
+# every primitive of every object in the scene: ~80 % of a sample's time. The culled version below
+# returns the same indices: it tests only the grasps that are still clear (the checks are ANDed)
+# and, per object, only those whose finger samples can reach the object's bounding sphere; the
+# points it does test are computed by the same expressions, so every decision is the original's.
+_CULL_EPS = 1e-6
+
+
+def _primitive_radius(p) -> float:
+    if p.kind == "box":
+        return float(np.linalg.norm(p.size)) / 2
+    if p.kind == "sphere":
+        return float(p.size[0])
+    if p.kind == "cylinder":
+        return math.hypot(p.size[0], p.size[1] / 2)
+    if p.kind == "capsule":
+        return float(p.size[0] + p.size[1] / 2)
+    if p.kind == "ellipsoid":
+        return float(max(p.size))
+    raise ValueError(p.kind)
+
+
+def bounding_radius(model) -> float:
+    """Radius about the object frame's origin that contains every primitive."""
+    return max(float(np.linalg.norm(p.xyz)) + _primitive_radius(p) for p in model.primitives)
+
+
+def _fingers_free_culled(tcp, a, d, width, inv, table_z) -> np.ndarray:
+    g = _finger_grid(4)
+    b = np.cross(d, a)
+    ok = np.ones(len(tcp), dtype=bool)
+    reach_dz = max(PALM_BEHIND_TCP * 0.5, FINGERTIP_BEYOND_TCP)
+    for extra in (0.003, 0.012):
+        half_open = width / 2 + extra
+        reach = half_open + FINGER_THICKNESS + FINGER_WIDTH / 2 + reach_dz  # >= |sample - tcp|
+        rows = np.nonzero(ok)[0]
+        if len(rows) == 0:
+            break
+        # the table test needs only z: the same expression, one coordinate (the same floats)
+        spread = g[None, :, 0] * (half_open[rows, None] + g[None, :, 1])
+        z = tcp[rows, None, 2] + spread * a[rows, None, 2] + g[None, :, 2] * b[rows, None, 2] + g[None, :, 3] * d[rows, None, 2]
+        ok[rows[np.any(z < table_z + 0.001, axis=1)]] = False
+        near = [(m, Xinv, ok[rows] & (np.linalg.norm(tcp[rows] - centre, axis=1) <= reach[rows] + radius + _CULL_EPS))
+                for m, Xinv, centre, radius in inv]
+        need = np.zeros(len(rows), dtype=bool)
+        for _, _, live in near:
+            need |= live
+        if not need.any():
+            continue
+        r2 = rows[need]
+        P = (tcp[r2, None, :] + (g[None, :, 0] * (half_open[r2, None] + g[None, :, 1]))[..., None] * a[r2, None, :]
+             + g[None, :, 2, None] * b[r2, None, :] + g[None, :, 3, None] * d[r2, None, :])
+        pos = np.full(len(rows), -1)
+        pos[need] = np.arange(len(r2))
+        for m, Xinv, live in near:
+            live &= ok[rows]
+            if not live.any():
+                continue
+            flat = P[pos[live]].reshape(-1, 3)
+            inside = m.contains(flat @ Xinv[:3, :3].T + Xinv[:3, 3]).reshape(-1, P.shape[1])
+            ok[rows[live][inside.any(axis=1)]] = False
+    return ok
+
+
+def grasps_in_world_culled(grasps_W, approach_of, scene, max_axis_tilt_deg: float = 15.0, table_z: float = 0.0):
+    """`core.antipodal.grasps_in_world` with the culling above (same arguments, same result)."""
+    if len(grasps_W) == 0:
+        return np.zeros(0, dtype=int)
+    d = approach_of(grasps_W.center)
+    tilt = np.abs(np.einsum("ij,ij->i", grasps_W.axis, d))
+    ok = tilt <= math.sin(math.radians(max_axis_tilt_deg))
+    idx = np.nonzero(ok)[0]
+    if len(idx) == 0:
+        return np.zeros(0, dtype=int)
+    inv = [(m, np.linalg.inv(X), np.asarray(X)[:3, 3], bounding_radius(m)) for m, X in scene]
+    dd = d[idx]
+    a = grasps_W.axis[idx] - np.einsum("ij,ij->i", grasps_W.axis[idx], dd)[:, None] * dd
+    a /= np.linalg.norm(a, axis=1, keepdims=True)
+    free = np.zeros(len(idx), dtype=bool)
+    for shift in TCP_SHIFTS:
+        todo = ~free
+        if not todo.any():
+            break
+        tcp = grasps_W.center[idx[todo]] - shift * dd[todo]
+        free[np.nonzero(todo)[0][_fingers_free_culled(tcp, a[todo], dd[todo], grasps_W.width[idx[todo]], inv, table_z)]] = True
+    return idx[free]
+
+
 def rectangles_for_scene(placed, grasps_of, X_WC, camera, depth, rng, max_per_object=MAX_POSITIVES_PER_OBJECT,
-                         approaches=APPROACHES):
+                         approaches=APPROACHES, culled: bool = True):
     """Ground-truth rectangles: antipodal grasps executable along one of `approaches` ("ray": the
     camera's viewing ray through the grasp; "down": straight down), projected into the image."""
     unknown = set(approaches) - {"ray", "down"}
@@ -84,10 +174,11 @@ def rectangles_for_scene(placed, grasps_of, X_WC, camera, depth, rng, max_per_ob
     scene = [(p.model, p.X_WO) for p in placed]
     directions = {"ray": lambda c: (c - eye) / np.linalg.norm(c - eye, axis=1, keepdims=True),
                   "down": lambda c: np.tile([0.0, 0.0, -1.0], (len(c), 1))}
+    executable = grasps_in_world_culled if culled else grasps_in_world
     rects = []
     for p in placed:
         gW = grasps_of(p.key).transformed(p.X_WO)
-        keep = np.unique(np.concatenate([grasps_in_world(gW, directions[a], scene) for a in approaches])).astype(int)
+        keep = np.unique(np.concatenate([executable(gW, directions[a], scene) for a in approaches])).astype(int)
         if max_per_object is not None and len(keep) > max_per_object:
             keep = rng.choice(keep, max_per_object, replace=False)
         for i in keep:
