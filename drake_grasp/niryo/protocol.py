@@ -12,7 +12,7 @@ from pathlib import Path
 
 from drake_grasp.core.objects import get_object
 from drake_grasp.core.store import run_stored_campaign
-from drake_grasp.niryo.trial import run_niryo_trial, TrialSpec
+from drake_grasp.niryo.trial import default_model, run_niryo_trial, TrialSpec
 
 CAMPAIGN = "niryo"
 GDPS = ("perpendicular", "right", "left")
@@ -38,10 +38,13 @@ _IMAGES = {}
 
 
 def _init_worker(images_dir=None):
+    """Per worker process (and before each pooled trial: idempotent): one torch thread, and the
+    model loaded and warmed up here so that no trial pays the first call's cost."""
     import torch
 
     torch.set_num_threads(1)
     _IMAGES["dir"] = images_dir
+    default_model()
 
 
 def run_spec(spec: TrialSpec) -> tuple[dict, dict]:

@@ -175,6 +175,19 @@ def default_model(inference: InferenceConfig | None = None):
     return _MODEL[key]
 
 
+def warm_up_camera(station, root_context) -> None:
+    """Renders one RGB and one depth frame at set-up, so that the capture in WAIT is not the render
+    engine's first frame (~100 ms for a fresh engine against ~30 ms warm here): a streaming camera's
+    frame. Rendering reads the context and changes nothing, so no outcome moves; the cost moves to
+    the trial's set-up (one warm render is added to the trial)."""
+    cam = station.camera
+    if cam is None:
+        return
+    c = cam.GetMyContextFromRoot(root_context)
+    cam.color_image_output_port().Eval(c)
+    cam.depth_image_32F_output_port().Eval(c)
+
+
 def run_niryo_trial(spec: TrialSpec, model=None, image_out=None, record_html=None,
                     inference: InferenceConfig | None = None) -> NiryoTrialRecord:
     """One trial of the protocol, judged by the physics; never raises for a stage's failure.
@@ -191,23 +204,35 @@ def run_niryo_trial(spec: TrialSpec, model=None, image_out=None, record_html=Non
     diagram = sys_.diagram
     ctx = diagram.CreateDefaultContext()
     initialize_context(sys_.station, sys_.diff_ik, ctx)
+    warm_up_camera(sys_.station, ctx)
 
     def sub(system):
         return system.GetMyContextFromRoot(ctx)
 
+    # the monitor runs after every step: its ports and contexts are looked up once, and the
+    # perception checks stop once perception has passed (their states latch: nothing can change)
+    cal_state, cal_ctx = sys_.calibrator.GetOutputPort("state"), sub(sys_.calibrator)
+    sel_port, sel_ctx = sys_.selector.GetOutputPort("selection"), sub(sys_.selector)
+    out_port, mon_ctx = sys_.monitor.GetOutputPort("outcome"), sub(sys_.monitor)
+    phase_port, plan_ctx = sys_.planner.GetOutputPort("phase"), sub(sys_.planner)
+    perception_passed = [False]
+
     def perception_failure():
-        if sys_.calibrator.GetOutputPort("state").Eval(sub(sys_.calibrator))[0] < 0:
+        if cal_state.Eval(cal_ctx)[0] < 0:
             return "marker_not_found"
-        sel = sys_.selector.GetOutputPort("selection").Eval(sub(sys_.selector))
+        sel = sel_port.Eval(sel_ctx)
         return sel.failure if sel.ran else None
 
     def monitor_fn(root):
-        if perception_failure():
-            return EventStatus.ReachedTermination(diagram, "perception failed")
-        out = sys_.monitor.GetOutputPort("outcome").Eval(sub(sys_.monitor))
+        if not perception_passed[0]:
+            if perception_failure():
+                return EventStatus.ReachedTermination(diagram, "perception failed")
+            sel = sel_port.Eval(sel_ctx)
+            perception_passed[0] = bool(sel.ran and sel.failure is None)
+        out = out_port.Eval(mon_ctx)
         if out.failure is not None:
             return EventStatus.ReachedTermination(diagram, "failed")
-        if int(sys_.planner.GetOutputPort("phase").Eval(sub(sys_.planner))[0]) == PickPhase.DONE:
+        if int(phase_port.Eval(plan_ctx)[0]) == PickPhase.DONE:
             return EventStatus.ReachedTermination(diagram, "done")
         return EventStatus.Succeeded()
 
