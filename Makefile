@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: setup demo test test-fast bench assets clean
+.PHONY: setup demo test test-fast bench bench-realtime assets clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -23,7 +23,11 @@ test: $(STAMP)
 test-fast: $(STAMP)
 	$(PY) -m pytest -m "not slow"
 
+# issue 32's suite (a few minutes): writes benchmarks/results.json and benchmarks/results.md
 bench: $(STAMP)
+	$(PY) benchmarks/perf_suite.py
+
+bench-realtime: $(STAMP)
 	$(PY) benchmarks/pick_realtime.py
 
 assets: $(STAMP)
