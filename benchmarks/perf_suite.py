@@ -216,7 +216,7 @@ def trial_profile() -> dict:
     return {"wall_s": wall, "shares": {k: v / wall for k, v in parts.items()}, "seconds": parts}
 
 
-def first_trial_penalty() -> dict:
+def first_trial_penalty(rounds: int = 2) -> dict:
     """Fresh processes running three trials each (baseline code and today's): first trial's pose
     generation and inference against the median of the later ones."""
     code = r"""
@@ -233,16 +233,19 @@ else:
 spec = _golden_specs()[0]
 print(json.dumps([run(spec).to_dict() for _ in range(3)]))
 """ % str(ROOT)
+    runs = {"baseline": [], "new": []}
+    for _round in range(rounds):  # interleaved fresh processes: baseline, new, baseline, new
+        for which in ("baseline", "new"):
+            env = {**os.environ, "PYTHONPATH": str(ROOT)}
+            p = subprocess.run([sys.executable, "-c", code, which], capture_output=True, text=True, env=env, cwd=ROOT)
+            runs[which].append(json.loads(p.stdout.strip().splitlines()[-1]))
     out = {}
-    for which in ("baseline", "new"):
-        env = {**os.environ, "PYTHONPATH": str(ROOT)}
-        p = subprocess.run([sys.executable, "-c", code, which], capture_output=True, text=True, env=env, cwd=ROOT)
-        recs = json.loads(p.stdout.strip().splitlines()[-1])
-        pg = [r["pose_generation_ms"] for r in recs]
-        inf = [r["inference_ms"] for r in recs]
+    for which, rounds_ in runs.items():
+        pg = [[r["pose_generation_ms"] for r in recs] for recs in rounds_]
+        inf = [[r["inference_ms"] for r in recs] for recs in rounds_]
         out[which] = {"pose_generation_ms": pg, "inference_ms": inf,
-                      "first_over_rest_pose": pg[0] / float(np.median(pg[1:])),
-                      "first_over_rest_inference": inf[0] / float(np.median(inf[1:]))}
+                      "first_over_rest_pose": float(np.median([v[0] / np.median(v[1:]) for v in pg])),
+                      "first_over_rest_inference": float(np.median([v[0] / np.median(v[1:]) for v in inf]))}
     return out
 
 
@@ -286,8 +289,9 @@ def bench_dataset(scenes: int) -> dict:
     new = np.add(np.add(t["render"], t["label_new"]), t["write"])
     out = {"scenes": scenes, "labels_identical": bool(same),
            "sample_s_old": stats(old), "sample_s_new": stats(new),
-           "samples_per_s_old": float(1 / np.median(old)), "samples_per_s_new": float(1 / np.median(new)),
-           "speedup": float(np.median(old) / np.median(new)),
+           "samples_per_s_old": float(len(old) / np.sum(old)), "samples_per_s_new": float(len(new) / np.sum(new)),
+           "speedup": float(np.sum(old) / np.sum(new)),  # samples/s over the whole set
+           "paired_ratio_new_over_old": stats(np.divide(new, old)),
            "shares_old": {k: float(np.sum(t[k]) / np.sum(old)) for k in ("render", "label_old", "write")},
            "shares_new": {k: float(np.sum(t[k]) / np.sum(new)) for k in ("render", "label_new", "write")}}
     return out
@@ -342,10 +346,10 @@ def markdown(res: dict) -> str:
           "| part | share of wall time |", "|---|---|"]
     L += [f"| {k} | {100 * v:.1f} % |" for k, v in pr["shares"].items()]
     ft = res["first_trial"]
-    L += ["", "## First trial in a fresh process", "", "| path | pose gen ms (3 trials) | first / rest | inference first / rest |", "|---|---|---|---|"]
+    L += ["", "## First trial in a fresh process", "", "| path | pose gen ms (3 trials per fresh process) | first / rest (median over processes) | inference first / rest |", "|---|---|---|---|"]
     for k in ("baseline", "new"):
         v = ft[k]
-        L.append(f"| {k} | {', '.join(f'{x:.0f}' for x in v['pose_generation_ms'])} | {v['first_over_rest_pose']:.2f}x | "
+        L.append(f"| {k} | {' / '.join(', '.join(f'{x:.0f}' for x in r) for r in v['pose_generation_ms'])} | {v['first_over_rest_pose']:.2f}x | "
                  f"{v['first_over_rest_inference']:.2f}x |")
     ds = res["dataset"]
     L += ["", "## GR-ConvNet dataset (one process)", "", f"{ds['scenes']} scenes, labels identical: {ds['labels_identical']}.", "",
@@ -354,7 +358,10 @@ def markdown(res: dict) -> str:
         v, sh = ds[f"sample_s_{k}"], ds[f"shares_{k}"]
         L.append(f"| {k} | {v['median']:.2f} | {v['p95']:.2f} | {ds[f'samples_per_s_{k}']:.2f} | {100 * sh['render']:.0f} % | "
                  f"{100 * sh[lab]:.0f} % | {100 * sh['write']:.0f} % |")
-    L += [f"", f"Speed-up: {ds['speedup']:.2f}x samples/s."]
+    pr_ = ds["paired_ratio_new_over_old"]
+    L += ["", f"Speed-up: {ds['speedup']:.2f}x samples/s over the set (samples/s = scenes / total time; render, label, "
+          f"write; grasp sampling is cached per object and left out); per scene new/old {pr_['median']:.2f}x median, "
+          f"{pr_['p95']:.2f}x p95."]
     if res.get("accuracy"):
         a = res["accuracy"]
         L += ["", "## Held-out accuracy (image-wise, Cornell metric)", "",
@@ -376,8 +383,8 @@ def main(argv=None):
     steps = [("inference", lambda: bench_inference(6 if q else 25)),
              ("trial", lambda: bench_trial(1 if q else 3)),
              ("trial_profile", trial_profile),
-             ("first_trial", first_trial_penalty),
-             ("dataset", lambda: bench_dataset(3 if q else 8)),
+             ("first_trial", lambda: first_trial_penalty(1 if q else 2)),
+             ("dataset", lambda: bench_dataset(3 if q else 10)),
              ("accuracy", lambda: bench_accuracy(6 if q else 24))]
     for name, fn in steps:
         t0 = time.perf_counter()
