@@ -23,7 +23,8 @@ test: $(STAMP)
 test-fast: $(STAMP)
 	$(PY) -m pytest -m "not slow"
 
-# issue 32's suite (a few minutes): writes benchmarks/results.json and benchmarks/results.md
+# the benchmark suite (a few minutes; ratios against baselines in the same run): writes
+# benchmarks/results.json and benchmarks/results.md (docs/performance.md explains them)
 bench: $(STAMP)
 	$(PY) benchmarks/perf_suite.py
 

@@ -383,12 +383,14 @@ def cmd_eval(args) -> int:
     import torch
 
     from drake_grasp.core.errors import WeightsError
+    from drake_grasp.niryo.runtime import InferenceConfig
     from drake_grasp.niryo.train import evaluate_weights
 
     torch.set_num_threads(args.threads)
     try:
         img, obj = evaluate_weights(args.weights, args.data, all_test=args.all, seed=args.seed,
-                                    val_fraction=args.val_fraction, metric=args.metric)
+                                    val_fraction=args.val_fraction, metric=args.metric,
+                                    inference=InferenceConfig(runtime=args.runtime))
     except (WeightsError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -425,10 +427,11 @@ def cmd_detect(args) -> int:
     from drake_grasp.core.errors import WeightsError
     from drake_grasp.niryo.grconvnet import load_model
     from drake_grasp.niryo.bundle import BundleError, read_bundle
+    from drake_grasp.niryo.runtime import InferenceConfig, runtime_model
 
     try:
         bundle = read_bundle(args.bundle)
-        model = load_model(args.weights)
+        model = runtime_model(load_model(args.weights), InferenceConfig(runtime=args.runtime))
     except (BundleError, WeightsError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -507,6 +510,8 @@ def add_commands(sub) -> None:
     dt.add_argument("--bundle", required=True)
     dt.add_argument("--weights", default=str(DEFAULT_GRCONVNET))
     dt.add_argument("--n", type=count, default=5, help="grasps to report")
+    dt.add_argument("--runtime", choices=["torch", "onnx", "auto"], default="torch", help="how GR-ConvNet runs: torch (default, the reference), onnx (ONNX Runtime on a rewritten graph: "
+                    "maps within ~1e-6 of torch, 1 thread ~2x faster, docs/performance.md), auto (onnx when installed)")
     dt.add_argument("--out", help="PNG to draw into (default BUNDLE/detections.png)")
     dt.add_argument("--json", action="store_true")
     dt.set_defaults(func=cmd_detect)
@@ -579,6 +584,8 @@ def add_eval(sub) -> None:
                     help="exact: the project's Cornell metric (crops with ground truth, rectangles in the crop); "
                     "reference: as the GR-ConvNet reference code scores it (border-excluded peaks, pixel-counted IoU, "
                     "rounded corners, every image and all its ground truth); both")
+    ev.add_argument("--runtime", choices=["torch", "onnx", "auto"], default="torch", help="how GR-ConvNet runs: torch (default, the reference), onnx (ONNX Runtime on a rewritten graph: "
+                    "maps within ~1e-6 of torch, 1 thread ~2x faster, docs/performance.md), auto (onnx when installed)")
     ev.add_argument("--threads", type=count, default=2)
     ev.add_argument("--seed", type=seed, default=0)
     ev.add_argument("--json", action="store_true")

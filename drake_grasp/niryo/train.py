@@ -24,6 +24,7 @@ from drake_grasp.niryo.dataset import data_command, find_samples, image_wise_spl
 from drake_grasp.niryo.grconvnet import GRConvNet, GRConvNetConfig, count_parameters, load_model, save_model
 from drake_grasp.niryo.rectangles import cornell_correct
 from drake_grasp.niryo.reference_metric import evaluate_reference
+from drake_grasp.niryo.runtime import InferenceConfig, runtime_model
 from drake_grasp.niryo.preprocess import crop_transform, decode, grasp_targets, network_input, transform_rect
 
 REGION = 336  # pixels kept around each crop centre, enough for rotation and zoom-out
@@ -236,14 +237,15 @@ def train_and_save(data, out, config: GRConvNetConfig, *, epochs: int, batch_siz
 
 
 def evaluate_weights(weights, data, *, all_test: bool, seed: int, val_fraction: float,
-                     metric: str = "exact") -> tuple[dict, dict]:
+                     metric: str = "exact", inference: InferenceConfig | None = None) -> tuple[dict, dict]:
     """(image-wise, object-wise) Cornell scores of `weights` on `data`: its held-out split, or with
     `all_test` every seen-shape scene (a folder generated only for testing). metric "exact": the
     project's (niryo/train.py evaluate); "reference": as the GR-ConvNet reference code scores
-    (niryo/reference_metric.py); "both": each score carries the other under "reference"."""
+    (niryo/reference_metric.py); "both": each score carries the other under "reference".
+    inference: how the network runs (niryo/runtime.py; default torch, the reference)."""
     if metric not in ("exact", "reference", "both"):
         raise ValueError(f"--metric {metric!r}: choose exact, reference or both")
-    model = load_model(weights)
+    model = runtime_model(load_model(weights), inference or InferenceConfig(runtime="torch"))
     if all_test:
         samples = find_samples(data)
         test_s = [s for s in samples if s.meta.get("split", "seen") == "seen"]
