@@ -346,3 +346,23 @@ def test_training_never_replaces_weights_or_a_bundle_silently(tmp_path, capsys):
     (tmp_path / "rgb.png").write_bytes(b"x")
     assert main(["capture", "--gdp", "left", "--out", str(tmp_path)]) == 2
     assert "holds a bundle already (rgb.png); pass --force" in capsys.readouterr().err
+
+
+def test_a_cost_network_s_json_is_tied_to_its_weights(tmp_path):
+    import json
+    import shutil
+
+    from drake_grasp.core.errors import WeightsError
+    from drake_grasp.visuomotor.costtogo import load_model
+
+    for f in ("costtogo.pt", "costtogo.json", "costtogo_m2h2.pt"):
+        shutil.copy(Path("models") / f, tmp_path / f)
+    load_model(tmp_path / "costtogo.pt")
+    meta = json.loads((tmp_path / "costtogo.json").read_text())
+    (tmp_path / "costtogo.json").write_text(json.dumps({**meta, "config": {**meta["config"], "hidden": 128}}))
+    with pytest.raises(WeightsError, match="its config was edited after training"):
+        load_model(tmp_path / "costtogo.pt")
+    (tmp_path / "costtogo.json").write_text(json.dumps(meta))
+    shutil.copy(tmp_path / "costtogo_m2h2.pt", tmp_path / "costtogo.pt")  # the other network's file
+    with pytest.raises(WeightsError, match="is not the weights file its costtogo.json was written for"):
+        load_model(tmp_path / "costtogo.pt")

@@ -32,6 +32,7 @@ import torch
 from torch import nn
 
 from drake_grasp.core.errors import WeightsError
+from drake_grasp.core.weights import check_pairing, pairing
 from drake_grasp.visuomotor.dataset import CostToGoData
 
 NEAR, FAR = 0.05, 0.80
@@ -186,7 +187,8 @@ def save_model(model: CostToGoNet, path, extra: dict | None = None) -> None:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     torch.save(model.state_dict(), path)
-    meta = {"architecture": "CostToGoNet", "config": asdict(model.config), **(extra or {})}
+    meta = {"architecture": "CostToGoNet", "config": asdict(model.config), **(extra or {}),
+            **pairing(path, asdict(model.config))}
     path.with_suffix(".json").write_text(json.dumps(meta, indent=2))
 
 
@@ -205,6 +207,7 @@ def load_model(path) -> CostToGoNet:
         raise WeightsError(f"{meta_path}: not a CostToGoNet config ({e})") from None
     if meta.get("architecture") != "CostToGoNet":
         raise WeightsError(f"{meta_path}: architecture is {meta.get('architecture')!r}, not 'CostToGoNet'")
+    check_pairing(path, meta)
     model = CostToGoNet(cfg)
     try:
         state = torch.load(path, map_location="cpu", weights_only=True)
