@@ -2,6 +2,8 @@
 
 import math
 
+import json
+
 import numpy as np
 import pytest
 import torch
@@ -223,6 +225,10 @@ def test_weights_round_trip_and_errors(tmp_path):
     with pytest.raises(WeightsError, match="not found"):
         load_model(tmp_path / "missing.pt")
     (tmp_path / "c.pt").write_bytes(b"garbage")
+    with pytest.raises(WeightsError, match="is not the weights file its c.json was written for"):
+        load_model(tmp_path / "c.pt")
+    meta = json.loads((tmp_path / "c.json").read_text())  # a JSON of before the hashes: the file itself is checked
+    (tmp_path / "c.json").write_text(json.dumps({k: v for k, v in meta.items() if not k.endswith("sha256")}))
     with pytest.raises(WeightsError, match="cannot load"):
         load_model(tmp_path / "c.pt")
 
