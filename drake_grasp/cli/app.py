@@ -20,7 +20,7 @@ import tempfile
 import traceback
 from pathlib import Path
 
-from drake_grasp.cli import niryo, visuomotor
+from drake_grasp.cli import niryo, report, visuomotor
 from drake_grasp.cli.common import _emit
 from drake_grasp.core.errors import DrakeGraspError
 from drake_grasp.core.store import Interrupted
@@ -81,6 +81,7 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("run_dir")
     pl.add_argument("--json", action="store_true")
     pl.set_defaults(func=cmd_plot)
+    report.add_command(sub)
 
     a = sub.add_parser("assets", help="regenerate the models in sdf/ (or --check they are current)")
     a.add_argument("--check", action="store_true")
