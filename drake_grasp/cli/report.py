@@ -6,7 +6,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from drake_grasp.cli.common import _emit, count, nonnegative
+from drake_grasp.cli.common import _emit, nonnegative
 from drake_grasp.core import report_page as rp
 
 
@@ -55,7 +55,8 @@ def add_command(sub) -> None:
                    help="another campaign folder of the same system: both side by side, scene by scene")
     r.add_argument("--replays", type=nonnegative, default=3,
                    help="Meshcat replays of failed trials, re-simulated from their stored seeds (default 3; 0: none)")
-    r.add_argument("--gallery", type=count, default=24,
-                   help="at most this many trials re-simulated for gallery images the store lacks (default 24)")
+    r.add_argument("--gallery", type=nonnegative, default=24,
+                   help="at most this many trials re-simulated for gallery images the store lacks (default 24; 0: "
+                        "none, the gallery then lists the trials and shows only stored images)")
     r.add_argument("--json", action="store_true")
     r.set_defaults(func=cmd_report)

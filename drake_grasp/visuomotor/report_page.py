@@ -278,7 +278,7 @@ def build(run_dir, out, replays: int = 3, gallery: int = 24, compare=None, log=N
 
     # gallery and replays: failures spread over kinds and campaigns, and a few successes
     failed = [r for r in records if not r.get("success") and failure_kind(r) != "error"]
-    n_ok = min(SUCCESS_SAMPLES, max(gallery // 4, 1))
+    n_ok = min(SUCCESS_SAMPLES, max(gallery // 4, 1)) if gallery else 0
     picked = _pick(failed, max(gallery - n_ok, replays))
     ok_samples = []
     for sc in SCENARIO_ORDER:
