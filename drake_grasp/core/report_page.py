@@ -342,7 +342,7 @@ figcaption { color: #555; font-size: 12px; }
 .cards { display: flex; flex-wrap: wrap; gap: 10px; }
 .gcard { border: 1px solid var(--line); border-top: 4px solid var(--fail); flex: 0 0 auto; width: min-content; min-width: 260px; padding: 6px; font-size: 12px; }
 .gcard.ok { border-top-color: var(--ok); }
-.gcard img { display: block; max-width: 100%%; }
+.gcard img { display: block; }
 .noimg { height: 120px; display: flex; align-items: center; justify-content: center; background: var(--bg2); color: #555; text-align: center; padding: 8px; }
 .group h3 .n { color: #555; font-weight: normal; }
 .keys a { margin-right: 6px; font-family: ui-monospace, monospace; font-size: 12px; }

@@ -210,7 +210,7 @@ def build(run_dir, out, replays: int = 3, gallery: int = 24, compare=None, log=N
             groups.setdefault(kind, []).append(card)
     note = (f"<p class='muted'>Each failed trial (failure reason: grasp missed, slipped on the lift, dropped in the "
             f"stability sweep, marker not found, ...) and one success per object: the detection image with the chosen "
-            f"grasp drawn (jaws red, opening edges green). Images from <code>{images_dir}</code> where the campaign "
+            f"grasp drawn (its rectangle: jaw edges green, opening edges red). Images from <code>{images_dir}</code> where the campaign "
             f"saved them (--images), else re-simulated from the stored spec and seed (at most --gallery {gallery}). "
             f"Click a key to find the trial in the table.</p>")
     page.add("gallery", "Failure gallery", note + rp.gallery(groups, more))
