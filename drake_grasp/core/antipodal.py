@@ -48,7 +48,11 @@ class AntipodalGrasps:
 
 
 def object_mesh(model: ObjectModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(V, F, primitive index per face) of the object's primitives."""
+    """(V, F, primitive index per face) of the object's primitives; an imported object's own
+    surface mesh (one piece) when it has one."""
+    if hasattr(model, "triangle_mesh"):  # core.objects.MeshObject
+        V, F = model.triangle_mesh()
+        return np.asarray(V, float), np.asarray(F), np.zeros(len(F), dtype=int)
     Vs, Fs, idx = [], [], []
     off = 0
     for k, p in enumerate(model.primitives):

@@ -369,8 +369,141 @@ OBJECT_NAMES = tuple(CATALOGUE)
 
 
 def get_object(name: str) -> ObjectModel:
-    try:
+    """A catalogue object, or an imported one of the object library (core.library) by its name."""
+    if name in CATALOGUE:
         return CATALOGUE[name]
-    except KeyError:
-        raise ValueError(f"unknown object {name!r}; the catalogue has {list(CATALOGUE)}") from None
+    model = find_imported(name) if name and "/" not in name and not name.startswith(".") else None
+    if model is None:
+        raise ValueError(f"unknown object {name!r}; the catalogue has {list(CATALOGUE)} and the object library "
+                         f"({objects_dir()}) has no such entry (`drake-grasp object list`)")
+    return model
 
+
+
+# ----------------------------------------------------------------------------------------------
+# Objects from files (core.mesh_import makes them; core.library keeps them). An imported object is
+# a folder: meta.json (mass, inertia, rest poses, grasp sites, source hash), arrays.npz (its
+# surface mesh, the convex pieces of its collision model as half-space sets, hull points) and the
+# SDF with its meshes. Loading one needs neither trimesh nor the importer.
+ENV_OBJECTS_DIR = "DRAKE_GRASP_OBJECTS"
+DEFAULT_OBJECTS_DIR = "~/.drake_grasp/objects"
+CACHE_SUBDIR = ".cache"  # imports of files named directly (scenario `file:`, a path for --object)
+
+
+def objects_dir(path: str | None = None) -> "Path":
+    """The object library's folder: `path`, else $DRAKE_GRASP_OBJECTS, else ~/.drake_grasp/objects."""
+    import os
+    from pathlib import Path
+
+    return Path(path or os.environ.get(ENV_OBJECTS_DIR) or DEFAULT_OBJECTS_DIR).expanduser()
+
+
+@dataclass(frozen=True)
+class MeshObject(ObjectModel):
+    """An object imported from a mesh or SDF/URDF file (its frame O at its centre of mass).
+
+    There are no primitives: containment is the union of the collision model's convex pieces,
+    support points are its convex hull's vertices, the antipodal ground truth uses its surface mesh."""
+
+    entry: str = ""  # the folder it was loaded from
+    sha256: str = ""  # of the source file(s) and import options
+    source: str = ""  # the file it was imported from
+    mass_kg: float = 0.0
+    com_O: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    inertia: tuple[float, ...] = ()  # ixx iyy izz ixy ixz iyz about the COM, in O
+    size: tuple[float, float, float] = (0.0, 0.0, 0.0)  # bounding box, m
+    vertices: np.ndarray = dataclasses.field(default=None, compare=False, repr=False)
+    faces: np.ndarray = dataclasses.field(default=None, compare=False, repr=False)
+    hull_points: np.ndarray = dataclasses.field(default=None, compare=False, repr=False)
+    planes: np.ndarray = dataclasses.field(default=None, compare=False, repr=False)  # (P, 4): n . p <= d
+    plane_piece: np.ndarray = dataclasses.field(default=None, compare=False, repr=False)  # (P,) piece index
+    piece_vertices: tuple = dataclasses.field(default=(), compare=False, repr=False)  # per piece (V_k, 3)
+
+    def mass(self) -> float:
+        return self.mass_kg
+
+    def contains(self, p_O: np.ndarray, margin: float = 0.0) -> np.ndarray:
+        p = np.atleast_2d(np.asarray(p_O, dtype=float))
+        inside = np.zeros(len(p), dtype=bool)
+        for k, (planes, lo, hi) in enumerate(self._pieces()):
+            near = np.nonzero(np.all((p >= lo - margin) & (p <= hi + margin), axis=1) & ~inside)[0]
+            if len(near):  # only points in the piece's box are tested against its planes
+                inside[near] = np.all(p[near] @ planes[:, :3].T - planes[:, 3] <= margin, axis=1)
+        return inside
+
+    def _pieces(self):
+        cache = self.__dict__.get("_piece_cache")
+        if cache is None:
+            cache = []
+            for k in range(int(self.plane_piece.max()) + 1):
+                pl = self.planes[self.plane_piece == k]
+                cache.append(np.unique(np.round(pl, 9), axis=0))  # a hull's coplanar triangles: one plane
+            verts = self.piece_vertices
+            cache = [(pl, verts[k].min(axis=0), verts[k].max(axis=0)) for k, pl in enumerate(cache)]
+            object.__setattr__(self, "_piece_cache", cache)
+        return cache
+
+    def surface_points(self) -> np.ndarray:
+        return self.hull_points
+
+    def triangle_mesh(self) -> tuple[np.ndarray, np.ndarray]:
+        """(V, F) of the complete surface mesh in O (outward winding)."""
+        return self.vertices, self.faces
+
+    def scaled(self, k: float, name: str | None = None) -> "ObjectModel":
+        if k == 1.0:
+            return self if name is None else dataclasses.replace(self, name=name)
+        raise ValueError(f"object {self.name!r} is imported from a file: re-import it with --scale to resize it")
+
+    def sdf_text(self) -> str:
+        """Its SDF with the mesh URIs made absolute (so it can be parsed from a string)."""
+        from pathlib import Path
+
+        text = (Path(self.entry) / "model.sdf").read_text()
+        return text.replace("<uri>", f"<uri>file://{Path(self.entry).resolve()}/")
+
+    def sdf_file(self) -> str:
+        from pathlib import Path
+
+        return str(Path(self.entry) / "model.sdf")
+
+
+_LOADED: dict = {}
+
+
+def load_mesh_object(entry) -> MeshObject:
+    """An imported object from its folder (cached per folder and meta.json's modification time)."""
+    import json
+    from pathlib import Path
+
+    entry = Path(entry)
+    meta_path = entry / "meta.json"
+    key = (str(entry.resolve()), meta_path.stat().st_mtime_ns)
+    if key in _LOADED:
+        return _LOADED[key]
+    meta = json.loads(meta_path.read_text())
+    arr = np.load(entry / "arrays.npz")
+    model = MeshObject(
+        name=meta["name"], primitives=(),
+        rest_poses=tuple(RestPose(p["name"], tuple(p["rpy"]), float(p.get("yaw_deg", 0.0)),
+                                  tuple(p.get("dxy", (0.0, 0.0)))) for p in meta["rest_poses"]),
+        grasp_sites=tuple(GraspSite(tuple(g["p_O"]), tuple(g["axis_O"]), float(g["width"])) for g in meta["grasp_sites"]),
+        rgba=tuple(meta["rgba"]), density=float(meta["density"]), mu=float(meta["mu"]),
+        resolution=float(meta.get("resolution", 0.005)), entry=str(entry), sha256=meta["sha256"],
+        source=meta.get("source", ""), mass_kg=float(meta["mass_kg"]), com_O=tuple(meta.get("com_O", (0, 0, 0))),
+        inertia=tuple(meta["inertia"]), size=tuple(meta["size"]),
+        vertices=arr["vertices"], faces=arr["faces"], hull_points=arr["hull_points"], planes=arr["planes"],
+        plane_piece=arr["plane_piece"],
+        piece_vertices=tuple(arr[f"piece_{k}"] for k in range(int(arr["plane_piece"].max()) + 1)),
+    )
+    _LOADED[key] = model
+    return model
+
+
+def find_imported(name: str, library: str | None = None):
+    """The imported object called `name` in the library (or its cache of direct file imports), or None."""
+    root = objects_dir(library)
+    for entry in (root / name, root / CACHE_SUBDIR / name):
+        if (entry / "meta.json").is_file():
+            return load_mesh_object(entry)
+    return None
