@@ -63,11 +63,12 @@ def cmd_pick(args) -> int:
     if not name:
         print("error: --object NAME (or --scenario FILE) is required", file=sys.stderr)
         return 2
-    if name not in CATALOGUE:
-        print(f"error: unknown object {name!r}; choose one of {list(CATALOGUE)}", file=sys.stderr)
-        return 2
+    from drake_grasp.cli.objects import resolve_objects
+    from drake_grasp.core.objects import get_object
+
+    name = resolve_objects([name], "--object")[0]  # a catalogue name, a library entry or a file
     try:
-        CATALOGUE[name].rest_pose(args.pose)
+        get_object(name).rest_pose(args.pose)
     except ValueError as e:
         print(f"error: --pose: {e}", file=sys.stderr)
         return 2
@@ -159,6 +160,9 @@ def cmd_demo(args) -> int:
     if not DEFAULT_GRCONVNET.exists():
         print(f"error: {DEFAULT_GRCONVNET}: the GR-ConvNet weights are missing", file=sys.stderr)
         return 2
+    from drake_grasp.cli.objects import resolve_objects
+
+    args.objects = resolve_objects(args.objects, "--objects")
     out = Path(args.out)
     _replace_demo_folder(out, args.force)
     specs = niryo_specs(args.objects, 1, ["perpendicular"], 1, args.seed)
@@ -197,11 +201,13 @@ def cmd_experiment(args) -> int:
     from drake_grasp.niryo.metrics import by_gdp, summarise
     from drake_grasp.core.store import StoreError
 
-    bad = [o for o in args.objects if o not in CATALOGUE]
-    if bad:
-        print(f"error: unknown objects {bad}; choose from {list(CATALOGUE)}", file=sys.stderr)
-        return 2
-    specs = niryo_specs(args.objects, args.poses, args.gdps, args.trials, args.seed, args.approach)
+    from drake_grasp.cli.objects import resolve_objects
+    from drake_grasp.core.library import object_hashes
+    from drake_grasp.niryo.detectors import DEFAULT_DETECTOR, detector_identity
+
+    args.objects = resolve_objects(args.objects, "--objects")  # catalogue names, library entries, files
+    detector = detector_identity(args.detector)  # UsageError-like DetectorError for an unknown one
+    specs = niryo_specs(args.objects, args.poses, args.gdps, args.trials, args.seed, args.approach, args.detector)
     workers = checked_workers(args.workers, len(specs))
     if args.retry_errors and not args.resume:
         raise UsageError("--retry-errors needs --resume (it reruns stored trials)")
@@ -211,10 +217,18 @@ def cmd_experiment(args) -> int:
     # what decides the outcomes beyond the specs: the detector's weights
     config = {"objects": args.objects, "poses": args.poses, "gdps": args.gdps, "trials": args.trials, "seed": args.seed,
               "approach": args.approach, "grconvnet_sha256": weights_sha256(DEFAULT_WEIGHTS)}
+    # imported objects' content hashes and a non-default detector join the identity (the defaults'
+    # config is unchanged, so stored GR-ConvNet campaigns of catalogue objects still resume)
+    hashes = object_hashes(args.objects)
+    if hashes:
+        config["object_sha256"] = hashes
+    if args.detector != DEFAULT_DETECTOR:
+        config["detector"] = detector
     print(f"niryo protocol: {len(specs)} trials -> {args.out}/results.sqlite", flush=True)
     try:
         records = run_campaign(specs, args.out, workers=workers, resume=args.resume, config=config,
-                               images=args.images, progress=True, retry_errors=args.retry_errors)
+                               images=args.images, progress=True, retry_errors=args.retry_errors,
+                               campaign=campaign_name(args.detector))
     except StoreError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -239,7 +253,17 @@ def cmd_experiment(args) -> int:
     return 0
 
 
+def campaign_name(detector: str) -> str:
+    """The store's campaign of a detector: "niryo" for GR-ConvNet (as always), "niryo/NAME" else, so
+    both share one folder and `drake-grasp plot` sets them side by side."""
+    from drake_grasp.niryo.detectors import DEFAULT_DETECTOR
+    from drake_grasp.niryo.protocol import CAMPAIGN
+
+    return CAMPAIGN if detector == DEFAULT_DETECTOR else f"{CAMPAIGN}/{detector}"
+
+
 def cmd_plot(args) -> int:
+    from drake_grasp.niryo.detector_report import detector_table
     from drake_grasp.niryo.report import make_report
 
     try:
@@ -247,6 +271,10 @@ def cmd_plot(args) -> int:
     except (FileNotFoundError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    side = detector_table(args.run_dir)
+    if side:
+        rep["detectors"] = side
+        print(f"detectors side by side ({', '.join(side['detectors'])}): {side['table']}")
     print(f"wrote {len(rep['plots'])} plots and the tables in {rep['tables']}")
     _emit(args, {"plots": rep["plots"], "tables": rep["tables"]})
     return 0
@@ -262,7 +290,9 @@ def _perception_scenario(args):
             print(f"error: {e}", file=sys.stderr)
             return None
     else:
-        scenario = scenario_for_object(args.object, args.pose, args.seed)
+        from drake_grasp.cli.objects import resolve_objects
+
+        scenario = scenario_for_object(resolve_objects([args.object], "--object")[0], args.pose, args.seed)
     scenario.camera.enabled = True
     scenario.camera.depth_noise = not args.no_noise
     scenario.seed = args.seed
@@ -442,7 +472,7 @@ def cmd_detect(args) -> int:
 def add_commands(sub) -> None:
     """The Niryo system's top-level commands."""
     p = sub.add_parser("pick", help="pick one object with a grasp from its known geometry (no perception)")
-    p.add_argument("--object", choices=list(CATALOGUE), help="catalogue object")
+    p.add_argument("--object", help="catalogue object, object library entry or mesh/model file")
     p.add_argument("--pose", default="0", help="catalogue pose, by index or name (default 0)")
     p.add_argument("--seed", type=seed, default=0, help="seeds the object's pose jitter (+-3 mm, +-3 deg)")
     p.add_argument("--scenario", help="a scenario YAML file instead of the catalogue pose")
@@ -453,7 +483,8 @@ def add_commands(sub) -> None:
     p.set_defaults(func=cmd_pick)
 
     d = sub.add_parser("demo", help="the main job: the full GR-ConvNet pipeline, one trial per object")
-    d.add_argument("--objects", nargs="+", default=list(CATALOGUE), choices=list(CATALOGUE))
+    d.add_argument("--objects", nargs="+", default=list(CATALOGUE),
+                   help="catalogue objects, object library entries or mesh/model files (default: the catalogue)")
     d.add_argument("--out", default="runs/demo", help="output folder (a previous demo's outputs there are replaced)")
     d.add_argument("--force", action="store_true", help="replace the results in --out even if they are not a demo's")
     d.add_argument("--workers", type=count, default=2)
@@ -462,7 +493,7 @@ def add_commands(sub) -> None:
     d.set_defaults(func=cmd_demo)
 
     def perception_args(p):
-        p.add_argument("--object", default="cube", choices=list(CATALOGUE), help="object in the scene (default cube)")
+        p.add_argument("--object", default="cube", help="object in the scene (default cube): catalogue, library or file")
         p.add_argument("--pose", default="0", help="its catalogue pose")
         p.add_argument("--scenario", help="a scenario YAML file instead of --object/--pose")
         p.add_argument("--seed", type=seed, default=0, help="seeds the depth noise")
@@ -494,7 +525,12 @@ def add_experiment(sub) -> None:
     e = sub.add_parser("niryo", help="the Niryo GR-ConvNet protocol (5 objects x poses x 3 GDPs x 7 trials)",
                        description="The source's protocol: every object in each of its catalogue poses, seen from "
                                    "each grasp detection pose (GDP), 7 trials each; one SQLite row per trial.")
-    e.add_argument("--objects", nargs="+", default=list(CATALOGUE))
+    e.add_argument("--objects", nargs="+", default=list(CATALOGUE),
+                   help="catalogue objects, object library entries or mesh/model files; an imported object's "
+                        "protocol poses are its physics-checked rest poses (default: the catalogue)")
+    e.add_argument("--detector", default="grconvnet",
+                   help="grasp detector: a registered one (grconvnet, geometric) or package.module:factory "
+                        "(docs/objects.md); default grconvnet")
     e.add_argument("--poses", type=count, default=3, help="catalogue poses per object (default 3)")
     e.add_argument("--gdps", nargs="+", default=GDPS, choices=GDPS)
     e.add_argument("--trials", type=count, default=7, help="trials per scene and GDP (default 7)")

@@ -307,6 +307,8 @@ def marker_plate_sdf(marker_id: int) -> str:
 
 
 def object_sdf(model: obj.ObjectModel) -> str:
+    if isinstance(model, obj.MeshObject):  # imported from a file (core.mesh_import): its own SDF
+        return model.sdf_text()
     props = _proximity(model.mu, True, OBJECT_MODULUS, model.resolution, OBJECT_DISSIPATION)
     if model.mesh:
         vis = (

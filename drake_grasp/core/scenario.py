@@ -36,9 +36,13 @@ class ScenarioError(DrakeGraspError, ValueError):
 
 @dataclass
 class ObjectPlacement:
-    """One object of the catalogue on the table.
+    """One object on the table.
 
-    name: catalogue name (cube, cylinder, sphere, banana, drill). Required.
+    name: catalogue name (cube, cylinder, sphere, banana, drill) or an object library entry
+      (`drake-grasp object list`). Required unless `file` is given.
+    file: a mesh (OBJ, STL, PLY) or single-body SDF/URDF file instead of a name, relative to the
+      scenario file; imported once per content hash (core.library). With it: scale (file units ->
+      metres), mass (kg) or density (kg/m^3), mu (friction).
     pose: the catalogue rest pose, by name or index ("" = the first).
     xy: world x, y of the object origin in metres; omitted = random inside the workspace (seeded).
     yaw_deg: rotation about world z; omitted = the catalogue pose's yaw (random if xy is random).
@@ -48,6 +52,11 @@ class ObjectPlacement:
     pose: str = ""
     xy: Optional[list[float]] = None
     yaw_deg: Optional[float] = None
+    file: str = ""
+    scale: float = 1.0
+    mass: Optional[float] = None
+    density: Optional[float] = None
+    mu: Optional[float] = None
 
 
 @dataclass
@@ -162,12 +171,13 @@ def load_scenario(path: str | Path | None = None, *, data: str | None = None) ->
         if not isinstance(o, dict):
             raise ScenarioError(f"{source}: field objects[{i}] must be a mapping with at least 'name'")
         for key in _REQUIRED["objects[]"]:
-            if key not in o:
-                raise ScenarioError(f"{source}: field objects[{i}].{key} is missing (required)")
+            if key not in o and "file" not in o:
+                raise ScenarioError(f"{source}: field objects[{i}].{key} is missing (required, or give a file)")
     try:
         scenario = yaml_load_typed(schema=Scenario, data=data, allow_schema_with_no_yaml=True)
     except Exception as e:  # noqa: BLE001 - yaml_load_typed names an unknown field; typed_load_error a bad value's
         raise ScenarioError(f"{source}: {typed_load_error(Scenario, data, raw, e)}") from None
+    resolve_object_files(scenario, source, Path(path).parent if path is not None else None)
     validate(scenario, source)
     if len(scenario.objects) > 1:  # random spots that cannot all be found: said now, with the file
         try:
@@ -175,6 +185,22 @@ def load_scenario(path: str | Path | None = None, *, data: str | None = None) ->
         except ScenarioError as e:
             raise ScenarioError(f"{source}: {e}") from None
     return scenario
+
+
+def resolve_object_files(s: Scenario, source: str = "<scenario>", base=None) -> None:
+    """Each placement given by `file` gets the name of its import (core.library; imported once per
+    content hash); ScenarioError names the field when the file cannot be imported."""
+    from drake_grasp.core import library
+    from drake_grasp.core.mesh_import import ImportOptions
+
+    for i, o in enumerate(s.objects):
+        if not o.file:
+            continue
+        try:
+            o.name = library.resolve(o.file, ImportOptions(scale=o.scale, mass=o.mass, density=o.density, mu=o.mu),
+                                     base=base)
+        except DrakeGraspError as e:
+            raise ScenarioError(f"{source}: field objects[{i}].file: {e}") from None
 
 
 def validate(s: Scenario, source: str = "<scenario>") -> None:
@@ -233,7 +259,11 @@ def validate(s: Scenario, source: str = "<scenario>") -> None:
         if not o.name:
             fail(f"objects[{i}].name", "is missing (required)")
         if o.name not in objects.CATALOGUE:
-            fail(f"objects[{i}].name", f"unknown object {o.name!r}; the catalogue has {list(objects.CATALOGUE)}")
+            try:
+                objects.get_object(o.name)
+            except ValueError:
+                fail(f"objects[{i}].name", f"unknown object {o.name!r}; the catalogue has {list(objects.CATALOGUE)} "
+                                           f"and the object library ({objects.objects_dir()}) has no such entry")
         try:
             objects.get_object(o.name).rest_pose(o.pose or 0)
         except ValueError as e:

@@ -129,11 +129,20 @@ def make_station(scenario: Scenario, meshcat: Meshcat | None = None, name: str =
     for k, pl in enumerate(placements):
         key = f"{pl.name}_{k}" if pl.name in seen else pl.name  # several copies: a unique name each
         seen.add(pl.name)
-        objects.append(CellObject(key, RigidTransform(RollPitchYaw(pl.rpy), pl.xyz),
-                                  file=str(SDF_DIR / "objects" / f"{pl.name}.sdf")))
+        objects.append(CellObject(key, RigidTransform(RollPitchYaw(pl.rpy), pl.xyz), file=object_file(pl.name)))
     return build_station(scenario_cell(scenario, cell), objects, extra_directives=scenario_directives(scenario),
                          depth_noise=scenario.camera.depth_noise, seed=scenario.seed, scenario=scenario,
                          placements=placements, meshcat=meshcat, name=name)
+
+
+def object_file(name: str) -> str:
+    """The SDF of an object: sdf/objects/NAME.sdf for the catalogue, the entry's model.sdf for an
+    imported object (core.library)."""
+    from drake_grasp.core.objects import CATALOGUE, get_object
+
+    if name in CATALOGUE:
+        return str(SDF_DIR / "objects" / f"{name}.sdf")
+    return get_object(name).sdf_file()
 
 
 def set_initial_arm_positions(station: Station, root_context, q=None) -> None:

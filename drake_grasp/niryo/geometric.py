@@ -42,7 +42,9 @@ def top_down_rotation(axis_W: np.ndarray, p_W: np.ndarray) -> RotationMatrix:
 
 def grasp_candidates(model: ObjectModel, X_WO: RigidTransform) -> list[Grasp]:
     """Top-down grasps from the model's grasp sites, best first (high, near the centre of mass)."""
-    com_W = X_WO @ spatial_inertia(model.primitives, model.mass()).get_com()
+    # an imported object (core.objects.MeshObject) has no primitives; its O is its centre of mass
+    com_O = getattr(model, "com_O", None) if not model.primitives else None
+    com_W = X_WO @ (np.asarray(com_O) if com_O is not None else spatial_inertia(model.primitives, model.mass()).get_com())
     scored = []
     for site in model.grasp_sites:
         p_W = X_WO @ np.asarray(site.p_O, dtype=float)

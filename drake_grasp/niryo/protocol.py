@@ -22,7 +22,8 @@ def trial_seed(seed: int, key: str) -> int:
     return zlib.crc32(f"{seed}:{key}".encode()) & 0x7FFFFFFF
 
 
-def niryo_specs(objects, poses: int, gdps, trials: int, seed: int, approach: str = "vertical") -> list[TrialSpec]:
+def niryo_specs(objects, poses: int, gdps, trials: int, seed: int, approach: str = "vertical",
+                detector: str = "grconvnet") -> list[TrialSpec]:
     specs = []
     for obj in objects:
         n_poses = min(poses, len(get_object(obj).rest_poses))
@@ -30,7 +31,7 @@ def niryo_specs(objects, poses: int, gdps, trials: int, seed: int, approach: str
             for gdp in gdps:
                 for t in range(trials):
                     key = TrialSpec(obj, pose, gdp, t, 0, approach).key
-                    specs.append(TrialSpec(obj, pose, gdp, t, trial_seed(seed, key), approach))
+                    specs.append(TrialSpec(obj, pose, gdp, t, trial_seed(seed, key), approach, detector))
     return specs
 
 
@@ -59,12 +60,13 @@ def run_spec(spec: TrialSpec) -> tuple[dict, dict]:
 
 
 def run_campaign(specs: list[TrialSpec], out_dir, workers: int = 2, resume: bool = False, config: dict | None = None,
-                 images: bool = False, progress: bool = True, retry_errors: bool = False) -> list[dict]:
+                 images: bool = False, progress: bool = True, retry_errors: bool = False,
+                 campaign: str = CAMPAIGN) -> list[dict]:
     """workers >= 1: worker processes (one for a serial run; recycled, so memory stays flat);
     0: in this process (tests, debugging)."""
     images_dir = str(Path(out_dir) / "images") if images else None
     fn = run_spec if workers <= 0 else functools.partial(_run_with_images, images_dir)
-    return run_stored_campaign(out_dir, CAMPAIGN, config or {}, specs, fn, workers, resume, progress,
+    return run_stored_campaign(out_dir, campaign, config or {}, specs, fn, workers, resume, progress,
                                serial_init=lambda: _init_worker(images_dir), retry_errors=retry_errors)
 
 

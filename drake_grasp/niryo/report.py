@@ -71,7 +71,9 @@ def make_report(run_dir) -> dict:
     if not db.exists():
         raise FileNotFoundError(f"{db}: no results database (run `drake-grasp experiment niryo --out {run_dir}`)")
     store = ResultsStore(db, readonly=True)
-    records = store.records()
+    # the GR-ConvNet campaign ("niryo") when other detectors' campaigns share the store
+    # (niryo.detector_report compares them side by side)
+    records = store.records("niryo") if "niryo" in store.campaigns() else store.records()
     store.close()
     if not records:
         raise ValueError(f"{db}: no finished trials yet")

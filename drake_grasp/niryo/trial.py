@@ -51,6 +51,7 @@ class TrialSpec:
     trial: int
     seed: int
     approach: str = "vertical"
+    detector: str = "grconvnet"  # niryo.detectors: a registered name or package.module:factory
 
     @property
     def key(self) -> str:
@@ -111,7 +112,10 @@ def trial_scenario(spec: TrialSpec) -> Scenario:
     return s
 
 
-def build_niryo_diagram(scenario: Scenario, gdp: str, model, approach: str = "camera", meshcat=None) -> NiryoSystem:
+def build_niryo_diagram(scenario: Scenario, gdp: str, model, approach: str = "camera", meshcat=None,
+                        detector: str | None = None) -> NiryoSystem:
+    """detector: None = GR-ConvNet (`model`) in niryo.detector.GraspDetector; else a niryo.detectors
+    reference (registered name or package.module:factory) run behind the same ports."""
     station = make_station(scenario, meshcat=meshcat)
     sd = station.diagram
     camera = CameraModel.from_sensor(station.camera)
@@ -124,7 +128,12 @@ def build_niryo_diagram(scenario: Scenario, gdp: str, model, approach: str = "ca
     grab.set_name("frame_grabber")
     cal = b.AddSystem(ArucoCalibrator(camera, marker_specs(scenario), ws, triggered=True))
     cal.set_name("aruco_calibrator")
-    det = b.AddSystem(GraspDetector(camera, model=model, triggered=True))
+    if detector is None or detector == "grconvnet":
+        det = b.AddSystem(GraspDetector(camera, model=model, triggered=True))
+    else:  # another detector behind the interface (hook for niryo.detectors)
+        from drake_grasp.niryo.detectors import detector_system
+
+        det = b.AddSystem(detector_system(detector, camera))
     det.set_name("grasp_detector")
     est = b.AddSystem(GraspPoseEstimator(camera, approach))
     est.set_name("grasp_pose_estimator")
@@ -166,14 +175,16 @@ def default_model():
 def run_niryo_trial(spec: TrialSpec, model=None, image_out=None, record_html=None) -> NiryoTrialRecord:
     """One trial of the protocol, judged by the physics; never raises for a stage's failure."""
     wall0 = time.perf_counter()
-    model = model or default_model()
+    grconvnet = spec.detector == "grconvnet"
+    model = model or (default_model() if grconvnet else None)
     scenario = trial_scenario(spec)
     meshcat = None
     if record_html:
         from pydrake.geometry import Meshcat, MeshcatParams
 
         meshcat = Meshcat(MeshcatParams(host="localhost"))
-    sys_ = build_niryo_diagram(scenario, spec.gdp, model, spec.approach, meshcat)
+    sys_ = build_niryo_diagram(scenario, spec.gdp, model, spec.approach, meshcat,
+                               detector=None if grconvnet else spec.detector)
     diagram = sys_.diagram
     ctx = diagram.CreateDefaultContext()
     initialize_context(sys_.station, sys_.diff_ik, ctx)
