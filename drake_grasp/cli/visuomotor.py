@@ -159,9 +159,13 @@ def cmd_experiment(args) -> int:
 
     try:
         # the config file (default: the defaults), with the flags given laid over it
+        from drake_grasp.cli.objects import resolve_objects
+
+        objects = tuple(resolve_objects(args.objects, "--objects")) if args.objects else None
         config = load_config(args.config, scenario=args.scenario, method=args.method, trials=args.trials,
                              seed=args.seed, iterations=args.iterations, motion_noise=args.motion_noise,
-                             weights=None if args.weights is None else tuple(weight_paths(args.weights)))
+                             weights=None if args.weights is None else tuple(weight_paths(args.weights)),
+                             objects=objects)
         specs = visuomotor_specs(config.scenario, config.method, config.trials, config.seed, config.iterations,
                                  config.motion_noise, config=config)
     except ValueError as e:
@@ -214,6 +218,9 @@ def add_experiment(sub) -> None:
     e.add_argument("--print-config", action="store_true", help="print the configuration these options give, as "
                    "YAML (a starting point for a --config file), and run nothing")
     e.add_argument("--scenario", default=None, choices=SCENARIOS, help="the scene (default: the config's, single)")
+    e.add_argument("--objects", nargs="+", default=None,
+                   help="draw the scenes from these objects (catalogue names, object library entries or mesh/model "
+                        "files; clutter needs 5) instead of the default pool; recorded with their content hashes")
     e.add_argument("--method", default=None, choices=METHODS, help="the controller (default: the config's, ctr)")
     e.add_argument("--trials", type=count, default=None, help="trials (default: the config's, 400)")
     e.add_argument("--iterations", type=count, default=None, help="control iterations at most (default: the config's, 75)")

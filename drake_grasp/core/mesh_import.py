@@ -241,7 +241,7 @@ def _load_model_file(path: Path):
     info = {}
     if kind == ".sdf":
         mass = link.findtext("inertial/mass")
-        mu = link.findtext(".//{http://drake.mit.edu}mu_dynamic") or link.findtext(".//drake:mu_dynamic")
+        mu = link.findtext(".//{http://drake.mit.edu}mu_dynamic")
     else:
         el = link.find("inertial/mass")
         mass = el.get("value") if el is not None else None
@@ -463,7 +463,10 @@ def import_object(path, out_dir, name: str = "", options: ImportOptions = Import
         raise ObjectImportError(f"{source}: size implausible for a grasped object: {size.max():.3g} m across{hint}")
     if size.max() < MIN_SIZE_M:
         raise ObjectImportError(f"{source}: size implausible: {size.max() * 1000:.2g} mm across (pass --scale)")
-    if not (mesh.volume > 1e-9):
+    if not (abs(mesh.volume) > 1e-9):
+        raise ObjectImportError(f"{source}: the mesh encloses no volume ({mesh.volume:.3g} m^3): a flat or "
+                                "open surface is not a solid")
+    if mesh.volume < 0:  # inside out: turned the right way
         if mesh.volume < -1e-9:
             mesh.invert()
         else:

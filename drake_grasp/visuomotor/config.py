@@ -145,8 +145,18 @@ class VisuomotorConfig:
     controller: ControllerConfig = field(default_factory=ControllerConfig)
     policy: PolicyConfig = field(default_factory=PolicyConfig)
     noise_model: MotionNoise = field(default_factory=MotionNoise)
+    # the objects scenes are drawn from: catalogue names or object library entries (core.library),
+    # placed in their rest poses; empty: the default pool (the catalogue and the held-out shapes)
+    objects: tuple[str, ...] = ()
 
     def validate(self) -> None:
+        if self.objects:  # hook for imported objects: names must resolve, clutter needs five
+            from drake_grasp.core.objects import get_object
+
+            for name in self.objects:
+                get_object(name)
+            if self.scenario == "clutter" and len(set(self.objects)) < 5:
+                raise ValueError(f"objects: clutter scenes place 5 distinct objects; {len(set(self.objects))} given")
         if self.scenario not in SCENARIOS:
             raise ValueError(f"scenario {self.scenario!r}: choose one of {', '.join(SCENARIOS)}")
         if self.method not in METHODS:
@@ -262,6 +272,11 @@ def campaign_identity(config: VisuomotorConfig, trial0_seed: int | None, weights
                 "noise_model": as_plain(config.noise_model), "versions": dict(versions or code_versions())}
     if config.method in NETWORK_METHODS:
         identity["weights_sha256"] = list(weights_sha256 or [])
+    if config.objects:  # only when set: the default pool's identities are unchanged
+        from drake_grasp.core.library import object_hashes
+
+        identity["objects"] = list(config.objects)
+        identity["object_sha256"] = object_hashes(config.objects)
     return identity
 
 

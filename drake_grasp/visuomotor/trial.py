@@ -96,6 +96,8 @@ class VisuomotorSpec:
     controller: ControllerConfig = ControllerConfig()
     policy: PolicyConfig = PolicyConfig()
     noise_model: MotionNoise = MotionNoise()
+    # the config's objects: the pool scenes are drawn from (trial_pool); empty: the default pool
+    object_set: tuple[str, ...] = ()
 
     @property
     def key(self) -> str:
@@ -110,13 +112,20 @@ class VisuomotorSpec:
     def config(self) -> VisuomotorConfig:
         return VisuomotorConfig(scenario=self.scenario, method=self.method, iterations=self.iterations,
                                 motion_noise=self.motion_noise, weights=tuple(self.weights or ()),
-                                controller=self.controller, policy=self.policy, noise_model=self.noise_model)
+                                controller=self.controller, policy=self.policy, noise_model=self.noise_model,
+                                objects=tuple(self.object_set))
 
     def validate(self):
         self.config().validate()
 
 
-def trial_pool():
+def trial_pool(objects=()):
+    """key -> ObjectModel of the scenes' objects: the catalogue and the held-out shapes, or the
+    given catalogue names / object library entries (placed in their rest poses: the "@1" keys)."""
+    if objects:
+        from drake_grasp.core.objects import get_object
+
+        return {f"{name}@1": get_object(name) for name in objects}
     _, held = split_shapes(procedural_shapes())
     pool = {f"{m.name}@1": m for m in CATALOGUE.values()}  # "@": placed in their catalogue rest poses
     pool.update({m.name: m for m in held})
@@ -128,7 +137,7 @@ def trial_scene(spec: VisuomotorSpec, pool=None, attempt: int = 0):
     attempt number: a scene whose objects leave the table while settling is drawn again). The
     poses are as drawn, before settling (`build_visuomotor_diagram` settles them). The rng's stream
     goes on in the trial (the policies, the push)."""
-    pool = pool or trial_pool()
+    pool = pool or trial_pool(spec.object_set)
     rng = np.random.default_rng([spec.seed, 11] if attempt == 0 else [spec.seed, 11, attempt])
     n = 1 if spec.scenario == "single" else CLUTTER_OBJECTS
     placed = []
@@ -589,7 +598,7 @@ def specs_of(config: VisuomotorConfig) -> list[VisuomotorSpec]:
     weights = tuple(weight_paths(config.weights)) if config.weights else None
     return [VisuomotorSpec(config.scenario, config.method, t, trial_seed(config.seed, config.scenario, t),
                            config.iterations, config.motion_noise, weights, config.controller, config.policy,
-                           config.noise_model)
+                           config.noise_model, tuple(config.objects))
             for t in range(config.trials)]
 
 
