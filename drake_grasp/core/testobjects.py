@@ -57,6 +57,18 @@ def book():
     return trimesh.boolean.union([slab, spine], engine="manifold")
 
 
+def notebook():
+    """A pocket notebook: 7 x 11 cm, 2.5 cm thick, rounded spine; lying flat it is grasped across its
+    7 cm width (the 15 x 21 cm `book` lying flat is wider than the opening: only its edges are)."""
+    import trimesh
+
+    slab = trimesh.creation.box(extents=[0.07, 0.11, 0.025])
+    spine = trimesh.creation.cylinder(radius=0.0125, height=0.11, sections=32)
+    spine.apply_transform(trimesh.transformations.rotation_matrix(math.pi / 2, [1, 0, 0]))
+    spine.apply_translation([-0.035, 0.0, 0.0])
+    return trimesh.boolean.union([slab, spine], engine="manifold")
+
+
 def torus():
     """A 9 cm ring of 1.6 cm tube (outer diameter 9 cm, hole 5.8 cm)."""
     import trimesh
@@ -64,7 +76,7 @@ def torus():
     return trimesh.creation.torus(major_radius=0.037, minor_radius=0.008, major_sections=48, minor_sections=20)
 
 
-TEST_OBJECTS = {"mug": mug, "bottle": bottle, "book": book, "torus": torus}
+TEST_OBJECTS = {"mug": mug, "bottle": bottle, "book": book, "notebook": notebook, "torus": torus}
 
 
 def write_test_objects(folder, kinds=tuple(TEST_OBJECTS), suffix: str = ".obj") -> dict[str, Path]:
