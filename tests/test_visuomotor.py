@@ -96,7 +96,7 @@ def test_cli_names_bad_input(tmp_path, capsys):
 
     assert main(["experiment", "visuomotor", "--iterations", "0", "--trials", "2", "--out", str(tmp_path)]) == 2
     assert "argument --iterations: must be >= 1, not 0" in capsys.readouterr().err
-    assert main(["train", "visuomotor", "--data", str(tmp_path / "none")]) == 2
+    assert main(["train", "visuomotor", "--data", str(tmp_path / "none"), "--out", str(tmp_path / "w.pt")]) == 2
     assert "no chunk_*.npz files" in capsys.readouterr().err
     assert main(["eval", "visuomotor", "--data", str(tmp_path), "--weights", str(tmp_path / "w.pt")]) == 2
     assert "weights file not found" in capsys.readouterr().err
