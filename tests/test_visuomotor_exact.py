@@ -1,0 +1,51 @@
+"""Speed-ups keep results to the bit (issue 32): whole trial records and dataset chunks compared
+exactly with what the code before them produced.
+
+- tests/golden/visuomotor_exact_records.json: the records (every field but the wall times) of nine
+  trials run by commit 047eb5f (before the issue 32 changes): the six golden trials of
+  results/visuomotor_m2h2 and three more (clutter-moving ctr, clutter oracle). Four run by default
+  (~40 s), all nine with DRAKE_GRASP_EXACT_ALL=1.
+- tests/golden/visuomotor_dataset_digests.json: SHA-256 of every array of dataset chunks 0 and 3 of
+  seed 7 written by that commit's `dataset._chunk` (depth images, offsets, cost labels, hands, ...).
+"""
+
+import hashlib
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+GOLDEN = Path(__file__).parent / "golden"
+RECORDS = json.loads((GOLDEN / "visuomotor_exact_records.json").read_text())
+DEFAULT_KEYS = {"clutter/ctr/noise/0000", "clutter-moving/ctr/clean/0000", "clutter-moving/ctr/clean/0001",
+                "clutter/oracle/clean/0000"}
+CASES = [c for c in RECORDS if os.environ.get("DRAKE_GRASP_EXACT_ALL") or c["record"]["key"] in DEFAULT_KEYS]
+
+
+@pytest.mark.parametrize("case", CASES, ids=lambda c: c["record"]["key"])
+def test_trial_record_is_bit_identical(case):
+    import torch
+
+    from drake_grasp.visuomotor.trial import VisuomotorSpec, run_trial_record
+
+    torch.set_num_threads(1)  # as the campaign workers (and the reference run)
+    rec = run_trial_record(VisuomotorSpec(**case["spec"]))
+    got = {k: v for k, v in rec.items() if k not in ("wall_s", "sim_wall_s")}
+    # through JSON as the reference went (floats round-trip exactly)
+    assert json.loads(json.dumps(got, sort_keys=True)) == case["record"]
+
+
+def test_dataset_chunks_are_bit_identical():
+    from drake_grasp.visuomotor import dataset as D
+
+    want = json.loads((GOLDEN / "visuomotor_dataset_digests.json").read_text())
+    D._init()
+    with tempfile.TemporaryDirectory() as out:
+        for c, digests in want.items():
+            D._chunk((out, int(c), 7))
+            z = np.load(Path(out) / f"chunk_{int(c):05d}.npz")
+            got = {k: hashlib.sha256(np.ascontiguousarray(z[k]).tobytes()).hexdigest() for k in sorted(z.files)}
+            assert got == digests, f"chunk {c}: arrays differ: {sorted(k for k in got if got[k] != digests.get(k))}"
