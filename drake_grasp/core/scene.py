@@ -67,6 +67,7 @@ class SceneRenderer:
         self.noise = DepthNoiseModel()
         for key in self.pool:
             self._park(key)
+        self._shown: set = set()  # the keys whose bodies are in view (not parked)
 
     def _park(self, key: str):
         k = list(self.pool).index(key)
@@ -84,7 +85,27 @@ class SceneRenderer:
         depth = np.array(self.sensor.depth_image_32F_output_port().Eval(self._sensor_ctx).data[:, :, 0])
         if noise:
             depth = self.noise.apply(depth, rng or np.random.default_rng(0))
+        self._shown = {p.key for p in placed}
         return rgb, depth
+
+    def show(self, placed: list[Placed]) -> None:
+        """Puts the placed objects in view and parks the others (only those shown before move):
+        a scene seen from several poses is set once (`render_depth`)."""
+        for key in self._shown - {p.key for p in placed}:
+            self._park(key)
+        for p in placed:
+            self.plant.SetFreeBodyPose(self._plant_ctx, self._bodies[p.key], RigidTransform(p.X_WO))
+        self._shown = {p.key for p in placed}
+
+    def render_depth(self, X_WC: RigidTransform, rng: np.random.Generator | None = None,
+                     noise: bool = True) -> np.ndarray:
+        """Depth (H, W) float32 of the scene `show` set, seen from X_WC: the depth `render` gives
+        for it, without rendering the RGB image."""
+        self.sensor.SetX_PB(self._sensor_ctx, X_WC)
+        depth = np.array(self.sensor.depth_image_32F_output_port().Eval(self._sensor_ctx).data[:, :, 0])
+        if noise:
+            depth = self.noise.apply(depth, rng or np.random.default_rng(0))
+        return depth
 
 
 def resting_pose(model: ObjectModel, rpy, yaw: float, xy) -> np.ndarray:

@@ -111,6 +111,7 @@ def scene_images(rng, placed, renderer, grasps, n_images: int, noise: bool = Tru
     cost = np.zeros((n_images, K), np.float32)
     hands = np.zeros((n_images, 3), np.float32)
     heights = np.zeros(n_images, np.float32)
+    renderer.show(placed)  # the objects once; only the camera moves between the views
     for j in range(n_images):
         target = placed[int(rng.integers(len(placed)))]
         c = target.X_WO[:2, 3] + np.clip(rng.normal(0, 0.025, 2), -OFFSET_XY, OFFSET_XY)
@@ -118,7 +119,7 @@ def scene_images(rng, placed, renderer, grasps, n_images: int, noise: bool = Tru
         dist = rng.uniform(*CAMERA_DISTANCE)
 
         tcp_z = object_top(target.model, target.X_WO) + dist - CAMERA_BEHIND_TCP
-        _, d = renderer.render(placed, hand_camera_pose(hand, tcp_z), rng, noise=noise)
+        d = renderer.render_depth(hand_camera_pose(hand, tcp_z), rng, noise=noise)  # no RGB: not stored
         o = np.vstack([sample_offsets(rng, K // 2), offsets_near_grasps(rng, hand, grasps.poses, K - K // 2)])
         depth[j] = np.where(np.isfinite(d), d, 0.0)
         offsets[j] = o
