@@ -69,6 +69,28 @@ def offset_features(offsets: torch.Tensor, frequencies: int = 0) -> torch.Tensor
     return torch.stack(terms, -1)
 
 
+def _plain_max_pool(layer) -> bool:
+    """A MaxPool2d of a square int kernel, stride = kernel, no padding, dilation or ceil mode."""
+    return (isinstance(layer, nn.MaxPool2d) and isinstance(layer.kernel_size, int)
+            and layer.stride in (layer.kernel_size, None) and layer.padding == 0 and layer.dilation == 1
+            and not layer.ceil_mode and not layer.return_indices)
+
+
+def max_pool_exact(x: torch.Tensor, k: int) -> torch.Tensor:
+    """F.max_pool2d(x, k) (stride k, floor mode) as elementwise maxima of the k x k strided views:
+    a maximum is exact whatever its order, so the result is max_pool2d's to the bit (NaN included:
+    both propagate it)."""
+    h, w = x.shape[-2] // k * k, x.shape[-1] // k * k
+    x = x[..., :h, :w]
+    cols = x[..., 0::k]
+    for j in range(1, k):
+        cols = torch.maximum(cols, x[..., j::k])
+    out = cols[..., 0::k, :]
+    for i in range(1, k):
+        out = torch.maximum(out, cols[..., i::k, :])
+    return out
+
+
 class CostToGoNet(nn.Module):
     def __init__(self, config: CostToGoConfig | None = None):
         super().__init__()
@@ -91,10 +113,22 @@ class CostToGoNet(nn.Module):
             nn.init.zeros_(self.fc1_gate.bias)
         self.fc2 = nn.Linear(c.hidden, 1)
 
+    def convolutions(self, depth: torch.Tensor) -> torch.Tensor:
+        """self.conv(depth); without autograd its max-poolings are taken as the maximum of strided
+        views (`max_pool_exact`: the same values to the bit, several times faster than torch's CPU
+        max_pool2d on one thread). With autograd (training) the layers run as they are: the
+        gradient of a tie differs between the two."""
+        if torch.is_grad_enabled():
+            return self.conv(depth)
+        x = depth
+        for layer in self.conv:
+            x = max_pool_exact(x, layer.kernel_size) if _plain_max_pool(layer) else layer(x)
+        return x
+
     def image_features(self, depth: torch.Tensor) -> torch.Tensor:
         """(B, 1, 64, 64) encoded depth -> the image part of the first FC layer: (B, hidden), or with
         offset_gate (B, hidden * (1 + offset encoding size)), the bias and the image's offset weights."""
-        a = self.fc1_image(self.conv(depth).flatten(1))
+        a = self.fc1_image(self.convolutions(depth).flatten(1))
         if self.config.offset_gate:
             return torch.cat([a, self.fc1_gate(a)], 1)
         return a
