@@ -148,12 +148,22 @@ def profile_trials(scenario: str, method: str, trials: int, seed: int = 0) -> di
             "rows": table(clock, wall, trials, "trial")}
 
 
+def warm_grasp_cache(D) -> None:
+    """The antipodal grasps of every pool model sampled once (cost.object_grasps caches them per
+    process): a long generation's steady state, where each model's first use is long past."""
+    from drake_grasp.visuomotor.cost import object_grasps
+
+    for model in D._W["renderer"].pool.values():
+        object_grasps(model)
+
+
 def profile_dataset(chunks: int, seed: int = 0) -> dict:
     from drake_grasp.visuomotor import dataset as D
 
     clock = Clock()
     instrument_dataset(clock)
     D._init()
+    warm_grasp_cache(D)
     out = tempfile.mkdtemp(prefix="vm_profile_")
     D._chunk((out, chunks, seed))  # warm: VTK, the object grasp cache of its models
     clock.reset()
