@@ -11,6 +11,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from pydrake.geometry import PerceptionProperties, Role, RoleAssign
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.parsing import ModelDirectives, ProcessModelDirectives
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
@@ -37,7 +38,12 @@ class Placed:
 
 
 class SceneRenderer:
-    def __init__(self, pool: dict[str, ObjectModel], scenario: Scenario | None = None):
+    """render_parked=False: parked objects are also taken out of the renderer (their perception
+    role removed in the context, given back by `show`), so that a view renders only what is in it;
+    for views whose depth range ends above PARK_Z (a parked object is then no pixel of theirs),
+    the images are those of the default."""
+
+    def __init__(self, pool: dict[str, ObjectModel], scenario: Scenario | None = None, render_parked: bool = True):
         scenario = scenario or Scenario()
         self.scenario = scenario
         builder = DiagramBuilder()
@@ -68,6 +74,14 @@ class SceneRenderer:
         for key in self.pool:
             self._park(key)
         self._shown: set = set()  # the keys whose bodies are in view (not parked)
+        self._render_parked = render_parked
+        self._scene_graph, self._sg_ctx = scene_graph, scene_graph.GetMyMutableContextFromRoot(self.context)
+        inspector = scene_graph.model_inspector()
+        self._perception = {key: [(g, PerceptionProperties(inspector.GetPerceptionProperties(g)))
+                                  for g in inspector.GetGeometries(plant.GetBodyFrameIdOrThrow(b.index()),
+                                                                   Role.kPerception)]
+                            for key, b in self._bodies.items()}
+        self._rendered = set(self.pool)  # the keys whose geometry the renderer has
 
     def _park(self, key: str):
         k = list(self.pool).index(key)
@@ -76,10 +90,13 @@ class SceneRenderer:
     def render(self, placed: list[Placed], X_WC: RigidTransform, rng: np.random.Generator | None = None,
                noise: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """RGB (H, W, 3) uint8 and depth (H, W) float32 of the placed objects seen from X_WC."""
-        for key in self.pool:
-            self._park(key)
-        for p in placed:
-            self.plant.SetFreeBodyPose(self._plant_ctx, self._bodies[p.key], RigidTransform(p.X_WO))
+        if self._render_parked:
+            for key in self.pool:
+                self._park(key)
+            for p in placed:
+                self.plant.SetFreeBodyPose(self._plant_ctx, self._bodies[p.key], RigidTransform(p.X_WO))
+        else:
+            self.show(placed)
         self.sensor.SetX_PB(self._sensor_ctx, X_WC)
         rgb = np.array(self.sensor.color_image_output_port().Eval(self._sensor_ctx).data[:, :, :3])
         depth = np.array(self.sensor.depth_image_32F_output_port().Eval(self._sensor_ctx).data[:, :, 0])
@@ -96,6 +113,15 @@ class SceneRenderer:
         for p in placed:
             self.plant.SetFreeBodyPose(self._plant_ctx, self._bodies[p.key], RigidTransform(p.X_WO))
         self._shown = {p.key for p in placed}
+        if not self._render_parked:
+            source = self.plant.get_source_id()
+            for key in self._rendered - self._shown:
+                for g, _ in self._perception[key]:
+                    self._scene_graph.RemoveRole(self._sg_ctx, source, g, Role.kPerception)
+            for key in self._shown - self._rendered:
+                for g, props in self._perception[key]:
+                    self._scene_graph.AssignRole(self._sg_ctx, source, g, props, RoleAssign.kNew)
+            self._rendered = set(self._shown)
 
     def render_depth(self, X_WC: RigidTransform, rng: np.random.Generator | None = None,
                      noise: bool = True) -> np.ndarray:

@@ -96,7 +96,8 @@ def _init():
     sc = visuomotor_scenario()
     sc.workspace.center = list(WORKSPACE_CENTER)
     _W["seen"], _W["unseen"] = list(seen), list(unseen)
-    _W["renderer"] = SceneRenderer({**seen, **unseen}, sc)
+    # the wrist views' depth ends (z_far 1.5 m) above the parked objects: they need not be rendered
+    _W["renderer"] = SceneRenderer({**seen, **unseen}, sc, render_parked=False)
 
 
 def place_scene(rng, keys, n: int, renderer):
