@@ -86,6 +86,14 @@ def make_ur5e_control_plant() -> MultibodyPlant:
     return plant
 
 
+@lru_cache(maxsize=1)
+def shared_ur5e_control_plant() -> MultibodyPlant:
+    """One `make_ur5e_control_plant()` per process, for the trials' IK and differential IK: a
+    finalized plant is only read by them (each makes its own Context), so the URDF is parsed once
+    rather than once per trial."""
+    return make_ur5e_control_plant()
+
+
 def visuomotor_scenario(seed: int = 0, depth_noise: bool = True, time_step: float = 0.01) -> Scenario:
     """The cell's plant config (with `time_step`) and camera (with or without depth noise)."""
     cell = _ur5e_cell()
@@ -132,7 +140,7 @@ def hold_arm(station: Station, station_context, q) -> None:
 
 def solve_arm_for_tcp(X_WT: RigidTransform, q_seed=UR5E_HOME, control_plant: MultibodyPlant | None = None) -> np.ndarray:
     """Joint positions putting the TCP at X_WT (position within 1 mm, orientation within ~0.5 deg)."""
-    plant = control_plant or make_ur5e_control_plant()
+    plant = control_plant or shared_ur5e_control_plant()
     ik = InverseKinematics(plant)
     tcp = plant.GetFrameByName("tcp")
     p = X_WT.translation()

@@ -58,7 +58,7 @@ from drake_grasp.visuomotor.record import (  # noqa: F401  (failure_kind, summar
 )
 from drake_grasp.visuomotor.station import (
     CAMERA_BEHIND_TCP, UR5E_LOWER, UR5E_UPPER, UR5E_VELOCITY_LIMITS, WORKSPACE_CENTER, hold_arm,
-    make_ur5e_control_plant, make_ur5e_station, set_arm_positions, solve_arm_for_tcp, visuomotor_scenario,
+    make_ur5e_station, set_arm_positions, shared_ur5e_control_plant, solve_arm_for_tcp, visuomotor_scenario,
 )
 
 CLUTTER_OBJECTS = 5
@@ -258,7 +258,7 @@ def build_visuomotor_diagram(spec: VisuomotorSpec, model=None, meshcat=None, poo
     spec.validate()
     if model is None and spec.method in NETWORK_METHODS and policy is None:
         model = default_model(spec.weights, spec.policy.ensemble)
-    control_plant = make_ur5e_control_plant()
+    control_plant = shared_ur5e_control_plant()
     for attempt in range(SCENE_ATTEMPTS):
         placed, start, rng = trial_scene(spec, pool, attempt=attempt)
         scenario = visuomotor_scenario(seed=spec.seed) if time_step is None else \
