@@ -134,10 +134,26 @@ class SceneRenderer:
         return depth
 
 
+_SURFACE: dict = {}
+
+
+def surface_points(model: ObjectModel) -> np.ndarray:
+    """model.surface_points() (read-only), computed once per model object: drawing a scene asks
+    for it hundreds of times."""
+    hit = _SURFACE.get(id(model))
+    if hit is None or hit[0] is not model:
+        if len(_SURFACE) > 4096:
+            _SURFACE.clear()
+        pts = model.surface_points()
+        pts.setflags(write=False)
+        hit = _SURFACE[id(model)] = (model, pts)
+    return hit[1]
+
+
 def resting_pose(model: ObjectModel, rpy, yaw: float, xy) -> np.ndarray:
     """X_WO of the model resting on the table with orientation rpy (then yaw about world z)."""
     R0 = _rpy_matrix(rpy)
-    z = -float((model.surface_points() @ R0.T)[:, 2].min())
+    z = -float((surface_points(model) @ R0.T)[:, 2].min())
     Rz = _rpy_matrix((0.0, 0.0, yaw))
     X = np.eye(4)
     X[:3, :3] = Rz @ R0
@@ -146,7 +162,7 @@ def resting_pose(model: ObjectModel, rpy, yaw: float, xy) -> np.ndarray:
 
 
 def footprint_radius(model: ObjectModel, X_WO: np.ndarray) -> float:
-    pts = model.surface_points() @ X_WO[:3, :3].T
+    pts = surface_points(model) @ X_WO[:3, :3].T
     return float(np.max(np.linalg.norm(pts[:, :2], axis=1)))
 
 

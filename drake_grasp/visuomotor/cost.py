@@ -36,6 +36,7 @@ import numpy as np
 from drake_grasp.core.geometry import wrap_half_turn  # noqa: F401  (re-exported)
 from drake_grasp.core.antipodal import AntipodalGrasps, grasps_in_world, sample_antipodal
 from drake_grasp.core.objects import ObjectModel
+from drake_grasp.core.scene import surface_points
 
 METRIC_VERSION = 2  # of hand_distance (recorded in data collections and network configs)
 ALONG_WEIGHT = 0.5  # an error along the grasp's closing axis, per metre across it
@@ -131,7 +132,7 @@ def object_grasps(model: ObjectModel, n_samples: int = 400) -> AntipodalGrasps:
 
 
 def object_top(model: ObjectModel, X_WO: np.ndarray) -> float:
-    return float((model.surface_points() @ X_WO[:3, :3].T + X_WO[:3, 3])[:, 2].max())
+    return float((surface_points(model) @ X_WO[:3, :3].T + X_WO[:3, 3])[:, 2].max())
 
 
 def true_grasps(scene: list[tuple[ObjectModel, np.ndarray]], table_z: float = 0.0,

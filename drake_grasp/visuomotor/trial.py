@@ -20,6 +20,7 @@ approach stopped, timing.
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 import traceback
@@ -117,6 +118,13 @@ class VisuomotorSpec:
 
 
 def trial_pool():
+    """The trial scenes' objects, key -> ObjectModel (a new dict of the same, immutable, models on
+    every call: made once per process)."""
+    return dict(_trial_pool())
+
+
+@functools.lru_cache(maxsize=1)
+def _trial_pool():
     _, held = split_shapes(procedural_shapes())
     pool = {f"{m.name}@1": m for m in CATALOGUE.values()}  # "@": placed in their catalogue rest poses
     pool.update({m.name: m for m in held})
