@@ -91,10 +91,12 @@ def stats(xs) -> dict:
 def figure(name: str, unit: str, old: list, new: list, identical: bool, better: str, target: float | None) -> dict:
     o, n = stats(old), stats(new)
     ratio = n["median"] / o["median"]
+    paired = float(np.median(np.asarray(new, float) / np.asarray(old, float)))  # the same work, run back to back
     met = None
     if target is not None:
         met = bool(identical and (ratio <= target if better == "lower" else ratio >= target))
-    return {"figure": name, "unit": unit, "old": o, "new": n, "ratio_new_over_old": ratio, "better": better,
+    return {"figure": name, "unit": unit, "old": o, "new": n, "ratio_new_over_old": ratio,
+            "paired_ratio_median": paired, "better": better,
             "target_ratio": target, "identical_results": identical, "target_met": met}
 
 
@@ -110,13 +112,15 @@ def run_profile(pythonpath: Path, args: list[str]) -> dict | None:
 
 
 def markdown(result: dict) -> str:
-    lines = ["| figure | old median | old p95 | new median | new p95 | new / old | target | identical results | met |",
-             "|---|---:|---:|---:|---:|---:|---:|:---:|:---:|"]
+    lines = ["| figure | old median | old p95 | new median | new p95 | new / old (medians) | new / old (pairs' median) "
+             "| target | identical results | met |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|:---:|:---:|"]
     for f in result["figures"]:
         t = "" if f["target_ratio"] is None else ("<= " if f["better"] == "lower" else ">= ") + f"{f['target_ratio']:g}x"
         met = "" if f["target_met"] is None else ("yes" if f["target_met"] else "no")
         lines.append(f"| {f['figure']} ({f['unit']}, n={f['new']['n']}) | {f['old']['median']:.2f} | {f['old']['p95']:.2f} | "
-                     f"{f['new']['median']:.2f} | {f['new']['p95']:.2f} | {f['ratio_new_over_old']:.2f}x | {t} | "
+                     f"{f['new']['median']:.2f} | {f['new']['p95']:.2f} | {f['ratio_new_over_old']:.2f}x | "
+                     f"{f['paired_ratio_median']:.2f}x | {t} | "
                      f"{'yes' if f['identical_results'] else 'NO'} | {met} |")
     return "\n".join(lines)
 
