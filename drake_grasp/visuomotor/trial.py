@@ -20,6 +20,7 @@ approach stopped, timing.
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 import traceback
@@ -38,7 +39,7 @@ from pydrake.systems.primitives import ConstantValueSource
 from drake_grasp.core.camera import CameraModel
 from drake_grasp.core.control import make_diff_ik
 from drake_grasp.core.errors import WeightsError
-from drake_grasp.core.objects import CATALOGUE
+from drake_grasp.core.objects import CATALOGUE, get_object
 from drake_grasp.core.outcome import JudgedPhases, OutcomeMonitor
 from drake_grasp.core.paths import DEFAULT_VISUOMOTOR_NETWORKS, MODELS_DIR
 from drake_grasp.core.scene import footprint_radius, place_objects
@@ -58,7 +59,7 @@ from drake_grasp.visuomotor.record import (  # noqa: F401  (failure_kind, summar
 )
 from drake_grasp.visuomotor.station import (
     CAMERA_BEHIND_TCP, UR5E_LOWER, UR5E_UPPER, UR5E_VELOCITY_LIMITS, WORKSPACE_CENTER, hold_arm,
-    make_ur5e_control_plant, make_ur5e_station, set_arm_positions, solve_arm_for_tcp, visuomotor_scenario,
+    make_ur5e_station, set_arm_positions, shared_ur5e_control_plant, solve_arm_for_tcp, visuomotor_scenario,
 )
 
 CLUTTER_OBJECTS = 5
@@ -120,12 +121,16 @@ class VisuomotorSpec:
 
 
 def trial_pool(objects=()):
-    """key -> ObjectModel of the scenes' objects: the catalogue and the held-out shapes, or the
-    given catalogue names / object library entries (placed in their rest poses: the "@1" keys)."""
+    """key -> ObjectModel of the scenes' objects: the catalogue and the held-out shapes (a new dict of
+    the same, immutable, models on every call: made once per process), or the given catalogue names /
+    object library entries (placed in their rest poses: the "@1" keys)."""
     if objects:
-        from drake_grasp.core.objects import get_object
-
         return {f"{name}@1": get_object(name) for name in objects}
+    return dict(_trial_pool())
+
+
+@functools.lru_cache(maxsize=1)
+def _trial_pool():
     _, held = split_shapes(procedural_shapes())
     pool = {f"{m.name}@1": m for m in CATALOGUE.values()}  # "@": placed in their catalogue rest poses
     pool.update({m.name: m for m in held})
@@ -267,7 +272,7 @@ def build_visuomotor_diagram(spec: VisuomotorSpec, model=None, meshcat=None, poo
     spec.validate()
     if model is None and spec.method in NETWORK_METHODS and policy is None:
         model = default_model(spec.weights, spec.policy.ensemble)
-    control_plant = make_ur5e_control_plant()
+    control_plant = shared_ur5e_control_plant()
     for attempt in range(SCENE_ATTEMPTS):
         placed, start, rng = trial_scene(spec, pool, attempt=attempt)
         scenario = visuomotor_scenario(seed=spec.seed) if time_step is None else \
