@@ -85,7 +85,7 @@ WORKSPACE_SIZE = 0.15  # definition 2.1: a 15x15 cm square
 MARKER_SIZE = 0.07  # the public Niryo code uses a 7 cm ArUco marker
 MARKER_MARGIN = 0.010  # white border around the black marker square
 MARKER_DICT = "DICT_4X4_50"
-MARKER_IDS = (0, 1)  # one plate each side of the workspace: every GDP sees at least one
+MARKER_IDS = (0, 1, 2, 3)  # a ring of plates around the workspace (core.scenario): every GDP sees two
 MARKER_THICKNESS = 0.003
 MARKER_TEXTURE_PX = 600  # pixels across the black square
 

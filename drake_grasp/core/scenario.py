@@ -60,7 +60,7 @@ class WorkspaceConfig:
 
 @dataclass
 class MarkerConfig:
-    """One ArUco plate: marker id (DICT_4X4_50; plates exist for ids 0 and 1) and the pose of its
+    """One ArUco plate: marker id (DICT_4X4_50; plates exist for ids 0-3, core.assets.MARKER_IDS) and the pose of its
     marker frame (OpenCV convention: x right, y up on the marker, z out of its face) in the world."""
 
     id: int = 0
@@ -69,9 +69,11 @@ class MarkerConfig:
 
 
 def _default_markers() -> list:
-    # One each side of the workspace, 13 cm from its centre: the perpendicular view sees both,
-    # each lateral view the far one.
-    return [MarkerConfig(0, [0.26, -0.13, 0.003]), MarkerConfig(1, [0.26, 0.13, 0.003])]
+    # A ring 13 cm from the workspace centre, at -90, +90, +30 and -30 degrees (0 = away from the
+    # robot): the perpendicular view sees 0 and 1, the right view 1 and 2, the left view 0 and 3,
+    # so an object that hides one plate leaves another.
+    return [MarkerConfig(0, [0.26, -0.13, 0.003]), MarkerConfig(1, [0.26, 0.13, 0.003]),
+            MarkerConfig(2, [0.3726, 0.065, 0.003]), MarkerConfig(3, [0.3726, -0.065, 0.003])]
 
 
 @dataclass
