@@ -46,6 +46,23 @@ def test_extrinsics_within_bounds_at_each_gdp(gdp):
     assert err["centre_error_px"] <= 3.0
 
 
+@pytest.mark.parametrize("gdp", GDP_NAMES)
+def test_any_visible_marker_of_the_ring_calibrates(gdp):
+    """The ring (four plates): each GDP sees two, and each of them alone calibrates within bounds
+    (an object may hide the other)."""
+    s = noisy_scenario()
+    capture = capture_at_gdp(gdp, s)
+    ws = np.array([*s.workspace.center, 0.0])
+    specs = marker_specs(s)
+    full = calibrate(capture.rgb, capture.depth, capture.camera, specs, ws)
+    assert len(full.marker_ids) >= 2, full.marker_ids
+    for i in full.marker_ids:
+        r = calibrate(capture.rgb, capture.depth, capture.camera, [m for m in specs if m.id == i], ws)
+        err = calibration_errors(r, capture, ws)
+        assert r.found and r.marker_ids == [i]
+        assert err["translation_error_mm"] <= 5.0 and err["rotation_error_deg"] <= 1.5, (i, err)
+
+
 def test_marker_out_of_view_is_a_status():
     s = noisy_scenario()
     capture = capture_at_gdp([2.5, 0.0, 0.0, 0.0, -1.57, 0.0], s)  # looking at the table behind the robot
@@ -56,8 +73,8 @@ def test_marker_out_of_view_is_a_status():
 
 def test_occluded_markers_are_a_status():
     s = noisy_scenario()
-    # both plates below the table top: the table hides them from the camera
-    s.markers = [MarkerConfig(0, [0.26, -0.13, -0.02]), MarkerConfig(1, [0.26, 0.13, -0.02])]
+    # every plate below the table top: the table hides them from the camera
+    s.markers = [MarkerConfig(m.id, [m.xyz[0], m.xyz[1], -0.02]) for m in s.markers]
     capture, result, _ = calibrate_gdp("perpendicular", s)
     assert not result.found and result.X_WC is None
 

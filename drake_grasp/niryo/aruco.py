@@ -56,7 +56,7 @@ class CalibrationResult:
     workspace_center_C: np.ndarray | None = None
     workspace_center_px: np.ndarray | None = None
     marker_ids: list = field(default_factory=list)
-    method: str = ""  # "corners+depth" or "pnp"
+    method: str = ""  # "corners+depth", "pnp", or "stored" (the GDP's empty-workspace calibration)
     reprojection_px: float | None = None
     corners_px: dict = field(default_factory=dict)  # id -> (4, 2) detected corners
     wall_s: tuple | None = None  # (start, end) perf_counter of the computation, when triggered
@@ -189,6 +189,17 @@ def calibrate(
     return CalibrationResult(True, "found", X_WC, wc_C, wc_px, ids, method, err, found)
 
 
+def stored_result(stored: CalibrationResult, camera: CameraModel, p_W_workspace, reason: str) -> CalibrationResult:
+    """The fallback a real cell uses when every marker is hidden: the camera's pose at this GDP as
+    calibrated once with an empty workspace (the wrist camera's pose at a GDP is fixed by the arm's
+    kinematics, up to its repeatability). The workspace centre is projected through it."""
+    X_CW = stored.X_WC.inverse()
+    wc_C = X_CW @ np.asarray(p_W_workspace, dtype=float)
+    wc_px = camera.project(wc_C) if wc_C[2] > 0 else None
+    return CalibrationResult(True, f"markers hidden ({reason}): the GDP's stored calibration", stored.X_WC, wc_C, wc_px,
+                             list(stored.marker_ids), "stored", stored.reprojection_px)
+
+
 class ArucoCalibrator(LeafSystem):
     """rgb_image, depth_image -> X_WC, workspace_center_px, status (a CalibrationResult).
 
@@ -196,11 +207,19 @@ class ArucoCalibrator(LeafSystem):
     once, on the first tick (`trigger_period`) where the "trigger" input exceeds 0.5, when
     `triggered` (the pipeline calibrates once per GDP, when the arm has settled there); and whenever
     `calibrate_now(context)` is called. The "state" output is 0 before, 1 found, -1 not found.
+
+    stored: a found CalibrationResult of this view taken beforehand (an empty workspace, see
+    niryo.gdp.stored_calibration), used when no marker is found (method "stored"); None: not
+    finding a marker stays a failure.
     """
 
     def __init__(self, camera: CameraModel, markers: list[MarkerSpec], p_W_workspace, period: float | None = None,
-                 use_depth: bool = True, triggered: bool = False, trigger_period: float = 0.01):
+                 use_depth: bool = True, triggered: bool = False, trigger_period: float = 0.01,
+                 stored: CalibrationResult | None = None):
         super().__init__()
+        if stored is not None and not stored.found:
+            raise ValueError("ArucoCalibrator: the stored calibration must be a found one")
+        self._stored = stored
         self._camera = camera
         self._markers = list(markers)
         self._p_ws = np.asarray(p_W_workspace, dtype=float)
@@ -228,7 +247,10 @@ class ArucoCalibrator(LeafSystem):
     def _compute(self, context) -> CalibrationResult:
         rgb = self._rgb.Eval(context).data
         depth = self._depth.Eval(context).data[:, :, 0] if self._depth.HasValue(context) else None
-        return calibrate(rgb, depth, self._camera, self._markers, self._p_ws, self._use_depth)
+        result = calibrate(rgb, depth, self._camera, self._markers, self._p_ws, self._use_depth)
+        if not result.found and self._stored is not None:
+            return stored_result(self._stored, self._camera, self._p_ws, result.reason)
+        return result
 
     def _update(self, context, state):
         state.get_mutable_abstract_state(int(self._state)).set_value(self._compute(context))

@@ -12,6 +12,7 @@ tracked by the joint PD actuators), lets it settle, and renders one RGB-D frame.
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass
 
@@ -24,6 +25,7 @@ from pydrake.systems.primitives import ConstantVectorSource, TrajectorySource
 
 from drake_grasp.core import assets
 from drake_grasp.core.camera import CameraModel
+from drake_grasp.core.errors import DrakeGraspError
 from drake_grasp.core.station import (
     ARM_VELOCITY_LIMITS,
     make_arm_control_plant,
@@ -167,6 +169,42 @@ def calibration_errors(result, capture: Capture, p_W_workspace) -> dict:
         px_true = capture.camera.project(X_true.inverse() @ np.asarray(p_W_workspace, dtype=float))
         out["centre_error_px"] = float(np.linalg.norm(np.asarray(result.workspace_center_px) - px_true))
     return out
+
+
+def perturbed_gdp(q, repeatability_m: float, rng: np.random.Generator) -> np.ndarray:
+    """q plus the arm's repeatability error, in joint space: a random direction of the six joints,
+    scaled so that the camera moves a uniformly drawn fraction of `repeatability_m` (the camera's
+    displacement per radian along that direction from the kinematics)."""
+    q = np.asarray(q, dtype=float)
+    if repeatability_m <= 0:
+        return q.copy()
+    d = rng.standard_normal(6)
+    d /= np.linalg.norm(d)
+    h = 1e-4
+    per_rad = np.linalg.norm(camera_pose_at(q + h * d).translation() - camera_pose_at(q).translation()) / h
+    return q + d * (repeatability_m * rng.uniform() / max(per_rad, 1e-6))
+
+
+_STORED = {}
+
+
+def stored_calibration(gdp: str, scenario):
+    """The camera's calibration at `gdp` taken once with an empty workspace (the scenario's markers,
+    camera and workspace, no object, seed 0), as a real cell does before its runs: cached per
+    process and per setting. Raises CalibrationUnavailable where even the empty view finds no marker."""
+    empty = copy.deepcopy(scenario)
+    empty.objects, empty.seed = [], 0
+    key = (gdp, repr(empty.markers), repr(empty.camera), repr(empty.workspace), repr(empty.initial_arm_positions))
+    if key not in _STORED:
+        _, result, _ = calibrate_gdp(gdp, empty)
+        if not result.found:
+            raise CalibrationUnavailable(f"no stored calibration at the {gdp} GDP: {result.reason}")
+        _STORED[key] = result
+    return _STORED[key]
+
+
+class CalibrationUnavailable(DrakeGraspError):
+    """A GDP from which even the empty workspace shows no marker."""
 
 
 def calibrate_gdp(gdp: str, scenario, use_depth: bool = True):

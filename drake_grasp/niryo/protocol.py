@@ -12,7 +12,7 @@ from pathlib import Path
 
 from drake_grasp.core.objects import get_object
 from drake_grasp.core.store import run_stored_campaign
-from drake_grasp.niryo.trial import default_model, run_niryo_trial, TrialSpec
+from drake_grasp.niryo.trial import DEFAULT_TRIAL, default_model, run_niryo_trial, TrialConfig, TrialSpec
 
 CAMPAIGN = "niryo"
 GDPS = ("perpendicular", "right", "left")
@@ -34,16 +34,17 @@ def niryo_specs(objects, poses: int, gdps, trials: int, seed: int, approach: str
     return specs
 
 
-_IMAGES = {}
+_IMAGES = {}  # this worker's settings: the images folder and the TrialConfig of its campaign
 
 
-def _init_worker(images_dir=None):
+def _init_worker(images_dir=None, trial: TrialConfig | None = None):
     """Per worker process (and before each pooled trial: idempotent): one torch thread, and the
     model loaded and warmed up here so that no trial pays the first call's cost."""
     import torch
 
     torch.set_num_threads(1)
     _IMAGES["dir"] = images_dir
+    _IMAGES["trial"] = trial or DEFAULT_TRIAL
     default_model()
 
 
@@ -53,7 +54,7 @@ def run_spec(spec: TrialSpec) -> tuple[dict, dict]:
     if _IMAGES.get("dir"):
         image = str(Path(_IMAGES["dir"]) / f"{spec.key.replace('/', '_')}.png")
     try:
-        rec = run_niryo_trial(spec, image_out=image).to_dict()
+        rec = run_niryo_trial(spec, image_out=image, config=_IMAGES.get("trial")).to_dict()
     except Exception as e:  # a bug, not a stage failure: keep it visible in the results
         rec = {"key": spec.key, "object": spec.object, "pose": str(spec.pose), "pose_index": spec.pose, "gdp": spec.gdp,
                "trial": spec.trial, "seed": spec.seed, "success": False, "completed": False,
@@ -62,15 +63,19 @@ def run_spec(spec: TrialSpec) -> tuple[dict, dict]:
 
 
 def run_campaign(specs: list[TrialSpec], out_dir, workers: int = 2, resume: bool = False, config: dict | None = None,
-                 images: bool = False, progress: bool = True, retry_errors: bool = False) -> list[dict]:
+                 images: bool = False, progress: bool = True, retry_errors: bool = False,
+                 trial: TrialConfig | None = None) -> list[dict]:
     """workers >= 1: worker processes (one for a serial run; recycled, so memory stays flat);
-    0: in this process (tests, debugging)."""
+    0: in this process (tests, debugging). trial: the trials' variation and calibration fallback
+    (DEFAULT_TRIAL), recorded in the campaign config under "trial"."""
+    trial = trial or DEFAULT_TRIAL
+    config = {**(config or {}), "trial": trial.as_config()}
     images_dir = str(Path(out_dir) / "images") if images else None
-    fn = run_spec if workers <= 0 else functools.partial(_run_with_images, images_dir)
-    return run_stored_campaign(out_dir, CAMPAIGN, config or {}, specs, fn, workers, resume, progress,
-                               serial_init=lambda: _init_worker(images_dir), retry_errors=retry_errors)
+    fn = run_spec if workers <= 0 else functools.partial(_run_with_images, images_dir, trial)
+    return run_stored_campaign(out_dir, CAMPAIGN, config, specs, fn, workers, resume, progress,
+                               serial_init=lambda: _init_worker(images_dir, trial), retry_errors=retry_errors)
 
 
-def _run_with_images(images_dir, spec):
-    _init_worker(images_dir)
+def _run_with_images(images_dir, trial, spec):
+    _init_worker(images_dir, trial)
     return run_spec(spec)

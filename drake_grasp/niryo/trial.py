@@ -29,7 +29,7 @@ from drake_grasp.core.scenario import Scenario, scenario_for_object
 from drake_grasp.core.station import make_station
 from drake_grasp.niryo.aruco import ArucoCalibrator, marker_specs
 from drake_grasp.niryo.detector import DEFAULT_WEIGHTS, draw_grasps, grasp_pose, GraspDetector, GraspPoseEstimator
-from drake_grasp.niryo.gdp import gdp_positions
+from drake_grasp.niryo.gdp import gdp_positions, perturbed_gdp, stored_calibration
 from drake_grasp.niryo.grconvnet import load_model
 from drake_grasp.niryo.pick import add_motion_and_judge, initialize_context
 from drake_grasp.niryo.planner import PickPhase, PickPlanner
@@ -40,8 +40,33 @@ FAILURES = ("marker_not_found", "no_grasp_detected", "no_ik_feasible_grasp", "mi
             "dropped_in_stability", "timeout")
 _MONITOR_FAILURES = {"close": "missed", "lift": "slipped_on_lift", "stability": "dropped_in_stability"}
 MAX_TRIAL_SIM_S = 60.0
-JITTER_M = 0.003
-JITTER_DEG = 3.0
+
+
+@dataclass(frozen=True)
+class TrialVariation:
+    """How the trials of one scene differ (docs/niryo.md, "The protocol"). Each trial re-places the
+    object as a person would: uniform within +-placement_m in x and y and +-placement_deg in yaw
+    about the catalogue pose; and each visit of the GDP carries the arm's repeatability error (the
+    Niryo One's stated +-0.5 mm) as a joint-space perturbation. All drawn from the trial's seed."""
+
+    placement_m: float = 0.01
+    placement_deg: float = 10.0
+    arm_repeatability_m: float = 0.0005
+
+
+@dataclass(frozen=True)
+class TrialConfig:
+    """What a protocol trial does beyond its spec; recorded in the campaign config.
+    stored_calibration: when every marker is hidden, use the GDP's empty-workspace calibration."""
+
+    variation: TrialVariation = TrialVariation()
+    stored_calibration: bool = True
+
+    def as_config(self) -> dict:
+        return asdict(self)
+
+
+DEFAULT_TRIAL = TrialConfig()
 
 
 @dataclass(frozen=True)
@@ -105,14 +130,24 @@ class NiryoSystem:
     grabber: FrameGrabber = None
 
 
-def trial_scenario(spec: TrialSpec) -> Scenario:
-    s = scenario_for_object(spec.object, spec.pose, spec.seed, jitter_m=JITTER_M, jitter_deg=JITTER_DEG)
+def trial_scenario(spec: TrialSpec, config: TrialConfig | None = None) -> Scenario:
+    v = (config or DEFAULT_TRIAL).variation
+    s = scenario_for_object(spec.object, spec.pose, spec.seed, jitter_m=v.placement_m, jitter_deg=v.placement_deg)
     s.camera.enabled = True
     s.camera.depth_noise = True
     return s
 
 
-def build_niryo_diagram(scenario: Scenario, gdp: str, model, approach: str = "camera", meshcat=None) -> NiryoSystem:
+def trial_gdp(spec: TrialSpec, config: TrialConfig | None = None) -> np.ndarray:
+    """The GDP's joint positions as this trial's visit reaches them (the arm's repeatability)."""
+    rng = np.random.default_rng([spec.seed, 33])
+    return perturbed_gdp(gdp_positions(spec.gdp), (config or DEFAULT_TRIAL).variation.arm_repeatability_m, rng)
+
+
+def build_niryo_diagram(scenario: Scenario, gdp: str, model, approach: str = "camera", meshcat=None,
+                        gdp_q=None, stored_calibration=None) -> NiryoSystem:
+    """gdp_q: the joint positions the arm goes to (default: the GDP's); stored_calibration: the
+    calibrator's fallback (ArucoCalibrator `stored`)."""
     station = make_station(scenario, meshcat=meshcat)
     sd = station.diagram
     camera = CameraModel.from_sensor(station.camera)
@@ -120,10 +155,10 @@ def build_niryo_diagram(scenario: Scenario, gdp: str, model, approach: str = "ca
     b = DiagramBuilder()
     b.AddSystem(sd)
     target = next(iter(station.objects))
-    planner, ik, control_plant, monitor = add_motion_and_judge(b, station, PickPlanner(gdp_q=gdp_positions(gdp)), target)
+    planner, ik, control_plant, monitor = add_motion_and_judge(b, station, PickPlanner(gdp_q=gdp_positions(gdp) if gdp_q is None else np.asarray(gdp_q, dtype=float)), target)
     grab = b.AddSystem(FrameGrabber(camera.width, camera.height))
     grab.set_name("frame_grabber")
-    cal = b.AddSystem(ArucoCalibrator(camera, marker_specs(scenario), ws, triggered=True))
+    cal = b.AddSystem(ArucoCalibrator(camera, marker_specs(scenario), ws, triggered=True, stored=stored_calibration))
     cal.set_name("aruco_calibrator")
     det = b.AddSystem(GraspDetector(camera, model=model, triggered=True))
     det.set_name("grasp_detector")
@@ -189,18 +224,23 @@ def warm_up_camera(station, root_context) -> None:
 
 
 def run_niryo_trial(spec: TrialSpec, model=None, image_out=None, record_html=None,
-                    inference: InferenceConfig | None = None) -> NiryoTrialRecord:
+                    inference: InferenceConfig | None = None, config: TrialConfig | None = None) -> NiryoTrialRecord:
     """One trial of the protocol, judged by the physics; never raises for a stage's failure.
-    inference: the runtime of the default model (ignored when `model` is given)."""
-    wall0 = time.perf_counter()
+    inference: the runtime of the default model (ignored when `model` is given); config: the
+    trials' variation and calibration fallback (DEFAULT_TRIAL)."""
+    config = config or DEFAULT_TRIAL
     model = model or default_model(inference)
-    scenario = trial_scenario(spec)
+    scenario = trial_scenario(spec, config)
+    # the cell's set-up, once per process and GDP (cached): not part of the trial's time
+    stored = stored_calibration(spec.gdp, scenario) if config.stored_calibration else None
+    wall0 = time.perf_counter()
     meshcat = None
     if record_html:
         from pydrake.geometry import Meshcat, MeshcatParams
 
         meshcat = Meshcat(MeshcatParams(host="localhost"))
-    sys_ = build_niryo_diagram(scenario, spec.gdp, model, spec.approach, meshcat)
+    sys_ = build_niryo_diagram(scenario, spec.gdp, model, spec.approach, meshcat, gdp_q=trial_gdp(spec, config),
+                               stored_calibration=stored)
     diagram = sys_.diagram
     ctx = diagram.CreateDefaultContext()
     initialize_context(sys_.station, sys_.diff_ik, ctx)
