@@ -65,6 +65,10 @@ def test_resume_after_a_crash_gives_the_uninterrupted_trial_set(tmp_path, monkey
         assert (tmp_path / "crashed" / "plots").exists() and __import__("os").path.getsize(p) > 5000
     md = (tmp_path / "crashed" / "tables" / "report.md").read_text()
     assert "Table 1: perpendicular" in md and "83 %" in md and "Table 3" in md
+    assert "## Per-scene agreement" in md and "| perpendicular | 4 |" in md
+    # the trials' variation and calibration fallback are part of the campaign's configuration
+    cfg = ResultsStore(tmp_path / "crashed" / "results.sqlite").config("niryo")
+    assert cfg["trial"]["variation"] == {"placement_m": 0.01, "placement_deg": 10.0, "arm_repeatability_m": 0.0005}
 
 
 def test_store_rejects_a_changed_configuration(tmp_path):

@@ -52,3 +52,16 @@ def test_by_gdp_and_timings():
     assert per["perpendicular"]["mean_gsr"] == 100.0 and per["left"]["mean_gsr"] == 0.0
     t = summarise(rs)["inference_ms"]
     assert t["mean"] == 20.0 and t["n"] == 2 and 20.0 < t["p95"] <= 30.0
+
+
+def test_per_scene_agreement():
+    # cube/flat/perpendicular: all completed (agrees); cube/flat/left: completed + slipped (differs);
+    # sphere/centre/perpendicular: all missed (agrees: a failure repeated is agreement too)
+    rs = [rec("cube", "flat", True, True) for _ in range(3)]
+    rs += [rec("cube", "flat", True, True, "left"), rec("cube", "flat", True, False, "left", failure="slipped_on_lift")]
+    rs += [rec("sphere", "centre", False, False) for _ in range(2)]
+    a = summarise(rs)["agreement"]
+    assert a["cells"] == 3 and a["agreeing"] == 2 and a["fraction"] == pytest.approx(2 / 3)
+    assert a["mixed"] == {"cube/flat/left": {"completed": 1, "slipped_on_lift": 1}}
+    assert by_gdp(rs)["perpendicular"]["agreement"]["fraction"] == 1.0
+    assert summarise([])["agreement"] == {"cells": 0, "agreeing": 0, "fraction": None, "mixed": {}}

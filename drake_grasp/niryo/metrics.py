@@ -5,6 +5,11 @@ trajectories / successful grasps. Mean GSR and Mean CR average the per-(object, 
 (in percent). A group with no successful grasp has no CR: it is left out of the Mean CR and
 counted in `cr_undefined_groups` (an empty ratio is not a zero).
 
+Per-scene agreement: a scene-GDP cell (object, pose, GDP) agrees when all its trials end the same
+way (the same outcome: completed, or the same failure reason). The fraction of agreeing cells says
+how much the trials of a scene vary: 1.0 means each cell is one outcome counted as many times as it
+has trials, and the intervals then overstate how much was measured.
+
 Intervals: Wilson 95 % intervals of the pooled counts. For GSR the pooled rate equals the mean
 (every group has as many trials). For CR the groups have different numbers of successful grasps,
 so the pooled CR (all completed / all successful) can differ from the Mean CR: both are reported,
@@ -37,6 +42,24 @@ def group_rates(records: list[dict]) -> dict:
     return out
 
 
+def outcome(r: dict) -> str:
+    """One trial's outcome class: "completed", "grasped" (held, not completed, no reason) or its failure."""
+    if r.get("failure"):
+        return str(r["failure"])
+    return "completed" if r.get("completed") else ("grasped" if r.get("success") else "failed")
+
+
+def agreement(records: list[dict]) -> dict:
+    """Per-scene agreement: cells (object, pose, GDP) whose trials all share one outcome."""
+    cells = defaultdict(list)
+    for r in records:
+        cells[(r["object"], r["pose"], r.get("gdp", ""))].append(outcome(r))
+    mixed = {f"{o}/{p}/{g}": dict(sorted(Counter(v).items())) for (o, p, g), v in sorted(cells.items())
+             if len(set(v)) > 1}
+    n = len(cells)
+    return {"cells": n, "agreeing": n - len(mixed), "fraction": (n - len(mixed)) / n if n else None, "mixed": mixed}
+
+
 def summarise(records: list[dict]) -> dict:
     """Mean GSR / CR (percent, definitions 2.5 and 2.7), pooled intervals, failures, timings."""
     groups = group_rates(records)
@@ -61,6 +84,7 @@ def summarise(records: list[dict]) -> dict:
         "failures": dict(sorted(failures.items())),
         "inference_ms": timing([r.get("inference_ms") for r in records]),
         "pose_generation_ms": timing([r.get("pose_generation_ms") for r in records]),
+        "agreement": agreement(records),
         "groups": groups,
     }
 

@@ -60,6 +60,23 @@ def bar_chart(summary: dict, metric: str, title: str, path: Path) -> Path:
     return path
 
 
+def agreement_section(summaries: dict) -> list[str]:
+    """Markdown lines: per-scene agreement (niryo.metrics.agreement) per GDP set, and the cells
+    whose trials differ with their outcomes."""
+    md = ["", "## Per-scene agreement", "",
+          "Cells (object, pose, GDP) whose trials all end the same way; 100 % means the trials of each cell repeat one outcome.",
+          "", "| GDP | cells | cells that agree | per-scene agreement |", "|---|---|---|---|"]
+    for name in ("perpendicular", "lateral", "all"):
+        if name in summaries:
+            a = summaries[name]["agreement"]
+            md.append(f"| {name} | {a['cells']} | {a['agreeing']} | {_pct(None if a['fraction'] is None else 100 * a['fraction'])} |")
+    mixed = summaries["all"]["agreement"]["mixed"] if "all" in summaries else {}
+    if mixed:
+        md += ["", "| cell with differing trials | outcomes |", "|---|---|"]
+        md += [f"| {k} | {', '.join(f'{o} {n}' for o, n in v.items())} |" for k, v in mixed.items()]
+    return md
+
+
 class PlotError(DrakeGraspError, ValueError):
     """A store with nothing a plot could honestly show."""
 
@@ -127,6 +144,7 @@ def make_report(run_dir) -> dict:
                 cr = g["cr"]["rate"]
                 md.append(f"| {name} | {g['object']} | {g['pose']} | {g['trials']} | {_pct(None if gsr is None else 100 * gsr)} | "
                           f"{_pct(None if cr is None else 100 * cr)} |")
+    md += agreement_section(summaries)
     (tables / "report.md").write_text("\n".join(md) + "\n")
     with open(tables / "summary.csv", "w", newline="") as f:
         w = csv.writer(f)
