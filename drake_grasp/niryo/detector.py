@@ -43,11 +43,26 @@ TABLE_CLEARANCE = 0.006  # fingertips stop this far above the surface around the
 JAW_MARGIN = 0.012  # the labelled rectangles are this much wider than the object (m)
 
 
+# The vertical approach from the surface points around the rectangle (issue 33: a tilted view's
+# nearest depth on the centre ray is not the top, and a point on that ray at the TCP depth lies
+# away from the object horizontally): see vertical_grasp_point.
+POINTS_GROW = (1.6, 3.0)  # image window around the rectangle (along its opening, along its jaws)
+OBJECT_MIN_HEIGHT = 0.008  # a point this far above the floor belongs to the object (m)
+JAW_HALF_WINDOW = 0.02  # half the jaws' extent over which the object is centred between them (m)
+MIN_OBJECT_POINTS = 20
+JAW_MEASURE = 3.0  # the object's extent along the jaws is measured within this many JAW_HALF_WINDOW
+CENTRING_STEPS = 12  # an edge seen inside the window halves the distance to it per step
+
+
 @dataclass(frozen=True)
 class DetectedGrasp:
     rect: GraspRectangle  # image pixels
     depth_near: float  # nearest surface in and around the rectangle (m along the optical axis)
     depth_far: float  # the surface around the grasp (table), m
+    # camera-frame surface points in a window around the rectangle (POINTS_GROW), and the surface
+    # point seen at the rectangle's centre; None where the depth has none
+    points_C: np.ndarray | None = field(default=None, compare=False, repr=False)
+    centre_C: np.ndarray | None = field(default=None, compare=False, repr=False)
 
     def as_dict(self) -> dict:
         return {**self.rect.as_dict(), "depth_near_m": self.depth_near, "depth_far_m": self.depth_far}
@@ -77,7 +92,25 @@ def grasp_depths(rect: GraspRectangle, depth: np.ndarray, grow: float = 1.2) -> 
     return float(np.min(vals)), float(np.percentile(vals, 95))
 
 
-def detect(model: GRConvNet, rgb, depth, center_px, n: int = 5) -> Detection:
+def surface_points(rect: GraspRectangle, depth: np.ndarray, camera: CameraModel, near: float) -> tuple:
+    """(points_C, centre_C): the camera-frame surface points in the rectangle's window (grown by
+    POINTS_GROW, and along the jaws at least 5 JAW_HALF_WINDOW at the nearest depth `near`, so that
+    the object between the jaws is in it from a tilted view) and the surface point at its centre
+    (median depth of the 5x5 pixels there)."""
+    jaw = max(rect.jaw * POINTS_GROW[1], 5 * JAW_HALF_WINDOW * camera.fx / max(near, 0.05))
+    r = GraspRectangle(rect.x, rect.y, rect.angle, rect.width * POINTS_GROW[0], jaw)
+    mask = np.zeros(depth.shape, np.uint8)
+    cv2.fillConvexPoly(mask, np.round(r.corners()).astype(np.int32), 1)
+    v, u = np.nonzero((mask > 0) & valid_depth(depth))
+    points = camera.deproject(np.stack([u, v], axis=1).astype(float), depth[v, u]) if u.size else None
+    cu, cv_ = int(round(rect.x)), int(round(rect.y))
+    patch = depth[max(cv_ - 2, 0):cv_ + 3, max(cu - 2, 0):cu + 3]
+    patch = patch[valid_depth(patch)]
+    centre = camera.deproject([rect.x, rect.y], float(np.median(patch))) if patch.size else None
+    return points, centre
+
+
+def detect(model: GRConvNet, rgb, depth, center_px, n: int = 5, camera: CameraModel | None = None) -> Detection:
     """model: the torch GRConvNet or a runtime model of it (drake_grasp.niryo.runtime)."""
     t0 = time.perf_counter()
     cfg = model.config
@@ -95,7 +128,8 @@ def detect(model: GRConvNet, rgb, depth, center_px, n: int = 5) -> Detection:
         r_img = transform_rect(r, Minv)
         depths = grasp_depths(r_img, d)
         if depths is not None:
-            grasps.append(DetectedGrasp(r_img, *depths))
+            pts = surface_points(r_img, d, camera, depths[0]) if camera is not None else (None, None)
+            grasps.append(DetectedGrasp(r_img, *depths, *pts))
     return Detection(grasps, (t2 - t1) * 1000, (time.perf_counter() - t0) * 1000, True, None,
                      np.array(rgb[:, :, :3]))
 
@@ -127,13 +161,67 @@ def grasp_pose(g: DetectedGrasp, camera: CameraModel, X_WC: RigidTransform, appr
     a_W = R_WC @ a
     a_W[2] = 0.0
     a_W /= np.linalg.norm(a_W)
-    top = X_WC @ camera.deproject(uv, g.depth_near)
-    floor = X_WC @ camera.deproject(uv, g.depth_far)
-    p_W = X_WC @ p_C
-    p_W[2] = max(top[2] - GRASP_DEPTH, floor[2] + FINGERTIP_BEYOND_TCP + TABLE_CLEARANCE)
+    p_W = vertical_grasp_point(g, X_WC, a_W, opening) if g.points_C is not None else None
+    if p_W is None:  # no surface points: the centre ray (exact only for a view straight down)
+        top = X_WC @ camera.deproject(uv, g.depth_near)
+        floor = X_WC @ camera.deproject(uv, g.depth_far)
+        p_W = X_WC @ p_C
+        p_W[2] = max(top[2] - GRASP_DEPTH, floor[2] + FINGERTIP_BEYOND_TCP + TABLE_CLEARANCE)
     down = np.array([0.0, 0.0, -1.0])
     R_WG = RotationMatrix(np.column_stack([np.cross(a_W, down), a_W, down]))
     return Grasp(RigidTransform(R_WG, p_W), width, g.rect.quality)
+
+
+def vertical_grasp_point(g: DetectedGrasp, X_WC: RigidTransform, a_W: np.ndarray, opening: float) -> np.ndarray | None:
+    """The TCP position for a vertical approach, from the surface points in world coordinates.
+
+    From a tilted view the centre ray at the nearest depth is not the object's top (the nearest
+    surface is the object's near side, so that "top" is too high), and the centre ray at the TCP
+    depth passes beside the object (a few millimetres per centimetre of depth error at ~29 deg).
+    Here the floor is the low percentile of the window's heights, the object the points above it;
+    starting from the surface point seen at the centre, the grasp is centred on the object's
+    extent between the jaws (along the closing axis within the opening; along the jaws, within
+    JAW_MEASURE JAW_HALF_WINDOW, on the middle of an object whose both ends it sees, or far enough
+    from a longer one's visible end that JAW_HALF_WINDOW of it lies either side), until it
+    settles; the TCP goes GRASP_DEPTH below the highest object point between
+    the jaws, its fingertips no lower than TABLE_CLEARANCE above the floor. None without object
+    points (the caller falls back to the centre ray)."""
+    P = (X_WC.rotation().matrix() @ np.asarray(g.points_C, dtype=float).T).T + X_WC.translation()
+    if len(P) < MIN_OBJECT_POINTS:
+        return None
+    floor = float(np.percentile(P[:, 2], 5))
+    obj = P[P[:, 2] > floor + OBJECT_MIN_HEIGHT]
+    if len(obj) < MIN_OBJECT_POINTS:
+        return None
+    a2 = np.asarray(a_W[:2], dtype=float)
+    b2 = np.array([-a2[1], a2[0]])
+    c = (X_WC @ g.centre_C)[:2] if g.centre_C is not None else obj[:, :2].mean(axis=0)
+    inside = None
+    for _ in range(CENTRING_STEPS):
+        d = obj[:, :2] - c
+        sa, sb = d @ a2, d @ b2
+        reach = JAW_MEASURE * JAW_HALF_WINDOW
+        keep = (np.abs(sa) <= opening / 2 + 0.01) & (np.abs(sb) <= reach)
+        if keep.sum() < MIN_OBJECT_POINTS:
+            break
+        inside = keep
+        lo, hi = sb[keep].min(), sb[keep].max()
+        # along the jaws: the middle of an object whose both ends are in the window; on a longer
+        # one, the jaws kept JAW_HALF_WINDOW from a visible end
+        ends_seen = lo > -reach + 0.003 and hi < reach - 0.003
+        sb_new = (lo + hi) / 2 if ends_seen else float(np.clip(0.0, min(lo + JAW_HALF_WINDOW, (lo + hi) / 2),
+                                                               max(hi - JAW_HALF_WINDOW, (lo + hi) / 2)))
+        step = a2 * (sa[keep].min() + sa[keep].max()) / 2 + b2 * sb_new
+        c = c + step
+        if np.linalg.norm(step) < 2e-4:
+            break
+    if inside is None:
+        return None
+    d = obj[:, :2] - c
+    keep = (np.abs(d @ a2) <= opening / 2 + 0.01) & (np.abs(d @ b2) <= JAW_HALF_WINDOW)
+    top = float(np.percentile(obj[keep if keep.sum() >= MIN_OBJECT_POINTS else inside, 2], 98))
+    z = max(top - GRASP_DEPTH, floor + FINGERTIP_BEYOND_TCP + TABLE_CLEARANCE)
+    return np.array([c[0], c[1], z])
 
 
 class GraspDetector(LeafSystem):
@@ -175,7 +263,7 @@ class GraspDetector(LeafSystem):
             return Detection([], None, None, True)  # no calibrated workspace centre: nothing to crop
         rgb = self._rgb.Eval(context).data[:, :, :3]
         depth = self._depth.Eval(context).data[:, :, 0]
-        return detect(self._model, rgb, depth, c, self._n)
+        return detect(self._model, rgb, depth, c, self._n, self._camera)
 
     def _update(self, context, state):
         state.get_mutable_abstract_state(int(self._state)).set_value(self._compute(context))
