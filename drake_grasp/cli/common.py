@@ -64,6 +64,29 @@ def checked_workers(workers: int, trials: int | None = None) -> int:
     return n
 
 
+def add_executor_args(parser) -> None:
+    """--executor local|ray and --address, for the commands that run campaigns."""
+    parser.add_argument("--executor", choices=("local", "ray"), default="local",
+                        help="local: --workers processes on this machine; ray: Ray tasks on a cluster "
+                             "(docs/cluster.md; pip install -e '.[ray]')")
+    parser.add_argument("--address", default=None, metavar="ADDR",
+                        help="with --executor ray: the cluster's address (HOST:PORT; default RAY_ADDRESS, "
+                             "else a local Ray instance with --workers CPUs)")
+
+
+def executor_choice(args) -> dict:
+    """{executor, address} for run_campaign from the parsed flags; --address without --executor ray
+    is a UsageError, and so is --executor ray without ray installed (the one-line install hint)."""
+    executor, address = getattr(args, "executor", "local"), getattr(args, "address", None)
+    if address and executor != "ray":
+        raise UsageError(f"--address {address}: needs --executor ray")
+    if executor == "ray":
+        from drake_grasp.core.executor_ray import require_ray
+
+        require_ray()
+    return {"executor": executor, "address": address}
+
+
 def writable_file(path, flag: str) -> Path:
     """A file a command is about to write: its folder must exist and be writable, and it must not be
     a folder (checked before the work)."""

@@ -14,7 +14,9 @@ from pathlib import Path
 from drake_grasp.cli.common import (
     UsageError,
     _emit,
+    add_executor_args,
     checked_workers,
+    executor_choice,
     count,
     fraction,
     nonnegative,
@@ -215,7 +217,8 @@ def cmd_experiment(args) -> int:
     print(f"niryo protocol: {len(specs)} trials -> {args.out}/results.sqlite", flush=True)
     try:
         records = run_campaign(specs, args.out, workers=workers, resume=args.resume, config=config,
-                               images=args.images, progress=True, retry_errors=args.retry_errors)
+                               images=args.images, progress=True, retry_errors=args.retry_errors,
+                               **executor_choice(args))
     except StoreError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -528,6 +531,7 @@ def add_experiment(sub) -> None:
     e.add_argument("--approach", choices=["camera", "vertical"], default="vertical",
                    help="execute grasps straight down (default) or along the camera's optical axis")
     e.add_argument("--workers", type=count, default=2)
+    add_executor_args(e)
     e.add_argument("--seed", type=seed, default=0)
     e.add_argument("--out", default="runs/niryo", help="campaign folder (default runs/niryo)")
     e.add_argument("--resume", action="store_true", help="skip the trials already in OUT/results.sqlite")

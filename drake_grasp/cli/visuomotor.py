@@ -13,7 +13,9 @@ from pathlib import Path
 from drake_grasp.cli.common import (
     UsageError,
     _emit,
+    add_executor_args,
     checked_workers,
+    executor_choice,
     count,
     fraction,
     nonnegative,
@@ -180,7 +182,8 @@ def cmd_experiment(args) -> int:
     print(f"visuomotor {config.scenario} / {config.method} / motion noise {'on' if config.motion_noise else 'off'}: "
           f"{len(specs)} trials of up to {config.iterations} iterations -> {args.out}/results.sqlite", flush=True)
     try:
-        records = run_campaign(specs, args.out, workers=workers, resume=args.resume, retry_errors=args.retry_errors)
+        records = run_campaign(specs, args.out, workers=workers, resume=args.resume, retry_errors=args.retry_errors,
+                               **executor_choice(args))
     except StoreError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -225,6 +228,7 @@ def add_experiment(sub) -> None:
                         "models/costtogo_m2h2.pt; several files: the larger of their predictions); "
                         "a campaign is tied to its weights' SHA-256, so other weights need another --out")
     e.add_argument("--workers", type=count, default=2)
+    add_executor_args(e)
     e.add_argument("--seed", type=seed, default=None, help="the campaign's seed (default: the config's, 0)")
     e.add_argument("--out", default="runs/visuomotor", help="campaign folder (default runs/visuomotor)")
     e.add_argument("--resume", action="store_true", help="skip the trials already in OUT/results.sqlite")

@@ -237,7 +237,8 @@ def _sigterm_as_interrupt():
 
 def run_stored_campaign(out_dir, name: str, config: dict, specs: list, fn, workers: int = 2, resume: bool = False,
                         progress: bool = True, serial_init=None, retry_errors: bool = False,
-                        reuse=(), growable=("trials",), worker_init=None) -> list[dict]:
+                        reuse=(), growable=("trials",), worker_init=None, executor: str = "local",
+                        address: str | None = None, expected_weights=()) -> list[dict]:
     """Runs the specs (each with a .key) not yet in OUT/results.sqlite under campaign `name` through
     `fn(spec) -> (spec dict, record dict)`, storing each record as it finishes; returns the records
     of `specs`. Refuses a folder that already holds trials of the campaign unless `resume`, and a
@@ -249,7 +250,12 @@ def run_stored_campaign(out_dir, name: str, config: dict, specs: list, fn, worke
     (tests, debugging; serial_init is called once first; it grows ~10 MB a visuomotor trial).
     retry_errors: with resume, the stored trials whose record is an error are run again.
     SIGINT / SIGTERM: the workers are stopped, nothing partial is stored, and Interrupted says how
-    many trials are stored."""
+    many trials are stored.
+    executor "ray" (workers >= 1): the trials run as Ray tasks on the cluster at `address` (or
+    RAY_ADDRESS; neither: a local Ray instance with `workers` CPUs), with the same recycling, retry
+    and error records; `expected_weights` [(path, sha256)] is checked on every node first."""
+    if executor not in ("local", "ray"):
+        raise ValueError(f"executor must be 'local' or 'ray', not {executor!r}")
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise StoreError(f"{out}: is a file, not a folder (--out names the campaign folder)")
@@ -263,13 +269,13 @@ def run_stored_campaign(out_dir, name: str, config: dict, specs: list, fn, worke
         store = ResultsStore(out / "results.sqlite")
         try:
             return _run(store, out, name, config, specs, fn, workers, resume, progress, serial_init, retry_errors,
-                        reuse, growable, worker_init)
+                        reuse, growable, worker_init, executor, address, expected_weights)
         finally:
             store.close()
 
 
 def _run(store, out, name, config, specs, fn, workers, resume, progress, serial_init, retry_errors, reuse,
-         growable, worker_init):
+         growable, worker_init, executor="local", address=None, expected_weights=()):
     store.check_writable()
     done = store.done_keys(name)
     if done and not resume:
@@ -294,6 +300,11 @@ def _run(store, out, name, config, specs, fn, workers, resume, progress, serial_
         if serial_init:
             serial_init()
         ex = SerialExecutor()
+    elif executor == "ray":
+        from drake_grasp.core.executor_ray import RayExecutor  # ray stays optional
+
+        ex = RayExecutor(workers, address=address, initializer=worker_init, expected_weights=expected_weights,
+                         on_lost=lambda spec, reason: error_record(spec, reason))
     else:
         ex = LocalPoolExecutor(min(workers, len(todo)), initializer=worker_init,
                                on_lost=lambda spec, reason: error_record(spec, reason))

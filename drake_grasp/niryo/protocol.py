@@ -62,13 +62,21 @@ def run_spec(spec: TrialSpec) -> tuple[dict, dict]:
 
 
 def run_campaign(specs: list[TrialSpec], out_dir, workers: int = 2, resume: bool = False, config: dict | None = None,
-                 images: bool = False, progress: bool = True, retry_errors: bool = False) -> list[dict]:
+                 images: bool = False, progress: bool = True, retry_errors: bool = False, executor: str = "local",
+                 address: str | None = None) -> list[dict]:
     """workers >= 1: worker processes (one for a serial run; recycled, so memory stays flat);
-    0: in this process (tests, debugging)."""
+    0: in this process (tests, debugging). executor "ray": Ray tasks on the cluster at `address`
+    (run_stored_campaign); each node first checks GR-ConvNet's weights against the config's
+    grconvnet_sha256."""
+    from drake_grasp.core.paths import DEFAULT_GRCONVNET
+
     images_dir = str(Path(out_dir) / "images") if images else None
     fn = run_spec if workers <= 0 else functools.partial(_run_with_images, images_dir)
+    sha = (config or {}).get("grconvnet_sha256")
     return run_stored_campaign(out_dir, CAMPAIGN, config or {}, specs, fn, workers, resume, progress,
-                               serial_init=lambda: _init_worker(images_dir), retry_errors=retry_errors)
+                               serial_init=lambda: _init_worker(images_dir), retry_errors=retry_errors,
+                               executor=executor, address=address,
+                               expected_weights=[(str(DEFAULT_GRCONVNET), sha)] if sha else ())
 
 
 def _run_with_images(images_dir, spec):

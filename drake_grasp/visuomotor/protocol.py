@@ -32,6 +32,9 @@ def main(argv=None):
     ap.add_argument("--noise", nargs="+", default=["off", "on"], choices=["off", "on"])
     ap.add_argument("--iterations", type=int, default=None, help="default: the config's (75)")
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--executor", choices=("local", "ray"), default="local",
+                    help="ray: every campaign's trials as Ray tasks (docs/cluster.md)")
+    ap.add_argument("--address", default=None, help="with --executor ray: the cluster (default RAY_ADDRESS, else local)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default="runs/visuomotor")
     ap.add_argument("--weights", nargs="+", default=None,
@@ -52,7 +55,7 @@ def main(argv=None):
                                          config=config if net else replace(config, weights=()))
                 t0 = time.perf_counter()
                 recs = run_campaign(specs, args.out, workers=args.workers, resume=True, retry_errors=args.retry_errors,
-                                    reuse=args.reuse)
+                                    reuse=args.reuse, executor=args.executor, address=args.address)
                 s = summarise(recs)
                 lo, hi = s["success_rate_ci95"]
                 print(f"{sc:<15}{m:<8} noise {noise:<4} {s['successes']:>4}/{s['trials']:<4} "

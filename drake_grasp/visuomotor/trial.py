@@ -634,14 +634,21 @@ def _run_spec(spec: VisuomotorSpec):
 
 
 def run_campaign(specs: list[VisuomotorSpec], out_dir, workers: int = 2, resume: bool = False,
-                 progress: bool = True, retry_errors: bool = False, reuse=()) -> list[dict]:
+                 progress: bool = True, retry_errors: bool = False, reuse=(), executor: str = "local",
+                 address: str | None = None) -> list[dict]:
     """retry_errors (with resume): stored error trials are run again (as `run_trial_record` would
     now: trials stored before RETRY_TIME_STEP existed kept the divergence as an error).
-    reuse: results folders whose trials of the same campaign and config are copied rather than run."""
+    reuse: results folders whose trials of the same campaign and config are copied rather than run.
+    executor "ray": Ray tasks on the cluster at `address`; each node first checks the network's
+    weights files against the config's weights_sha256."""
     s0 = specs[0]
+    config = campaign_config(specs)
+    shas = config.get("weights_sha256")
+    expected = list(zip(weight_paths(s0.weights), shas)) if shas else ()
     return run_stored_campaign(out_dir, campaign_name(s0.scenario, s0.method, s0.motion_noise),
-                               campaign_config(specs), specs, _run_spec, workers, resume, progress,
-                               retry_errors=retry_errors, reuse=reuse)
+                               config, specs, _run_spec, workers, resume, progress,
+                               retry_errors=retry_errors, reuse=reuse, executor=executor, address=address,
+                               expected_weights=expected)
 
 
 def stored_identity_weights(config: dict) -> list[str] | None:
