@@ -10,19 +10,21 @@ import sys
 
 import pytest
 
-ray = pytest.importorskip("ray")
+from drake_grasp.core import executor_ray
+from drake_grasp.core.errors import DrakeGraspError
+from drake_grasp.core.executor_ray import NodeWeightsError, RayExecutor
 
-from drake_grasp.core import executor_ray  # noqa: E402
-from drake_grasp.core.errors import DrakeGraspError  # noqa: E402
-from drake_grasp.core.executor_ray import NodeWeightsError, RayExecutor  # noqa: E402
-
-# this module's functions travel to the workers by value (the workers cannot import tests/)
-ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
+ray = executor_ray.ray  # None without the ray extra: only the install-hint tests run then
+if ray is not None:
+    # this module's functions travel to the workers by value (the workers cannot import tests/)
+    ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
 
 
 @pytest.fixture(scope="session")
 def local_ray():
-    executor_ray.connect(workers=2)  # one instance for the session; stopped at exit
+    if ray is None:
+        pytest.skip("ray is not installed (pip install -e '.[ray]')")
+    executor_ray.connect(workers=2)  # one instance for the session (~10 s to start here)
     yield
     ray.shutdown()
 
@@ -53,6 +55,24 @@ def test_without_ray_a_one_line_install_hint(monkeypatch):
         RayExecutor(2)
 
 
+def test_cli_executor_ray_without_ray_is_the_install_hint(monkeypatch, tmp_path, capsys):
+    from drake_grasp.cli.app import main
+
+    monkeypatch.setattr(executor_ray, "ray", None)
+    rc = main(["experiment", "visuomotor", "--scenario", "single", "--method", "gpd", "--trials", "1",
+               "--out", str(tmp_path / "o"), "--executor", "ray"])
+    assert rc != 0 and "Ray is not installed: pip install -e '.[ray]'" in capsys.readouterr().err
+    assert not (tmp_path / "o" / "results.sqlite").exists()  # refused before any trial
+
+
+def test_address_needs_executor_ray(tmp_path, capsys):
+    from drake_grasp.cli.app import main
+
+    rc = main(["experiment", "niryo", "--objects", "cube", "--trials", "1", "--out", str(tmp_path / "o"),
+               "--address", "127.0.0.1:6390"])
+    assert rc != 0 and "--address 127.0.0.1:6390: needs --executor ray" in capsys.readouterr().err
+
+
 def test_results_and_an_items_own_error(local_ray):
     ex = RayExecutor(2, on_lost=lambda item, reason: ("lost", item, reason))
     assert sorted(ex.map_unordered(_square, range(6))) == [0, 1, 4, 9, 16, 25]
@@ -72,12 +92,15 @@ def test_a_dead_worker_is_retried_once_then_given_up(local_ray, tmp_path):
 def test_a_node_with_other_weights_is_an_error_naming_it(local_ray, tmp_path):
     w = tmp_path / "w.pt"
     w.write_bytes(b"other weights")
+    assert sorted(RayExecutor(2).map_unordered(_square, [1, 2])) == [1, 4]  # the workers are warm now:
     ex = RayExecutor(2, expected_weights=[(str(w), "0" * 64)], on_lost=lambda item, reason: reason)
     with pytest.raises(NodeWeightsError, match=r"node .*\(.*\): .*w\.pt has SHA-256 .* the campaign config records 0000"):
-        list(ex.map_unordered(_square, [1, 2]))
+        list(ex.map_unordered(_square, [1, 2]))  # a warm worker checks again for another campaign
     ex.close()
 
 
+# each ~12 s on an idle 2-core machine, ~45 s on a loaded one: not slow-marked, so the
+# determinism across executors is checked on every run
 _TIMING = ("wall_s", "sim_wall_s", "wall_time_s")
 
 
@@ -87,7 +110,6 @@ def _comparable(records):
                   key=lambda r: r["key"])
 
 
-@pytest.mark.slow
 def test_visuomotor_records_identical_on_ray_and_local_pool(local_ray, tmp_path):
     from drake_grasp.visuomotor.trial import run_campaign, visuomotor_specs
 
@@ -97,7 +119,6 @@ def test_visuomotor_records_identical_on_ray_and_local_pool(local_ray, tmp_path)
     assert len(on_ray) == 3 and _comparable(on_ray) == _comparable(local)
 
 
-@pytest.mark.slow
 def test_niryo_records_identical_on_ray_and_local_pool(local_ray, tmp_path):
     from drake_grasp.core.paths import DEFAULT_GRCONVNET
     from drake_grasp.core.weights import weights_sha256

@@ -19,6 +19,7 @@ from __future__ import annotations
 import atexit
 import os
 import socket
+import uuid
 from typing import Callable
 
 from drake_grasp.core.errors import DrakeGraspError
@@ -41,9 +42,10 @@ def require_ray():
     return ray
 
 
-# per worker process: whether its initializer and weights check have run (a recycled worker is a
-# fresh process, so it runs them again)
-_READY = False
+# per worker process: the maps (one token each) whose initializer and weights check it has run. A
+# Ray worker process may serve several campaigns of one driver (visuomotor.protocol runs many), so
+# each map checks its own weights once per process; a recycled worker is a fresh process.
+_READY: set = set()
 
 
 def _node_name() -> str:
@@ -69,9 +71,8 @@ def check_weights_here(expected) -> None:
                                    "install the same models on every node")
 
 
-def _task(fn, item, initializer, expected):
-    global _READY
-    if not _READY:
+def _task(fn, item, initializer, expected, token):
+    if token not in _READY:
         os.environ.setdefault("OMP_NUM_THREADS", "1")
         try:  # one thread per trial: the cluster's CPUs are the parallelism
             import torch
@@ -83,7 +84,7 @@ def _task(fn, item, initializer, expected):
             check_weights_here(expected)
         if initializer is not None:
             initializer()
-        _READY = True
+        _READY.add(token)
     return fn(item)
 
 
@@ -134,10 +135,12 @@ class RayExecutor:
 
     def map_unordered(self, fn, items):
         fn_ref = ray.put(fn)  # once, not with every task
+        token = uuid.uuid4().hex
+        submit = lambda item: self._remote.remote(fn_ref, item, self._init, self._expected, token)  # noqa: E731
         crashes = _crash_types()
         self._pending = {}
         for item in items:
-            self._pending[self._remote.remote(fn_ref, item, self._init, self._expected)] = (item, 0)
+            self._pending[submit(item)] = (item, 0)
         try:
             while self._pending:
                 ready, _ = ray.wait(list(self._pending), num_returns=1)
@@ -147,7 +150,7 @@ class RayExecutor:
                     result = ray.get(ref)
                 except crashes as e:  # the worker (or its node) died with the item
                     if tries < self._retries:
-                        self._pending[self._remote.remote(fn_ref, item, self._init, self._expected)] = (item, tries + 1)
+                        self._pending[submit(item)] = (item, tries + 1)
                         continue
                     yield self._lost(item, f"worker {type(e).__name__}: {_first_line(e)} (tried {tries + 1} times)")
                     continue
@@ -157,7 +160,7 @@ class RayExecutor:
                         raise NodeWeightsError(str(cause)) from None
                     if isinstance(cause, crashes):
                         if tries < self._retries:
-                            self._pending[self._remote.remote(fn_ref, item, self._init, self._expected)] = (item, tries + 1)
+                            self._pending[submit(item)] = (item, tries + 1)
                             continue
                         yield self._lost(item, f"worker {type(cause).__name__} (tried {tries + 1} times)")
                         continue
