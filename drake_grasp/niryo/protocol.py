@@ -11,6 +11,7 @@ import zlib
 from pathlib import Path
 
 from drake_grasp.core.objects import get_object
+from drake_grasp.core.paths import DEFAULT_GRCONVNET
 from drake_grasp.core.store import run_stored_campaign
 from drake_grasp.niryo.trial import DEFAULT_TRIAL, default_model, run_niryo_trial, TrialConfig, TrialSpec
 
@@ -65,16 +66,22 @@ def run_spec(spec: TrialSpec) -> tuple[dict, dict]:
 
 def run_campaign(specs: list[TrialSpec], out_dir, workers: int = 2, resume: bool = False, config: dict | None = None,
                  images: bool = False, progress: bool = True, retry_errors: bool = False,
-                 campaign: str = CAMPAIGN, trial: TrialConfig | None = None) -> list[dict]:
+                 campaign: str = CAMPAIGN, trial: TrialConfig | None = None, executor: str = "local",
+                 address: str | None = None) -> list[dict]:
     """workers >= 1: worker processes (one for a serial run; recycled, so memory stays flat);
     0: in this process (tests, debugging). trial: the trials' variation and calibration fallback
-    (DEFAULT_TRIAL), recorded in the campaign config under "trial"."""
+    (DEFAULT_TRIAL), recorded in the campaign config under "trial". executor "ray": Ray tasks on
+    the cluster at `address` (run_stored_campaign); each node first checks GR-ConvNet's weights
+    against the config's grconvnet_sha256."""
     trial = trial or DEFAULT_TRIAL
     config = {**(config or {}), "trial": trial.as_config()}
     images_dir = str(Path(out_dir) / "images") if images else None
     fn = run_spec if workers <= 0 else functools.partial(_run_with_images, images_dir, trial)
+    sha = config.get("grconvnet_sha256")
     return run_stored_campaign(out_dir, campaign, config, specs, fn, workers, resume, progress,
-                               serial_init=lambda: _init_worker(images_dir, trial), retry_errors=retry_errors)
+                               serial_init=lambda: _init_worker(images_dir, trial), retry_errors=retry_errors,
+                               executor=executor, address=address,
+                               expected_weights=[(str(DEFAULT_GRCONVNET), sha)] if sha else ())
 
 
 def _run_with_images(images_dir, trial, spec):
