@@ -202,7 +202,9 @@ def slow_trial(spec):
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_a_signal_to_the_leader_stops_the_workers_and_keeps_the_finished_trials(tmp_path, sig):
     code = LEADER.format(tests=str(Path(__file__).parent), out=str(tmp_path))
-    p = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # SIGINT handled as a terminal's Ctrl-C: a leader started from a background job inherits it ignored
+    p = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     db = tmp_path / "results.sqlite"
     deadline = time.time() + 60
     while time.time() < deadline:
