@@ -90,3 +90,14 @@ def test_a_visuomotor_config_file_with_flags_laid_over_it(tmp_path, capsys, monk
     assert main(["experiment", "visuomotor", "--config", str(cfg), "--out", str(tmp_path / "p")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error: ") and "close_sped" in err[0], err
+
+
+def test_the_demo_runs_and_a_second_demo_replaces_the_first(tmp_path, capsys):
+    # the Quick start's main job, on one object: its in-process first trial and the campaign after it
+    # register the same configuration, and a second run replaces the first's outputs
+    out = tmp_path / "demo"
+    assert main(["demo", "--objects", "cube", "--out", str(out)]) == 0
+    assert "1/1 grasped, 1/1 completed" in capsys.readouterr().out
+    assert main(["demo", "--objects", "cube", "--out", str(out)]) == 0
+    captured = capsys.readouterr()
+    assert "replacing the previous outputs" in captured.out and (out / "replay_cube.html").exists()

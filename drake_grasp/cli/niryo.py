@@ -174,12 +174,15 @@ def cmd_demo(args) -> int:
           f"stability sweep, place) from the perpendicular GDP -> {out}/", flush=True)
     # The first trial runs here with a Meshcat recording (its replay) and goes into the store;
     # the campaign then runs the others, so no trial is simulated twice.
+    from drake_grasp.niryo.trial import DEFAULT_TRIAL
+
     config = {"demo": True, "seed": args.seed}
     replay = out / f"replay_{specs[0].object}.html"
     first = run_niryo_trial(specs[0], image_out=out / "images" / f"{specs[0].key.replace('/', '_')}.png",
-                            record_html=replay)
+                            record_html=replay, config=DEFAULT_TRIAL)
     store = ResultsStore(out / "results.sqlite")
-    store.register(CAMPAIGN, config)
+    # the config the campaign below registers (run_campaign adds the trials' variation to it)
+    store.register(CAMPAIGN, {**config, "trial": DEFAULT_TRIAL.as_config()})
     store.add(CAMPAIGN, first.key, dataclasses.asdict(specs[0]), first.to_dict())
     store.close()
     records = run_campaign(specs, out, workers=args.workers, resume=True, config=config, images=True,
