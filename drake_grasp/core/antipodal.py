@@ -169,9 +169,14 @@ def grasps_in_world(
     scene: list[tuple[ObjectModel, np.ndarray]],  # (model, X_WO 4x4) for every object present
     max_axis_tilt_deg: float = 15.0,
     table_z: float = 0.0,
+    prepare=None,
+    fingers_free=None,
 ) -> np.ndarray:
     """Indices of world grasps executable along their approach: axis perpendicular to the approach
-    (within max_axis_tilt_deg), open and closing fingers clear of the table and of all objects."""
+    (within max_axis_tilt_deg), open and closing fingers clear of the table and of all objects.
+    prepare(scene) -> the objects as `fingers_free` reads them, and fingers_free(tcp, axis, approach,
+    width, objects, table_z) -> bool mask: the finger test (default: every object, X_OW each); a
+    caller may pass a faster one with the same result (niryo.dataset's culled test)."""
     if len(grasps_W) == 0:
         return np.zeros(0, dtype=int)
     d = approach_of(grasps_W.center)
@@ -180,7 +185,8 @@ def grasps_in_world(
     idx = np.nonzero(ok)[0]
     if len(idx) == 0:
         return np.zeros(0, dtype=int)
-    inv = [(m, np.linalg.inv(X)) for m, X in scene]
+    inv = prepare(scene) if prepare is not None else [(m, np.linalg.inv(X)) for m, X in scene]
+    fingers_free = fingers_free or _fingers_free_batch
     dd = d[idx]
     a = grasps_W.axis[idx] - np.einsum("ij,ij->i", grasps_W.axis[idx], dd)[:, None] * dd
     a /= np.linalg.norm(a, axis=1, keepdims=True)
@@ -192,7 +198,7 @@ def grasps_in_world(
         if not todo.any():
             break
         tcp = grasps_W.center[idx[todo]] - shift * dd[todo]
-        free[np.nonzero(todo)[0][_fingers_free_batch(tcp, a[todo], dd[todo], grasps_W.width[idx[todo]], inv, table_z)]] = True
+        free[np.nonzero(todo)[0][fingers_free(tcp, a[todo], dd[todo], grasps_W.width[idx[todo]], inv, table_z)]] = True
     return idx[free]
 
 

@@ -27,7 +27,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from drake_grasp.core.antipodal import (FINGER_THICKNESS, FINGER_WIDTH, FINGERTIP_BEYOND_TCP, PALM_BEHIND_TCP, TCP_SHIFTS,
+from drake_grasp.core.antipodal import (FINGER_THICKNESS, FINGER_WIDTH, FINGERTIP_BEYOND_TCP, PALM_BEHIND_TCP,
                                        _finger_grid, grasps_in_world, sample_antipodal)
 from drake_grasp.core.camera import CameraModel
 from drake_grasp.core.errors import DrakeGraspError
@@ -137,28 +137,14 @@ def _fingers_free_culled(tcp, a, d, width, inv, table_z) -> np.ndarray:
     return ok
 
 
+def _culled_objects(scene):
+    return [(m, np.linalg.inv(X), np.asarray(X)[:3, 3], bounding_radius(m)) for m, X in scene]
+
+
 def grasps_in_world_culled(grasps_W, approach_of, scene, max_axis_tilt_deg: float = 15.0, table_z: float = 0.0):
     """`core.antipodal.grasps_in_world` with the culling above (same arguments, same result)."""
-    if len(grasps_W) == 0:
-        return np.zeros(0, dtype=int)
-    d = approach_of(grasps_W.center)
-    tilt = np.abs(np.einsum("ij,ij->i", grasps_W.axis, d))
-    ok = tilt <= math.sin(math.radians(max_axis_tilt_deg))
-    idx = np.nonzero(ok)[0]
-    if len(idx) == 0:
-        return np.zeros(0, dtype=int)
-    inv = [(m, np.linalg.inv(X), np.asarray(X)[:3, 3], bounding_radius(m)) for m, X in scene]
-    dd = d[idx]
-    a = grasps_W.axis[idx] - np.einsum("ij,ij->i", grasps_W.axis[idx], dd)[:, None] * dd
-    a /= np.linalg.norm(a, axis=1, keepdims=True)
-    free = np.zeros(len(idx), dtype=bool)
-    for shift in TCP_SHIFTS:
-        todo = ~free
-        if not todo.any():
-            break
-        tcp = grasps_W.center[idx[todo]] - shift * dd[todo]
-        free[np.nonzero(todo)[0][_fingers_free_culled(tcp, a[todo], dd[todo], grasps_W.width[idx[todo]], inv, table_z)]] = True
-    return idx[free]
+    return grasps_in_world(grasps_W, approach_of, scene, max_axis_tilt_deg, table_z,
+                           prepare=_culled_objects, fingers_free=_fingers_free_culled)
 
 
 def rectangles_for_scene(placed, grasps_of, X_WC, camera, depth, rng, max_per_object=MAX_POSITIVES_PER_OBJECT,
