@@ -84,3 +84,13 @@ def test_cli_detect_on_a_capture_bundle(tmp_path):
     assert (tmp_path / "b" / "detections.png").stat().st_size > 1000
     bad = run("detect", "--bundle", str(tmp_path / "b"), "--weights", str(tmp_path / "none.pt"))
     assert bad.returncode == 2 and "no such weights" in bad.stderr
+
+
+def test_a_protocol_detector_runs_behind_the_same_detection_stage():
+    # DetectionStage serves GR-ConvNet and any niryo.detectors detector: same ports, state, outputs
+    from drake_grasp.niryo.protocol import niryo_specs
+    from drake_grasp.niryo.trial import run_niryo_trial
+
+    spec = niryo_specs(["cube"], 1, ["perpendicular"], 1, 0, detector="geometric")[0]
+    rec = run_niryo_trial(spec)
+    assert rec.grasps_detected > 0 and rec.success and rec.completed

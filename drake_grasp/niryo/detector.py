@@ -224,23 +224,18 @@ def vertical_grasp_point(g: DetectedGrasp, X_WC: RigidTransform, a_W: np.ndarray
     return np.array([c[0], c[1], z])
 
 
-class GraspDetector(LeafSystem):
-    """Inference runs periodically when `period` is given; once, on the first tick where the
+class DetectionStage(LeafSystem):
+    """The pipeline's detection stage, whatever detects: inputs rgb_image, depth_image,
+    workspace_center_px (and trigger); a Detection in abstract state; outputs state (0 before, 1 with
+    grasps, -1 with none), grasps, inference_ms. A subclass says how a Detection is computed
+    (`_compute`). It runs periodically when `period` is given; once, on the first tick where the
     "trigger" input exceeds 0.5, when `triggered` (wire it to the calibrator's state); and on
-    `detect_now(context)`. The "state" output is 0 before, 1 with grasps, -1 with none."""
+    `detect_now(context)`."""
 
-    def __init__(self, camera: CameraModel, model: GRConvNet | None = None, weights=None, n_grasps: int = 5,
-                 period: float | None = None, triggered: bool = False, trigger_period: float = 0.01,
-                 inference: InferenceConfig | None = None):
+    def __init__(self, camera: CameraModel, period: float | None = None, triggered: bool = False,
+                 trigger_period: float = 0.01):
         super().__init__()
-        torch.set_num_threads(max(1, min(2, torch.get_num_threads())))
-        if model is None:
-            model = load_model(weights or DEFAULT_WEIGHTS)
-        # a torch module runs as given unless `inference` asks for another runtime; a runtime model
-        # (runtime_model(...)) passes through
-        self._model = model if inference is None else runtime_model(model, inference)
         self._camera = camera
-        self._n = n_grasps
         self._rgb = self.DeclareAbstractInputPort("rgb_image", AbstractValue.Make(ImageRgba8U(camera.width, camera.height)))
         self._depth = self.DeclareAbstractInputPort("depth_image", AbstractValue.Make(ImageDepth32F(camera.width, camera.height)))
         self._center = self.DeclareVectorInputPort("workspace_center_px", 2)
@@ -258,12 +253,7 @@ class GraspDetector(LeafSystem):
         self.DeclareVectorOutputPort("inference_ms", 1, self._calc_ms, prerequisites_of_calc=st)
 
     def _compute(self, context) -> Detection:
-        c = self._center.Eval(context)
-        if not np.all(np.isfinite(c)):
-            return Detection([], None, None, True)  # no calibrated workspace centre: nothing to crop
-        rgb = self._rgb.Eval(context).data[:, :, :3]
-        depth = self._depth.Eval(context).data[:, :, 0]
-        return detect(self._model, rgb, depth, c, self._n, self._camera)
+        raise NotImplementedError
 
     def _update(self, context, state):
         state.get_mutable_abstract_state(int(self._state)).set_value(self._compute(context))
@@ -286,6 +276,30 @@ class GraspDetector(LeafSystem):
     def _calc_ms(self, context, output):
         ms = context.get_abstract_state(int(self._state)).get_value().inference_ms
         output.SetAtIndex(0, np.nan if ms is None else ms)
+
+
+class GraspDetector(DetectionStage):
+    """GR-ConvNet as the detection stage (DetectionStage: its ports, triggering and state)."""
+
+    def __init__(self, camera: CameraModel, model: GRConvNet | None = None, weights=None, n_grasps: int = 5,
+                 period: float | None = None, triggered: bool = False, trigger_period: float = 0.01,
+                 inference: InferenceConfig | None = None):
+        super().__init__(camera, period, triggered, trigger_period)
+        torch.set_num_threads(max(1, min(2, torch.get_num_threads())))
+        if model is None:
+            model = load_model(weights or DEFAULT_WEIGHTS)
+        # a torch module runs as given unless `inference` asks for another runtime; a runtime model
+        # (runtime_model(...)) passes through
+        self._model = model if inference is None else runtime_model(model, inference)
+        self._n = n_grasps
+
+    def _compute(self, context) -> Detection:
+        c = self._center.Eval(context)
+        if not np.all(np.isfinite(c)):
+            return Detection([], None, None, True)  # no calibrated workspace centre: nothing to crop
+        rgb = self._rgb.Eval(context).data[:, :, :3]
+        depth = self._depth.Eval(context).data[:, :, 0]
+        return detect(self._model, rgb, depth, c, self._n, self._camera)
 
 
 class GraspPoseEstimator(LeafSystem):

@@ -39,8 +39,7 @@ from drake_grasp.core import pointcloud
 from drake_grasp.core.antipodal import FINGER_WIDTH
 from drake_grasp.core.camera import CameraModel, valid_depth
 from drake_grasp.core.errors import DrakeGraspError
-from drake_grasp.core.triggers import run_once_when_triggered
-from drake_grasp.niryo.detector import JAW_MARGIN, Detection, DetectedGrasp, grasp_depths
+from drake_grasp.niryo.detector import JAW_MARGIN, Detection, DetectedGrasp, DetectionStage, grasp_depths
 from drake_grasp.niryo.rectangles import GraspRectangle
 
 DEFAULT_DETECTOR = "grconvnet"
@@ -231,26 +230,13 @@ def detector_identity(spec: str) -> dict:
     return {"spec": spec, **make_detector(spec).identity()}
 
 
-class DetectorSystem(LeafSystem):
-    """Any protocol detector as the pipeline's detection stage: the ports and the Detection state of
-    niryo.detector.GraspDetector (rgb_image, depth_image, workspace_center_px, trigger in; state,
-    grasps, inference_ms out), run once when triggered."""
+class DetectorSystem(DetectionStage):
+    """Any protocol detector as the pipeline's detection stage (niryo.detector.DetectionStage: the
+    ports and Detection state GR-ConvNet's stage has), run once when triggered."""
 
     def __init__(self, detector: GraspDetectorProtocol, camera: CameraModel, trigger_period: float = 0.01):
-        super().__init__()
+        super().__init__(camera, triggered=True, trigger_period=trigger_period)
         self._detector = detector
-        self._camera = camera
-        self._rgb = self.DeclareAbstractInputPort("rgb_image", AbstractValue.Make(ImageRgba8U(camera.width, camera.height)))
-        self._depth = self.DeclareAbstractInputPort("depth_image", AbstractValue.Make(ImageDepth32F(camera.width, camera.height)))
-        self._center = self.DeclareVectorInputPort("workspace_center_px", 2)
-        self._state = self.DeclareAbstractState(AbstractValue.Make(Detection()))
-        self._trigger = self.DeclareVectorInputPort("trigger", 1)
-        self.DeclarePeriodicUnrestrictedUpdateEvent(trigger_period, 0.0, self._triggered_update)
-        st = {self.all_state_ticket()}
-        self.DeclareVectorOutputPort("state", 1, self._calc_state, prerequisites_of_calc=st)
-        self.DeclareAbstractOutputPort("grasps", lambda: AbstractValue.Make([]), self._calc_grasps,
-                                       prerequisites_of_calc=st)
-        self.DeclareVectorOutputPort("inference_ms", 1, self._calc_ms, prerequisites_of_calc=st)
 
     def _compute(self, context) -> Detection:
         c = self._center.Eval(context)
@@ -262,20 +248,6 @@ class DetectorSystem(LeafSystem):
         grasps = list(self._detector.detect(rgb, depth, self._camera, np.asarray(c, dtype=float)))
         ms = (time.perf_counter() - t0) * 1000
         return Detection(grasps, ms, ms, True, None, rgb)
-
-    def _triggered_update(self, context, state):
-        run_once_when_triggered(context, state, int(self._state), self._trigger, self._compute)
-
-    def _calc_state(self, context, output):
-        d = context.get_abstract_state(int(self._state)).get_value()
-        output.SetAtIndex(0, 0.0 if not d.ran else (1.0 if d.grasps else -1.0))
-
-    def _calc_grasps(self, context, output):
-        output.set_value(list(context.get_abstract_state(int(self._state)).get_value().grasps))
-
-    def _calc_ms(self, context, output):
-        ms = context.get_abstract_state(int(self._state)).get_value().inference_ms
-        output.SetAtIndex(0, np.nan if ms is None else ms)
 
 
 def detector_system(spec: str, camera: CameraModel) -> LeafSystem:
