@@ -250,3 +250,42 @@ def test_pick_an_imported_mesh(tmp_path, lib):
     assert get_object("flask").rest_poses
     rec = run_pick("flask", 0, 0)
     assert rec.success and rec.completed, rec
+
+
+def test_datasets_of_given_objects(tmp_path, lib, capsys):
+    """`dataset grconvnet|visuomotor --objects`: the scenes hold only the given objects (a library
+    entry and a catalogue object), the folder records them with the entry's content hash, and a
+    resume with other objects, or after the entry changed, is refused before any scene."""
+    from drake_grasp.niryo.dataset import dataset_info, find_samples
+    from drake_grasp.visuomotor.dataset import load
+
+    box_obj(tmp_path / "block.obj")
+    rc, _, err = run_cli(capsys, "object", "add", str(tmp_path / "block.obj"), "--name", "block", "--mass", "0.08")
+    assert rc == 0, err
+    out = tmp_path / "grc"
+    rc, _, err = run_cli(capsys, "dataset", "grconvnet", "--out", str(out), "--scenes", "3", "--seed", "1",
+                         "--objects", "block", "cube", "--workers", "1")
+    assert rc == 0, err
+    info = dataset_info(out)
+    assert info["objects"] == ["block", "cube"] and info["unseen_fraction"] == 0.0
+    assert info["object_sha256"] == {"block": get_object("block").sha256}
+    samples = find_samples(out)
+    assert len(samples) == 3
+    seen = {k for s in samples for k in s.meta["objects"]}
+    assert seen and seen <= {"block@1", "cube@1"}
+    rc, _, err = run_cli(capsys, "dataset", "grconvnet", "--out", str(out), "--scenes", "4", "--seed", "1",
+                         "--objects", "cube", "--workers", "1")
+    assert_one_line_error(rc, err, "dataset.json", "objects")
+    assert len(find_samples(out)) == 3
+
+    vout = tmp_path / "vm"
+    rc, _, err = run_cli(capsys, "dataset", "visuomotor", "--out", str(vout), "--images", "128", "--seed", "1",
+                         "--objects", "block", "--workers", "1")
+    assert rc == 0, err
+    meta = json.loads((vout / "collection.json").read_text())
+    assert meta["objects"] == ["block"] and meta["command"].endswith("--objects block")
+    data = load(vout)
+    assert len(data) == 128 and not data.unseen.any() and np.isfinite(data.cost).all()
+    rc, _, err = run_cli(capsys, "dataset", "visuomotor", "--out", str(vout), "--images", "256", "--seed", "1",
+                         "--workers", "1")
+    assert_one_line_error(rc, err, "collection.json", "objects")

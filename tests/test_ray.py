@@ -4,6 +4,7 @@ pool for a small campaign of each system. One local Ray instance (2 CPUs) for th
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import sys
@@ -129,3 +130,45 @@ def test_niryo_records_identical_on_ray_and_local_pool(local_ray, tmp_path):
     local = run_campaign(specs, tmp_path / "local", workers=2, config=config, progress=False)
     on_ray = run_campaign(specs, tmp_path / "ray", workers=2, config=config, progress=False, executor="ray")
     assert len(on_ray) == 2 and _comparable(on_ray) == _comparable(local)
+
+
+def _tree(folder):
+    """{relative path: bytes} of every file under folder."""
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def test_grconvnet_dataset_on_ray_is_the_local_folder_byte_for_byte(local_ray, tmp_path):
+    from drake_grasp.niryo.dataset import generate
+
+    local, on_ray = tmp_path / "local", tmp_path / "ray"
+    generate(local, 4, seed=6, workers=2, progress=False)
+    s = generate(on_ray, 4, seed=6, workers=2, progress=False, executor="ray")
+    assert s["written"] == 4 and s["executor"] == "ray"
+    a, b = _tree(local), _tree(on_ray)
+    assert len(a) == 4 * 5 + 1 and a == b  # 5 files a scene (images, labels, camera) and dataset.json
+
+
+def test_visuomotor_dataset_on_ray_is_the_local_folder_byte_for_byte(local_ray, tmp_path):
+    from drake_grasp.visuomotor.dataset import generate
+
+    local, on_ray = tmp_path / "local", tmp_path / "ray"
+    generate(local, 256, seed=4, workers=2, progress=False)  # two chunks, one per worker
+    generate(on_ray, 256, seed=4, workers=2, progress=False, executor="ray")
+    a, b = _tree(local), _tree(on_ray)
+    assert sorted(a) == ["chunk_00000.npz", "chunk_00001.npz", "collection.json"] == sorted(b)
+    assert a["chunk_00000.npz"] == b["chunk_00000.npz"] and a["chunk_00001.npz"] == b["chunk_00001.npz"]
+    # collection.json differs only in the command's --out
+    strip = lambda d: {k: v for k, v in json.loads(d["collection.json"]).items() if k != "command"}  # noqa: E731
+    assert strip(a) == strip(b)
+
+
+@pytest.mark.slow
+def test_on_policy_collection_on_ray_is_the_local_chunk(local_ray, tmp_path):
+    from drake_grasp.visuomotor.onpolicy import collect
+
+    local, on_ray = tmp_path / "local", tmp_path / "ray"
+    collect(local, 4, None, seed=1, workers=1, progress=False)  # one chunk of 4 approaches
+    s = collect(on_ray, 4, None, seed=1, workers=2, progress=False, executor="ray")
+    assert s["written"] > 0
+    a, b = _tree(local), _tree(on_ray)
+    assert sorted(a) == ["chunk_00000.npz", "collection.json"] and a == b

@@ -223,6 +223,34 @@ def test_a_signal_to_the_leader_stops_the_workers_and_keeps_the_finished_trials(
     assert [c for c in children if _alive(c)] == []  # no orphaned worker or forkserver
 
 
+def test_a_killed_leader_keeps_every_committed_trial_and_a_finished_store_is_one_file(tmp_path):
+    """The store runs a campaign in SQLite's write-ahead log (no fsync a record): a leader killed with
+    SIGKILL mid-campaign loses no committed trial (the log is replayed at the next open, and --resume
+    finishes); a campaign that ends folds the log back, leaving results.sqlite alone."""
+    code = LEADER.format(tests=str(Path(__file__).parent), out=str(tmp_path))
+    p = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         start_new_session=True)
+    db = tmp_path / "results.sqlite"
+    deadline, seen = time.time() + 60, 0
+    while time.time() < deadline and seen < 4:
+        time.sleep(0.2)
+        if db.exists():
+            seen = sqlite3.connect(db).execute("SELECT COUNT(*) FROM trials").fetchone()[0]
+    os.killpg(p.pid, signal.SIGKILL)  # the leader and its workers, no chance to clean up
+    p.communicate(timeout=30)
+    assert (tmp_path / "results.sqlite-wal").exists()  # killed mid-campaign: the log is still there
+    stored = sqlite3.connect(db).execute("SELECT COUNT(*) FROM trials").fetchone()[0]
+    assert 4 <= seen <= stored < 40
+    recs = run_stored_campaign(tmp_path, "c", {}, [Spec(t) for t in range(40)],
+                               lambda s: (dataclasses.asdict(s), {"key": s.key, "trial": s.trial}),
+                               workers=0, resume=True, progress=False)
+    assert len(recs) == 40
+    assert not (tmp_path / "results.sqlite-wal").exists() and not (tmp_path / "results.sqlite-shm").exists()
+    con = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
+    assert con.execute("PRAGMA journal_mode").fetchone()[0] == "delete"
+    assert con.execute("SELECT COUNT(*) FROM trials").fetchone()[0] == 40
+
+
 def _children(pid: int) -> list[int]:
     out = subprocess.run(["ps", "-o", "pid=", "--ppid", str(pid)], capture_output=True, text=True).stdout
     kids = [int(x) for x in out.split()]

@@ -53,8 +53,15 @@ fraction = _number(float, lo=0.0, hi=0.9, lo_open=True)
 time_step = _number(float, lo=0.0, hi=0.05, lo_open=True, what=" s")
 
 
-def checked_workers(workers: int, trials: int | None = None) -> int:
-    """--workers against this machine's cores and memory (a warning line, or UsageError)."""
+def checked_workers(workers: int, trials: int | None = None, args=None) -> int:
+    """--workers against this machine's cores and memory (a warning line, or UsageError); with
+    --executor ray on a cluster (--address or RAY_ADDRESS) the cluster's CPUs do the work, so only
+    the count itself is checked."""
+    if args is not None and getattr(args, "executor", "local") == "ray" and (
+            getattr(args, "address", None) or os.environ.get("RAY_ADDRESS")):
+        if workers < 1:
+            raise UsageError(f"--workers must be >= 1, not {workers}")
+        return workers
     try:
         n, warning = check_workers(workers, trials)
     except ValueError as e:

@@ -359,9 +359,13 @@ def cmd_capture(args) -> int:
 
 
 def cmd_dataset(args) -> int:
-    args.workers = checked_workers(args.workers)
+    ex = executor_choice(args)
+    args.workers = checked_workers(args.workers, args=args)
     output_folder(args.out)
     if args.relabel:
+        if ex["executor"] != "local" or args.objects:
+            raise UsageError("--relabel: runs on the local pool from the folder's own dataset.json; drop "
+                             + ("--executor ray" if ex["executor"] != "local" else "--objects"))
         from drake_grasp.niryo.dataset import RelabelError, relabel
 
         try:
@@ -373,13 +377,19 @@ def cmd_dataset(args) -> int:
               f"{summary['mean_positives']:.1f} positive rectangles per scene, {summary['empty_scenes']} without any")
         _emit(args, summary)
         return 0
+    from drake_grasp.cli.objects import resolve_objects
+    from drake_grasp.core.errors import DrakeGraspError
     from drake_grasp.niryo.dataset import DatasetError, generate
 
+    objects = tuple(resolve_objects(args.objects, "--objects")) if args.objects else ()
     try:
-        summary = generate(args.out, args.scenes, args.seed, args.workers)
+        summary = generate(args.out, args.scenes, args.seed, args.workers, objects=objects, **ex)
     except DatasetError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    except DrakeGraspError as e:  # a node without the objects or weights of this machine
+        print(f"error: {e}", file=sys.stderr)
+        return 1
     print(f"{summary['written']} scenes written to {args.out} in {summary['wall_s']:.0f} s "
           f"({summary['scenes_per_s'] or 0:.1f}/s); {summary['mean_positives'] or 0:.1f} positive rectangles "
           f"per scene, {summary['empty_scenes']} scenes without any")
@@ -588,6 +598,11 @@ def add_dataset(sub) -> None:
     ds.add_argument("--workers", type=count, default=2)
     ds.add_argument("--relabel", action="store_true", help="rewrite the ground-truth rectangles of the dataset in "
                     "--out (every executable grasp) from its saved depth images, without rendering")
+    ds.add_argument("--objects", nargs="+", default=None, metavar="OBJECT",
+                    help="draw the scenes from these objects only, in their rest poses (catalogue names, object "
+                    "library entries or mesh/model files; no unseen split); default the catalogue at three scales "
+                    "and the procedural shapes. Add such a folder to training with `train grconvnet --extra-data`")
+    add_executor_args(ds)
     ds.add_argument("--json", action="store_true")
     ds.set_defaults(func=cmd_dataset)
 

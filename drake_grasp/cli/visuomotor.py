@@ -33,22 +33,35 @@ METHODS = ["ctr", "reg", "reg+ctr", "gpd", "oracle"]
 
 
 def cmd_dataset(args) -> int:
-    args.workers = checked_workers(args.workers)
+    ex = executor_choice(args)
+    args.workers = checked_workers(args.workers, args=args)
     output_folder(args.out)
+    from drake_grasp.core.errors import DrakeGraspError
     from drake_grasp.visuomotor.dataset import generate
 
+    if args.objects and (args.on_policy or args.relabel):
+        raise UsageError("--objects: for offline data only (--on-policy collects on the training shapes; "
+                         "--relabel uses the folder's own objects)")
     if args.on_policy:
-        return _cmd_on_policy(args)
+        return _cmd_on_policy(args, ex)
     if args.relabel:
+        if ex["executor"] != "local":
+            raise UsageError("--relabel: runs on the local pool; drop --executor ray")
         return _cmd_relabel(args)
     if args.images < 1:
         print(f"error: --images must be >= 1, not {args.images}", file=sys.stderr)
         return 2
+    from drake_grasp.cli.objects import resolve_objects
+
+    objects = tuple(resolve_objects(args.objects, "--objects")) if args.objects else ()
     try:
-        s = generate(args.out, args.images, args.seed, args.workers)
+        s = generate(args.out, args.images, args.seed, args.workers, objects=objects, **ex)
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    except DrakeGraspError as e:  # a node without this machine's objects
+        print(f"error: {e}", file=sys.stderr)
+        return 1
     print(f"{s['written']} images written to {args.out} in {s['wall_s']:.0f} s "
           f"({s['images_per_s'] or 0:.1f} images/s); {s['images']} in the folder")
     _emit(args, s)
@@ -69,16 +82,20 @@ def _cmd_relabel(args) -> int:
     return 0
 
 
-def _cmd_on_policy(args) -> int:
+def _cmd_on_policy(args, ex) -> int:
+    from drake_grasp.core.errors import DrakeGraspError
     from drake_grasp.visuomotor.onpolicy import CollectionError, collect
     from drake_grasp.visuomotor.trial import weight_paths
 
     weights = weight_paths(args.weights)  # none given: the default pair, as the experiments
     try:
-        s = collect(args.out, args.trials, weights, args.seed, args.workers)
+        s = collect(args.out, args.trials, weights, args.seed, args.workers, **ex)
     except CollectionError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    except DrakeGraspError as e:  # a node with other weights (NodeWeightsError names it)
+        print(f"error: {e}", file=sys.stderr)
+        return 1
     print(f"{s['written']} on-policy images written to {args.out} in {s['wall_s']:.0f} s "
           f"({s['images_per_s'] or 0:.1f} images/s) from {s['trials']} closed-loop approaches driven by {' + '.join(weights)}; "
           f"their mean final distance to the closest true grasp {_cm(s['mean_final_distance_m'])} cm")
@@ -258,6 +275,11 @@ def add_dataset(sub) -> None:
     ds.add_argument("--weights", nargs="+", default=None, help="--on-policy: the cost network(s) driving the loop "
                     "(several: combined as the experiments do; default the experiments' pair)")
     ds.add_argument("--trials", type=count, default=400, help="--on-policy: closed-loop approaches")
+    ds.add_argument("--objects", nargs="+", default=None, metavar="OBJECT",
+                    help="draw the scenes from these objects only, in their rest poses (catalogue names, object "
+                    "library entries or mesh/model files; no unseen split); default the catalogue at three scales "
+                    "and the procedural shapes")
+    add_executor_args(ds)
     ds.add_argument("--json", action="store_true")
     ds.set_defaults(func=cmd_dataset)
 

@@ -98,7 +98,10 @@ def connect(workers: int = 2, address: str | None = None) -> None:
     address = address or os.environ.get("RAY_ADDRESS") or None
     # the workers import this project as the driver does (a node started by `ray start` has the
     # environment of that command; this passes the driver's PYTHONPATH along)
-    env = {"env_vars": {"PYTHONPATH": os.environ.get("PYTHONPATH", ""), "OMP_NUM_THREADS": "1"}}
+    env_vars = {"PYTHONPATH": os.environ.get("PYTHONPATH", ""), "OMP_NUM_THREADS": "1"}
+    if os.environ.get("DRAKE_GRASP_OBJECTS"):  # the object library (each node needs its own copy)
+        env_vars["DRAKE_GRASP_OBJECTS"] = os.environ["DRAKE_GRASP_OBJECTS"]
+    env = {"env_vars": env_vars}
     if address:
         ray.init(address=address, runtime_env=env, log_to_driver=False)
     else:

@@ -168,3 +168,17 @@ def object_hashes(names) -> dict:
         if n not in CATALOGUE:
             out[n] = get_object(n).sha256
     return out
+
+
+def check_object_hashes(expected: dict) -> None:
+    """LibraryError when an object here (this machine's library, e.g. a cluster node's) has another
+    content hash than `expected` {name: sha256}, the driver's: it would make other scenes."""
+    import socket
+
+    from drake_grasp.core.objects import get_object
+
+    for name, sha in expected.items():
+        got = get_object(name).sha256
+        if got != sha:
+            raise LibraryError(f"object {name!r} on {socket.gethostname()} has content hash {got[:12]}, the driver's "
+                               f"is {sha[:12]}; install the same object library on every node")

@@ -102,6 +102,30 @@ class ResultsStore:
     def close(self):
         self._db.close()
 
+    @contextlib.contextmanager
+    def write_ahead(self):
+        """While a campaign runs: SQLite's write-ahead log with synchronous=NORMAL. A trial's commit
+        appends to OUT/results.sqlite-wal without an fsync (measured 0.07 ms a record against 1-18 ms
+        for the rollback journal's fsync on a busy disk: benchmarks/ray_throughput.py), and it still
+        survives the driver's death (the log is in the file system; the next open replays it); only a
+        power cut mid-campaign could lose the last commits. At the end the log is folded back into
+        the database and the file returns to the rollback journal, so a finished store is one
+        self-contained file again (read-only readers, copies and commits to git need nothing else)."""
+        try:
+            self._db.execute("PRAGMA journal_mode=WAL")
+            self._db.execute("PRAGMA synchronous=NORMAL")
+        except sqlite3.OperationalError:  # a database it cannot write: check_writable says so next
+            pass
+        try:
+            yield
+        finally:
+            try:
+                self._db.execute("PRAGMA wal_checkpoint(TRUNCATE)")
+                self._db.execute("PRAGMA journal_mode=DELETE")
+                self._db.execute("PRAGMA synchronous=FULL")
+            except sqlite3.OperationalError:  # another reader holds the log: it is folded back at its close
+                pass
+
     def register(self, campaign: str, config: dict, growable=()) -> dict:
         """Records the campaign's config; an existing campaign must have the same config, except
         for the `growable` keys (e.g. the number of trials: each trial's seed comes from its key, so
@@ -268,8 +292,9 @@ def run_stored_campaign(out_dir, name: str, config: dict, specs: list, fn, worke
     with FolderLock(out):
         store = ResultsStore(out / "results.sqlite")
         try:
-            return _run(store, out, name, config, specs, fn, workers, resume, progress, serial_init, retry_errors,
-                        reuse, growable, worker_init, executor, address, expected_weights)
+            with store.write_ahead():
+                return _run(store, out, name, config, specs, fn, workers, resume, progress, serial_init,
+                            retry_errors, reuse, growable, worker_init, executor, address, expected_weights)
         finally:
             store.close()
 

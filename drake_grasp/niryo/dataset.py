@@ -18,7 +18,6 @@ from __future__ import annotations
 import json
 import zlib
 import math
-import multiprocessing as mp
 import sys
 import time
 from dataclasses import dataclass, field
@@ -31,9 +30,10 @@ from drake_grasp.core.antipodal import (FINGER_THICKNESS, FINGER_WIDTH, FINGERTI
                                        _finger_grid, grasps_in_world, sample_antipodal)
 from drake_grasp.core.camera import CameraModel
 from drake_grasp.core.errors import DrakeGraspError
+from drake_grasp.core.executor import map_jobs, write_files
 from drake_grasp.core.scenario import Scenario
 from drake_grasp.core.scene import CATALOGUE_SCALES, look_at, object_pools, place_objects, SceneRenderer
-from drake_grasp.niryo.rectangles import angle_difference, GraspRectangle, read_cornell, write_cornell
+from drake_grasp.niryo.rectangles import angle_difference, cornell_text, GraspRectangle, read_cornell, write_cornell
 
 # Every executable antipodal grasp becomes a rectangle (None = no cap). The first dataset capped
 # them at 30 per object: the other true grasps were then missing both from the training targets
@@ -57,8 +57,23 @@ PLACEMENT_HALF = 0.05
 _WORKER = {}
 
 
-def _worker_init():
-    seen, unseen = object_pools(SCALES)
+def scene_pools(objects=()) -> tuple[dict, dict]:
+    """(seen, unseen) pools of a dataset's scenes: the default (catalogue objects at three scales and
+    the procedural shapes), or, given `objects` (catalogue names or object library entries), those
+    objects alone, each in its rest poses ("name@1"), with no unseen pool."""
+    if not objects:
+        return object_pools(SCALES)
+    from drake_grasp.core.objects import get_object
+
+    return {f"{n}@1": get_object(n) for n in objects}, {}
+
+
+def _worker_init(objects=(), object_sha256=None):
+    if object_sha256:
+        from drake_grasp.core.library import check_object_hashes
+
+        check_object_hashes(object_sha256)
+    seen, unseen = scene_pools(objects)
     _WORKER["seen"], _WORKER["unseen"] = list(seen), list(unseen)
     _WORKER["renderer"] = SceneRenderer({**seen, **unseen})
     _WORKER["grasps"] = {}
@@ -96,7 +111,10 @@ def _primitive_radius(p) -> float:
 
 
 def bounding_radius(model) -> float:
-    """Radius about the object frame's origin that contains every primitive."""
+    """Radius about the object frame's origin that contains every primitive (an imported object, which
+    has none: its convex hull's vertices, which hold every convex piece of its collision model)."""
+    if not model.primitives and getattr(model, "hull_points", None) is not None:
+        return float(np.linalg.norm(model.hull_points, axis=1).max())
     return max(float(np.linalg.norm(p.xyz)) + _primitive_radius(p) for p in model.primitives)
 
 
@@ -234,6 +252,9 @@ def _scene(r, seed: int, i: int, unseen_fraction: float):
 
 
 def _generate_one(args):
+    """Scene i rendered and labelled: its files written under `out`, or (out None: a Ray worker,
+    whose node may not see the driver's folder) returned as {relative path: bytes} for the driver
+    to write. Returns (i, positives, files or None)."""
     out, i, seed, unseen_fraction = args
     r = _WORKER["renderer"]
     sc = r.scenario
@@ -242,12 +263,6 @@ def _generate_one(args):
     rects = rectangles_for_scene(placed, _grasps_O, X_WC, r.camera, depth, rng)
     centre_px = r.camera.project(X_WC.inverse() @ np.array([*sc.workspace.center, 0.0]))
     neg = negatives_for(rects, r.camera, centre_px, rng)
-    out = Path(out)
-    sample_path(out, i, "").parent.mkdir(parents=True, exist_ok=True)
-    cv2.imwrite(str(sample_path(out, i, "r.png")), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
-    cv2.imwrite(str(sample_path(out, i, "d.tiff")), depth.astype(np.float32))
-    write_cornell(sample_path(out, i, "cpos.txt"), rects)
-    write_cornell(sample_path(out, i, "cneg.txt"), neg)
     meta = {
         "camera": r.camera.as_dict(),
         "X_WC": X_WC.GetAsMatrix4().tolist(),
@@ -256,25 +271,27 @@ def _generate_one(args):
         "split": "unseen" if unseen else "seen",
         "tilt_deg": tilt,
     }
-    sample_path(out, i, "camera.json").write_text(json.dumps(meta))
-    return i, len(rects)
+    files = {  # the encoders' bytes are cv2.imwrite's; camera.json last: it marks the sample complete
+        "r.png": cv2.imencode(".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))[1].tobytes(),
+        "d.tiff": cv2.imencode(".tiff", depth.astype(np.float32))[1].tobytes(),
+        "cpos.txt": cornell_text(rects).encode(),
+        "cneg.txt": cornell_text(neg).encode(),
+        "camera.json": json.dumps(meta).encode(),
+    }
+    files = {str(sample_path(Path(), i, k)): v for k, v in files.items()}
+    if out is None:
+        return i, len(rects), files
+    for rel, data in files.items():
+        path = Path(out) / rel
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_bytes(data)
+    return i, len(rects), None
 
 
-def _map_scenes(fn, init, jobs, workers: int, chunksize: int):
-    """Results of fn over jobs (unordered), in this process or a pool of `workers` initialised by
-    `init`; the pool is closed when the results are exhausted or the caller stops early."""
-    if not jobs:
-        return
-    if workers <= 1:
-        init()
-        yield from map(fn, jobs)
-        return
-    pool = mp.get_context("forkserver").Pool(workers, initializer=init)
-    try:
-        yield from pool.imap_unordered(fn, jobs, chunksize=chunksize)
-    finally:
-        pool.close()
-        pool.join()
+def _map_scenes(fn, init, jobs, workers: int, chunksize: int, executor: str = "local", address=None, initargs=()):
+    """Results of fn over jobs (unordered): in this process, a local pool of `workers` initialised by
+    `init`, or Ray (core.executor.map_jobs)."""
+    return map_jobs(fn, jobs, workers, init, initargs, executor=executor, address=address, chunksize=chunksize)
 
 
 class DatasetError(DrakeGraspError, ValueError):
@@ -305,33 +322,48 @@ def data_command(out_dir) -> str | None:
     return f"drake-grasp dataset grconvnet --out {out_dir} --scenes {info['scenes']} --seed {info['seed']}"
 
 
-def _record_dataset(out: Path, scenes: int, seed: int, unseen_fraction: float) -> None:
-    """Writes dataset.json; refuses to resume a folder begun with another seed or unseen fraction
-    (the scenes would mix two datasets and `relabel` could not replay them)."""
+def _record_dataset(out: Path, scenes: int, seed: int, unseen_fraction: float, objects=()) -> None:
+    """Writes dataset.json; refuses to resume a folder begun with another seed, unseen fraction or
+    objects (the scenes would mix two datasets and `relabel` could not replay them)."""
+    from drake_grasp.core.library import object_hashes
+
     info = dataset_info(out)
+    record = {"generator": "drake-grasp dataset grconvnet", "seed": seed, "unseen_fraction": unseen_fraction}
+    if objects:  # only when set: a default dataset's record is as before
+        record.update(objects=list(objects), object_sha256=object_hashes(objects))
     if info is not None:
-        for field_, value in (("seed", seed), ("unseen_fraction", unseen_fraction)):
-            if info.get(field_) != value:
+        for field_ in ("seed", "unseen_fraction", "objects", "object_sha256"):
+            if info.get(field_) != record.get(field_):
                 raise DatasetError(f"{out / 'dataset.json'}: this folder was begun with {field_} = "
-                                   f"{info.get(field_)!r}, not {value!r}; resume it with the same value or use another --out")
+                                   f"{info.get(field_)!r}, not {record.get(field_)!r}; resume it with the same "
+                                   "value or use another --out")
         scenes = max(scenes, int(info.get("scenes", 0)))
-    (out / "dataset.json").write_text(json.dumps(
-        {"generator": "drake-grasp dataset grconvnet", "seed": seed, "unseen_fraction": unseen_fraction,
-         "scenes": scenes}))
+    (out / "dataset.json").write_text(json.dumps({**record, "scenes": scenes}))
 
 
 def generate(out_dir, scenes: int, seed: int = 0, workers: int = 2, unseen_fraction: float = 0.15,
-             progress: bool = True) -> dict:
+             progress: bool = True, objects=(), executor: str = "local", address: str | None = None) -> dict:
     """Writes `scenes` samples; resumable (existing complete samples are kept; a folder begun with
-    another seed is refused with DatasetError). Returns a summary."""
+    another seed is refused with DatasetError). `objects`: the scenes' objects (catalogue names or
+    library entries; default the catalogue and procedural shapes), with no unseen split. executor
+    "ray": the scenes are rendered by Ray tasks and their files written here by this process (the
+    nodes need not share a filesystem); the folder is the one a local run writes. Returns a summary."""
+    objects = tuple(objects or ())
+    if objects:
+        unseen_fraction = 0.0
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    _record_dataset(out, scenes, seed, unseen_fraction)
+    _record_dataset(out, scenes, seed, unseen_fraction, objects)
+    hashes = json.loads((out / "dataset.json").read_text()).get("object_sha256") or {}
     todo = [i for i in range(scenes) if not sample_path(out, i, "camera.json").exists()]
     t0 = time.perf_counter()
     positives = []
-    jobs = [(str(out), i, seed, unseen_fraction) for i in todo]
-    for k, (_, npos) in enumerate(_map_scenes(_generate_one, _worker_init, jobs, workers, 4), 1):
+    sink = None if executor == "ray" else str(out)
+    jobs = [(sink, i, seed, unseen_fraction) for i in todo]
+    results = _map_scenes(_generate_one, _worker_init, jobs, workers, 4, executor, address, (objects, hashes))
+    for k, (_, npos, files) in enumerate(results, 1):
+        if files:
+            write_files(out, files)
         positives.append(npos)
         if progress and (k % 10 == 0 or k == len(jobs)):
             rate = k / (time.perf_counter() - t0)
@@ -343,18 +375,17 @@ def generate(out_dir, scenes: int, seed: int = 0, workers: int = 2, unseen_fract
     return {"out": str(out), "scenes": scenes, "written": len(jobs), "wall_s": wall,
             "scenes_per_s": len(jobs) / wall if wall > 0 else None,
             "mean_positives": float(np.mean(positives)) if positives else None,
-            "empty_scenes": int(sum(1 for p in positives if p == 0))}
+            "empty_scenes": int(sum(1 for p in positives if p == 0)), "executor": executor}
 
 
 class RelabelError(DrakeGraspError, ValueError):
     pass
 
 
-def _relabel_init():
+def _relabel_init(objects=()):
     import types
 
-
-    seen, unseen = object_pools(SCALES)
+    seen, unseen = scene_pools(objects)
     _WORKER["seen"], _WORKER["unseen"] = list(seen), list(unseen)
     _WORKER["renderer"] = types.SimpleNamespace(pool={**seen, **unseen}, scenario=Scenario())
     _WORKER["grasps"] = {}
@@ -391,10 +422,14 @@ def relabel(out_dir, seed: int = 0, workers: int = 2, unseen_fraction: float = 0
     if not idx:
         raise RelabelError(f"{out}: no pcdNNNNcamera.json files (only datasets written by `drake-grasp dataset "
                            "grconvnet` can be relabelled)")
+    info = dataset_info(out) or {}
+    objects = tuple(info.get("objects") or ())
+    if objects:  # a dataset of given objects has no unseen split
+        unseen_fraction = info.get("unseen_fraction", 0.0)
     jobs = [(str(out), i, seed, unseen_fraction, max_per_object) for i in idx]
     t0 = time.perf_counter()
     counts = []
-    for k, (_, n) in enumerate(_map_scenes(_relabel_one, _relabel_init, jobs, workers, 8), 1):
+    for k, (_, n) in enumerate(_map_scenes(_relabel_one, _relabel_init, jobs, workers, 8, initargs=(objects,)), 1):
         counts.append(n)
         if progress and (k % 50 == 0 or k == len(jobs)):
             sys.stderr.write(f"\rrelabel: {k}/{len(jobs)} scenes, {k / (time.perf_counter() - t0):.1f}/s   ")

@@ -136,13 +136,18 @@ def cornell_correct(pred: GraspRectangle, truths: list[GraspRectangle], iou_thre
     return False
 
 
-def write_cornell(path, rects: list[GraspRectangle]) -> None:
+def cornell_text(rects: list[GraspRectangle]) -> str:
+    """A cpos/cneg file's text: four corner lines "x y" per rectangle."""
     lines = []
     for r in rects:
         for x, y in r.corners():
             lines.append(f"{x:.2f} {y:.2f}")
+    return "\n".join(lines) + ("\n" if lines else "")
+
+
+def write_cornell(path, rects: list[GraspRectangle]) -> None:
     with open(path, "w") as f:
-        f.write("\n".join(lines) + ("\n" if lines else ""))
+        f.write(cornell_text(rects))
 
 
 def read_cornell(path) -> list[GraspRectangle]:

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import json
 import math
-import multiprocessing as mp
+import io
 import sys
 import time
 import zlib
@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 from pydrake.math import RigidTransform, RotationMatrix
 
+from drake_grasp.core.executor import map_jobs, write_files
 from drake_grasp.core.scene import CATALOGUE_SCALES, SceneRenderer, object_pools, place_objects
 from drake_grasp.visuomotor.cost import (
     METRIC_VERSION, compose, cost_to_go, object_top, relative, true_grasps, wrap_half_turn,
@@ -91,8 +92,17 @@ def hand_rotation(theta: float):
 _W = {}
 
 
-def _init():
-    seen, unseen = object_pools(CATALOGUE_SCALES)
+def _init(objects=(), object_sha256=None):
+    if object_sha256:
+        from drake_grasp.core.library import check_object_hashes
+
+        check_object_hashes(object_sha256)
+    if objects:  # the given objects alone, in their rest poses ("@" keys); no unseen split
+        from drake_grasp.core.objects import get_object
+
+        seen, unseen = {f"{n}@1": get_object(n) for n in objects}, {}
+    else:
+        seen, unseen = object_pools(CATALOGUE_SCALES)
     sc = visuomotor_scenario()
     sc.workspace.center = list(WORKSPACE_CENTER)
     _W["seen"], _W["unseen"] = list(seen), list(unseen)
@@ -136,7 +146,7 @@ def _chunk(args):
     parts = []
     for s in range(c * SCENES_PER_CHUNK, (c + 1) * SCENES_PER_CHUNK):
         rng = np.random.default_rng([seed, s])
-        unseen = rng.random() < UNSEEN_FRACTION
+        unseen = rng.random() < UNSEEN_FRACTION and bool(_W["unseen"])  # none with given objects
         n = 1 if rng.random() < 0.35 else int(rng.integers(2, 7))
         placed = place_scene(rng, _W["unseen"] if unseen else _W["seen"], n, r)
         grasps = true_grasps([(p.model, p.X_WO) for p in placed])
@@ -147,25 +157,29 @@ def _chunk(args):
         parts.append(part)
     data = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
     data["metric_version"] = np.array(METRIC_VERSION)
+    return c, len(data["cost"]), save_chunk(out, c, data)
+
+
+def save_chunk(out, c: int, data: dict):
+    """Chunk c's arrays written to OUT/chunk_NNNNN.npz (through a temporary file: a chunk exists only
+    when complete), or, out None (a Ray worker), returned as {name: npz bytes} for the driver to
+    write with core.executor.write_files (the same bytes: numpy's zip entries carry a fixed date)."""
+    if out is None:
+        buf = io.BytesIO()
+        np.savez_compressed(buf, **data)
+        return {f"chunk_{c:05d}.npz": buf.getvalue()}
     tmp = Path(out) / f".chunk_{c:05d}.tmp.npz"
     np.savez_compressed(tmp, **data)
-    tmp.rename(Path(out) / f"chunk_{c:05d}.npz")  # a chunk exists only when complete
-    return c, len(data["cost"])
+    tmp.rename(Path(out) / f"chunk_{c:05d}.npz")
+    return None
 
 
-def run_chunks(fn, jobs, workers: int, init, initargs=()):
-    """fn(job) for every job, in this process (workers <= 1) or in a pool whose workers first run
-    init(*initargs); yields the results as they come and closes the pool after the last."""
-    if workers <= 1:
-        init(*initargs)
-        yield from map(fn, jobs)
-        return
-    pool = mp.get_context("forkserver").Pool(workers, initializer=init, initargs=initargs)
-    try:
-        yield from pool.imap_unordered(fn, jobs)
-    finally:
-        pool.close()
-        pool.join()
+def run_chunks(fn, jobs, workers: int, init, initargs=(), executor: str = "local", address=None,
+               expected_weights=()):
+    """fn(job) for every job, results as they come: in this process (workers <= 1), a local pool whose
+    workers first run init(*initargs), or Ray tasks (core.executor.map_jobs)."""
+    return map_jobs(fn, jobs, workers, init, initargs, executor=executor, address=address,
+                    expected_weights=expected_weights)
 
 
 def read_collection(path, error=ValueError) -> dict:
@@ -180,31 +194,50 @@ def read_collection(path, error=ValueError) -> dict:
         raise error(f"{path}: not JSON ({e})") from None
 
 
-def generate(out_dir, images: int, seed: int = 0, workers: int = 2, progress: bool = True) -> dict:
+def generate(out_dir, images: int, seed: int = 0, workers: int = 2, progress: bool = True, objects=(),
+             executor: str = "local", address: str | None = None) -> dict:
     """Writes at least `images` images (whole chunks) and DIR/collection.json (seed, images: what
-    model cards cite); resumable, with the same seed only (ValueError naming the folder otherwise).
-    Returns a summary with images/s."""
+    model cards cite); resumable, with the same seed and objects only (ValueError naming the folder
+    otherwise). `objects`: the scenes' objects (catalogue names or object library entries, in their
+    rest poses; default the catalogue at three scales and the procedural shapes), with no unseen
+    split. executor "ray": chunks made by Ray tasks and written here by this process (identical
+    files). Returns a summary with images/s."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     per_chunk = SCENES_PER_CHUNK * IMAGES_PER_SCENE
     chunks = math.ceil(images / per_chunk)
 
+    objects = tuple(objects or ())
+    hashes = {}
+    if objects:
+        from drake_grasp.core.library import object_hashes
+
+        hashes = object_hashes(objects)
     mf = out / "collection.json"
     old = read_collection(mf)
     if old:
         if old.get("kind") != OFFLINE_KIND or old.get("seed") != seed:
             raise ValueError(f"{mf}: {old.get('kind')!r} data of seed {old.get('seed')!r}, not {OFFLINE_KIND!r} "
                              f"of seed {seed}; use another --out")
+        if (old.get("objects"), old.get("object_sha256")) != ((list(objects), hashes) if objects else (None, None)):
+            raise ValueError(f"{mf}: collected with objects {old.get('objects')!r} (hashes "
+                             f"{old.get('object_sha256')!r}), not {list(objects) or None!r}; use another --out")
         check_metric(mf, old)
     n_images = max(chunks * per_chunk, int(old.get("images", 0)))
-    meta = {"kind": OFFLINE_KIND, "seed": seed, "images": n_images, "metric_version": METRIC_VERSION,
-            "command": f"drake-grasp dataset visuomotor --out {out_dir} --images {n_images} --seed {seed}"}
+    command = f"drake-grasp dataset visuomotor --out {out_dir} --images {n_images} --seed {seed}"
+    meta = {"kind": OFFLINE_KIND, "seed": seed, "images": n_images, "metric_version": METRIC_VERSION}
+    if objects:  # only when set: a default collection's record is as before
+        meta.update(objects=list(objects), object_sha256=hashes)
+        command += " --objects " + " ".join(objects)
+    meta["command"] = command
     mf.write_text(json.dumps(meta, indent=1) + "\n")
     todo = [c for c in range(chunks) if not (out / f"chunk_{c:05d}.npz").exists()]
-    jobs = [(str(out), c, seed) for c in todo]
+    jobs = [(None if executor == "ray" else str(out), c, seed) for c in todo]
     t0 = time.perf_counter()
     written = 0
-    for k, (_, n) in enumerate(run_chunks(_chunk, jobs, workers, _init), 1):
+    for k, (_, n, files) in enumerate(run_chunks(_chunk, jobs, workers, _init, (objects, hashes), executor, address), 1):
+        if files:
+            write_files(out, files)
         written += n
         if progress:
             rate = written / (time.perf_counter() - t0)
@@ -243,7 +276,7 @@ def _relabel_chunk(args):
     cost = np.zeros_like(z["cost"])
     for s in np.unique(z["scene"]):
         rng = np.random.default_rng([seed, int(s)])  # the draws of _chunk, up to the placement
-        unseen = rng.random() < UNSEEN_FRACTION
+        unseen = rng.random() < UNSEEN_FRACTION and bool(_W["unseen"])  # none with given objects
         n = 1 if rng.random() < 0.35 else int(rng.integers(2, 7))
         placed = place_scene(rng, _W["unseen"] if unseen else _W["seen"], n, r)
         poses = true_grasps([(p.model, p.X_WO) for p in placed]).poses
@@ -275,8 +308,9 @@ def relabel(out_dir, workers: int = 2, progress: bool = True) -> dict:
         raise ValueError(f"{out}: no chunk_*.npz files to relabel")
     t0 = time.perf_counter()
     done = 0
+    init_args = (tuple(meta.get("objects") or ()), meta.get("object_sha256") or {})
     for k, (_, near) in enumerate(run_chunks(_relabel_chunk, [(str(f), meta["seed"]) for f in files], workers,
-                                             _init), 1):
+                                             _init, init_args), 1):
         done += near is not None
         if progress:
             sys.stderr.write(f"\rdataset visuomotor --relabel: {k}/{len(files)} chunks   ")

@@ -34,13 +34,14 @@ from pathlib import Path
 
 import numpy as np
 
+from drake_grasp.core.executor import write_files
 from drake_grasp.core.paths import ROOT
 from drake_grasp.core.scene import CATALOGUE_SCALES, object_pools
 from drake_grasp.core.weights import weights_sha256
 from drake_grasp.visuomotor.config import PolicyConfig
 from drake_grasp.visuomotor.cost import METRIC_VERSION, compose, cost_to_go
 from drake_grasp.visuomotor.dataset import (
-    OFFSETS_PER_IMAGE, TEST_FRACTION, offsets_near_grasps, read_collection, run_chunks, sample_offsets,
+    OFFSETS_PER_IMAGE, TEST_FRACTION, offsets_near_grasps, read_collection, run_chunks, sample_offsets, save_chunk,
 )
 from drake_grasp.visuomotor.policies import network_cost
 from drake_grasp.visuomotor.station import CAMERA_BEHIND_TCP
@@ -132,15 +133,15 @@ def _chunk(args):
     if not parts:
         raise RuntimeError(f"on-policy chunk {c}: none of its approaches gave an image (each starts 45 cm above)")
     data = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
-    tmp = Path(out) / f".chunk_{c:05d}.tmp.npz"
-    np.savez_compressed(tmp, **data)
-    tmp.rename(Path(out) / f"chunk_{c:05d}.npz")  # a chunk exists only when complete
-    return c, len(data["cost"]), finals
+    return c, len(data["cost"]), finals, save_chunk(out, c, data)
 
 
-def collect(out_dir, trials: int, weights, seed: int = 0, workers: int = 2, progress: bool = True) -> dict:
+def collect(out_dir, trials: int, weights, seed: int = 0, workers: int = 2, progress: bool = True,
+            executor: str = "local", address: str | None = None) -> dict:
     """Runs `trials` closed-loop approaches (whole chunks) driven by `weights`; resumable. Returns a
-    summary with images/s and the approaches' mean final distance to the closest true grasp."""
+    summary with images/s and the approaches' mean final distance to the closest true grasp.
+    executor "ray": the approaches run as Ray tasks (each node checks its weights' SHA-256) and their
+    chunks are written here by this process."""
     if trials < 1:
         raise CollectionError(f"trials must be >= 1, not {trials}")
     paths = weight_paths(weights)
@@ -169,10 +170,14 @@ def collect(out_dir, trials: int, weights, seed: int = 0, workers: int = 2, prog
     meta["trials"] = max(chunks * TRIALS_PER_CHUNK, int(old.get("trials", 0)))
     mf.write_text(json.dumps(meta, indent=1) + "\n")
     todo = [c for c in range(chunks) if not (out / f"chunk_{c:05d}.npz").exists()]
-    jobs = [(str(out), c, seed) for c in todo]
+    jobs = [(None if executor == "ray" else str(out), c, seed) for c in todo]
     t0 = time.perf_counter()
     written, finals = 0, []
-    for k, (_, n, f) in enumerate(run_chunks(_chunk, jobs, workers, _init, (paths,)), 1):
+    results = run_chunks(_chunk, jobs, workers, _init, (paths,), executor, address,
+                         expected_weights=list(zip(paths, shas)))
+    for k, (_, n, f, files) in enumerate(results, 1):
+        if files:
+            write_files(out, files)
         written += n
         finals += [x for x in f if x is not None]
         if progress:
