@@ -82,6 +82,16 @@ def test_results_and_an_items_own_error(local_ray):
     ex.close()
 
 
+def _niceness(_):
+    return os.nice(0)
+
+
+def test_the_local_instance_runs_its_workers_at_normal_priority(local_ray):
+    # Ray's default niceness 15 put every trial below the driver and the daemons (0.97x the local
+    # pool's throughput on 2 cores, benchmarks/ray_results.json); executor_ray starts it at 0
+    assert list(RayExecutor(2).map_unordered(_niceness, [0])) == [executor_ray.WORKER_NICENESS]
+
+
 def test_a_dead_worker_is_retried_once_then_given_up(local_ray, tmp_path):
     ex = RayExecutor(2, on_lost=lambda item, reason: ("lost", item, reason))
     assert list(ex.map_unordered(_die_once, [(5, str(tmp_path / "m"))])) == [5]  # the retry ran it

@@ -42,6 +42,9 @@ def require_ray():
     return ray
 
 
+# the niceness of the workers of a local Ray instance this process starts (Ray's default is 15)
+WORKER_NICENESS = 0
+
 # per worker process: the maps (one token each) whose initializer and weights check it has run. A
 # Ray worker process may serve several campaigns of one driver (visuomotor.protocol runs many), so
 # each map checks its own weights once per process; a recycled worker is a fresh process.
@@ -105,6 +108,12 @@ def connect(workers: int = 2, address: str | None = None) -> None:
     if address:
         ray.init(address=address, runtime_env=env, log_to_driver=False)
     else:
+        # Ray runs its workers at niceness 15, below every other process, so that they never starve
+        # its own daemons. On a machine whose CPUs all run trials, every driver, daemon or system
+        # wake-up then preempts a trial: measured on 2 cores, 0.88-0.90x the local pool's trials per
+        # minute at 15 against WORKER_NICENESS (docs/cluster.md). A user's RAY_worker_niceness wins;
+        # a cluster started with `ray start` takes it from that command's environment.
+        os.environ.setdefault("RAY_worker_niceness", str(WORKER_NICENESS))
         ray.init(num_cpus=max(1, int(workers)), include_dashboard=False, runtime_env=env, log_to_driver=False)
     atexit.register(ray.shutdown)
 
