@@ -314,12 +314,18 @@ FLAGS = [
     (["pick", "--object", "cube", "--time-step", "1"], "argument --time-step: must be <= 0.05 s, not 1"),
     (["detect", "--bundle", "b", "--n", "-1"], "argument --n: must be >= 1, not -1"),
     (["experiment", "niryo", "--workers", "100000"], "--workers 100000: each worker holds about 800 MB"),
+    (["dataset", "grconvnet", "--out", "x", "--relabel", "--objects", "cube"], "--relabel: runs on the local pool"),
+    (["dataset", "visuomotor", "--out", "x", "--on-policy", "--objects", "cube"], "--objects: for offline data only"),
+    (["dataset", "visuomotor", "--out", "x", "--address", "127.0.0.1:6390"], "--address 127.0.0.1:6390: needs --executor ray"),
+    (["dataset", "grconvnet", "--out", "x", "--objects", "no_such_thing"], "--objects no_such_thing: unknown object"),
 ]
 
 
 @pytest.mark.parametrize("argv, message", FLAGS, ids=lambda v: " ".join(v) if isinstance(v, list) else "")
-def test_a_bad_flag_is_one_line(capsys, argv, message, tmp_path):
+def test_a_bad_flag_is_one_line(capsys, argv, message, tmp_path, monkeypatch):
     from drake_grasp.cli import main
+
+    monkeypatch.chdir(tmp_path)  # a relative --out lands here, and must not be created
 
     if argv[:2] == ["experiment", "niryo"]:
         argv = argv + ["--out", str(tmp_path / "out")]
@@ -327,6 +333,7 @@ def test_a_bad_flag_is_one_line(capsys, argv, message, tmp_path):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error: ") and message in err[0], err
     assert not (tmp_path / "out" / "results.sqlite").exists()  # nothing registered
+    assert not (tmp_path / "x").exists()  # a refused dataset command creates no folder
 
 
 def test_demo_refuses_a_folder_that_is_not_a_demo_s(tmp_path, capsys):

@@ -359,13 +359,16 @@ def cmd_capture(args) -> int:
 
 
 def cmd_dataset(args) -> int:
+    from drake_grasp.cli.objects import resolve_objects
+
     ex = executor_choice(args)
     args.workers = checked_workers(args.workers, args=args)
-    output_folder(args.out)
+    if args.relabel and (ex["executor"] != "local" or args.objects):
+        raise UsageError("--relabel: runs on the local pool from the folder's own dataset.json; drop "
+                         + ("--executor ray" if ex["executor"] != "local" else "--objects"))
+    objects = tuple(resolve_objects(args.objects, "--objects")) if args.objects else ()
+    output_folder(args.out)  # after every check of the flags: a refused command creates nothing
     if args.relabel:
-        if ex["executor"] != "local" or args.objects:
-            raise UsageError("--relabel: runs on the local pool from the folder's own dataset.json; drop "
-                             + ("--executor ray" if ex["executor"] != "local" else "--objects"))
         from drake_grasp.niryo.dataset import RelabelError, relabel
 
         try:
@@ -377,11 +380,9 @@ def cmd_dataset(args) -> int:
               f"{summary['mean_positives']:.1f} positive rectangles per scene, {summary['empty_scenes']} without any")
         _emit(args, summary)
         return 0
-    from drake_grasp.cli.objects import resolve_objects
     from drake_grasp.core.errors import DrakeGraspError
     from drake_grasp.niryo.dataset import DatasetError, generate
 
-    objects = tuple(resolve_objects(args.objects, "--objects")) if args.objects else ()
     try:
         summary = generate(args.out, args.scenes, args.seed, args.workers, objects=objects, **ex)
     except DatasetError as e:

@@ -33,27 +33,27 @@ METHODS = ["ctr", "reg", "reg+ctr", "gpd", "oracle"]
 
 
 def cmd_dataset(args) -> int:
+    from drake_grasp.cli.objects import resolve_objects
+
     ex = executor_choice(args)
     args.workers = checked_workers(args.workers, args=args)
-    output_folder(args.out)
-    from drake_grasp.core.errors import DrakeGraspError
-    from drake_grasp.visuomotor.dataset import generate
-
     if args.objects and (args.on_policy or args.relabel):
         raise UsageError("--objects: for offline data only (--on-policy collects on the training shapes; "
                          "--relabel uses the folder's own objects)")
+    if args.relabel and ex["executor"] != "local":
+        raise UsageError("--relabel: runs on the local pool; drop --executor ray")
+    objects = tuple(resolve_objects(args.objects, "--objects")) if args.objects else ()
+    output_folder(args.out)  # after every check of the flags: a refused command creates nothing
+    from drake_grasp.core.errors import DrakeGraspError
+    from drake_grasp.visuomotor.dataset import generate
+
     if args.on_policy:
         return _cmd_on_policy(args, ex)
     if args.relabel:
-        if ex["executor"] != "local":
-            raise UsageError("--relabel: runs on the local pool; drop --executor ray")
         return _cmd_relabel(args)
     if args.images < 1:
         print(f"error: --images must be >= 1, not {args.images}", file=sys.stderr)
         return 2
-    from drake_grasp.cli.objects import resolve_objects
-
-    objects = tuple(resolve_objects(args.objects, "--objects")) if args.objects else ()
     try:
         s = generate(args.out, args.images, args.seed, args.workers, objects=objects, **ex)
     except ValueError as e:
