@@ -2,6 +2,7 @@
 before any trial runs, a second process on the same folder is refused, an interrupted campaign
 says how many trials it stored."""
 
+import contextlib
 import dataclasses
 import os
 import signal
@@ -231,24 +232,28 @@ def test_a_killed_leader_keeps_every_committed_trial_and_a_finished_store_is_one
     p = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                          start_new_session=True)
     db = tmp_path / "results.sqlite"
+    def count():  # each reader closed at once: the last connection to close folds the log back
+        with contextlib.closing(sqlite3.connect(db)) as con:
+            return con.execute("SELECT COUNT(*) FROM trials").fetchone()[0]
+
     deadline, seen = time.time() + 60, 0
     while time.time() < deadline and seen < 4:
         time.sleep(0.2)
         if db.exists():
-            seen = sqlite3.connect(db).execute("SELECT COUNT(*) FROM trials").fetchone()[0]
+            seen = count()
     os.killpg(p.pid, signal.SIGKILL)  # the leader and its workers, no chance to clean up
     p.communicate(timeout=30)
     assert (tmp_path / "results.sqlite-wal").exists()  # killed mid-campaign: the log is still there
-    stored = sqlite3.connect(db).execute("SELECT COUNT(*) FROM trials").fetchone()[0]
+    stored = count()
     assert 4 <= seen <= stored < 40
     recs = run_stored_campaign(tmp_path, "c", {}, [Spec(t) for t in range(40)],
                                lambda s: (dataclasses.asdict(s), {"key": s.key, "trial": s.trial}),
                                workers=0, resume=True, progress=False)
     assert len(recs) == 40
     assert not (tmp_path / "results.sqlite-wal").exists() and not (tmp_path / "results.sqlite-shm").exists()
-    con = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
-    assert con.execute("PRAGMA journal_mode").fetchone()[0] == "delete"
-    assert con.execute("SELECT COUNT(*) FROM trials").fetchone()[0] == 40
+    with contextlib.closing(sqlite3.connect(f"file:{db}?mode=ro", uri=True)) as con:
+        assert con.execute("PRAGMA journal_mode").fetchone()[0] == "delete"
+        assert con.execute("SELECT COUNT(*) FROM trials").fetchone()[0] == 40
 
 
 def _children(pid: int) -> list[int]:

@@ -18,8 +18,6 @@ from collections import deque
 from multiprocessing.connection import wait
 from typing import Callable, Iterable, Iterator, Protocol
 
-from drake_grasp.core.errors import DrakeGraspError
-
 # a worker process is replaced after this many trials: pydrake never frees a diagram that holds a
 # Python LeafSystem (drake#22515; measured with pydrake 1.51.1, a visuomotor trial leaves about
 # 12 MB behind: a 1200-trial serial run grew to 16 GB), so a long-lived process grows without
@@ -226,64 +224,3 @@ def _available_memory_mb() -> float | None:
         pass
     return None
 
-
-class JobFailed(DrakeGraspError):
-    """A dataset job that raised, or whose worker died on every try (the message says which and how)."""
-
-
-def map_jobs(fn, jobs, workers: int, init=None, initargs=(), executor: str = "local", address: str | None = None,
-             chunksize: int = 1, expected_weights=()):
-    """fn(job) for every job, results as they come (unordered): the dataset generators' map.
-
-    local: in this process (workers <= 1) or a forkserver pool of `workers` processes, each first
-    running init(*initargs) (a pool that lives for the whole map: a dataset's workers hold their
-    renderer and caches, and their Python systems are few). ray: Ray tasks (core.executor_ray, one
-    CPU each, no recycling), init run once per worker process; a dead worker's job is tried once
-    more. The pool, or the pending Ray tasks, end when the caller stops early. A job that raised (or
-    lost its worker twice) on Ray raises JobFailed naming the job."""
-    jobs = list(jobs)
-    if not jobs:
-        return
-    if executor == "ray":
-        from functools import partial
-
-        from drake_grasp.core.executor_ray import RayExecutor
-
-        ex = RayExecutor(workers, address, initializer=partial(init, *initargs) if init is not None else None,
-                         tasks_per_worker=None, expected_weights=expected_weights)
-        try:
-            for result in ex.map_unordered(fn, jobs):
-                yield result
-        except WorkerLost as e:
-            raise JobFailed(f"job {e.item!r}: {e.reason}") from None
-        finally:
-            ex.close()
-        return
-    if executor != "local":
-        raise ValueError(f"executor must be 'local' or 'ray', not {executor!r}")
-    if workers <= 1:
-        if init is not None:
-            init(*initargs)
-        yield from map(fn, jobs)
-        return
-    pool = mp.get_context("forkserver").Pool(workers, initializer=init, initargs=initargs)
-    try:
-        yield from pool.imap_unordered(fn, jobs, chunksize=chunksize)
-    finally:
-        pool.close()
-        pool.join()
-
-
-def write_files(folder, files: dict) -> None:
-    """Writes {relative path: bytes} under `folder` in their order, each through a temporary file and
-    a rename (a file exists only when whole): a job's outputs sent back to the driver (Ray), written
-    as a local worker writes them."""
-    from pathlib import Path
-
-    folder = Path(folder)
-    for rel, data in files.items():
-        path = folder / rel
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.name}.tmp")
-        tmp.write_bytes(data)
-        tmp.replace(path)

@@ -30,7 +30,7 @@ from drake_grasp.core.antipodal import (FINGER_THICKNESS, FINGER_WIDTH, FINGERTI
                                        _finger_grid, grasps_in_world, sample_antipodal)
 from drake_grasp.core.camera import CameraModel
 from drake_grasp.core.errors import DrakeGraspError
-from drake_grasp.core.executor import map_jobs, write_files
+from drake_grasp.core.jobs import map_jobs, write_files
 from drake_grasp.core.scenario import Scenario
 from drake_grasp.core.scene import CATALOGUE_SCALES, look_at, object_pools, place_objects, SceneRenderer
 from drake_grasp.niryo.rectangles import angle_difference, cornell_text, GraspRectangle, read_cornell, write_cornell

@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 from pydrake.math import RigidTransform, RotationMatrix
 
-from drake_grasp.core.executor import map_jobs, write_files
+from drake_grasp.core.jobs import map_jobs, write_files
 from drake_grasp.core.scene import CATALOGUE_SCALES, SceneRenderer, object_pools, place_objects
 from drake_grasp.visuomotor.cost import (
     METRIC_VERSION, compose, cost_to_go, object_top, relative, true_grasps, wrap_half_turn,

@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from drake_grasp.core.executor import write_files
+from drake_grasp.core.jobs import write_files
 from drake_grasp.core.paths import ROOT
 from drake_grasp.core.scene import CATALOGUE_SCALES, object_pools
 from drake_grasp.core.weights import weights_sha256
