@@ -408,3 +408,32 @@ def test_a_cost_network_s_json_is_tied_to_its_weights(tmp_path):
     shutil.copy(tmp_path / "costtogo_m2h2.pt", tmp_path / "costtogo.pt")  # the other network's file
     with pytest.raises(WeightsError, match="is not the weights file its costtogo.json was written for"):
         load_model(tmp_path / "costtogo.pt")
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_stops_a_dataset_at_once_and_keeps_its_finished_scenes(tmp_path, sig):
+    """The generators' pool is terminated (not drained: the queued scenes do not run on), no worker
+    is left behind, the command says what is kept, and every kept scene is whole."""
+    out = tmp_path / "ds"
+    p = subprocess.Popen([str(Path(sys.executable).parent / "drake-grasp"), "dataset", "grconvnet", "--out", str(out),
+                          "--scenes", "400", "--workers", "2"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         text=True, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    deadline = time.time() + 120
+    while time.time() < deadline and len(list(out.rglob("pcd*camera.json"))) < 3:
+        time.sleep(0.2)
+    children = _children(p.pid)
+    t = time.time()
+    p.send_signal(sig)
+    _, err = p.communicate(timeout=60)
+    assert time.time() - t < 20  # stopped, not drained through 400 scenes
+    assert p.returncode == 130, err
+    last = err.strip().splitlines()[-1]
+    assert last.startswith("interrupted: ") and "of 400 scenes are in" in last and "Traceback" not in err
+    kept = sorted(out.rglob("pcd*camera.json"))
+    assert 3 <= len(kept) < 400
+    for cam in kept:  # whole: its images and labels are there
+        stem = cam.name[: -len("camera.json")]
+        for suffix in ("r.png", "d.tiff", "cpos.txt", "cneg.txt"):
+            assert (cam.parent / f"{stem}{suffix}").is_file()
+    time.sleep(1.0)
+    assert [c for c in children if _alive(c)] == []

@@ -381,6 +381,7 @@ def cmd_dataset(args) -> int:
         _emit(args, summary)
         return 0
     from drake_grasp.core.errors import DrakeGraspError
+    from drake_grasp.core.store import Interrupted
     from drake_grasp.niryo.dataset import DatasetError, generate
 
     try:
@@ -388,6 +389,8 @@ def cmd_dataset(args) -> int:
     except DatasetError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    except Interrupted:  # Ctrl-C / SIGTERM: the command line says what is kept (exit 130)
+        raise
     except DrakeGraspError as e:  # a node without the objects or weights of this machine
         print(f"error: {e}", file=sys.stderr)
         return 1

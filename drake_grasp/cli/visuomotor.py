@@ -45,6 +45,7 @@ def cmd_dataset(args) -> int:
     objects = tuple(resolve_objects(args.objects, "--objects")) if args.objects else ()
     output_folder(args.out)  # after every check of the flags: a refused command creates nothing
     from drake_grasp.core.errors import DrakeGraspError
+    from drake_grasp.core.store import Interrupted
     from drake_grasp.visuomotor.dataset import generate
 
     if args.on_policy:
@@ -59,6 +60,8 @@ def cmd_dataset(args) -> int:
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    except Interrupted:  # Ctrl-C / SIGTERM: the command line says what is kept (exit 130)
+        raise
     except DrakeGraspError as e:  # a node without this machine's objects
         print(f"error: {e}", file=sys.stderr)
         return 1
@@ -84,6 +87,7 @@ def _cmd_relabel(args) -> int:
 
 def _cmd_on_policy(args, ex) -> int:
     from drake_grasp.core.errors import DrakeGraspError
+    from drake_grasp.core.store import Interrupted
     from drake_grasp.visuomotor.onpolicy import CollectionError, collect
     from drake_grasp.visuomotor.trial import weight_paths
 
@@ -93,6 +97,8 @@ def _cmd_on_policy(args, ex) -> int:
     except CollectionError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    except Interrupted:  # Ctrl-C / SIGTERM: the command line says what is kept (exit 130)
+        raise
     except DrakeGraspError as e:  # a node with other weights (NodeWeightsError names it)
         print(f"error: {e}", file=sys.stderr)
         return 1

@@ -10,6 +10,7 @@ implements the same two methods.
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing as mp
 import os
 import signal
@@ -224,3 +225,18 @@ def _available_memory_mb() -> float | None:
         pass
     return None
 
+
+@contextlib.contextmanager
+def sigterm_as_interrupt():
+    """SIGTERM stops a campaign as Ctrl-C does (workers stopped, finished trials kept)."""
+    def handler(signum, frame):
+        raise KeyboardInterrupt
+    try:
+        old = signal.signal(signal.SIGTERM, handler)
+    except ValueError:  # not the main thread: leave it
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)

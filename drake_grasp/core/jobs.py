@@ -6,7 +6,7 @@ from __future__ import annotations
 import multiprocessing as mp
 
 from drake_grasp.core.errors import DrakeGraspError
-from drake_grasp.core.executor import WorkerLost
+from drake_grasp.core.executor import WorkerLost, sigterm_as_interrupt
 
 
 class JobFailed(DrakeGraspError):
@@ -34,8 +34,9 @@ def map_jobs(fn, jobs, workers: int, init=None, initargs=(), executor: str = "lo
         ex = RayExecutor(workers, address, initializer=partial(init, *initargs) if init is not None else None,
                          tasks_per_worker=None, expected_weights=expected_weights)
         try:
-            for result in ex.map_unordered(fn, jobs):
-                yield result
+            with sigterm_as_interrupt():
+                for result in ex.map_unordered(fn, jobs):
+                    yield result
         except WorkerLost as e:
             raise JobFailed(f"job {e.item!r}: {e.reason}") from None
         finally:
@@ -49,10 +50,16 @@ def map_jobs(fn, jobs, workers: int, init=None, initargs=(), executor: str = "lo
         yield from map(fn, jobs)
         return
     pool = mp.get_context("forkserver").Pool(workers, initializer=init, initargs=initargs)
+    finished = False
     try:
-        yield from pool.imap_unordered(fn, jobs, chunksize=chunksize)
+        with sigterm_as_interrupt():  # SIGTERM stops a dataset as Ctrl-C does
+            yield from pool.imap_unordered(fn, jobs, chunksize=chunksize)
+        finished = True
     finally:
-        pool.close()
+        if finished:
+            pool.close()
+        else:  # Ctrl-C, SIGTERM, an error or the caller stopping: the queued jobs must not run on
+            pool.terminate()
         pool.join()
 
 

@@ -11,14 +11,13 @@ import dataclasses
 import fcntl
 import json
 import os
-import signal
 import sqlite3
 import sys
 import time
 from pathlib import Path
 
 from drake_grasp.core.errors import DrakeGraspError
-from drake_grasp.core.executor import LocalPoolExecutor, SerialExecutor
+from drake_grasp.core.executor import LocalPoolExecutor, SerialExecutor, sigterm_as_interrupt
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS trials (
@@ -243,22 +242,6 @@ def error_record(spec, reason: str) -> tuple[dict, dict]:
     return d, {"key": spec.key, **d, "success": False, "completed": False, "failure": f"error: {reason}"}
 
 
-@contextlib.contextmanager
-def _sigterm_as_interrupt():
-    """SIGTERM stops a campaign as Ctrl-C does (workers stopped, finished trials kept)."""
-    def handler(signum, frame):
-        raise KeyboardInterrupt
-    try:
-        old = signal.signal(signal.SIGTERM, handler)
-    except ValueError:  # not the main thread: leave it
-        yield
-        return
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, old)
-
-
 def run_stored_campaign(out_dir, name: str, config: dict, specs: list, fn, workers: int = 2, resume: bool = False,
                         progress: bool = True, serial_init=None, retry_errors: bool = False,
                         reuse=(), growable=("trials",), worker_init=None, executor: str = "local",
@@ -336,7 +319,7 @@ def _run(store, out, name, config, specs, fn, workers, resume, progress, serial_
     t0 = time.perf_counter()
     k = 0
     try:
-        with _sigterm_as_interrupt():
+        with sigterm_as_interrupt():
             for k, (spec, rec) in enumerate(ex.map_unordered(fn, todo), 1):
                 store.add(name, rec["key"], spec, rec)
                 if progress:

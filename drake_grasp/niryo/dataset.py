@@ -31,6 +31,7 @@ from drake_grasp.core.antipodal import (FINGER_THICKNESS, FINGER_WIDTH, FINGERTI
 from drake_grasp.core.camera import CameraModel
 from drake_grasp.core.errors import DrakeGraspError
 from drake_grasp.core.jobs import map_jobs, write_files
+from drake_grasp.core.store import Interrupted
 from drake_grasp.core.scenario import Scenario
 from drake_grasp.core.scene import CATALOGUE_SCALES, look_at, object_pools, place_objects, SceneRenderer
 from drake_grasp.niryo.rectangles import angle_difference, cornell_text, GraspRectangle, read_cornell, write_cornell
@@ -361,14 +362,22 @@ def generate(out_dir, scenes: int, seed: int = 0, workers: int = 2, unseen_fract
     sink = None if executor == "ray" else str(out)
     jobs = [(sink, i, seed, unseen_fraction) for i in todo]
     results = _map_scenes(_generate_one, _worker_init, jobs, workers, 4, executor, address, (objects, hashes))
-    for k, (_, npos, files) in enumerate(results, 1):
-        if files:
-            write_files(out, files)
-        positives.append(npos)
-        if progress and (k % 10 == 0 or k == len(jobs)):
-            rate = k / (time.perf_counter() - t0)
-            sys.stderr.write(f"\rdataset: {k}/{len(jobs)} scenes, {rate:.1f}/s, eta {(len(jobs) - k) / rate:.0f} s   ")
-            sys.stderr.flush()
+    try:
+        for k, (_, npos, files) in enumerate(results, 1):
+            if files:
+                write_files(out, files)
+            positives.append(npos)
+            if progress and (k % 10 == 0 or k == len(jobs)):
+                rate = k / (time.perf_counter() - t0)
+                sys.stderr.write(f"\rdataset: {k}/{len(jobs)} scenes, {rate:.1f}/s, eta {(len(jobs) - k) / rate:.0f} s   ")
+                sys.stderr.flush()
+    except KeyboardInterrupt:  # Ctrl-C or SIGTERM: the workers are stopped; every finished scene stays
+        results.close()
+        done = scenes - sum(1 for i in range(scenes) if not sample_path(out, i, "camera.json").exists())
+        if progress:
+            sys.stderr.write("\n")
+        raise Interrupted(f"interrupted: {done} of {scenes} scenes are in {out}; rerun the same command to "
+                          "finish (the finished ones are kept)") from None
     if progress and jobs:
         sys.stderr.write("\n")
     wall = time.perf_counter() - t0

@@ -34,6 +34,7 @@ import numpy as np
 from pydrake.math import RigidTransform, RotationMatrix
 
 from drake_grasp.core.jobs import map_jobs, write_files
+from drake_grasp.core.store import Interrupted
 from drake_grasp.core.scene import CATALOGUE_SCALES, SceneRenderer, object_pools, place_objects
 from drake_grasp.visuomotor.cost import (
     METRIC_VERSION, compose, cost_to_go, object_top, relative, true_grasps, wrap_half_turn,
@@ -182,6 +183,19 @@ def run_chunks(fn, jobs, workers: int, init, initargs=(), executor: str = "local
                     expected_weights=expected_weights)
 
 
+def interruptible(results, out: Path, chunks: int, what: str):
+    """`results` passed through; Ctrl-C or SIGTERM (the workers stopped by the map) becomes an
+    Interrupted saying how many of the `chunks` chunks are in `out` (each whole; a rerun finishes)."""
+    try:
+        yield from results
+    except KeyboardInterrupt:
+        results.close()
+        done = sum(1 for c in range(chunks) if (Path(out) / f"chunk_{c:05d}.npz").exists())
+        sys.stderr.write("\n")
+        raise Interrupted(f"interrupted: {done} of {chunks} chunks of {what} are in {out}; rerun the same command "
+                          "to finish (the finished ones are kept)") from None
+
+
 def read_collection(path, error=ValueError) -> dict:
     """A data folder's collection.json ({} where there is none yet); `error` naming the file if it
     is not JSON."""
@@ -235,7 +249,8 @@ def generate(out_dir, images: int, seed: int = 0, workers: int = 2, progress: bo
     jobs = [(None if executor == "ray" else str(out), c, seed) for c in todo]
     t0 = time.perf_counter()
     written = 0
-    for k, (_, n, files) in enumerate(run_chunks(_chunk, jobs, workers, _init, (objects, hashes), executor, address), 1):
+    results = run_chunks(_chunk, jobs, workers, _init, (objects, hashes), executor, address)
+    for k, (_, n, files) in enumerate(interruptible(results, out, chunks, "images"), 1):
         if files:
             write_files(out, files)
         written += n
