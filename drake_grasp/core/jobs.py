@@ -14,7 +14,7 @@ class JobFailed(DrakeGraspError):
 
 
 def map_jobs(fn, jobs, workers: int, init=None, initargs=(), executor: str = "local", address: str | None = None,
-             chunksize: int = 1, expected_weights=()):
+             chunksize: int = 1, expected_weights=(), jobs_per_worker: int | None = None):
     """fn(job) for every job, results as they come (unordered): the dataset generators' map.
 
     local: in this process (workers <= 1) or a forkserver pool of `workers` processes, each first
@@ -22,7 +22,9 @@ def map_jobs(fn, jobs, workers: int, init=None, initargs=(), executor: str = "lo
     renderer and caches, and their Python systems are few). ray: Ray tasks (core.executor_ray, one
     CPU each, no recycling), init run once per worker process; a dead worker's job is tried once
     more. The pool, or the pending Ray tasks, end when the caller stops early. A job that raised (or
-    lost its worker twice) on Ray raises JobFailed naming the job."""
+    lost its worker twice) on Ray raises JobFailed naming the job. jobs_per_worker: a worker process is
+    replaced after that many jobs (jobs that run physics trials: pydrake's leak, see
+    core.executor.TASKS_PER_WORKER); None: never."""
     jobs = list(jobs)
     if not jobs:
         return
@@ -32,7 +34,7 @@ def map_jobs(fn, jobs, workers: int, init=None, initargs=(), executor: str = "lo
         from drake_grasp.core.executor_ray import RayExecutor
 
         ex = RayExecutor(workers, address, initializer=partial(init, *initargs) if init is not None else None,
-                         tasks_per_worker=None, expected_weights=expected_weights)
+                         tasks_per_worker=jobs_per_worker, expected_weights=expected_weights)
         try:
             with sigterm_as_interrupt():
                 for result in ex.map_unordered(fn, jobs):
@@ -49,7 +51,8 @@ def map_jobs(fn, jobs, workers: int, init=None, initargs=(), executor: str = "lo
             init(*initargs)
         yield from map(fn, jobs)
         return
-    pool = mp.get_context("forkserver").Pool(workers, initializer=init, initargs=initargs)
+    pool = mp.get_context("forkserver").Pool(workers, initializer=init, initargs=initargs,
+                                             maxtasksperchild=jobs_per_worker)
     finished = False
     try:
         with sigterm_as_interrupt():  # SIGTERM stops a dataset as Ctrl-C does

@@ -176,11 +176,11 @@ def save_chunk(out, c: int, data: dict):
 
 
 def run_chunks(fn, jobs, workers: int, init, initargs=(), executor: str = "local", address=None,
-               expected_weights=()):
+               expected_weights=(), jobs_per_worker: int | None = None):
     """fn(job) for every job, results as they come: in this process (workers <= 1), a local pool whose
-    workers first run init(*initargs), or Ray tasks (core.executor.map_jobs)."""
+    workers first run init(*initargs), or Ray tasks (core.jobs.map_jobs)."""
     return map_jobs(fn, jobs, workers, init, initargs, executor=executor, address=address,
-                    expected_weights=expected_weights)
+                    expected_weights=expected_weights, jobs_per_worker=jobs_per_worker)
 
 
 def interruptible(results, out: Path, chunks: int, what: str):

@@ -34,6 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
+from drake_grasp.core.executor import TASKS_PER_WORKER
 from drake_grasp.core.jobs import write_files
 from drake_grasp.core.paths import ROOT
 from drake_grasp.core.scene import CATALOGUE_SCALES, object_pools
@@ -173,8 +174,10 @@ def collect(out_dir, trials: int, weights, seed: int = 0, workers: int = 2, prog
     jobs = [(None if executor == "ray" else str(out), c, seed) for c in todo]
     t0 = time.perf_counter()
     written, finals = 0, []
+    # a chunk runs TRIALS_PER_CHUNK physics trials: its worker is recycled as a campaign's is
     results = run_chunks(_chunk, jobs, workers, _init, (paths,), executor, address,
-                         expected_weights=list(zip(paths, shas)))
+                         expected_weights=list(zip(paths, shas)),
+                         jobs_per_worker=max(1, TASKS_PER_WORKER // TRIALS_PER_CHUNK))
     for k, (_, n, f, files) in enumerate(interruptible(results, out, chunks, "on-policy images"), 1):
         if files:
             write_files(out, files)
