@@ -207,8 +207,8 @@ TRIAL_INFERENCE = InferenceConfig(runtime="torch")
 
 def default_model(inference: InferenceConfig | None = None):
     """The shipped GR-ConvNet, loaded once per process and per inference setting, run by the
-    configured runtime (ONNX Runtime by default, torch as the fallback) and warmed up, so that no
-    trial pays the first call's cost."""
+    configured runtime (TRIAL_INFERENCE: torch, the reference, unless a caller asks for ONNX
+    Runtime; docs/performance.md says why) and warmed up, so that no trial pays the first call's cost."""
     inference = inference or TRIAL_INFERENCE
     key = (inference, resolve_threads(inference.threads))
     if key not in _MODEL:
