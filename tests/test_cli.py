@@ -17,7 +17,8 @@ def test_each_system_shows_only_its_own_options(capsys):
     niryo = help_text(capsys, ["experiment", "niryo"])
     visuomotor = help_text(capsys, ["experiment", "visuomotor"])
     assert "--gdps" in niryo and "--approach" in niryo
-    assert "--method" not in niryo and "--motion-noise" not in niryo and "--weights" not in niryo
+    assert "--method" not in niryo and "--motion-noise" not in niryo
+    assert "GR-ConvNet weights" in niryo and "cost network" in visuomotor  # each its own --weights
     assert "--method" in visuomotor and "--motion-noise" in visuomotor
     assert "--gdps" not in visuomotor and "--approach" not in visuomotor
     assert "--fp32" in help_text(capsys, ["train", "grconvnet"])
@@ -101,3 +102,44 @@ def test_the_demo_runs_and_a_second_demo_replaces_the_first(tmp_path, capsys):
     assert main(["demo", "--objects", "cube", "--out", str(out)]) == 0
     captured = capsys.readouterr()
     assert "replacing the previous outputs" in captured.out and (out / "replay_cube.html").exists()
+
+
+def test_experiment_niryo_runs_other_weights_and_records_them(tmp_path, capsys):
+    """`experiment niryo --weights`: a campaign of another GR-ConvNet (here the shipped one with one
+    weight nudged) records that file's SHA-256; a bad file or a non-GR-ConvNet detector is a
+    one-line error before any trial."""
+    import json
+
+    import torch
+
+    from drake_grasp.cli import main
+    from drake_grasp.core.paths import DEFAULT_GRCONVNET
+    from drake_grasp.core.store import ResultsStore
+    from drake_grasp.core.weights import weights_sha256
+
+    other = tmp_path / "other.pt"
+    state = torch.load(DEFAULT_GRCONVNET, map_location="cpu")
+    name = next(k for k, v in state.items() if v.dtype.is_floating_point)
+    state[name] = state[name] * 1.0001
+    torch.save(state, other)
+    meta = json.loads(DEFAULT_GRCONVNET.with_suffix(".json").read_text())
+    meta["weights_sha256"] = weights_sha256(other)  # as train_and_save pairs a new file with its JSON
+    other.with_suffix(".json").write_text(json.dumps(meta))
+    out = tmp_path / "run"
+    argv = ["experiment", "niryo", "--objects", "cube", "--poses", "1", "--gdps", "perpendicular", "--trials", "1",
+            "--workers", "1", "--out", str(out)]
+    assert main(argv + ["--weights", str(other)]) == 0
+    st = ResultsStore(out / "results.sqlite", readonly=True)
+    assert st.config("niryo")["grconvnet_sha256"] == weights_sha256(other) != weights_sha256(DEFAULT_GRCONVNET)
+    assert len(st.records("niryo")) == 1
+    st.close()
+    capsys.readouterr()
+    for extra, words in ((["--weights", str(tmp_path / "missing.pt")], "--weights: "),
+                         (["--weights", str(other), "--detector", "geometric"], "but --detector is geometric")):
+        assert main(argv[:-1] + [str(tmp_path / "bad")] + extra) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("error: ") and words in err[0], err
+        assert not (tmp_path / "bad" / "results.sqlite").exists()
+    # a resume with the shipped weights is another campaign: refused, naming the key
+    assert main(argv + ["--resume"]) == 2
+    assert "grconvnet_sha256" in capsys.readouterr().err

@@ -217,12 +217,25 @@ def cmd_experiment(args) -> int:
     workers = checked_workers(args.workers, len(specs))
     if args.retry_errors and not args.resume:
         raise UsageError("--retry-errors needs --resume (it reruns stored trials)")
+    from drake_grasp.core.errors import WeightsError
     from drake_grasp.core.weights import weights_sha256
     from drake_grasp.niryo.detector import DEFAULT_WEIGHTS
+    from drake_grasp.niryo.grconvnet import load_model
 
-    # what decides the outcomes beyond the specs: the detector's weights
+    if args.weights:  # absolute: a worker (or a Ray node) may run in another folder
+        args.weights = str(Path(args.weights).resolve())
+    weights = args.weights or str(DEFAULT_WEIGHTS)
+    if args.weights:
+        if args.detector != DEFAULT_DETECTOR:
+            raise UsageError(f"--weights {args.weights}: GR-ConvNet's weights, but --detector is {args.detector}")
+        try:
+            load_model(weights)  # before any trial: a missing, corrupt or mismatched file is one line
+        except WeightsError as e:
+            raise UsageError(f"--weights: {e}") from None
+    # what decides the outcomes beyond the specs: the detector's weights (by content: other
+    # weights are another campaign, and a resume with them is refused naming grconvnet_sha256)
     config = {"objects": args.objects, "poses": args.poses, "gdps": args.gdps, "trials": args.trials, "seed": args.seed,
-              "approach": args.approach, "grconvnet_sha256": weights_sha256(DEFAULT_WEIGHTS)}
+              "approach": args.approach, "grconvnet_sha256": weights_sha256(weights)}
     # imported objects' content hashes and a non-default detector join the identity (the defaults'
     # config is unchanged, so stored GR-ConvNet campaigns of catalogue objects still resume)
     hashes = object_hashes(args.objects)
@@ -234,7 +247,8 @@ def cmd_experiment(args) -> int:
     try:
         records = run_campaign(specs, args.out, workers=workers, resume=args.resume, config=config,
                                images=args.images, progress=True, retry_errors=args.retry_errors,
-                               campaign=campaign_name(args.detector), **executor_choice(args))
+                               campaign=campaign_name(args.detector), weights=args.weights,
+                               **executor_choice(args))
     except StoreError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -577,6 +591,9 @@ def add_experiment(sub) -> None:
     e.add_argument("--detector", default="grconvnet",
                    help="grasp detector: a registered one (grconvnet, geometric) or package.module:factory "
                         "(docs/objects.md); default grconvnet")
+    e.add_argument("--weights", default=None, metavar="FILE.pt",
+                   help=f"GR-ConvNet weights to run (default {DEFAULT_GRCONVNET}), e.g. a network fine-tuned with "
+                        "`train grconvnet --init ...`; the campaign records their SHA-256")
     e.add_argument("--poses", type=count, default=3, help="catalogue poses per object (default 3)")
     e.add_argument("--gdps", nargs="+", default=GDPS, choices=GDPS)
     e.add_argument("--trials", type=count, default=7, help="trials per scene and GDP (default 7)")

@@ -39,15 +39,17 @@ def niryo_specs(objects, poses: int, gdps, trials: int, seed: int, approach: str
 _IMAGES = {}  # this worker's settings: the images folder and the TrialConfig of its campaign
 
 
-def _init_worker(images_dir=None, trial: TrialConfig | None = None):
+def _init_worker(images_dir=None, trial: TrialConfig | None = None, weights=None):
     """Per worker process (and before each pooled trial: idempotent): one torch thread, and the
-    model loaded and warmed up here so that no trial pays the first call's cost."""
+    model (the shipped weights, or the campaign's `weights`) loaded and warmed up here so that no
+    trial pays the first call's cost."""
     import torch
 
     torch.set_num_threads(1)
     _IMAGES["dir"] = images_dir
     _IMAGES["trial"] = trial or DEFAULT_TRIAL
-    default_model()
+    _IMAGES["weights"] = weights
+    default_model(weights=weights)
 
 
 def run_spec(spec: TrialSpec) -> tuple[dict, dict]:
@@ -56,7 +58,8 @@ def run_spec(spec: TrialSpec) -> tuple[dict, dict]:
     if _IMAGES.get("dir"):
         image = str(Path(_IMAGES["dir"]) / f"{spec.key.replace('/', '_')}.png")
     try:
-        rec = run_niryo_trial(spec, image_out=image, config=_IMAGES.get("trial")).to_dict()
+        model = default_model(weights=_IMAGES.get("weights")) if spec.detector == "grconvnet" else None
+        rec = run_niryo_trial(spec, model=model, image_out=image, config=_IMAGES.get("trial")).to_dict()
     except Exception as e:  # a bug, not a stage failure: keep it visible in the results
         rec = {"key": spec.key, "object": spec.object, "pose": str(spec.pose), "pose_index": spec.pose, "gdp": spec.gdp,
                "trial": spec.trial, "seed": spec.seed, "success": False, "completed": False,
@@ -67,7 +70,7 @@ def run_spec(spec: TrialSpec) -> tuple[dict, dict]:
 def run_campaign(specs: list[TrialSpec], out_dir, workers: int = 2, resume: bool = False, config: dict | None = None,
                  images: bool = False, progress: bool = True, retry_errors: bool = False,
                  campaign: str = CAMPAIGN, trial: TrialConfig | None = None, executor: str = "local",
-                 address: str | None = None) -> list[dict]:
+                 address: str | None = None, weights=None) -> list[dict]:
     """workers >= 1: worker processes (one for a serial run; recycled, so memory stays flat);
     0: in this process (tests, debugging). trial: the trials' variation and calibration fallback
     (DEFAULT_TRIAL), recorded in the campaign config under "trial". executor "ray": Ray tasks on
@@ -76,14 +79,15 @@ def run_campaign(specs: list[TrialSpec], out_dir, workers: int = 2, resume: bool
     trial = trial or DEFAULT_TRIAL
     config = {**(config or {}), "trial": trial.as_config()}
     images_dir = str(Path(out_dir) / "images") if images else None
-    fn = run_spec if workers <= 0 else functools.partial(_run_with_images, images_dir, trial)
+    weights = str(weights) if weights else None
+    fn = run_spec if workers <= 0 else functools.partial(_run_with_images, images_dir, trial, weights)
     sha = config.get("grconvnet_sha256")
     return run_stored_campaign(out_dir, campaign, config, specs, fn, workers, resume, progress,
-                               serial_init=lambda: _init_worker(images_dir, trial), retry_errors=retry_errors,
+                               serial_init=lambda: _init_worker(images_dir, trial, weights), retry_errors=retry_errors,
                                executor=executor, address=address,
-                               expected_weights=[(str(DEFAULT_GRCONVNET), sha)] if sha else ())
+                               expected_weights=[(weights or str(DEFAULT_GRCONVNET), sha)] if sha else ())
 
 
-def _run_with_images(images_dir, trial, spec):
-    _init_worker(images_dir, trial)
+def _run_with_images(images_dir, trial, weights, spec):
+    _init_worker(images_dir, trial, weights)
     return run_spec(spec)

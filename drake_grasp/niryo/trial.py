@@ -205,14 +205,16 @@ _MODEL = {}
 TRIAL_INFERENCE = InferenceConfig(runtime="torch")
 
 
-def default_model(inference: InferenceConfig | None = None):
-    """The shipped GR-ConvNet, loaded once per process and per inference setting, run by the
-    configured runtime (TRIAL_INFERENCE: torch, the reference, unless a caller asks for ONNX
-    Runtime; docs/performance.md says why) and warmed up, so that no trial pays the first call's cost."""
+def default_model(inference: InferenceConfig | None = None, weights=None):
+    """The shipped GR-ConvNet (or the `weights` file a campaign names), loaded once per process and
+    per inference setting, run by the configured runtime (TRIAL_INFERENCE: torch, the reference,
+    unless a caller asks for ONNX Runtime; docs/performance.md says why) and warmed up, so that no
+    trial pays the first call's cost."""
     inference = inference or TRIAL_INFERENCE
-    key = (inference, resolve_threads(inference.threads))
+    path = str(weights or DEFAULT_WEIGHTS)
+    key = (inference, resolve_threads(inference.threads), path)
     if key not in _MODEL:
-        model = runtime_model(load_model(DEFAULT_WEIGHTS), inference)
+        model = runtime_model(load_model(path), inference)
         warm_up(model)
         _MODEL[key] = model
     return _MODEL[key]
