@@ -269,6 +269,9 @@ def test_datasets_of_given_objects(tmp_path, lib, capsys):
     info = dataset_info(out)
     assert info["objects"] == ["block", "cube"] and info["unseen_fraction"] == 0.0
     assert info["object_sha256"] == {"block": get_object("block").sha256}
+    from drake_grasp.niryo.dataset import data_command
+
+    assert data_command(out).endswith("--scenes 3 --seed 1 --objects block cube")  # what a model card cites
     samples = find_samples(out)
     assert len(samples) == 3
     seen = {k for s in samples for k in s.meta["objects"]}

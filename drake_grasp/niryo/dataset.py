@@ -320,7 +320,10 @@ def data_command(out_dir) -> str | None:
     if missing:
         raise DatasetError(f"{Path(out_dir) / 'dataset.json'}: no {' or '.join(missing)} field (the file was not "
                            "written by `drake-grasp dataset grconvnet`; delete it or write the folder again)")
-    return f"drake-grasp dataset grconvnet --out {out_dir} --scenes {info['scenes']} --seed {info['seed']}"
+    command = f"drake-grasp dataset grconvnet --out {out_dir} --scenes {info['scenes']} --seed {info['seed']}"
+    if info.get("objects"):  # a dataset of given objects (their content hashes are in dataset.json)
+        command += " --objects " + " ".join(info["objects"])
+    return command
 
 
 def _record_dataset(out: Path, scenes: int, seed: int, unseen_fraction: float, objects=()) -> None:
