@@ -78,14 +78,38 @@ def torus():
 
 TEST_OBJECTS = {"mug": mug, "bottle": bottle, "book": book, "notebook": notebook, "torus": torus}
 
+# Bottle-like training shapes of other proportions than `bottle` (docs/objects.md: the fine-tuning
+# tried for the lying bottle), (radius, z) profiles in metres.
+TRAINING_PROFILES = {
+    "train_bottle_a": [(0.0, 0.0), (0.026, 0.0), (0.028, 0.004), (0.028, 0.085), (0.018, 0.105), (0.011, 0.115),
+                       (0.011, 0.14), (0.0, 0.14)],
+    "train_bottle_b": [(0.0, 0.0), (0.033, 0.0), (0.035, 0.005), (0.035, 0.12), (0.026, 0.14), (0.015, 0.155),
+                       (0.014, 0.18), (0.0, 0.18)],
+    "train_jar": [(0.0, 0.0), (0.036, 0.0), (0.038, 0.005), (0.038, 0.095), (0.032, 0.105), (0.032, 0.12), (0.0, 0.12)],
+    "train_flask": [(0.0, 0.0), (0.022, 0.0), (0.030, 0.03), (0.030, 0.07), (0.012, 0.10), (0.011, 0.125), (0.0, 0.125)],
+}
+
+
+def _training_shape(name):
+    def make():
+        m = _revolve(np.array(TRAINING_PROFILES[name]))
+        if m.volume < 0:
+            m.invert()
+        return m
+    return make
+
+
+TRAINING_OBJECTS = {name: _training_shape(name) for name in TRAINING_PROFILES}
+
 
 def write_test_objects(folder, kinds=tuple(TEST_OBJECTS), suffix: str = ".obj") -> dict[str, Path]:
-    """Writes each object as folder/NAME.obj (or .stl, .ply); name -> path."""
+    """Writes each object (of TEST_OBJECTS or TRAINING_OBJECTS) as folder/NAME.obj (or .stl, .ply);
+    name -> path."""
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     out = {}
     for k in kinds:
         p = folder / f"{k}{suffix}"
-        TEST_OBJECTS[k]().export(str(p))
+        {**TEST_OBJECTS, **TRAINING_OBJECTS}[k]().export(str(p))
         out[k] = p
     return out
