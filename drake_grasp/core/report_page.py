@@ -69,9 +69,8 @@ def created(ts: float | None) -> str:
 
 
 def campaign_created(store: ResultsStore) -> dict[str, float]:
-    """When each campaign was registered (campaigns.created_at, which ResultsStore has no reader
-    for: read through its connection, read-only)."""
-    return dict(store._db.execute("SELECT campaign, created_at FROM campaigns"))
+    """When each campaign was registered (ResultsStore.created_at)."""
+    return store.created_at()
 
 
 def finished_range(rows) -> tuple[float | None, float | None]:

@@ -172,6 +172,10 @@ class ResultsStore:
     def campaigns(self) -> list[str]:
         return [r[0] for r in self._db.execute("SELECT campaign FROM campaigns ORDER BY created_at")]
 
+    def created_at(self) -> dict:
+        """{campaign: the time it was registered (seconds since the epoch)}."""
+        return dict(self._db.execute("SELECT campaign, created_at FROM campaigns"))
+
     def rows(self, campaign: str) -> list[tuple]:
         """The campaign's stored rows (key, spec JSON, record JSON, finished_at), as stored."""
         return list(self._db.execute("SELECT key, spec, record, finished_at FROM trials WHERE campaign = ? ORDER BY key",
