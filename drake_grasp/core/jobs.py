@@ -4,9 +4,11 @@ come, and the files a Ray job sends back written where the driver keeps the data
 from __future__ import annotations
 
 import multiprocessing as mp
+import sys
 
 from drake_grasp.core.errors import DrakeGraspError
 from drake_grasp.core.executor import WorkerLost, sigterm_as_interrupt
+from drake_grasp.core.store import Interrupted
 
 
 class JobFailed(DrakeGraspError):
@@ -79,3 +81,15 @@ def write_files(folder, files: dict) -> None:
         tmp = path.with_name(f".{path.name}.tmp")
         tmp.write_bytes(data)
         tmp.replace(path)
+
+
+def interruptible(results, kept):
+    """`results` (a map_jobs generator) passed through. Ctrl-C or SIGTERM (the map stops its workers)
+    becomes an Interrupted whose message is kept(), said after the progress line: what the folder
+    keeps and how to finish it."""
+    try:
+        yield from results
+    except KeyboardInterrupt:
+        results.close()
+        sys.stderr.write("\n")
+        raise Interrupted(kept()) from None

@@ -68,6 +68,19 @@ def created(ts: float | None) -> str:
     return "—" if ts is None else datetime.datetime.fromtimestamp(ts, datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
 
 
+def outcomes_to_compare(compare, run_dir, system: str, kind: str, outcomes):
+    """outcomes(store) of the --compare folder, which must hold a `system` store ("niryo",
+    "visuomotor"; `kind` names such a folder in the error): a report compares runs of one system."""
+    store = open_store(compare)
+    try:
+        if store_system(store) != system:
+            raise ReportError(f"--compare {compare}: not a {kind} (this report's {run_dir} is one); "
+                              "compare runs of the same system")
+        return outcomes(store)
+    finally:
+        store.close()
+
+
 def campaign_created(store: ResultsStore) -> dict[str, float]:
     """When each campaign was registered (ResultsStore.created_at)."""
     return store.created_at()

@@ -20,7 +20,7 @@ from pydrake.systems.sensors import RgbdSensor
 
 from drake_grasp.core import assets
 from drake_grasp.core.cell import ensure_renderer, make_parser
-from drake_grasp.core.objects import CATALOGUE, ObjectModel, _rpy_matrix
+from drake_grasp.core.objects import CATALOGUE, ObjectModel, _rpy_matrix, get_object
 from drake_grasp.core.shapes import procedural_shapes, split_shapes
 from drake_grasp.core.camera import CameraModel, DepthNoiseModel
 from drake_grasp.core.scenario import Scenario
@@ -183,10 +183,19 @@ def look_at(eye, target, roll: float = 0.0) -> RigidTransform:
 CATALOGUE_SCALES = (0.85, 1.0, 1.15)
 
 
-def object_pools(scales=(1.0,)) -> tuple[dict, dict]:
+def given_pool(objects) -> dict:
+    """key -> ObjectModel of the given catalogue names or object library entries, each placed in its
+    rest poses ("name@1")."""
+    return {f"{name}@1": get_object(name) for name in objects}
+
+
+def object_pools(scales=(1.0,), objects=()) -> tuple[dict, dict]:
     """(seen, unseen) object pools, key -> ObjectModel: the catalogue objects at each of `scales`
     ("name@scale": placed in their catalogue rest poses) and the training procedural shapes; the
-    held-out procedural shapes (never in training data)."""
+    held-out procedural shapes (never in training data). Given `objects` (a dataset's --objects):
+    those alone (given_pool), with no unseen pool."""
+    if objects:
+        return given_pool(objects), {}
     train, held = split_shapes(procedural_shapes())
     seen = {f"{m.name}@{k:g}": m.scaled(k) for m in CATALOGUE.values() for k in scales}
     seen.update({m.name: m for m in train})

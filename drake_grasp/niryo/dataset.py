@@ -30,8 +30,7 @@ from drake_grasp.core.antipodal import (FINGER_THICKNESS, FINGER_WIDTH, FINGERTI
                                        _finger_grid, grasps_in_world, sample_antipodal)
 from drake_grasp.core.camera import CameraModel
 from drake_grasp.core.errors import DrakeGraspError
-from drake_grasp.core.jobs import map_jobs, write_files
-from drake_grasp.core.store import Interrupted
+from drake_grasp.core.jobs import interruptible, map_jobs, write_files
 from drake_grasp.core.scenario import Scenario
 from drake_grasp.core.scene import CATALOGUE_SCALES, look_at, object_pools, place_objects, SceneRenderer
 from drake_grasp.niryo.rectangles import angle_difference, cornell_text, GraspRectangle, read_cornell, write_cornell
@@ -58,23 +57,12 @@ PLACEMENT_HALF = 0.05
 _WORKER = {}
 
 
-def scene_pools(objects=()) -> tuple[dict, dict]:
-    """(seen, unseen) pools of a dataset's scenes: the default (catalogue objects at three scales and
-    the procedural shapes), or, given `objects` (catalogue names or object library entries), those
-    objects alone, each in its rest poses ("name@1"), with no unseen pool."""
-    if not objects:
-        return object_pools(SCALES)
-    from drake_grasp.core.objects import get_object
-
-    return {f"{n}@1": get_object(n) for n in objects}, {}
-
-
 def _worker_init(objects=(), object_sha256=None):
     if object_sha256:
         from drake_grasp.core.library import check_object_hashes
 
         check_object_hashes(object_sha256)
-    seen, unseen = scene_pools(objects)
+    seen, unseen = object_pools(SCALES, objects)
     _WORKER["seen"], _WORKER["unseen"] = list(seen), list(unseen)
     _WORKER["renderer"] = SceneRenderer({**seen, **unseen})
     _WORKER["grasps"] = {}
@@ -282,10 +270,7 @@ def _generate_one(args):
     files = {str(sample_path(Path(), i, k)): v for k, v in files.items()}
     if out is None:
         return i, len(rects), files
-    for rel, data in files.items():
-        path = Path(out) / rel
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_bytes(data)
+    write_files(out, files)
     return i, len(rects), None
 
 
@@ -364,23 +349,20 @@ def generate(out_dir, scenes: int, seed: int = 0, workers: int = 2, unseen_fract
     positives = []
     sink = None if executor == "ray" else str(out)
     jobs = [(sink, i, seed, unseen_fraction) for i in todo]
+    def kept():  # Ctrl-C or SIGTERM: the workers are stopped; every finished scene stays
+        done = sum(1 for i in range(scenes) if sample_path(out, i, "camera.json").exists())
+        return (f"interrupted: {done} of {scenes} scenes are in {out}; rerun the same command to finish "
+                "(the finished ones are kept)")
+
     results = _map_scenes(_generate_one, _worker_init, jobs, workers, 4, executor, address, (objects, hashes))
-    try:
-        for k, (_, npos, files) in enumerate(results, 1):
-            if files:
-                write_files(out, files)
-            positives.append(npos)
-            if progress and (k % 10 == 0 or k == len(jobs)):
-                rate = k / (time.perf_counter() - t0)
-                sys.stderr.write(f"\rdataset: {k}/{len(jobs)} scenes, {rate:.1f}/s, eta {(len(jobs) - k) / rate:.0f} s   ")
-                sys.stderr.flush()
-    except KeyboardInterrupt:  # Ctrl-C or SIGTERM: the workers are stopped; every finished scene stays
-        results.close()
-        done = scenes - sum(1 for i in range(scenes) if not sample_path(out, i, "camera.json").exists())
-        if progress:
-            sys.stderr.write("\n")
-        raise Interrupted(f"interrupted: {done} of {scenes} scenes are in {out}; rerun the same command to "
-                          "finish (the finished ones are kept)") from None
+    for k, (_, npos, files) in enumerate(interruptible(results, kept), 1):
+        if files:
+            write_files(out, files)
+        positives.append(npos)
+        if progress and (k % 10 == 0 or k == len(jobs)):
+            rate = k / (time.perf_counter() - t0)
+            sys.stderr.write(f"\rdataset: {k}/{len(jobs)} scenes, {rate:.1f}/s, eta {(len(jobs) - k) / rate:.0f} s   ")
+            sys.stderr.flush()
     if progress and jobs:
         sys.stderr.write("\n")
     wall = time.perf_counter() - t0
@@ -397,7 +379,7 @@ class RelabelError(DrakeGraspError, ValueError):
 def _relabel_init(objects=()):
     import types
 
-    seen, unseen = scene_pools(objects)
+    seen, unseen = object_pools(SCALES, objects)
     _WORKER["seen"], _WORKER["unseen"] = list(seen), list(unseen)
     _WORKER["renderer"] = types.SimpleNamespace(pool={**seen, **unseen}, scenario=Scenario())
     _WORKER["grasps"] = {}

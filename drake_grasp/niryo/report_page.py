@@ -79,14 +79,7 @@ def build(run_dir, out, replays: int = 3, gallery: int = 24, compare=None, log=N
         raise rp.ReportError(f"{run_dir}: the Niryo campaign has no finished trials yet")
     other = None
     if compare is not None:
-        cstore = rp.open_store(compare)
-        try:
-            if rp.store_system(cstore) != "niryo":
-                raise rp.ReportError(f"--compare {compare}: not a Niryo campaign folder (this report's {run_dir} is one); "
-                                     "compare runs of the same system")
-            other = outcomes(cstore)
-        finally:
-            cstore.close()
+        other = rp.outcomes_to_compare(compare, run_dir, "niryo", "Niryo campaign folder", outcomes)
     specs = {k: json.loads(s) for k, s, _, _ in rows}
     records = [json.loads(r) for _, _, r, _ in rows]
     by_key = {r["key"]: r for r in records}

@@ -33,8 +33,7 @@ from pathlib import Path
 import numpy as np
 from pydrake.math import RigidTransform, RotationMatrix
 
-from drake_grasp.core.jobs import map_jobs, write_files
-from drake_grasp.core.store import Interrupted
+from drake_grasp.core.jobs import interruptible, map_jobs, write_files
 from drake_grasp.core.scene import CATALOGUE_SCALES, SceneRenderer, object_pools, place_objects
 from drake_grasp.visuomotor.cost import (
     METRIC_VERSION, compose, cost_to_go, object_top, relative, true_grasps, wrap_half_turn,
@@ -98,12 +97,7 @@ def _init(objects=(), object_sha256=None):
         from drake_grasp.core.library import check_object_hashes
 
         check_object_hashes(object_sha256)
-    if objects:  # the given objects alone, in their rest poses ("@" keys); no unseen split
-        from drake_grasp.core.objects import get_object
-
-        seen, unseen = {f"{n}@1": get_object(n) for n in objects}, {}
-    else:
-        seen, unseen = object_pools(CATALOGUE_SCALES)
+    seen, unseen = object_pools(CATALOGUE_SCALES, objects)  # given objects: no unseen split
     sc = visuomotor_scenario()
     sc.workspace.center = list(WORKSPACE_CENTER)
     _W["seen"], _W["unseen"] = list(seen), list(unseen)
@@ -164,14 +158,13 @@ def _chunk(args):
 def save_chunk(out, c: int, data: dict):
     """Chunk c's arrays written to OUT/chunk_NNNNN.npz (through a temporary file: a chunk exists only
     when complete), or, out None (a Ray worker), returned as {name: npz bytes} for the driver to
-    write with core.executor.write_files (the same bytes: numpy's zip entries carry a fixed date)."""
+    write with core.jobs.write_files (numpy's zip entries carry a fixed date: the same bytes either way)."""
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **data)
+    files = {f"chunk_{c:05d}.npz": buf.getvalue()}
     if out is None:
-        buf = io.BytesIO()
-        np.savez_compressed(buf, **data)
-        return {f"chunk_{c:05d}.npz": buf.getvalue()}
-    tmp = Path(out) / f".chunk_{c:05d}.tmp.npz"
-    np.savez_compressed(tmp, **data)
-    tmp.rename(Path(out) / f"chunk_{c:05d}.npz")
+        return files
+    write_files(out, files)
     return None
 
 
@@ -183,17 +176,14 @@ def run_chunks(fn, jobs, workers: int, init, initargs=(), executor: str = "local
                     expected_weights=expected_weights, jobs_per_worker=jobs_per_worker)
 
 
-def interruptible(results, out: Path, chunks: int, what: str):
-    """`results` passed through; Ctrl-C or SIGTERM (the workers stopped by the map) becomes an
-    Interrupted saying how many of the `chunks` chunks are in `out` (each whole; a rerun finishes)."""
-    try:
-        yield from results
-    except KeyboardInterrupt:
-        results.close()
+def chunks_kept(out: Path, chunks: int, what: str):
+    """The message of an interrupted collection (core.jobs.interruptible): how many of its `chunks`
+    chunks are in `out` (each whole; a rerun finishes)."""
+    def kept():
         done = sum(1 for c in range(chunks) if (Path(out) / f"chunk_{c:05d}.npz").exists())
-        sys.stderr.write("\n")
-        raise Interrupted(f"interrupted: {done} of {chunks} chunks of {what} are in {out}; rerun the same command "
-                          "to finish (the finished ones are kept)") from None
+        return (f"interrupted: {done} of {chunks} chunks of {what} are in {out}; rerun the same command to finish "
+                "(the finished ones are kept)")
+    return kept
 
 
 def read_collection(path, error=ValueError) -> dict:
@@ -250,7 +240,7 @@ def generate(out_dir, images: int, seed: int = 0, workers: int = 2, progress: bo
     t0 = time.perf_counter()
     written = 0
     results = run_chunks(_chunk, jobs, workers, _init, (objects, hashes), executor, address)
-    for k, (_, n, files) in enumerate(interruptible(results, out, chunks, "images"), 1):
+    for k, (_, n, files) in enumerate(interruptible(results, chunks_kept(out, chunks, "images")), 1):
         if files:
             write_files(out, files)
         written += n

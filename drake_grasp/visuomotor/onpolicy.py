@@ -35,14 +35,15 @@ from pathlib import Path
 import numpy as np
 
 from drake_grasp.core.executor import TASKS_PER_WORKER
-from drake_grasp.core.jobs import write_files
+from drake_grasp.core.jobs import interruptible, write_files
 from drake_grasp.core.paths import ROOT
 from drake_grasp.core.scene import CATALOGUE_SCALES, object_pools
 from drake_grasp.core.weights import weights_sha256
 from drake_grasp.visuomotor.config import PolicyConfig
 from drake_grasp.visuomotor.cost import METRIC_VERSION, compose, cost_to_go
 from drake_grasp.visuomotor.dataset import (
-    OFFSETS_PER_IMAGE, TEST_FRACTION, offsets_near_grasps, interruptible, read_collection, run_chunks, sample_offsets, save_chunk,
+    OFFSETS_PER_IMAGE, TEST_FRACTION, chunks_kept, offsets_near_grasps, read_collection, run_chunks, sample_offsets,
+    save_chunk,
 )
 from drake_grasp.visuomotor.policies import network_cost
 from drake_grasp.visuomotor.station import CAMERA_BEHIND_TCP
@@ -178,7 +179,7 @@ def collect(out_dir, trials: int, weights, seed: int = 0, workers: int = 2, prog
     results = run_chunks(_chunk, jobs, workers, _init, (paths,), executor, address,
                          expected_weights=list(zip(paths, shas)),
                          jobs_per_worker=max(1, TASKS_PER_WORKER // TRIALS_PER_CHUNK))
-    for k, (_, n, f, files) in enumerate(interruptible(results, out, chunks, "on-policy images"), 1):
+    for k, (_, n, f, files) in enumerate(interruptible(results, chunks_kept(out, chunks, "on-policy images")), 1):
         if files:
             write_files(out, files)
         written += n

@@ -223,14 +223,7 @@ def build(run_dir, out, replays: int = 3, gallery: int = 24, compare=None, log=N
         raise rp.ReportError(f"{run_dir}: no visuomotor campaigns in results.sqlite")
     other = None
     if compare is not None:
-        cstore = rp.open_store(compare)
-        try:
-            if rp.store_system(cstore) != "visuomotor":
-                raise rp.ReportError(f"--compare {compare}: not a visuomotor results folder (this report's {run_dir} "
-                                     "is one); compare runs of the same system")
-            other = outcomes(cstore)
-        finally:
-            cstore.close()
+        other = rp.outcomes_to_compare(compare, run_dir, "visuomotor", "visuomotor results folder", outcomes)
     ordered = sorted(runs, key=lambda k: (SCENARIO_ORDER.index(k[0]), METHOD_ORDER.index(k[1]), k[2]))
     records = [r for k in ordered for r in runs[k]]
     specs = {json.loads(rec)["key"]: json.loads(spec) for c in rows for _, spec, rec, _ in rows[c]}

@@ -39,10 +39,10 @@ from pydrake.systems.primitives import ConstantValueSource
 from drake_grasp.core.camera import CameraModel
 from drake_grasp.core.control import make_diff_ik
 from drake_grasp.core.errors import WeightsError
-from drake_grasp.core.objects import CATALOGUE, get_object
+from drake_grasp.core.objects import CATALOGUE
 from drake_grasp.core.outcome import JudgedPhases, OutcomeMonitor
 from drake_grasp.core.paths import DEFAULT_VISUOMOTOR_NETWORKS, MODELS_DIR
-from drake_grasp.core.scene import footprint_radius, place_objects
+from drake_grasp.core.scene import footprint_radius, given_pool, place_objects
 from drake_grasp.core.shapes import procedural_shapes, split_shapes
 from drake_grasp.core.store import ResultsStore, StoreError, run_stored_campaign
 from drake_grasp.core.weights import weights_sha256
@@ -125,7 +125,7 @@ def trial_pool(objects=()):
     the same, immutable, models on every call: made once per process), or the given catalogue names /
     object library entries (placed in their rest poses: the "@1" keys)."""
     if objects:
-        return {f"{name}@1": get_object(name) for name in objects}
+        return given_pool(objects)
     return dict(_trial_pool())
 
 
