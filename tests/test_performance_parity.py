@@ -112,3 +112,58 @@ def load_model_default():
     from drake_grasp.niryo.detector import DEFAULT_WEIGHTS
 
     return load_model(DEFAULT_WEIGHTS)
+
+
+def _old_mask(corners, shape):
+    import cv2
+
+    mask = np.zeros(shape, np.uint8)
+    cv2.fillConvexPoly(mask, np.round(corners).astype(np.int32), 1)
+    return mask
+
+
+def test_polygon_windows_hold_the_full_image_masks_pixels(scenes):
+    """grasp_depths, surface_points and the calibration's marker masks work in a window around the
+    polygon (core.camera.polygon_window): the same pixels, in the same order, as the full-image
+    masks they replaced, for rectangles anywhere, across the image's edges too."""
+    import cv2
+
+    from drake_grasp.core.camera import polygon_window, valid_depth
+    from drake_grasp.niryo.detector import grasp_depths, surface_points
+    from drake_grasp.niryo.rectangles import GraspRectangle
+
+    _D, sc = scenes
+    rng = np.random.default_rng(5)
+    depth = np.asarray(sc[0][1], dtype=np.float32)
+    cam = sc[0][5]
+    h, w = depth.shape
+    for _ in range(300):
+        r = GraspRectangle(rng.uniform(-20, w + 20), rng.uniform(-20, h + 20), rng.uniform(-np.pi, np.pi),
+                           rng.uniform(2, 120), rng.uniform(2, 60))
+        full = _old_mask(r.corners(), depth.shape)
+        mask, win = polygon_window(r.corners(), depth.shape)
+        got = np.zeros(depth.shape, np.uint8)
+        if mask is not None:
+            got[win] = mask
+        assert np.array_equal(got, full)
+        # erosion in a window padded by 3 = erosion over the whole image (the marker masks)
+        mask3, win3 = polygon_window(r.corners(), depth.shape, pad=3)
+        got3 = np.zeros(depth.shape, np.uint8)
+        if mask3 is not None:
+            got3[win3] = cv2.erode(mask3, np.ones((5, 5), np.uint8))
+        assert np.array_equal(got3, cv2.erode(full, np.ones((5, 5), np.uint8)))
+        # the detector's helpers against their full-image forms
+        g = GraspRectangle(r.x, r.y, r.angle, r.width * 1.2, max(r.jaw * 1.2, 6.0))
+        vals = depth[(_old_mask(g.corners(), depth.shape) > 0) & valid_depth(depth)]
+        old = None if vals.size == 0 else (float(np.min(vals)), float(np.percentile(vals, 95)))
+        assert grasp_depths(r, depth) == old
+        pts, _centre = surface_points(r, depth, cam, 0.4)
+        from drake_grasp.niryo.detector import JAW_HALF_WINDOW, POINTS_GROW
+
+        jaw = max(r.jaw * POINTS_GROW[1], 5 * JAW_HALF_WINDOW * cam.fx / 0.4)
+        sp = GraspRectangle(r.x, r.y, r.angle, r.width * POINTS_GROW[0], jaw)
+        v, u = np.nonzero((_old_mask(sp.corners(), depth.shape) > 0) & valid_depth(depth))
+        if u.size == 0:
+            assert pts is None
+        else:
+            assert np.array_equal(pts, cam.deproject(np.stack([u, v], axis=1).astype(float), depth[v, u]))

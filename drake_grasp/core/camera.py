@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 from pydrake.systems.framework import LeafSystem
 from pydrake.systems.sensors import ImageDepth32F
@@ -103,8 +104,26 @@ class CameraModel:
 
 
 def valid_depth(z) -> np.ndarray:
-    z = np.asarray(z, dtype=float)
+    z = np.asarray(z)
+    if z.dtype.kind != "f":  # float32 images are tested as they are (the same answer, no copy)
+        z = z.astype(float)
     return np.isfinite(z) & (z > 0)
+
+
+def polygon_window(corners, shape, pad: int = 0) -> tuple:
+    """The filled convex polygon `corners` ((N, 2) pixels, rounded as cv2.fillConvexPoly takes
+    them) as a boolean mask over its bounding box grown by `pad` pixels and clipped to an image of
+    `shape`, and that window's slices (rows, columns): the same pixels as a full-image mask, without
+    a full-image pass per polygon. (None, None) when the polygon lies outside the image."""
+    pts = np.round(np.asarray(corners, dtype=float)).astype(np.int32)
+    h, w = shape[:2]
+    x0, y0 = max(int(pts[:, 0].min()) - pad, 0), max(int(pts[:, 1].min()) - pad, 0)
+    x1, y1 = min(int(pts[:, 0].max()) + pad + 1, w), min(int(pts[:, 1].max()) + pad + 1, h)
+    if x0 >= x1 or y0 >= y1:
+        return None, None
+    mask = np.zeros((y1 - y0, x1 - x0), np.uint8)
+    cv2.fillConvexPoly(mask, pts - np.array([x0, y0], dtype=np.int32), 1)
+    return mask, (slice(y0, y1), slice(x0, x1))
 
 
 @dataclass(frozen=True)

@@ -26,7 +26,7 @@ from pydrake.systems.framework import LeafSystem
 from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
 
 from drake_grasp.core import assets
-from drake_grasp.core.camera import CameraModel, valid_depth
+from drake_grasp.core.camera import CameraModel, polygon_window, valid_depth
 from drake_grasp.core.station import marker_pose
 from drake_grasp.core.triggers import run_once_when_triggered
 
@@ -158,12 +158,16 @@ def calibrate(
         P_C, P_W = [], []
         Kinv = np.linalg.inv(K)
         for i in ids:
-            mask = np.zeros(d.shape, np.uint8)
-            cv2.fillConvexPoly(mask, np.round(found[i]).astype(np.int32), 1)
-            mask = cv2.erode(mask, np.ones((5, 5), np.uint8)).astype(bool) & valid_depth(d)
+            # the marker's pixels, eroded by 2, in a window 3 pixels wider than it (the erosion sees
+            # the same neighbourhood as over the whole image; the image's edges stay its edges)
+            mask, win = polygon_window(found[i], d.shape, pad=3)
+            if mask is None:
+                continue
+            mask = cv2.erode(mask, np.ones((5, 5), np.uint8)).astype(bool) & valid_depth(d[win])
             if mask.sum() < MIN_PLANE_PIXELS:
                 continue
             v, u = np.nonzero(mask)
+            v, u = v + win[0].start, u + win[1].start
             pts = camera.deproject(np.stack([u, v], axis=1).astype(float), d[v, u])
             plane = _fit_plane(pts)
             if plane is None:

@@ -34,7 +34,7 @@ from drake_grasp.niryo.rectangles import GraspRectangle
 from drake_grasp.niryo.grconvnet import GRConvNet, load_model
 from drake_grasp.niryo.preprocess import crop_transform, decode, invert_affine, network_input, transform_rect
 from drake_grasp.niryo.runtime import InferenceConfig, runtime_model
-from drake_grasp.core.camera import CameraModel, valid_depth
+from drake_grasp.core.camera import CameraModel, polygon_window, valid_depth
 from drake_grasp.core.triggers import run_once_when_triggered
 
 from drake_grasp.core.paths import DEFAULT_GRCONVNET as DEFAULT_WEIGHTS
@@ -84,9 +84,11 @@ class Detection:
 def grasp_depths(rect: GraspRectangle, depth: np.ndarray, grow: float = 1.2) -> tuple[float, float] | None:
     """(nearest, surrounding) depth within the rectangle grown by `grow`; None if no valid pixel."""
     r = GraspRectangle(rect.x, rect.y, rect.angle, rect.width * grow, max(rect.jaw * grow, 6.0))
-    mask = np.zeros(depth.shape, np.uint8)
-    cv2.fillConvexPoly(mask, np.round(r.corners()).astype(np.int32), 1)
-    vals = depth[(mask > 0) & valid_depth(depth)]
+    mask, win = polygon_window(r.corners(), depth.shape)
+    if mask is None:
+        return None
+    d = depth[win]
+    vals = d[(mask > 0) & valid_depth(d)]
     if vals.size == 0:
         return None
     return float(np.min(vals)), float(np.percentile(vals, 95))
@@ -99,9 +101,12 @@ def surface_points(rect: GraspRectangle, depth: np.ndarray, camera: CameraModel,
     (median depth of the 5x5 pixels there)."""
     jaw = max(rect.jaw * POINTS_GROW[1], 5 * JAW_HALF_WINDOW * camera.fx / max(near, 0.05))
     r = GraspRectangle(rect.x, rect.y, rect.angle, rect.width * POINTS_GROW[0], jaw)
-    mask = np.zeros(depth.shape, np.uint8)
-    cv2.fillConvexPoly(mask, np.round(r.corners()).astype(np.int32), 1)
-    v, u = np.nonzero((mask > 0) & valid_depth(depth))
+    mask, win = polygon_window(r.corners(), depth.shape)
+    if mask is None:
+        v = u = np.zeros(0, dtype=np.intp)
+    else:  # the window's pixels in the full image's row-major order
+        v, u = np.nonzero((mask > 0) & valid_depth(depth[win]))
+        v, u = v + win[0].start, u + win[1].start
     points = camera.deproject(np.stack([u, v], axis=1).astype(float), depth[v, u]) if u.size else None
     cu, cv_ = int(round(rect.x)), int(round(rect.y))
     patch = depth[max(cv_ - 2, 0):cv_ + 3, max(cu - 2, 0):cu + 3]
