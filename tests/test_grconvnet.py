@@ -174,3 +174,24 @@ def test_extra_data_joins_training_only_and_the_card_names_it(tmp_path):
     (tmp_path / "more" / "dataset.json").write_text(json.dumps({"seed": 3, "scenes": 6, "unseen_fraction": 0.15}))
     p = save_model(GRConvNet(GRConvNetConfig(channels=4)), tmp_path / "w.pt", {"extra_data": added})
     assert f"--scenes 6 --seed 3   # training only: its 5 seen-shape images" in write_grconvnet_card(p).read_text()
+
+
+def test_the_card_lists_each_data_folder_once_with_its_latest_command(tmp_path):
+    """A continued round that trained on another --data names it among the data commands; a
+    training-only folder recorded twice (once before its command named --objects) is one line."""
+    from drake_grasp.niryo.card import DATA_COMMAND, write_grconvnet_card
+
+    s5 = "drake-grasp dataset grconvnet --out data/s5 --scenes 800 --seed 5"
+    old = {"path": "data/b", "images": 4, "command": "drake-grasp dataset grconvnet --out data/b --scenes 4 --seed 7"}
+    new = dict(old, command=old["command"] + " --objects a b")
+    rounds = [{"command": "drake-grasp train grconvnet --data data/grconvnet"},
+              {"command": "drake-grasp train grconvnet --data data/s5 --extra-data data/b", "data_command": s5, "extra_data": [old]},
+              {"command": "drake-grasp train grconvnet --data data/s5 --extra-data data/b", "data_command": s5, "extra_data": [new]}]
+    p = save_model(GRConvNet(GRConvNetConfig(channels=4)), tmp_path / "w.pt", {"training_rounds": rounds, "extra_data": [new]})
+    card = write_grconvnet_card(p).read_text()
+    data = card.split("## Data")[1].split("## Training")[0]
+    assert data.count(DATA_COMMAND) == 1 and data.count(s5) == 1
+    assert data.count("--out data/b ") == 1 and "--seed 7 --objects a b   # training only: its 4" in data
+    # a model trained once on another folder names that folder, not the default's
+    q = save_model(GRConvNet(GRConvNetConfig(channels=4)), tmp_path / "q.pt", {"data_command": s5})
+    assert s5 in write_grconvnet_card(q).read_text() and DATA_COMMAND not in write_grconvnet_card(q).read_text()

@@ -14,6 +14,12 @@ GROUND_TRUTH = ("every antipodal grasp on the complete geometry (3000 surface sa
                 "fingers clear of the table and the other objects")
 
 
+def _out_of(command: str) -> str:
+    """The --out folder a dataset command writes (the key a folder's lines are merged by)."""
+    parts = command.split()
+    return parts[parts.index("--out") + 1] if "--out" in parts[:-1] else command
+
+
 def write_grconvnet_card(weights, data_command: str = DATA_COMMAND) -> Path:
     """The card of GR-ConvNet weights, from their JSON: config, history, held-out metrics, and when
     present `training_rounds` (commands and the labels each used), `metrics_by_ground_truth` (the
@@ -39,13 +45,20 @@ def write_grconvnet_card(weights, data_command: str = DATA_COMMAND) -> Path:
         for m in meta.get("metrics_by_ground_truth", []))
     earlier = ("\nThe same weights against earlier ground truth (stricter: fewer true grasps labelled):\n\n"
                "| ground truth | image-wise | object-wise |\n|---|---|---|\n" + earlier) if earlier else ""
+    # the main folders (a round may name its own --data) and the training-only ones, one line per
+    # folder: a later record of the same folder (e.g. its command with --objects) replaces an earlier
+    first = data_command if rounds else (meta.get("data_command") or data_command)
+    mains = [first] + [r["data_command"] for r in (rounds or []) if r.get("data_command")]
     extras = [e for r in (rounds or []) for e in r.get("extra_data", [])] + list(meta.get("extra_data") or [])
-    extra_lines = []
+    lines = {}
+    for c in mains:
+        lines.setdefault(_out_of(c), f"    {c}")
     for e in extras:
-        line = f"    {e.get('command') or e['path']}   # training only: its {e['images']} seen-shape images"
-        if line not in extra_lines:
-            extra_lines.append(line)
-    data_commands = "\n".join([f"    {data_command}"] + extra_lines)
+        key = e["path"]
+        if key in lines and "# training only" not in lines[key]:
+            continue  # a round's main folder stays listed as one
+        lines[key] = f"    {e.get('command') or e['path']}   # training only: its {e['images']} seen-shape images"
+    data_commands = "\n".join(lines.values())
     notes = "".join(f"- {n}\n" for n in meta.get("notes", []))
     notes = f"\n## Status and caveats\n{notes}" if notes else ""
     text = f"""# {weights.name}: GR-ConvNet, C = {cfg['channels']}, {cfg['modality'].upper()}

@@ -188,6 +188,7 @@ def continue_rounds(extra: dict, init_json: Path) -> None:
     extra["best_epoch"] = f"{r}.{extra['best_epoch']}"
     extra["epochs_run"] = len(extra["history"])
     extra["training_rounds"] = rounds + [{"command": extra["command"], "labels": f"labels: {GROUND_TRUTH}",
+                                          "data_command": extra.get("data_command"),
                                           "extra_data": extra.get("extra_data", [])}]
 
 
@@ -218,6 +219,7 @@ def train_and_save(data, out, config: GRConvNetConfig, *, epochs: int, batch_siz
     res_obj = evaluate(model, [prepare(s) for s in unseen]) if unseen else {"accuracy": None, "images": 0}
     extra = {
         "data": str(data),
+        "data_command": data_command(data),  # how --data was generated (None: not recorded there)
         "extra_data": added,
         "seed": seed,
         "image_wise_accuracy": res_img["accuracy"],
