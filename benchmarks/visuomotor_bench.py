@@ -63,10 +63,10 @@ def baseline_tree(rev: str) -> Path:
 
 
 class Worker:
-    def __init__(self, name: str, pythonpath: Path):
+    def __init__(self, name: str, pythonpath: Path, script: str = "visuomotor_bench_worker.py"):
         self.name = name
         env = {**os.environ, "PYTHONPATH": str(pythonpath)}
-        self.proc = subprocess.Popen([PYTHON, str(ROOT / "benchmarks" / "visuomotor_bench_worker.py")], env=env,
+        self.proc = subprocess.Popen([PYTHON, str(ROOT / "benchmarks" / script)], env=env,
                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
                                      text=True, cwd=ROOT)
 
