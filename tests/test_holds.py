@@ -33,3 +33,23 @@ def test_jaws_that_close_on_nothing_let_the_object_fall_under_its_weight(sphere)
 def test_a_flat_faced_grasp_off_centre_still_holds():
     r = HoldScene(get_object("cube"), HoldTest(sweep_s=1.2)).run((0, 0.01, 0), (1, 0, 0), DOWN, 0.06)
     assert r.held, r
+
+
+def test_many_grasps_are_labelled_in_parallel_and_cached(tmp_path):
+    import numpy as np
+
+    from drake_grasp.core.holds import hold_labels
+
+    model = get_object("sphere")
+    center = np.array([[0, 0, 0], [0, 0.02, 0], [0, 0, 0.005], [0, 0.10, 0]], float)
+    axis = np.array([[1, 0, 0]] * 4, float)
+    test = HoldTest(sweep_s=1.2)
+    one = hold_labels(model, center, axis, DOWN, 0.06, test=test, cache_dir=tmp_path)
+    assert one["held"].tolist() == [True, False, True, False]
+    assert len(list(tmp_path.glob("holds_*.npz"))) == 1
+    two = hold_labels(model, center, axis, DOWN, 0.06, test=test, workers=2)  # a pool, no cache
+    assert np.array_equal(one["held"], two["held"]) and np.allclose(one["slip_m"], two["slip_m"])
+    # the cached file answers the same call; another test is another file
+    assert np.array_equal(hold_labels(model, center, axis, DOWN, 0.06, test=test, cache_dir=tmp_path)["slip_m"], one["slip_m"])
+    hold_labels(model, center[:1], axis[:1], DOWN, 0.06, test=HoldTest(sweep_s=0.8), cache_dir=tmp_path)
+    assert len(list(tmp_path.glob("holds_*.npz"))) == 2

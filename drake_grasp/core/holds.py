@@ -13,7 +13,8 @@ What this models: a grasp approached from above, with gravity along the approach
 vertical approach). A grasp is given in the object's frame O as its centre, closing axis and
 approach direction (core.antipodal's grasps with an approach).
 
-One scene per object (`HoldScene(model)`), reused for each grasp by resetting its context.
+One scene per object (`HoldScene(model)`), reused for each grasp with a fresh context;
+`hold_labels` runs many grasps (core.jobs.map_jobs: local pool or Ray) and caches their labels.
 """
 
 from __future__ import annotations
@@ -182,3 +183,82 @@ class HoldScene:
     def _p_TO(self, pc) -> np.ndarray:
         X_WT = self.plant.CalcRelativeTransform(pc, self.plant.world_frame(), self._tcp)
         return (X_WT.inverse() @ self.plant.EvalBodyPoseInWorld(pc, self._body)).translation()
+
+
+# ---- many grasps: parallel, cached ---------------------------------------------------------------
+CHUNK = 16  # grasps per job
+_SCENE = {}
+
+
+def _init_scene(model, test: HoldTest) -> None:
+    _SCENE["scene"] = HoldScene(model, test)
+
+
+def _run_chunk(job):
+    start, center, axis, approach, width = job
+    scene = _SCENE["scene"]
+    rs = [scene.run(c, a, d, w) for c, a, d, w in zip(center, axis, approach, width)]
+    return start, np.array([r.held for r in rs]), np.array([r.slip_m for r in rs])
+
+
+def labels_key(model, center, axis, approach, width, test: HoldTest) -> str:
+    """What decides the labels: the object's and the gripper's models, the test, the plant's
+    configuration and the grasps themselves (SHA-256, hex)."""
+    import hashlib
+    import json
+
+    h = hashlib.sha256()
+    for part in (assets.object_sdf(model), assets.gripper_sdf(), json.dumps(test.as_config(), sort_keys=True),
+                 repr(default_plant_config())):
+        h.update(part.encode())
+    for arr in (center, axis, approach, width):
+        h.update(np.ascontiguousarray(arr, dtype=np.float64).tobytes())
+    return h.hexdigest()
+
+
+def hold_labels(model, center, axis, approach, width, test: HoldTest | None = None, workers: int = 1,
+                cache_dir=None, executor: str = "local", address: str | None = None, progress=None) -> dict:
+    """Executes every grasp ((N, 3) centres, closing axes and approaches in O, or one (3,) approach
+    for all; (N,) widths) in the gripper-only scene. Returns {"held": (N,) bool, "slip_m": (N,)}.
+    With `cache_dir`, the labels are kept in a file named by labels_key and read back on the next
+    call with the same inputs (a changed object, gripper, test or grasp set is a new file).
+    progress(done, total) is called as chunks finish."""
+    test = test or HoldTest()
+    center, axis = np.atleast_2d(np.asarray(center, float)), np.atleast_2d(np.asarray(axis, float))
+    n = len(center)
+    approach = np.broadcast_to(np.asarray(approach, float), (n, 3)).copy()
+    width = np.broadcast_to(np.asarray(width, float), (n,)).copy()
+    path = None
+    if cache_dir is not None:
+        from pathlib import Path
+
+        path = Path(cache_dir) / f"holds_{labels_key(model, center, axis, approach, width, test)[:24]}.npz"
+        if path.exists():
+            with np.load(path) as z:
+                return {"held": z["held"], "slip_m": z["slip_m"]}
+    held, slip = np.zeros(n, dtype=bool), np.zeros(n)
+    jobs = [(s, center[s:s + CHUNK], axis[s:s + CHUNK], approach[s:s + CHUNK], width[s:s + CHUNK])
+            for s in range(0, n, CHUNK)]
+    if workers <= 1 and executor == "local":
+        _init_scene(model, test)
+        results = map(_run_chunk, jobs)
+    else:
+        from drake_grasp.core.jobs import map_jobs
+
+        results = map_jobs(_run_chunk, jobs, workers, init=_init_scene, initargs=(model, test), executor=executor,
+                           address=address)
+    done = 0
+    for start, h, s in results:
+        held[start:start + len(h)], slip[start:start + len(s)] = h, s
+        done += len(h)
+        if progress:
+            progress(done, n)
+    if path is not None:
+        import io
+
+        from drake_grasp.core.jobs import write_files
+
+        buf = io.BytesIO()
+        np.savez(buf, held=held, slip_m=slip)
+        write_files(path.parent, {path.name: buf.getvalue()})
+    return {"held": held, "slip_m": slip}
