@@ -34,19 +34,6 @@ VARIANTS = {  # name -> nodes kept in float32
 }
 
 
-def session(model, threads: int):
-    import onnxruntime as ort
-
-    so = ort.SessionOptions()
-    so.intra_op_num_threads = threads
-    so.inter_op_num_threads = 1
-    so.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
-    so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
-    if threads == 1:
-        so.add_session_config_entry("session.intra_op.allow_spinning", "0")
-    return ort.InferenceSession(model, so, providers=["CPUExecutionProvider"])
-
-
 def quantise(fp32: Path, out: Path, inputs: list, exclude: list) -> float:
     from onnxruntime.quantization import CalibrationDataReader, CalibrationMethod, QuantFormat, QuantType, quantize_static
 
@@ -90,7 +77,7 @@ def main(argv=None) -> int:
     from drake_grasp.niryo.grconvnet import load_model
     from drake_grasp.niryo.preprocess import decode
     from drake_grasp.niryo.rectangles import cornell_correct
-    from drake_grasp.niryo.runtime import onnx_bytes
+    from drake_grasp.niryo.runtime import onnx_bytes, onnx_session as session
     from drake_grasp.niryo.train import example, prepare
 
     torch.set_num_threads(1)

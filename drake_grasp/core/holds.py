@@ -19,14 +19,18 @@ One scene per object (`HoldScene(model)`), reused for each grasp with a fresh co
 
 from __future__ import annotations
 
+import hashlib
+import io
+import json
 import math
 from dataclasses import asdict, dataclass
+from pathlib import Path
 
 import numpy as np
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.math import SpatialForce
 from pydrake.multibody.plant import AddMultibodyPlant, ExternallyAppliedSpatialForce
-from pydrake.multibody.tree import PdControllerGains, PrismaticJoint, RevoluteJoint, SpatialInertia, UnitInertia
+from pydrake.multibody.tree import PrismaticJoint, RevoluteJoint, SpatialInertia, UnitInertia
 from pydrake.common.value import AbstractValue
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
@@ -34,7 +38,7 @@ from pydrake.systems.primitives import TrajectorySource
 from pydrake.trajectories import PiecewisePolynomial
 
 from drake_grasp.core import assets
-from drake_grasp.core.cell import FINGER_JOINTS, make_parser
+from drake_grasp.core.cell import FINGER_JOINTS, configure_robot, make_parser
 from drake_grasp.core.scenario import default_plant_config
 
 GRAVITY = 9.81
@@ -109,20 +113,15 @@ class HoldScene:
                 j = plant.AddJoint(RevoluteJoint(name, F, link.body_frame(), [0.0, 0.0, 1.0], damping=0.0))
             else:
                 j = plant.AddJoint(PrismaticJoint(name, F, link.body_frame(), np.eye(3)[k], damping=0.0))
-            act = plant.AddJointActuator(f"{name}_motor", j)
-            act.set_controller_gains(PdControllerGains(p=_MOUNT_KP[k], d=_MOUNT_KD[k]))
+            plant.AddJointActuator(f"{name}_motor", j)
             joints.append(j)
             parent = link
         gripper = parser.AddModelsFromString(assets.gripper_sdf(), "sdf")[0]
         plant.WeldFrames(parent.body_frame(), plant.GetFrameByName("base", gripper), RigidTransform(_R_MOUNT_BASE))
-        for jname in FINGER_JOINTS:
-            act = plant.GetJointActuatorByName(jname, gripper)
-            plant.get_mutable_joint_actuator(act.index()).set_controller_gains(PdControllerGains(p=2000.0, d=20.0))
-        plant.AddCouplerConstraint(plant.GetJointByName(FINGER_JOINTS[0], gripper),
-                                   plant.GetJointByName(FINGER_JOINTS[1], gripper), 1.0, 0.0)
+        # the mount as the cells' arm: weightless, PD-actuated; the fingers' gains and coupling as theirs
+        configure_robot(plant, mount, gripper, [f"{n}_motor" for n in MOUNT_JOINTS], _MOUNT_KP, _MOUNT_KD)
         obj = parser.AddModelsFromString(assets.object_sdf(model), "sdf")[0]
-        for inst in (mount, gripper, obj):
-            plant.set_gravity_enabled(inst, False)
+        plant.set_gravity_enabled(obj, False)  # its weight comes through _Weight after the close
         plant.Finalize()
         self._body = plant.GetBodyByName("body", obj)
         weight = b.AddSystem(_Weight(self._body, model.mass(), self.test.close_s))
@@ -142,9 +141,11 @@ class HoldScene:
         """Executes one grasp of the object: the TCP at `center_O`, the jaws closing along
         `axis_O`, approaching along `approach_O` (unit vectors in O), opened to `width` + 2 cm."""
         t = self.test
-        a, d = np.asarray(axis_O, float), np.asarray(approach_O, float)
-        a = a - (a @ d) * d
-        a, d = a / np.linalg.norm(a), d / np.linalg.norm(d)
+        d = np.asarray(approach_O, float)
+        d = d / np.linalg.norm(d)
+        a = np.asarray(axis_O, float)
+        a = a - (a @ d) * d  # the closing axis made perpendicular to the approach
+        a = a / np.linalg.norm(a)
         # the grasp frame G in O: y the closing axis, z the approach (the TCP frame's axes)
         R_OG = RotationMatrix(np.column_stack([np.cross(a, d), a, d]))
         X_OG = RigidTransform(R_OG, np.asarray(center_O, float))
@@ -204,9 +205,6 @@ def _run_chunk(job):
 def labels_key(model, center, axis, approach, width, test: HoldTest) -> str:
     """What decides the labels: the object's and the gripper's models, the test, the plant's
     configuration and the grasps themselves (SHA-256, hex)."""
-    import hashlib
-    import json
-
     h = hashlib.sha256()
     for part in (assets.object_sdf(model), assets.gripper_sdf(), json.dumps(test.as_config(), sort_keys=True),
                  repr(default_plant_config())):
@@ -230,8 +228,6 @@ def hold_labels(model, center, axis, approach, width, test: HoldTest | None = No
     width = np.broadcast_to(np.asarray(width, float), (n,)).copy()
     path = None
     if cache_dir is not None:
-        from pathlib import Path
-
         path = Path(cache_dir) / f"holds_{labels_key(model, center, axis, approach, width, test)[:24]}.npz"
         if path.exists():
             with np.load(path) as z:
@@ -254,8 +250,6 @@ def hold_labels(model, center, axis, approach, width, test: HoldTest | None = No
         if progress:
             progress(done, n)
     if path is not None:
-        import io
-
         from drake_grasp.core.jobs import write_files
 
         buf = io.BytesIO()

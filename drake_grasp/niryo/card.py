@@ -50,15 +50,10 @@ def write_grconvnet_card(weights, data_command: str = DATA_COMMAND) -> Path:
     first = data_command if rounds else (meta.get("data_command") or data_command)
     mains = [first] + [r["data_command"] for r in (rounds or []) if r.get("data_command")]
     extras = [e for r in (rounds or []) for e in r.get("extra_data", [])] + list(meta.get("extra_data") or [])
-    lines = {}
-    for c in mains:
-        lines.setdefault(_out_of(c), f"    {c}")
-    for e in extras:
-        key = e["path"]
-        if key in lines and "# training only" not in lines[key]:
-            continue  # a round's main folder stays listed as one
-        lines[key] = f"    {e.get('command') or e['path']}   # training only: its {e['images']} seen-shape images"
-    data_commands = "\n".join(lines.values())
+    mains = {_out_of(c): f"    {c}" for c in mains}
+    extra_lines = {e["path"]: f"    {e.get('command') or e['path']}   # training only: its {e['images']} seen-shape images"
+                   for e in extras if e["path"] not in mains}  # a later record of a folder replaces an earlier
+    data_commands = "\n".join([*mains.values(), *extra_lines.values()])
     notes = "".join(f"- {n}\n" for n in meta.get("notes", []))
     notes = f"\n## Status and caveats\n{notes}" if notes else ""
     text = f"""# {weights.name}: GR-ConvNet, C = {cfg['channels']}, {cfg['modality'].upper()}

@@ -242,6 +242,21 @@ def onnx_bytes(net: GRConvNet) -> bytes:
     return buf.getvalue()
 
 
+def onnx_session(model, threads: int):
+    """An ONNX Runtime CPU session of `model` (bytes or a path) as the runtime runs it: `threads`
+    intra-op threads, sequential, every graph optimisation, no spinning on one thread."""
+    import onnxruntime as ort
+
+    so = ort.SessionOptions()
+    so.intra_op_num_threads = int(threads)
+    so.inter_op_num_threads = 1
+    so.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    if threads == 1:
+        so.add_session_config_entry("session.intra_op.allow_spinning", "0")
+    return ort.InferenceSession(model, so, providers=["CPUExecutionProvider"])
+
+
 class OnnxGRConvNet:
     """ONNX Runtime session of the rewritten graph; called like the torch module (a (1, C, s, s)
     tensor or array), returns the four (1, 1, s, s) maps as numpy arrays."""
@@ -249,18 +264,9 @@ class OnnxGRConvNet:
     runtime = "onnx"
 
     def __init__(self, net: GRConvNet, threads: int = 1):
-        import onnxruntime as ort
-
         self.config = net.config
         self.threads = int(threads)
-        so = ort.SessionOptions()
-        so.intra_op_num_threads = self.threads
-        so.inter_op_num_threads = 1
-        so.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
-        so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
-        if self.threads == 1:
-            so.add_session_config_entry("session.intra_op.allow_spinning", "0")
-        self._session = ort.InferenceSession(onnx_bytes(net), so, providers=["CPUExecutionProvider"])
+        self._session = onnx_session(onnx_bytes(net), self.threads)
 
     def eval(self):
         return self
