@@ -94,3 +94,19 @@ def test_a_protocol_detector_runs_behind_the_same_detection_stage():
     spec = niryo_specs(["cube"], 1, ["perpendicular"], 1, 0, detector="geometric")[0]
     rec = run_niryo_trial(spec)
     assert rec.grasps_detected > 0 and rec.success and rec.completed
+
+
+def test_grconvnet_behind_the_detector_interface_gives_the_stages_grasps(model):
+    """niryo.detectors.GRConvNetDetector (what a user wraps) returns what the pipeline's own stage
+    computes, surface points included (they decide the vertical grasp's centre)."""
+    import numpy as np
+
+    from drake_grasp.niryo.detectors import GRConvNetDetector
+
+    s = scenario_for_object("drill", 1)
+    cap = capture_at_gdp("perpendicular", s)
+    cal = calibrate(cap.rgb, cap.depth, cap.camera, marker_specs(s), [*s.workspace.center, 0.0])
+    stage = detect(model, cap.rgb, cap.depth, cal.workspace_center_px, 5, cap.camera).grasps
+    wrapped = GRConvNetDetector(model=model).detect(cap.rgb, cap.depth, cap.camera, cal.workspace_center_px)
+    assert wrapped == stage and wrapped
+    assert all(a.points_C is not None and np.array_equal(a.points_C, b.points_C) for a, b in zip(wrapped, stage))

@@ -202,6 +202,18 @@ def cmd_demo(args) -> int:
     return 0
 
 
+def _trial_config(args):
+    """The campaign's TrialConfig from the flags that set it (recorded in its config under "trial")."""
+    import dataclasses
+
+    from drake_grasp.niryo.trial import DEFAULT_TRIAL
+    from drake_grasp.niryo.view import FIT_VIEW
+
+    if getattr(args, "view", "source") == "fit":
+        return dataclasses.replace(DEFAULT_TRIAL, view=FIT_VIEW)
+    return DEFAULT_TRIAL
+
+
 def cmd_experiment(args) -> int:
     from drake_grasp.niryo.protocol import niryo_specs, run_campaign
     from drake_grasp.niryo.metrics import by_gdp, summarise
@@ -248,7 +260,7 @@ def cmd_experiment(args) -> int:
         records = run_campaign(specs, args.out, workers=workers, resume=args.resume, config=config,
                                images=args.images, progress=True, retry_errors=args.retry_errors,
                                campaign=campaign_name(args.detector), weights=args.weights,
-                               **executor_choice(args))
+                               trial=_trial_config(args), **executor_choice(args))
     except StoreError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -599,6 +611,9 @@ def add_experiment(sub) -> None:
     e.add_argument("--trials", type=count, default=7, help="trials per scene and GDP (default 7)")
     e.add_argument("--approach", choices=["camera", "vertical"], default="vertical",
                    help="execute grasps straight down (default) or along the camera's optical axis")
+    e.add_argument("--view", choices=["source", "fit"], default="source",
+                   help="GR-ConvNet's crop: source (default) always 224 pixels at the workspace centre; "
+                        "fit zooms out onto an object too large for it (niryo.view, docs/objects.md)")
     e.add_argument("--workers", type=count, default=2)
     add_executor_args(e)
     e.add_argument("--seed", type=seed, default=0)

@@ -1,8 +1,8 @@
 """GR-ConvNet grasp detection and grasp pose estimation (sections 1.3 and 1.4), as LeafSystems.
 
 GraspDetector: rgb_image, depth_image, workspace_center_px -> grasps (ranked DetectedGrasp list)
-and inference_ms. It crops 224x224 around the workspace-centre pixel, preprocesses exactly as in
-training, runs the network in an unrestricted update (never in an output Calc), decodes the maps
+and inference_ms. It crops 224x224 around the workspace-centre pixel (zoomed out onto an object
+too large for that crop: niryo.view), preprocesses exactly as in training, runs the network in an unrestricted update (never in an output Calc), decodes the maps
 (Gaussian filtering, local maxima) and maps the rectangles back to image pixels. Each grasp carries
 the depth of the nearest surface in and around its rectangle (the source substitutes z with the
 lowest value around the grasp centre, so the hand does not drive into the object or the table)
@@ -34,6 +34,7 @@ from drake_grasp.niryo.rectangles import GraspRectangle
 from drake_grasp.niryo.grconvnet import GRConvNet, load_model
 from drake_grasp.niryo.preprocess import crop_transform, decode, invert_affine, network_input, transform_rect
 from drake_grasp.niryo.runtime import InferenceConfig, runtime_model
+from drake_grasp.niryo.view import DEFAULT_VIEW, ViewConfig, fit_view
 from drake_grasp.core.camera import CameraModel, polygon_window, valid_depth
 from drake_grasp.core.triggers import run_once_when_triggered
 
@@ -76,6 +77,7 @@ class Detection:
     ran: bool = False
     wall_s: tuple | None = None  # (start, end) perf_counter, when triggered
     image: np.ndarray | None = None  # the RGB image the grasps were detected in
+    crop_zoom: float | None = None  # the crop's zoom (niryo.view: 1.0 is the source's crop)
 
     def __deepcopy__(self, memo):
         return self
@@ -115,11 +117,14 @@ def surface_points(rect: GraspRectangle, depth: np.ndarray, camera: CameraModel,
     return points, centre
 
 
-def detect(model: GRConvNet, rgb, depth, center_px, n: int = 5, camera: CameraModel | None = None) -> Detection:
-    """model: the torch GRConvNet or a runtime model of it (drake_grasp.niryo.runtime)."""
+def detect(model: GRConvNet, rgb, depth, center_px, n: int = 5, camera: CameraModel | None = None,
+           view: ViewConfig = DEFAULT_VIEW) -> Detection:
+    """model: the torch GRConvNet or a runtime model of it (drake_grasp.niryo.runtime); view: where
+    the crop goes (niryo.view.fit_view: the source's crop unless the object does not fit in it)."""
     t0 = time.perf_counter()
     cfg = model.config
-    M = crop_transform(center_px, cfg.size)
+    crop_center, zoom = fit_view(depth, center_px, cfg.size, view)
+    M = crop_transform(crop_center, cfg.size, 0.0, zoom)
     x = torch.from_numpy(network_input(rgb, depth, M, cfg))[None]
     t1 = time.perf_counter()
     with torch.no_grad():
@@ -136,7 +141,7 @@ def detect(model: GRConvNet, rgb, depth, center_px, n: int = 5, camera: CameraMo
             pts = surface_points(r_img, d, camera, depths[0]) if camera is not None else (None, None)
             grasps.append(DetectedGrasp(r_img, *depths, *pts))
     return Detection(grasps, (t2 - t1) * 1000, (time.perf_counter() - t0) * 1000, True, None,
-                     np.array(rgb[:, :, :3]))
+                     np.array(rgb[:, :, :3]), zoom)
 
 
 APPROACHES = ("camera", "vertical")
@@ -288,8 +293,9 @@ class GraspDetector(DetectionStage):
 
     def __init__(self, camera: CameraModel, model: GRConvNet | None = None, weights=None, n_grasps: int = 5,
                  period: float | None = None, triggered: bool = False, trigger_period: float = 0.01,
-                 inference: InferenceConfig | None = None):
+                 inference: InferenceConfig | None = None, view: ViewConfig = DEFAULT_VIEW):
         super().__init__(camera, period, triggered, trigger_period)
+        self._view = view
         torch.set_num_threads(max(1, min(2, torch.get_num_threads())))
         if model is None:
             model = load_model(weights or DEFAULT_WEIGHTS)
@@ -304,7 +310,7 @@ class GraspDetector(DetectionStage):
             return Detection([], None, None, True)  # no calibrated workspace centre: nothing to crop
         rgb = self._rgb.Eval(context).data[:, :, :3]
         depth = self._depth.Eval(context).data[:, :, 0]
-        return detect(self._model, rgb, depth, c, self._n, self._camera)
+        return detect(self._model, rgb, depth, c, self._n, self._camera, self._view)
 
 
 class GraspPoseEstimator(LeafSystem):

@@ -35,6 +35,7 @@ from drake_grasp.niryo.pick import add_motion_and_judge, initialize_context
 from drake_grasp.niryo.planner import PickPhase, PickPlanner
 from drake_grasp.niryo.runtime import InferenceConfig, resolve_threads, runtime_model, warm_up
 from drake_grasp.niryo.selection import GraspSelector
+from drake_grasp.niryo.view import ViewConfig
 
 FAILURES = ("marker_not_found", "no_grasp_detected", "no_ik_feasible_grasp", "missed", "slipped_on_lift",
             "dropped_in_stability", "timeout")
@@ -57,13 +58,19 @@ class TrialVariation:
 @dataclass(frozen=True)
 class TrialConfig:
     """What a protocol trial does beyond its spec; recorded in the campaign config.
-    stored_calibration: when every marker is hidden, use the GDP's empty-workspace calibration."""
+    stored_calibration: when every marker is hidden, use the GDP's empty-workspace calibration.
+    view: where GR-ConvNet's crop goes (niryo.view; the default ViewConfig() is the source's crop
+    always, and is left out of as_config so that campaigns stored before the field resume)."""
 
     variation: TrialVariation = TrialVariation()
     stored_calibration: bool = True
+    view: ViewConfig = ViewConfig()
 
     def as_config(self) -> dict:
-        return asdict(self)
+        d = asdict(self)
+        if self.view == ViewConfig():
+            del d["view"]
+        return d
 
 
 DEFAULT_TRIAL = TrialConfig()
@@ -110,6 +117,7 @@ class NiryoTrialRecord:
     slip_mm: float | None = None
     grasp_xyz: list = field(default_factory=list)
     image: str | None = None
+    crop_zoom: float | None = None  # GR-ConvNet's crop (niryo.view): 1.0 the source's, above 1 zoomed out
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -146,11 +154,12 @@ def trial_gdp(spec: TrialSpec, config: TrialConfig | None = None) -> np.ndarray:
 
 
 def build_niryo_diagram(scenario: Scenario, gdp: str, model, approach: str = "camera", meshcat=None,
-                        detector: str | None = None, gdp_q=None, stored_calibration=None) -> NiryoSystem:
+                        detector: str | None = None, gdp_q=None, stored_calibration=None,
+                        view: ViewConfig | None = None) -> NiryoSystem:
     """detector: None = GR-ConvNet (`model`) in niryo.detector.GraspDetector; else a niryo.detectors
     reference (registered name or package.module:factory) run behind the same ports. gdp_q: the joint
     positions the arm goes to (default: the GDP's); stored_calibration: the calibrator's fallback
-    (ArucoCalibrator `stored`)."""
+    (ArucoCalibrator `stored`); view: GR-ConvNet's crop (niryo.view, default ViewConfig())."""
     station = make_station(scenario, meshcat=meshcat)
     sd = station.diagram
     camera = CameraModel.from_sensor(station.camera)
@@ -164,7 +173,7 @@ def build_niryo_diagram(scenario: Scenario, gdp: str, model, approach: str = "ca
     cal = b.AddSystem(ArucoCalibrator(camera, marker_specs(scenario), ws, triggered=True, stored=stored_calibration))
     cal.set_name("aruco_calibrator")
     if detector is None or detector == "grconvnet":
-        det = b.AddSystem(GraspDetector(camera, model=model, triggered=True))
+        det = b.AddSystem(GraspDetector(camera, model=model, triggered=True, view=view or ViewConfig()))
     else:  # another detector behind the interface (hook for niryo.detectors)
         from drake_grasp.niryo.detectors import detector_system
 
@@ -252,7 +261,7 @@ def run_niryo_trial(spec: TrialSpec, model=None, image_out=None, record_html=Non
         meshcat = Meshcat(MeshcatParams(host="localhost"))
     sys_ = build_niryo_diagram(scenario, spec.gdp, model, spec.approach, meshcat,
                                detector=None if grconvnet else spec.detector, gdp_q=trial_gdp(spec, config),
-                               stored_calibration=stored)
+                               stored_calibration=stored, view=config.view)
     diagram = sys_.diagram
     ctx = diagram.CreateDefaultContext()
     initialize_context(sys_.station, sys_.diff_ik, ctx)
@@ -339,5 +348,5 @@ def run_niryo_trial(spec: TrialSpec, model=None, image_out=None, record_html=Non
         sim_time_s=round(ctx.get_time(), 3), wall_time_s=round(time.perf_counter() - wall0, 3),
         lift_height_m=outcome.lift_height, slip_mm=outcome.slip_mm,
         grasp_xyz=[] if sel.grasp is None else [round(float(v), 4) for v in sel.grasp.X_WG.translation()],
-        image=image,
+        image=image, crop_zoom=None if detection.crop_zoom is None else round(float(detection.crop_zoom), 3),
     )
