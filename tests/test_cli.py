@@ -135,7 +135,8 @@ def test_experiment_niryo_runs_other_weights_and_records_them(tmp_path, capsys):
     st.close()
     capsys.readouterr()
     for extra, words in ((["--weights", str(tmp_path / "missing.pt")], "--weights: "),
-                         (["--weights", str(other), "--detector", "geometric"], "but --detector is geometric")):
+                         (["--weights", str(other), "--detector", "geometric"], "but --detector is geometric"),
+                         (["--view", "fit", "--detector", "geometric"], "--view fit: GR-ConvNet's crop")):
         assert main(argv[:-1] + [str(tmp_path / "bad")] + extra) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and err[0].startswith("error: ") and words in err[0], err

@@ -110,3 +110,17 @@ def test_grconvnet_behind_the_detector_interface_gives_the_stages_grasps(model):
     wrapped = GRConvNetDetector(model=model).detect(cap.rgb, cap.depth, cap.camera, cal.workspace_center_px)
     assert wrapped == stage and wrapped
     assert all(a.points_C is not None and np.array_equal(a.points_C, b.points_C) for a, b in zip(wrapped, stage))
+
+
+def test_the_fitted_view_zooms_out_onto_the_drill_and_the_default_keeps_the_source_crop(model):
+    """The drill (about 18 cm) overhangs the source's 224-pixel crop: --view fit zooms out onto it
+    and still finds grasps; the default detects in the source's crop."""
+    from drake_grasp.niryo.view import FIT_VIEW
+
+    s = scenario_for_object("drill", 1)
+    cap = capture_at_gdp("perpendicular", s)
+    cal = calibrate(cap.rgb, cap.depth, cap.camera, marker_specs(s), [*s.workspace.center, 0.0])
+    default = detect(model, cap.rgb, cap.depth, cal.workspace_center_px, 5, cap.camera)
+    fitted = detect(model, cap.rgb, cap.depth, cal.workspace_center_px, 5, cap.camera, FIT_VIEW)
+    assert default.crop_zoom == 1.0
+    assert 1.0 < fitted.crop_zoom <= FIT_VIEW.max_zoom and fitted.grasps

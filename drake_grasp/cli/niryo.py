@@ -234,6 +234,8 @@ def cmd_experiment(args) -> int:
     from drake_grasp.niryo.detector import DEFAULT_WEIGHTS
     from drake_grasp.niryo.grconvnet import load_model
 
+    if args.view != "source" and args.detector != DEFAULT_DETECTOR:
+        raise UsageError(f"--view {args.view}: GR-ConvNet's crop, but --detector is {args.detector}")
     if args.weights:  # absolute: a worker (or a Ray node) may run in another folder
         args.weights = str(Path(args.weights).resolve())
     weights = args.weights or str(DEFAULT_WEIGHTS)
