@@ -23,6 +23,15 @@ from drake_grasp.core.holds import hold_labels
 from drake_grasp.core.objects import get_object
 
 
+def top_down_candidates(model, g, pose: int, n: int, seed: int):
+    """(approach d_O, all candidate indices, the n picked with `seed`) among antipodal grasps `g` of
+    `model` in rest pose `pose`: approached straight down, closing axis within 15 degrees of horizontal."""
+    R_WO = RotationMatrix(RollPitchYaw(model.rest_poses[pose].rpy)).matrix()
+    d_O = R_WO.T @ np.array([0.0, 0.0, -1.0])  # straight down, in O
+    ok = np.nonzero(np.abs(g.axis @ d_O) <= math.sin(math.radians(15)))[0]
+    return d_O, ok, np.random.default_rng(seed).choice(ok, size=min(n, len(ok)), replace=False)
+
+
 def main(n: int = 48) -> dict:
     out = {}
     for name in ["cube", "cylinder", "sphere", "banana", "drill"]:
@@ -30,10 +39,7 @@ def main(n: int = 48) -> dict:
         g = sample_antipodal(m, 3000, np.random.default_rng(0))
         rows = []
         for k, rp in enumerate(m.rest_poses):
-            R_WO = RotationMatrix(RollPitchYaw(rp.rpy)).matrix()
-            d_O = R_WO.T @ np.array([0.0, 0.0, -1.0])  # straight down, in O
-            ok = np.nonzero(np.abs(g.axis @ d_O) <= math.sin(math.radians(15)))[0]
-            pick = np.random.default_rng(k).choice(ok, size=min(n, len(ok)), replace=False)
+            d_O, ok, pick = top_down_candidates(m, g, k, n, seed=k)
             t0 = time.time()
             lab = hold_labels(m, g.center[pick], g.axis[pick], d_O, g.width[pick], workers=1)
             held = lab["held"]

@@ -65,3 +65,25 @@ def test_per_scene_agreement():
     assert a["mixed"] == {"cube/flat/left": {"completed": 1, "slipped_on_lift": 1}}
     assert by_gdp(rs)["perpendicular"]["agreement"]["fraction"] == 1.0
     assert summarise([])["agreement"] == {"cells": 0, "agreeing": 0, "fraction": None, "mixed": {}}
+
+
+def test_detector_table_lists_each_object_and_the_per_object_mean(tmp_path):
+    """tables/detectors.md: per-object GSR and CR on the shared trials, the pooled row, and the
+    mean over objects of the per-object GSR (each object counts once, whatever its trial count)."""
+    from drake_grasp.core.store import ResultsStore
+    from drake_grasp.niryo.detector_report import detector_table
+
+    st = ResultsStore(tmp_path / "results.sqlite")
+    outcomes = {"niryo": {"a": [1, 1, 1, 1], "b": [1, 0]}, "niryo/geometric": {"a": [1, 0, 0, 0], "b": [1, 1]}}
+    for campaign, per in outcomes.items():
+        st.register(campaign, {})
+        for obj, wins in per.items():
+            for i, w in enumerate(wins):
+                key = f"{obj}/0/perpendicular/{i}"
+                st.add(campaign, key, {}, {"key": key, "object": obj, "success": bool(w), "completed": bool(w)})
+    st.close()
+    data = detector_table(tmp_path)
+    assert data["per_object_mean_gsr"] == {"grconvnet": 75.0, "geometric": 62.5}
+    lines = (tmp_path / "tables" / "detectors.md").read_text().splitlines()
+    assert lines[-1] == "| **per-object mean** | 75.0 % | — | 62.5 % | — |"
+    assert lines[-2].startswith("| **all** | 83 % ") and "(5/6)" in lines[-2] and "(3/6)" in lines[-2]

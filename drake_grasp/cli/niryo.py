@@ -209,7 +209,7 @@ def _trial_config(args):
     from drake_grasp.niryo.trial import DEFAULT_TRIAL
     from drake_grasp.niryo.view import FIT_VIEW
 
-    if getattr(args, "view", "source") == "fit":
+    if args.view == "fit":
         return dataclasses.replace(DEFAULT_TRIAL, view=FIT_VIEW)
     return DEFAULT_TRIAL
 

@@ -1,12 +1,13 @@
 """GR-ConvNet grasp detection and grasp pose estimation (sections 1.3 and 1.4), as LeafSystems.
 
 GraspDetector: rgb_image, depth_image, workspace_center_px -> grasps (ranked DetectedGrasp list)
-and inference_ms. It crops 224x224 around the workspace-centre pixel (zoomed out onto an object
-too large for that crop: niryo.view), preprocesses exactly as in training, runs the network in an unrestricted update (never in an output Calc), decodes the maps
-(Gaussian filtering, local maxima) and maps the rectangles back to image pixels. Each grasp carries
-the depth of the nearest surface in and around its rectangle (the source substitutes z with the
-lowest value around the grasp centre, so the hand does not drive into the object or the table)
-and the depth of the surface around it.
+and inference_ms. It crops 224x224 around the workspace-centre pixel (with
+ViewConfig(fit_object=True), zoomed out onto an object too large for that crop: niryo.view),
+preprocesses exactly as in training, runs the network in an unrestricted update (never in an output
+Calc), decodes the maps (Gaussian filtering, local maxima) and maps the rectangles back to image
+pixels. Each grasp carries the depth of the nearest surface in and around its rectangle (the source
+substitutes z with the lowest value around the grasp centre, so the hand does not drive into the
+object or the table) and the depth of the surface around it.
 
 GraspPoseEstimator: grasps, X_WC -> grasp_poses (a list of planner Grasps), G_r = T_rc(T_ci(G_i))
 (equation 1): T_ci deprojects the centre at the grasp depth with the intrinsics, T_rc is the

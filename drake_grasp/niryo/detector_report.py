@@ -1,6 +1,7 @@
 """Detectors side by side: every Niryo campaign of a results folder ("niryo" = GR-ConvNet,
 "niryo/NAME" = another detector behind niryo.detectors), GSR and CR per object with Wilson 95 %
-intervals, on the scenes (object, pose, GDP, trial, seed) they share. Written to
+intervals, on the scenes (object, pose, GDP, trial, seed) they share, and the mean over objects of
+the per-object GSR (each object counts once, whatever its number of poses). Written to
 tables/detectors.md and tables/detectors.json by `drake-grasp plot`."""
 
 from __future__ import annotations
@@ -51,6 +52,12 @@ def detector_rows(run_dir, shared_only: bool = True) -> tuple[list[str], dict]:
     return [_label(c) for c in camps], dict(table)
 
 
+def per_object_mean_gsr(table: dict, label: str) -> float | None:
+    """The mean over objects of each object's GSR (%) for one detector of `detector_rows`' table."""
+    rates = [s / n for n, s, _ in (row[label] for row in table.values() if label in row) if n]
+    return 100 * sum(rates) / len(rates) if rates else None
+
+
 def detector_table(run_dir) -> dict | None:
     """Writes tables/detectors.md (None when the folder holds one detector's campaign)."""
     labels, table = detector_rows(run_dir)
@@ -69,11 +76,14 @@ def detector_table(run_dir) -> dict | None:
             cells += [_pct(s, n), _pct(c, s)]
         md.append(f"| {obj} | " + " | ".join(cells) + " |")
     md.append("| **all** | " + " | ".join(f"{_pct(t[1], t[0])} | {_pct(t[2], t[1])}" for t in totals.values()) + " |")
+    means = {d: per_object_mean_gsr(table, d) for d in labels}
+    cells = ("— | —" if m is None else f"{m:.1f} % | —" for m in means.values())
+    md.append("| **per-object mean** | " + " | ".join(cells) + " |")
     out = Path(run_dir) / "tables"
     out.mkdir(exist_ok=True)
     (out / "detectors.md").write_text("\n".join(md) + "\n")
     data = {"detectors": labels, "objects": {o: {d: dict(zip(("trials", "successes", "completions"), v))
                                                  for d, v in row.items()} for o, row in table.items()},
-            "table": str(out / "detectors.md")}
+            "per_object_mean_gsr": means, "table": str(out / "detectors.md")}
     (out / "detectors.json").write_text(json.dumps(data, indent=1))
     return data

@@ -35,7 +35,7 @@ from drake_grasp.niryo.pick import add_motion_and_judge, initialize_context
 from drake_grasp.niryo.planner import PickPhase, PickPlanner
 from drake_grasp.niryo.runtime import InferenceConfig, resolve_threads, runtime_model, warm_up
 from drake_grasp.niryo.selection import GraspSelector
-from drake_grasp.niryo.view import ViewConfig
+from drake_grasp.niryo.view import DEFAULT_VIEW, ViewConfig
 
 FAILURES = ("marker_not_found", "no_grasp_detected", "no_ik_feasible_grasp", "missed", "slipped_on_lift",
             "dropped_in_stability", "timeout")
@@ -59,16 +59,16 @@ class TrialVariation:
 class TrialConfig:
     """What a protocol trial does beyond its spec; recorded in the campaign config.
     stored_calibration: when every marker is hidden, use the GDP's empty-workspace calibration.
-    view: where GR-ConvNet's crop goes (niryo.view; the default ViewConfig() is the source's crop
+    view: where GR-ConvNet's crop goes (niryo.view; the default, DEFAULT_VIEW, is the source's crop
     always, and is left out of as_config so that campaigns stored before the field resume)."""
 
     variation: TrialVariation = TrialVariation()
     stored_calibration: bool = True
-    view: ViewConfig = ViewConfig()
+    view: ViewConfig = DEFAULT_VIEW
 
     def as_config(self) -> dict:
         d = asdict(self)
-        if self.view == ViewConfig():
+        if self.view == DEFAULT_VIEW:
             del d["view"]
         return d
 
@@ -155,11 +155,11 @@ def trial_gdp(spec: TrialSpec, config: TrialConfig | None = None) -> np.ndarray:
 
 def build_niryo_diagram(scenario: Scenario, gdp: str, model, approach: str = "camera", meshcat=None,
                         detector: str | None = None, gdp_q=None, stored_calibration=None,
-                        view: ViewConfig | None = None) -> NiryoSystem:
+                        view: ViewConfig = DEFAULT_VIEW) -> NiryoSystem:
     """detector: None = GR-ConvNet (`model`) in niryo.detector.GraspDetector; else a niryo.detectors
     reference (registered name or package.module:factory) run behind the same ports. gdp_q: the joint
     positions the arm goes to (default: the GDP's); stored_calibration: the calibrator's fallback
-    (ArucoCalibrator `stored`); view: GR-ConvNet's crop (niryo.view, default ViewConfig())."""
+    (ArucoCalibrator `stored`); view: GR-ConvNet's crop (niryo.view)."""
     station = make_station(scenario, meshcat=meshcat)
     sd = station.diagram
     camera = CameraModel.from_sensor(station.camera)
@@ -173,7 +173,7 @@ def build_niryo_diagram(scenario: Scenario, gdp: str, model, approach: str = "ca
     cal = b.AddSystem(ArucoCalibrator(camera, marker_specs(scenario), ws, triggered=True, stored=stored_calibration))
     cal.set_name("aruco_calibrator")
     if detector is None or detector == "grconvnet":
-        det = b.AddSystem(GraspDetector(camera, model=model, triggered=True, view=view or ViewConfig()))
+        det = b.AddSystem(GraspDetector(camera, model=model, triggered=True, view=view))
     else:  # another detector behind the interface (hook for niryo.detectors)
         from drake_grasp.niryo.detectors import detector_system
 

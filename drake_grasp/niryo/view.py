@@ -29,10 +29,10 @@ from drake_grasp.core.camera import valid_depth
 @dataclass(frozen=True)
 class ViewConfig:
     """fit_object: zoom out onto an object that does not fit in the source's crop (False, the
-    default: always the source's crop). margin_px: the free border the object must keep inside the crop (input
-    pixels). min_height_m: what stands this far above the table is the object. max_zoom: the most
-    the crop grows (1.5: 336 image pixels, objects at 0.67 of their trained size; training zooms
-    between 0.7 and 1.0, so 1.43 mirrors it)."""
+    default: always the source's crop). margin_px: the free border the object must keep inside the
+    crop (input pixels). min_height_m: what stands this far above the table is the object.
+    max_zoom: the most the crop grows (1.5: 336 image pixels, objects at 0.67 of their trained size;
+    training zooms between 0.7 and 1.0, so 1.43 mirrors it)."""
 
     fit_object: bool = False
     margin_px: int = 8
