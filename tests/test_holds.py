@@ -53,3 +53,124 @@ def test_many_grasps_are_labelled_in_parallel_and_cached(tmp_path):
     assert np.array_equal(hold_labels(model, center, axis, DOWN, 0.06, test=test, cache_dir=tmp_path)["slip_m"], one["slip_m"])
     hold_labels(model, center[:1], axis[:1], DOWN, 0.06, test=HoldTest(sweep_s=0.8), cache_dir=tmp_path)
     assert len(list(tmp_path.glob("holds_*.npz"))) == 2
+
+
+# ---- hold tables: built once per object x approach, read by the visuomotor labels ---------------
+def _write_table(cache_dir, model, grasps, approach, held):
+    """A table as build_tables writes it, with chosen verdicts (the physics is tested above)."""
+    import numpy as np
+
+    from drake_grasp.core.holds import table_path
+
+    path = table_path(cache_dir, model, grasps, approach)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    np.savez(path, held=np.asarray(held, bool), slip_m=np.zeros(len(held)))
+    return path
+
+
+def test_one_table_serves_every_yaw_and_position_of_an_orientation():
+    import math
+
+    import numpy as np
+
+    from drake_grasp.core.holds import approach_in_object
+    from drake_grasp.core.scene import orientations, resting_pose
+
+    model = get_object("cylinder")
+    rests = orientations("cylinder@1", model)
+    ds = {approach_in_object(resting_pose(model, rpy, yaw, (x, 0.1))[:3, :3]).tobytes()
+          for rpy in rests for yaw in np.linspace(-math.pi, math.pi, 7) for x in (0.0, 0.3)}
+    assert len(ds) == 2  # standing, and lying (lying_rotated differs by a yaw only)
+    assert orientations("box_1", model) and orientations("cube@1", get_object("cube")) == [
+        r.rpy for r in get_object("cube").rest_poses]
+
+
+def test_tables_are_built_for_candidates_only_read_back_and_a_missing_one_is_named(tmp_path):
+    import numpy as np
+
+    from drake_grasp.core.antipodal import AntipodalGrasps
+    from drake_grasp.core.holds import MissingHoldTable, build_tables, hold_mask
+
+    model = get_object("sphere")
+    # a diameter grasp, one off the diameter, one whose closing axis is the approach (no candidate)
+    g = AntipodalGrasps(np.array([[0, 0, 0], [0, 0.02, 0], [0, 0, 0]], float),
+                        np.array([[1, 0, 0], [1, 0, 0], [0, 0, 1]], float), np.full(3, 0.06))
+    down = np.array([0.0, 0.0, -1.0])
+    with pytest.raises(MissingHoldTable, match="no hold table for sphere"):
+        hold_mask(model, g, down, tmp_path)
+    calls = []
+    summary = build_tables([(model, g, down)], tmp_path, HoldTest(), progress=lambda d, t: calls.append((d, t)))
+    assert summary[0]["candidates"] == 2 and summary[0]["held"] == 1 and summary[0]["built"]
+    assert calls[-1] == (2, 2)
+    assert hold_mask(model, g, down, tmp_path).tolist() == [True, False, False]
+    again = build_tables([(model, g, down)], tmp_path, HoldTest())  # nothing left to run
+    assert not again[0]["built"] and again[0]["held"] == 1
+
+
+def test_hold_checked_labels_use_only_the_grasps_that_held_and_relabel_both_ways(tmp_path, capsys):
+    """A collection generated with --holds labels from the held grasps only (here a table in which
+    none held: every label is the no-grasp cost); --relabel --holds turns a plain collection's labels
+    into those, and --relabel without it gives back exactly the plain labels."""
+    import json
+
+    import numpy as np
+
+    from drake_grasp.cli.app import main
+    from drake_grasp.core.scene import given_pool
+    from drake_grasp.visuomotor.cost import NO_GRASP_COST, HoldChecked, hold_table_items, true_grasps
+    from drake_grasp.visuomotor.dataset import generate
+
+    holds = tmp_path / "holds"
+    out = tmp_path / "vm"
+    # the tables must be there before anything is written
+    assert main(["dataset", "visuomotor", "--out", str(out), "--images", "128", "--objects", "cube",
+                 "--holds", str(holds), "--workers", "1"]) == 2
+    assert "--holds" in capsys.readouterr().err and not out.exists()
+    items = hold_table_items(given_pool(["cube"]))
+    assert len(items) == 1  # the cube's three rest poses differ by a yaw
+    _, model, grasps, d = items[0]
+    from drake_grasp.core.holds import candidates
+
+    n = len(candidates(grasps, d))
+    half = np.arange(n) % 2 == 0
+    _write_table(holds, model, grasps, d, half)
+    # the mask keeps exactly the held candidates
+    from drake_grasp.core.scene import resting_pose
+
+    X = resting_pose(model, model.rest_poses[0].rpy, 0.4, (0.45, 0.0))
+    every, checked = true_grasps([(model, X)]), true_grasps([(model, X)], holds=HoldChecked(holds))
+    assert 0 < len(checked) < len(every)
+    assert {tuple(p) for p in checked.poses} <= {tuple(p) for p in every.poses}
+
+    plain = tmp_path / "plain"
+    generate(plain, 128, seed=2, workers=1, progress=False, objects=("cube",))
+    _write_table(holds, model, grasps, d, np.zeros(n, bool))  # now none held
+    assert main(["dataset", "visuomotor", "--out", str(out), "--images", "128", "--seed", "2", "--objects", "cube",
+                 "--holds", str(holds), "--workers", "1"]) == 0
+    meta = json.loads((out / "collection.json").read_text())
+    assert meta["holds"]["dir"] == str(holds) and meta["command"].endswith(f"--holds {holds}")
+    z = np.load(out / "chunk_00000.npz")
+    assert bool(z["hold_checked"]) and np.allclose(z["cost"], NO_GRASP_COST)
+    # relabelling keeps the images and offsets (drawn near every true grasp) and changes the labels
+    fresh = dict(np.load(plain / "chunk_00000.npz"))
+    assert "hold_checked" not in fresh
+    assert main(["dataset", "visuomotor", "--relabel", "--out", str(plain), "--holds", str(holds), "--workers", "1"]) == 0
+    z = np.load(plain / "chunk_00000.npz")
+    assert np.array_equal(z["depth"], fresh["depth"]) and np.allclose(z["cost"], NO_GRASP_COST) and z["hold_checked"]
+    assert json.loads((plain / "collection.json").read_text())["command"].endswith(f"--holds {holds}")
+    assert main(["dataset", "visuomotor", "--relabel", "--out", str(plain), "--workers", "1"]) == 0
+    z = np.load(plain / "chunk_00000.npz")
+    assert np.allclose(z["cost"], fresh["cost"], atol=1e-7) and "hold_checked" not in z.files
+    assert "holds" not in json.loads((plain / "collection.json").read_text())
+    capsys.readouterr()
+    assert main(["dataset", "visuomotor", "--on-policy", "--out", str(tmp_path / "op"), "--holds", str(holds)]) == 2
+    assert "--holds: for offline data" in capsys.readouterr().err
+
+
+def test_holds_build_names_a_bad_object_in_one_line_and_creates_nothing(tmp_path, capsys):
+    from drake_grasp.cli.app import main
+
+    out = tmp_path / "holds"
+    assert main(["holds", "build", "visuomotor", "--out", str(out), "--objects", "no_such_thing"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: --objects no_such_thing") and err.count("\n") == 1 and not out.exists()

@@ -8,6 +8,7 @@ which makes the last line of stdout one JSON object.
     drake-grasp plot RUN_DIR                           figures and tables of a campaign folder
     drake-grasp assets [--check]                       regenerate sdf/
     drake-grasp object add|list|show|check             the object library: your own meshes and models
+    drake-grasp holds build visuomotor --out DIR       ground truth that holds: every grasp run in physics
 
 Errors of the user's making (a flag, a file, a field) print one `error: ...` line and exit 2; an
 unexpected failure prints one line and where its traceback was written.
@@ -21,7 +22,7 @@ import tempfile
 import traceback
 from pathlib import Path
 
-from drake_grasp.cli import niryo, objects, report, visuomotor
+from drake_grasp.cli import holds, niryo, objects, report, visuomotor
 from drake_grasp.cli.common import _emit
 from drake_grasp.core.errors import DrakeGraspError
 from drake_grasp.core.store import Interrupted
@@ -67,6 +68,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
     niryo.add_commands(sub)
     objects.add_commands(sub)
+    holds.add_commands(sub)
 
     for name, help_, systems in (
         ("experiment", "run an experimental protocol", (niryo.add_experiment, visuomotor.add_experiment)),

@@ -43,6 +43,17 @@ def cmd_dataset(args) -> int:
     if args.relabel and ex["executor"] != "local":
         raise UsageError("--relabel: runs on the local pool; drop --executor ray")
     objects = tuple(resolve_objects(args.objects, "--objects")) if args.objects else ()
+    if args.holds:
+        if args.on_policy:
+            raise UsageError("--holds: for offline data and --relabel (on-policy labels come from the trials' own "
+                             "ground truth)")
+        if not args.relabel:
+            from drake_grasp.visuomotor.dataset import check_hold_tables
+
+            try:
+                check_hold_tables(args.holds, objects)
+            except ValueError as e:
+                raise UsageError(str(e)) from None
     output_folder(args.out)  # after every check of the flags: a refused command creates nothing
     from drake_grasp.core.errors import DrakeGraspError
     from drake_grasp.core.store import Interrupted
@@ -56,7 +67,7 @@ def cmd_dataset(args) -> int:
         print(f"error: --images must be >= 1, not {args.images}", file=sys.stderr)
         return 2
     try:
-        s = generate(args.out, args.images, args.seed, args.workers, objects=objects, **ex)
+        s = generate(args.out, args.images, args.seed, args.workers, objects=objects, holds_dir=args.holds, **ex)
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -75,12 +86,13 @@ def _cmd_relabel(args) -> int:
     from drake_grasp.visuomotor.dataset import relabel
 
     try:
-        s = relabel(args.out, args.workers)
+        s = relabel(args.out, args.workers, holds_dir=args.holds)
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     print(f"{s['relabelled']} of {s['chunks']} chunks of {args.out} relabelled with cost metric version "
-          f"{s['metric_version']} in {s['wall_s']:.0f} s (the others had it already)")
+          f"{s['metric_version']}" + (f", from the true grasps that held ({args.holds})" if args.holds else "")
+          + f" in {s['wall_s']:.0f} s (the others had these labels already)")
     _emit(args, s)
     return 0
 
@@ -276,6 +288,9 @@ def add_dataset(sub) -> None:
     ds.add_argument("--workers", type=count, default=2)
     ds.add_argument("--relabel", action="store_true", help="rewrite the cost labels in --out with the current cost "
                     "metric (scenes rebuilt from the collection's seed, no rendering; resumable)")
+    ds.add_argument("--holds", default=None, metavar="DIR", help="label from the true grasps that held in the "
+                    "gripper-only physics test (the hold tables `drake-grasp holds build visuomotor --out DIR` "
+                    "builds; with --relabel: relabel the folder so)")
     ds.add_argument("--on-policy", action="store_true", help="images of the closed loop driven by --weights in "
                     "physics trials on training shapes, labelled (a DAgger round)")
     ds.add_argument("--weights", nargs="+", default=None, help="--on-policy: the cost network(s) driving the loop "

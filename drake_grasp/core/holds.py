@@ -256,3 +256,121 @@ def hold_labels(model, center, axis, approach, width, test: HoldTest | None = No
         np.savez(buf, held=held, slip_m=slip)
         write_files(path.parent, {path.name: buf.getvalue()})
     return {"held": held, "slip_m": slip}
+
+
+# ---- hold tables: one object's grasp set, labelled for one approach ----------------------------
+# A dataset's scenes place an object in one of a few orientations, then turn it about the vertical
+# and move it: the approach straight down, seen in the object's frame, depends on the orientation
+# alone, and so does which of its antipodal grasps a downward gripper can close on (closing axis
+# within MAX_AXIS_TILT_DEG of horizontal) and whether each holds. One table per object x approach,
+# built once (`build_tables`: every grasp of every table, one pool) and read back by `hold_mask`.
+MAX_AXIS_TILT_DEG = 15.0  # as core.antipodal.grasps_in_world
+DOWN = np.array([0.0, 0.0, -1.0])
+
+
+class MissingHoldTable(Exception):
+    """hold_mask found no table for an object and approach (and was not asked to build one)."""
+
+
+def approach_in_object(R_WO) -> np.ndarray:
+    """The downward approach in the object's frame, rounded to 1e-6 so that every placement of the
+    same orientation (any yaw, any position) gives the same vector, hence the same table."""
+    d = np.asarray(R_WO, float).T @ DOWN
+    return np.round(d / np.linalg.norm(d), 6) + 0.0  # + 0.0: no negative zeros in the key
+
+
+def candidates(grasps, approach_O, max_axis_tilt_deg: float = MAX_AXIS_TILT_DEG) -> np.ndarray:
+    """Indices of the grasps a gripper approaching along approach_O can close on: closing axis within
+    max_axis_tilt_deg of perpendicular to the approach (what grasps_in_world checks first)."""
+    d = np.asarray(approach_O, float)
+    return np.flatnonzero(np.abs(grasps.axis @ d) <= math.sin(math.radians(max_axis_tilt_deg)) + 1e-12)
+
+
+def _table_inputs(grasps, approach_O):
+    idx = candidates(grasps, approach_O)
+    return idx, grasps.center[idx], grasps.axis[idx], np.tile(np.asarray(approach_O, float), (len(idx), 1)), grasps.width[idx]
+
+
+def table_path(cache_dir, model, grasps, approach_O, test: HoldTest | None = None) -> Path:
+    """Where hold_labels keeps the table of these grasps (the same file it reads and writes)."""
+    _, c, a, d, w = _table_inputs(grasps, approach_O)
+    return Path(cache_dir) / f"holds_{labels_key(model, c, a, d, w, test or HoldTest())[:24]}.npz"
+
+
+def hold_mask(model, grasps, approach_O, cache_dir, test: HoldTest | None = None, build: bool = False,
+              **kw) -> np.ndarray:
+    """(N,) bool over `grasps` (core.antipodal.AntipodalGrasps in O): True where the grasp is a
+    candidate for the approach and held in the gripper-only test. Read from its table in cache_dir;
+    a missing table raises MissingHoldTable unless build=True (then it is run: kw go to hold_labels)."""
+    idx, c, a, d, w = _table_inputs(grasps, approach_O)
+    out = np.zeros(len(grasps), dtype=bool)
+    if not len(idx):
+        return out
+    if not build and not table_path(cache_dir, model, grasps, approach_O, test).exists():
+        raise MissingHoldTable(f"no hold table for {model.name} approached along {list(approach_O)} in {cache_dir}")
+    out[idx] = hold_labels(model, c, a, d, w, test=test, cache_dir=cache_dir, **kw)["held"]
+    return out
+
+
+_SCENES: dict = {}
+
+
+def _init_tables(test: HoldTest) -> None:
+    _SCENES.clear()
+    _SCENES["test"] = test
+
+
+def _run_table_chunk(job):
+    t, start, model, center, axis, approach, width = job
+    key = (model.name, assets.object_sdf(model))
+    if _SCENES.get("key") != key:  # one object's scene at a time: the jobs come table by table
+        _SCENES["key"], _SCENES["scene"] = key, HoldScene(model, _SCENES["test"])
+    scene = _SCENES["scene"]
+    rs = [scene.run(c, a, d, w) for c, a, d, w in zip(center, axis, approach, width)]
+    return t, start, np.array([r.held for r in rs], dtype=bool), np.array([r.slip_m for r in rs])
+
+
+def build_tables(items, cache_dir, test: HoldTest | None = None, workers: int = 1, executor: str = "local",
+                 address: str | None = None, progress=None) -> list[dict]:
+    """Builds the missing tables of items [(model, grasps, approach_O)] in cache_dir, every grasp of
+    every table in one pool (core.jobs.map_jobs: local or Ray). A table is written as soon as its
+    grasps are done, so an interrupted build keeps them and a rerun does the rest.
+    progress(done, total) counts grasps. Returns one summary per item (candidates, held, built)."""
+    from drake_grasp.core.jobs import map_jobs, write_files
+
+    test = test or HoldTest()
+    cache_dir = Path(cache_dir)
+    cache_dir.mkdir(parents=True, exist_ok=True)
+    summaries, jobs, pending = [], [], {}
+    for t, (model, grasps, approach_O) in enumerate(items):
+        idx, c, a, d, w = _table_inputs(grasps, approach_O)
+        path = table_path(cache_dir, model, grasps, approach_O, test)
+        summaries.append({"object": model.name, "approach_O": [float(x) for x in approach_O],
+                          "candidates": int(len(idx)), "file": path.name, "built": False})
+        if path.exists() or not len(idx):
+            continue
+        pending[t] = {"path": path, "held": np.zeros(len(idx), bool), "slip": np.zeros(len(idx)), "left": len(idx)}
+        jobs += [(t, s, model, c[s:s + CHUNK], a[s:s + CHUNK], d[s:s + CHUNK], w[s:s + CHUNK])
+                 for s in range(0, len(idx), CHUNK)]
+    total, done = sum(p["left"] for p in pending.values()), 0
+    for t, start, h, s in map_jobs(_run_table_chunk, jobs, workers, _init_tables, (test,), executor=executor,
+                                   address=address, jobs_per_worker=64):
+        p = pending[t]
+        p["held"][start:start + len(h)], p["slip"][start:start + len(s)] = h, s
+        p["left"] -= len(h)
+        done += len(h)
+        if p["left"] == 0:
+            buf = io.BytesIO()
+            np.savez(buf, held=p["held"], slip_m=p["slip"])
+            write_files(p["path"].parent, {p["path"].name: buf.getvalue()})
+            summaries[t]["built"] = True
+        if progress:
+            progress(done, total)
+    for s in summaries:
+        path = cache_dir / s["file"]
+        if path.exists():
+            with np.load(path) as z:
+                s["held"] = int(z["held"].sum())
+        else:
+            s["held"] = 0
+    return summaries

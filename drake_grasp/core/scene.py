@@ -203,6 +203,14 @@ def object_pools(scales=(1.0,), objects=()) -> tuple[dict, dict]:
     return seen, unseen
 
 
+def orientations(key: str, model: ObjectModel) -> list:
+    """The orientations (rpy) place_objects draws for a pool key: a catalogue or library key
+    ("name@scale") its model's rest poses, a procedural shape one of AXIS_ORIENTATIONS."""
+    if "@" in key:
+        return [rest.rpy for rest in model.rest_poses]
+    return list(AXIS_ORIENTATIONS)
+
+
 def place_objects(rng, keys, n, pool, ws_center, ws_half) -> list:
     """Up to `n` distinct objects of `pool` (key -> ObjectModel; keys drawn from `keys`) resting on the
     table within `ws_half` of `ws_center`, their footprints apart: a catalogue key ("name@scale")
@@ -214,11 +222,8 @@ def place_objects(rng, keys, n, pool, ws_center, ws_half) -> list:
             if any(p.key == key for p in placed):
                 continue
             model = pool[key]
-            if "@" in key:
-                rest = model.rest_poses[int(rng.integers(len(model.rest_poses)))]
-                rpy = rest.rpy
-            else:
-                rpy = AXIS_ORIENTATIONS[int(rng.integers(len(AXIS_ORIENTATIONS)))]
+            options = orientations(key, model)
+            rpy = options[int(rng.integers(len(options)))]
             X = resting_pose(model, rpy, float(rng.uniform(-math.pi, math.pi)), (0.0, 0.0))
             r = footprint_radius(model, X)
             half = max(ws_half - r * 0.5, 0.0)

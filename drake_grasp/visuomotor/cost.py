@@ -135,13 +135,79 @@ def object_top(model: ObjectModel, X_WO: np.ndarray) -> float:
     return float((surface_points(model) @ X_WO[:3, :3].T + X_WO[:3, 3])[:, 2].max())
 
 
+class HoldChecked:
+    """Ground truth that holds (issue 33, point 4): of an object's true grasps, only those that held
+    in the gripper-only physics test (core.holds), read from the hold tables in `cache_dir`
+    (`drake-grasp holds build visuomotor --out DIR` builds them; a missing one raises
+    core.holds.MissingHoldTable)."""
+
+    def __init__(self, cache_dir, n_samples: int = 400, test=None):
+        from drake_grasp.core.holds import HoldTest
+
+        self.cache_dir, self.n_samples, self.test = str(cache_dir), n_samples, test or HoldTest()
+        self._masks: dict = {}
+        self._known: dict = {}
+
+    SNAP_DEG = 5.0  # a settled or pushed object tilted this little from an orientation uses its table
+
+    def mask(self, model: ObjectModel, X_WO: np.ndarray) -> np.ndarray:
+        """(N,) bool over object_grasps(model): held when approached straight down in this pose (the
+        table of the dataset orientation nearest to it, within SNAP_DEG; MissingHoldTable beyond)."""
+        from drake_grasp.core.holds import MissingHoldTable, approach_in_object, hold_mask
+
+        d = self._snap(model, approach_in_object(np.asarray(X_WO)[:3, :3]))
+        if d is None:
+            raise MissingHoldTable(f"{model.name}: its pose is more than {self.SNAP_DEG:g} degrees from every "
+                                   "orientation the hold tables are built for")
+        key = (model.name, model.primitives, d.tobytes())
+        if key not in self._masks:
+            self._masks[key] = hold_mask(model, object_grasps(model, self.n_samples), d, self.cache_dir, self.test)
+        return self._masks[key]
+
+    def _snap(self, model: ObjectModel, d: np.ndarray):
+        from drake_grasp.core.holds import approach_in_object
+        from drake_grasp.core.scene import AXIS_ORIENTATIONS, resting_pose
+
+        k = (model.name, model.primitives)
+        known = self._known.get(k)
+        if known is None:
+            rpys = [r.rpy for r in (model.rest_poses or ())] + list(AXIS_ORIENTATIONS)
+            known = self._known[k] = [approach_in_object(resting_pose(model, rpy, 0.0, (0.0, 0.0))[:3, :3])
+                                      for rpy in rpys]
+        best = max(known, key=lambda a: float(a @ d))
+        return best if float(best @ d) >= math.cos(math.radians(self.SNAP_DEG)) else None
+
+    def as_config(self) -> dict:
+        return {"hold_tables": self.cache_dir, "n_samples": self.n_samples, "test": self.test.as_config()}
+
+
+def hold_table_items(pool: dict, n_samples: int = 400) -> list:
+    """[(key, model, grasps, approach_O)]: every table HoldChecked reads for scenes of `pool` (key ->
+    model; core.scene.orientations gives each key's orientations), one per distinct approach."""
+    from drake_grasp.core.holds import approach_in_object
+    from drake_grasp.core.scene import orientations, resting_pose
+
+    items = []
+    for key, model in pool.items():
+        seen = set()
+        for rpy in orientations(key, model):
+            d = approach_in_object(resting_pose(model, rpy, 0.0, (0.0, 0.0))[:3, :3])
+            if d.tobytes() not in seen:
+                seen.add(d.tobytes())
+                items.append((key, model, object_grasps(model, n_samples), d))
+    return items
+
+
 def true_grasps(scene: list[tuple[ObjectModel, np.ndarray]], table_z: float = 0.0,
-                n_samples: int = 400) -> TrueGrasps:
-    """True top-down grasps of every object of a scene [(model, X_WO 4x4)], from complete geometry."""
+                n_samples: int = 400, holds: HoldChecked | None = None) -> TrueGrasps:
+    """True top-down grasps of every object of a scene [(model, X_WO 4x4)], from complete geometry;
+    with `holds`, only those that held in the gripper-only physics test."""
     poses, zs, widths, idx = [], [], [], []
     for k, (model, X_WO) in enumerate(scene):
         G = object_grasps(model, n_samples).transformed(X_WO)
         keep = grasps_in_world(G, lambda c: np.tile(DOWN, (len(c), 1)), scene, table_z=table_z)
+        if holds is not None and len(keep):
+            keep = keep[holds.mask(model, X_WO)[keep]]
         if len(keep) == 0:
             continue
         top = object_top(model, X_WO)

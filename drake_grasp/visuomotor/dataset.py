@@ -36,7 +36,8 @@ from pydrake.math import RigidTransform, RotationMatrix
 from drake_grasp.core.jobs import interruptible, map_jobs, write_files
 from drake_grasp.core.scene import CATALOGUE_SCALES, SceneRenderer, object_pools, place_objects
 from drake_grasp.visuomotor.cost import (
-    METRIC_VERSION, compose, cost_to_go, object_top, relative, true_grasps, wrap_half_turn,
+    METRIC_VERSION, HoldChecked, compose, cost_to_go, hold_table_items, object_top, relative, true_grasps,
+    wrap_half_turn,
 )
 from drake_grasp.visuomotor.station import CAMERA_BEHIND_TCP, WORKSPACE_CENTER, visuomotor_scenario
 
@@ -92,12 +93,13 @@ def hand_rotation(theta: float):
 _W = {}
 
 
-def _init(objects=(), object_sha256=None):
+def _init(objects=(), object_sha256=None, holds_dir=None):
     if object_sha256:
         from drake_grasp.core.library import check_object_hashes
 
         check_object_hashes(object_sha256)
     seen, unseen = object_pools(CATALOGUE_SCALES, objects)  # given objects: no unseen split
+    _W["holds"] = HoldChecked(holds_dir) if holds_dir else None
     sc = visuomotor_scenario()
     sc.workspace.center = list(WORKSPACE_CENTER)
     _W["seen"], _W["unseen"] = list(seen), list(unseen)
@@ -144,7 +146,7 @@ def _chunk(args):
         unseen = rng.random() < UNSEEN_FRACTION and bool(_W["unseen"])  # none with given objects
         n = 1 if rng.random() < 0.35 else int(rng.integers(2, 7))
         placed = place_scene(rng, _W["unseen"] if unseen else _W["seen"], n, r)
-        grasps = true_grasps([(p.model, p.X_WO) for p in placed])
+        grasps = true_grasps([(p.model, p.X_WO) for p in placed], holds=_W["holds"])
         part = scene_images(rng, placed, r, grasps, IMAGES_PER_SCENE)
         m = IMAGES_PER_SCENE
         test = (not unseen) and (zlib.crc32(f"{seed}:{s}".encode()) % 1000) < TEST_FRACTION * 1000
@@ -152,6 +154,8 @@ def _chunk(args):
         parts.append(part)
     data = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
     data["metric_version"] = np.array(METRIC_VERSION)
+    if _W["holds"] is not None:  # only then: a default chunk's arrays are as before
+        data["hold_checked"] = np.array(True)
     return c, len(data["cost"]), save_chunk(out, c, data)
 
 
@@ -198,14 +202,42 @@ def read_collection(path, error=ValueError) -> dict:
         raise error(f"{path}: not JSON ({e})") from None
 
 
+def check_hold_tables(holds_dir, objects=(), flag: str = "--holds") -> dict:
+    """Before any work: every hold table the scenes of this pool need is in holds_dir (ValueError
+    naming the folder, how many are missing and of which objects, and the command that builds
+    them). Returns what the collection records of them."""
+    from drake_grasp.core.holds import HoldTest, candidates, table_path
+
+    seen, unseen = object_pools(CATALOGUE_SCALES, objects)
+    d = Path(holds_dir)
+    if not d.is_dir():
+        raise ValueError(f"{flag} {holds_dir}: no such folder; build the tables: drake-grasp holds build visuomotor "
+                         f"--out {holds_dir}" + (" --objects " + " ".join(objects) if objects else ""))
+    test = HoldTest()
+    items = hold_table_items({**seen, **unseen})
+    missing = sorted({key for key, m, g, a in items if len(candidates(g, a)) and not table_path(d, m, g, a, test).exists()})
+    if missing:
+        shown = " ".join(missing[:6]) + (f" and {len(missing) - 6} more" if len(missing) > 6 else "")
+        raise ValueError(f"{flag} {holds_dir}: no hold tables for {len(missing)} of the pool's {len(seen) + len(unseen)} "
+                         f"objects ({shown}); build them: drake-grasp holds build visuomotor --out {holds_dir}"
+                         + (" --objects " + " ".join(objects) if objects else ""))
+    import hashlib
+
+    h = hashlib.sha256()  # the tables' contents, as read: what decides the labels
+    for name in sorted({table_path(d, m, g, a, test).name for _, m, g, a in items if len(candidates(g, a))}):
+        h.update(name.encode() + (d / name).read_bytes())
+    return {"dir": str(holds_dir), "tables": len(items), "sha256": h.hexdigest(), "test": test.as_config()}
+
+
 def generate(out_dir, images: int, seed: int = 0, workers: int = 2, progress: bool = True, objects=(),
-             executor: str = "local", address: str | None = None) -> dict:
+             executor: str = "local", address: str | None = None, holds_dir=None) -> dict:
     """Writes at least `images` images (whole chunks) and DIR/collection.json (seed, images: what
     model cards cite); resumable, with the same seed and objects only (ValueError naming the folder
     otherwise). `objects`: the scenes' objects (catalogue names or object library entries, in their
     rest poses; default the catalogue at three scales and the procedural shapes), with no unseen
     split. executor "ray": chunks made by Ray tasks and written here by this process (identical
-    files). Returns a summary with images/s."""
+    files). holds_dir: labels from the true grasps that held (HoldChecked; every table the pool
+    needs must be there, checked first). Returns a summary with images/s."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     per_chunk = SCENES_PER_CHUNK * IMAGES_PER_SCENE
@@ -217,9 +249,12 @@ def generate(out_dir, images: int, seed: int = 0, workers: int = 2, progress: bo
         from drake_grasp.core.library import object_hashes
 
         hashes = object_hashes(objects)
+    holds = check_hold_tables(holds_dir, objects) if holds_dir else None
     mf = out / "collection.json"
     old = read_collection(mf)
     if old:
+        if old.get("holds") != holds:
+            raise ValueError(f"{mf}: collected with hold tables {old.get('holds')!r}, not {holds!r}; use another --out")
         if old.get("kind") != OFFLINE_KIND or old.get("seed") != seed:
             raise ValueError(f"{mf}: {old.get('kind')!r} data of seed {old.get('seed')!r}, not {OFFLINE_KIND!r} "
                              f"of seed {seed}; use another --out")
@@ -233,13 +268,17 @@ def generate(out_dir, images: int, seed: int = 0, workers: int = 2, progress: bo
     if objects:  # only when set: a default collection's record is as before
         meta.update(objects=list(objects), object_sha256=hashes)
         command += " --objects " + " ".join(objects)
+    if holds:
+        meta["holds"] = holds
+        command += f" --holds {holds_dir}"
     meta["command"] = command
     mf.write_text(json.dumps(meta, indent=1) + "\n")
     todo = [c for c in range(chunks) if not (out / f"chunk_{c:05d}.npz").exists()]
     jobs = [(None if executor == "ray" else str(out), c, seed) for c in todo]
     t0 = time.perf_counter()
     written = 0
-    results = run_chunks(_chunk, jobs, workers, _init, (objects, hashes), executor, address)
+    results = run_chunks(_chunk, jobs, workers, _init, (objects, hashes, str(holds_dir) if holds_dir else None),
+                         executor, address)
     for k, (_, n, files) in enumerate(interruptible(results, chunks_kept(out, chunks, "images")), 1):
         if files:
             write_files(out, files)
@@ -275,33 +314,44 @@ def check_metric(path, collection: dict) -> None:
 def _relabel_chunk(args):
     path, seed = args
     z = dict(np.load(path))
-    if int(z.get("metric_version", 1)) == METRIC_VERSION:
+    checked = _W["holds"] is not None
+    if int(z.get("metric_version", 1)) == METRIC_VERSION and bool(z.get("hold_checked", False)) == checked:
         return path, None
     r = _W["renderer"]
     cost = np.zeros_like(z["cost"])
+    check = np.zeros_like(z["cost"])  # against every true grasp: did the scenes rebuild as generated?
     for s in np.unique(z["scene"]):
         rng = np.random.default_rng([seed, int(s)])  # the draws of _chunk, up to the placement
         unseen = rng.random() < UNSEEN_FRACTION and bool(_W["unseen"])  # none with given objects
         n = 1 if rng.random() < 0.35 else int(rng.integers(2, 7))
         placed = place_scene(rng, _W["unseen"] if unseen else _W["seen"], n, r)
-        poses = true_grasps([(p.model, p.X_WO) for p in placed]).poses
+        scene = [(p.model, p.X_WO) for p in placed]
+        every = true_grasps(scene).poses
+        poses = true_grasps(scene, holds=_W["holds"]).poses if checked else every
         for j in np.nonzero(z["scene"] == s)[0]:
-            cost[j] = cost_to_go(compose(z["hand"][j].astype(float), z["offsets"][j].astype(float)), poses)
-    near = float(np.median(cost[:, OFFSETS_PER_IMAGE // 2:]))
+            hands = compose(z["hand"][j].astype(float), z["offsets"][j].astype(float))
+            cost[j] = cost_to_go(hands, poses)
+            check[j] = cost_to_go(hands, every)
+    near = float(np.median(check[:, OFFSETS_PER_IMAGE // 2:]))
     if near > NEAR_COST_LIMIT:
         raise ValueError(f"{path}: the scenes rebuilt from seed {seed} do not match the chunk (the offsets drawn "
                          f"near true grasps cost {near * 100:.1f} cm in the median); generate the data again")
     z["cost"], z["metric_version"] = cost, np.array(METRIC_VERSION)
+    z.pop("hold_checked", None)
+    if checked:
+        z["hold_checked"] = np.array(True)
     tmp = Path(path).with_name(f".{Path(path).stem}.tmp.npz")
     np.savez_compressed(tmp, **z)
     tmp.rename(path)  # chunk by chunk: an interrupted relabel resumes where it stopped
     return path, near
 
 
-def relabel(out_dir, workers: int = 2, progress: bool = True) -> dict:
+def relabel(out_dir, workers: int = 2, progress: bool = True, holds_dir=None) -> dict:
     """Rewrites the cost labels of an offline data folder with the current metric, in place and
-    resumably; collection.json records the new version when every chunk has it. ValueError naming
-    the folder or the chunk where it cannot."""
+    resumably; collection.json records the new version when every chunk has it. holds_dir: from
+    the true grasps that held (checked first, as generate); without it, from every true grasp (a
+    hold-checked folder is relabelled back). ValueError naming the folder or the chunk where it
+    cannot."""
     out = Path(out_dir)
     mf = out / "collection.json"
     meta = read_collection(mf)
@@ -311,9 +361,11 @@ def relabel(out_dir, workers: int = 2, progress: bool = True) -> dict:
     files = sorted(out.glob("chunk_*.npz"))
     if not files:
         raise ValueError(f"{out}: no chunk_*.npz files to relabel")
+    objects = tuple(meta.get("objects") or ())
+    holds = check_hold_tables(holds_dir, objects) if holds_dir else None
     t0 = time.perf_counter()
     done = 0
-    init_args = (tuple(meta.get("objects") or ()), meta.get("object_sha256") or {})
+    init_args = (objects, meta.get("object_sha256") or {}, str(holds_dir) if holds_dir else None)
     for k, (_, near) in enumerate(run_chunks(_relabel_chunk, [(str(f), meta["seed"]) for f in files], workers,
                                              _init, init_args), 1):
         done += near is not None
@@ -323,6 +375,11 @@ def relabel(out_dir, workers: int = 2, progress: bool = True) -> dict:
     if progress:
         sys.stderr.write("\n")
     meta["metric_version"] = METRIC_VERSION
+    meta.pop("holds", None)
+    if holds:  # the data is now what generating it with --holds writes
+        meta["holds"] = holds
+    if meta.get("command"):
+        meta["command"] = meta["command"].split(" --holds ")[0] + (f" --holds {holds_dir}" if holds else "")
     mf.write_text(json.dumps(meta, indent=1) + "\n")
     return {"out": str(out), "chunks": len(files), "relabelled": done, "metric_version": METRIC_VERSION,
             "wall_s": time.perf_counter() - t0}

@@ -220,6 +220,7 @@ class VisuomotorSystem:
     q0: np.ndarray
     scene_attempt: int = 0  # how many drawn scenes had an object roll off the table first
     settle_s: float = 0.0  # physics simulated for the scene to come to rest
+    truth_holds: object = None  # cost.HoldChecked: the truth is the true grasps that held (a study's option)
 
     def new_context(self):
         """A fresh Context of the diagram at the trial's start: the arm at q0, the objects settled;
@@ -256,7 +257,7 @@ class VisuomotorSystem:
 
 
 def build_visuomotor_diagram(spec: VisuomotorSpec, model=None, meshcat=None, pool=None, observe=None,
-                             time_step: float | None = None, policy=None) -> VisuomotorSystem:
+                             time_step: float | None = None, policy=None, truth_holds=None) -> VisuomotorSystem:
     """station (UR5e + gripper + wrist depth camera + objects) <- differential IK <- controller:
 
         camera.depth_image -> VisuomotorController.depth_image
@@ -292,7 +293,7 @@ def build_visuomotor_diagram(spec: VisuomotorSpec, model=None, meshcat=None, poo
                          UR5E_LOWER, UR5E_UPPER, UR5E_VELOCITY_LIMITS)
     ik.set_name("diff_ik")
     builder.AddSystem(ik)
-    truth = builder.AddSystem(SceneTruth(true_grasps([(p.model, p.X_WO) for p in placed])))
+    truth = builder.AddSystem(SceneTruth(true_grasps([(p.model, p.X_WO) for p in placed], holds=truth_holds)))
     truth.set_name("scene_truth")
     policy = policy or build_policy(spec.method, spec.policy, spec.iterations, model,
                                     CameraModel.from_sensor(station.camera))
@@ -321,7 +322,7 @@ def build_visuomotor_diagram(spec: VisuomotorSpec, model=None, meshcat=None, poo
     diagram = builder.Build()
     diagram.set_name("visuomotor_trial")
     system = VisuomotorSystem(spec, diagram, None, station, ctrl, monitor, truth, ik, placed, start, q0, attempt,
-                              settle_s)
+                              settle_s, truth_holds)
     system.context = system.new_context()
     return system
 
@@ -449,7 +450,7 @@ class _TrialWatch:
         hand = s.actual_hand(context)
         # the scene as it is when the approach ends (an object may have been pushed by the fingers
         # or moved by the scenario)
-        truth = true_grasps(s.scene_now(context))
+        truth = true_grasps(s.scene_now(context), holds=s.truth_holds)
         mc = s.monitor.GetMyContextFromRoot(context)
         if self.moved is not None:
             plant = s.station.plant
@@ -554,7 +555,8 @@ def _move_target(system: VisuomotorSystem, context, at: float) -> dict | None:
                      "at_s": float(at)}
             break
     ctrl_ctx.get_mutable_abstract_state(system.controller.stream_index).set_value(rng.bit_generator.state)
-    system.truth.set(system.truth.GetMyMutableContextFromRoot(context), true_grasps(system.scene_now(context)))
+    system.truth.set(system.truth.GetMyMutableContextFromRoot(context),
+                     true_grasps(system.scene_now(context), holds=system.truth_holds))
     return moved
 
 

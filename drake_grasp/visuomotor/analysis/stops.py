@@ -9,24 +9,30 @@ the same whatever follows it, so this reads the failures of a stored campaign wi
 
 --trials failed: the failed trials of the campaign in --store; --weights: the network(s) that drive
 the loop (default: the files in models/ that drove the stored campaign, by the SHA-256s its config
-records; others change the approach, and a note says so).
+records; others change the approach, and a note says so). --holds DIR (hold tables, `drake-grasp
+holds build visuomotor`): also whether that closest true grasp held in the gripper-only physics
+test, and the distance to the closest one that held.
+
+    python -m drake_grasp.visuomotor.analysis.stops --store results/visuomotor_m2h2 --scenario single --holds data/holds
 """
 
 from __future__ import annotations
 
+import functools
 import math
 import multiprocessing as mp
 
 import numpy as np
 
 from drake_grasp.visuomotor.analysis.replay import replay_parser, replay_specs, stored_trials
-from drake_grasp.visuomotor.cost import hand_distance, wrap_half_turn
+from drake_grasp.visuomotor.cost import HoldChecked, hand_distance, true_grasps, wrap_half_turn
 from drake_grasp.visuomotor.policies import network_cost
 from drake_grasp.visuomotor.trial import build_visuomotor_diagram, default_model, failure_kind, simulate_trial
 
 
-def stop_error(spec) -> tuple[int, dict | None]:
-    """The trial's stop against the closest true grasp of the scene then (None: no true grasp left)."""
+def stop_error(spec, holds_dir=None) -> tuple[int, dict | None]:
+    """The trial's stop against the closest true grasp of the scene then (None: no true grasp left);
+    with holds_dir, whether that grasp held and the distance to the closest that did."""
     # torch in the workers only: one thread each (the pool is the parallelism)
     import torch
 
@@ -36,6 +42,14 @@ def stop_error(spec) -> tuple[int, dict | None]:
     system = build_visuomotor_diagram(spec, model, observe=last.append)
     stop = simulate_trial(system, approach_only=True).stop
     G = stop.truth
+    held = None
+    if holds_dir is not None:  # the scene where the approach ended, as stop.truth was taken
+        from drake_grasp.core.holds import MissingHoldTable
+
+        try:
+            held = true_grasps(system.scene_now(system.context), holds=HoldChecked(holds_dir)).poses
+        except MissingHoldTable:  # an object without tables: said as "-"
+            held = None
     if len(G) == 0:
         return spec.trial, None
     h = stop.hand
@@ -46,7 +60,11 @@ def stop_error(spec) -> tuple[int, dict | None]:
     a = np.array([math.cos(g[2]), math.sin(g[2])])
     # the cost of staying put in the last image the policy was given
     predicted = float(network_cost(model, last[-1].depth)(np.zeros((1, 3)))[0]) if last else float("nan")
-    return spec.trial, {"distance_m": float(d[k]), "across_m": float(a[0] * e[1] - a[1] * e[0]),
+    hold = {}
+    if held is not None:
+        hold = {"closest_held": bool(len(held) and np.min(np.abs(held - g).sum(axis=1)) < 1e-9),
+                "held_distance_m": float(hand_distance(h[None], held)[0].min()) if len(held) else float("nan")}
+    return spec.trial, {**hold, "distance_m": float(d[k]), "across_m": float(a[0] * e[1] - a[1] * e[0]),
                         "along_m": float(e @ a), "yaw_deg": math.degrees(float(wrap_half_turn(h[2] - g[2]))),
                         "object": system.placed[G.object_index[k]].model.name, "width_m": float(G.width[k]),
                         "predicted_m": predicted}
@@ -54,11 +72,12 @@ def stop_error(spec) -> tuple[int, dict | None]:
 
 def main(argv=None):
     ap = replay_parser(__doc__, "results/visuomotor_m2h2")
+    ap.add_argument("--holds", default=None, metavar="DIR", help="hold tables: did the closest true grasp hold?")
     args = ap.parse_args(argv)
     specs = replay_specs(args, "ctr")
     trials, recs = stored_trials(args.store, args.scenario, args.motion_noise, args.trials)
     with mp.get_context("spawn").Pool(args.workers) as pool:
-        out = sorted(pool.imap_unordered(stop_error, [specs[t] for t in trials]))
+        out = sorted(pool.imap_unordered(functools.partial(stop_error, holds_dir=args.holds), [specs[t] for t in trials]))
     print(f"{'trial':>5} {'stored outcome':<18} {'distance':>8} {'across':>7} {'along':>7} {'yaw':>5} {'predicted':>9}  object")
     for t, o in out:
         kind = "held" if recs.get(t, {}).get("success") else (failure_kind(recs[t]) if t in recs else "-")
@@ -66,13 +85,18 @@ def main(argv=None):
             print(f"{t:>5} {kind:<18} no true grasp left")
             continue
         print(f"{t:>5} {kind:<18} {o['distance_m'] * 100:6.1f}cm {o['across_m'] * 100:+6.1f} {o['along_m'] * 100:+6.1f} "
-              f"{o['yaw_deg']:+5.0f} {o['predicted_m'] * 100:7.1f}cm  {o['object']} (width {o['width_m'] * 100:.1f} cm)")
+              f"{o['yaw_deg']:+5.0f} {o['predicted_m'] * 100:7.1f}cm  {o['object']} (width {o['width_m'] * 100:.1f} cm)"
+              + (f"; closest {'held' if o['closest_held'] else 'did not hold'}, closest held "
+                 f"{o['held_distance_m'] * 100:.1f} cm" if "closest_held" in o else ""))
     far = [o for _, o in out if o is not None]
     print(f"{len(far)} stops: across > 1 cm in {sum(abs(o['across_m']) > 0.01 for o in far)}, "
           f"yaw > 20 deg in {sum(abs(o['yaw_deg']) > 20 for o in far)}, along > 1.5 cm in "
           f"{sum(abs(o['along_m']) > 0.015 for o in far)}")
     print(f"median distance {np.median([o['distance_m'] for o in far]) * 100:.1f} cm, median predicted cost of "
           f"the hand's pose in the last image {np.nanmedian([o['predicted_m'] for o in far]) * 100:.1f} cm")
+    if args.holds and far:
+        print(f"the closest true grasp held in the gripper-only test at {sum(o['closest_held'] for o in far)} of "
+              f"{len(far)} stops")
 
 
 if __name__ == "__main__":

@@ -1,0 +1,108 @@
+"""`drake-grasp holds build visuomotor`: the hold tables behind ground truth that holds (core.holds).
+
+Every antipodal grasp a downward gripper can close on, of every object of the visuomotor dataset's
+pool in each of its orientations, executed once in the gripper-only physics scene and labelled by
+whether it held. The tables are cached files in --out (one per object x approach, named by what
+decides them), so a rerun builds only what is missing, and an interrupted build keeps every
+finished table. `dataset visuomotor --holds DIR` then labels with the grasps that held.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+from drake_grasp.cli.common import (UsageError, _emit, add_executor_args, checked_workers, count, executor_choice,
+                                    output_folder)
+
+
+def _pool(names):
+    """The visuomotor dataset's pool (catalogue at three scales, procedural shapes, held-out shapes),
+    or of it the keys of the given names (a catalogue name: all its scales); a name outside the pool
+    is a library entry or mesh file, as `dataset visuomotor --objects` takes them."""
+    from drake_grasp.core.scene import CATALOGUE_SCALES, given_pool, object_pools
+
+    seen, unseen = object_pools(CATALOGUE_SCALES)
+    pool = {**seen, **unseen}
+    if not names:
+        return pool
+    out, extra = {}, []
+    for n in names:
+        hit = {k: m for k, m in pool.items() if k == n or k.split("@")[0] == n}
+        if hit:
+            out.update(hit)
+        else:
+            extra.append(n)
+    if extra:
+        from drake_grasp.cli.objects import resolve_objects
+
+        out.update(given_pool(resolve_objects(extra, "--objects")))
+    return out
+
+
+def cmd_build(args) -> int:
+    from drake_grasp.core.holds import HoldTest, build_tables, candidates
+    from drake_grasp.visuomotor.cost import hold_table_items
+
+    ex = executor_choice(args)
+    args.workers = checked_workers(args.workers, args=args)
+    pool = _pool(args.objects)
+    out = output_folder(args.out)
+    test = HoldTest()
+    items = hold_table_items(pool)
+    n = sum(len(candidates(g, d)) for _, _, g, d in items)
+    print(f"holds build visuomotor: {len(pool)} objects, {len(items)} tables, {n} grasps (those not yet in {out} "
+          f"are run: about 0.3-1.3 s of one core each)", flush=True)
+    t0 = time.perf_counter()
+
+    def progress(done, total):
+        rate = done / max(time.perf_counter() - t0, 1e-9)
+        sys.stderr.write(f"\rholds build: {done}/{total} grasps, {rate:.1f}/s, eta {(total - done) / max(rate, 1e-9):.0f} s   ")
+        sys.stderr.flush()
+
+    summaries = build_tables([(m, g, d) for _, m, g, d in items], out, test, args.workers, progress=progress, **ex)
+    sys.stderr.write("\n")
+    for (key, _, _, _), s in zip(items, summaries):
+        s["key"] = key
+    index = out / "tables.json"
+    old = json.loads(index.read_text()) if index.exists() else {}
+    known = {(t["key"], t["file"]): t for t in old.get("tables", [])}
+    known.update({(s["key"], s["file"]): {k: v for k, v in s.items() if k != "built"} for s in summaries})
+    index.write_text(json.dumps({"test": test.as_config(), "n_samples": 400, "tables": list(known.values())},
+                                indent=1) + "\n")
+    built = sum(s["built"] for s in summaries)
+    cand = sum(s["candidates"] for s in summaries)
+    held = sum(s["held"] for s in summaries)
+    print(f"{built} tables built, {len(summaries) - built} already there, in {time.perf_counter() - t0:.0f} s; "
+          f"{held} of {cand} candidate grasps held ({100 * held / max(cand, 1):.1f} %); index {index}")
+    if args.table:
+        by = {}
+        for s in summaries:
+            c, h = by.get(s["key"], (0, 0))
+            by[s["key"]] = (c + s["candidates"], h + s["held"])
+        print("| object | candidates | held | share |\n|---|---|---|---|")
+        for k, (c, h) in by.items():
+            print(f"| {k} | {c} | {h} | {100 * h / max(c, 1):.1f} % |")
+    _emit(args, {"out": str(out), "tables": len(summaries), "built": built, "candidates": cand, "held": held,
+                 "wall_s": time.perf_counter() - t0})
+    return 0
+
+
+def add_commands(sub) -> None:
+    h = sub.add_parser("holds", help="hold tables: every ground-truth grasp executed in a gripper-only physics "
+                       "scene, labelled by whether it held", description=__doc__.split("\n\n")[0])
+    ops = h.add_subparsers(dest="op", required=True, metavar="OP")
+    b = ops.add_parser("build", help="build the missing hold tables of a dataset's objects (cached, resumable)")
+    kinds = b.add_subparsers(dest="kind", required=True, metavar="SYSTEM")
+    v = kinds.add_parser("visuomotor", help="the tables `dataset visuomotor --holds DIR` reads")
+    v.add_argument("--out", required=True, help="the tables' folder (files holds_*.npz and tables.json)")
+    v.add_argument("--objects", nargs="+", default=None, metavar="OBJECT",
+                   help="only these (a catalogue name: all three scales; a procedural shape; or a library entry "
+                   "or mesh file); default the whole pool: catalogue, procedural and held-out shapes")
+    v.add_argument("--workers", type=count, default=2)
+    v.add_argument("--table", action="store_true", help="print the share held per object")
+    add_executor_args(v)
+    v.add_argument("--json", action="store_true")
+    v.set_defaults(func=cmd_build)
