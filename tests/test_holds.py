@@ -174,3 +174,53 @@ def test_holds_build_names_a_bad_object_in_one_line_and_creates_nothing(tmp_path
     assert main(["holds", "build", "visuomotor", "--out", str(out), "--objects", "no_such_thing"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: --objects no_such_thing") and err.count("\n") == 1 and not out.exists()
+
+
+def test_a_diverged_solve_is_retried_at_a_finer_step_and_else_labelled_not_held():
+    import math
+
+    from drake_grasp.core.holds import HoldResult, run_guarded
+
+    class Diverges:
+        def run(self, *a):
+            raise RuntimeError("The SAP solver failed to converge at simulation time = 0.86.")
+
+    class Holds:
+        def run(self, *a):
+            return HoldResult(True, 0.001, 0.05)
+
+    class Bug:
+        def run(self, *a):
+            raise RuntimeError("index out of range")
+
+    model, args = get_object("sphere"), ((0, 0, 0), (1, 0, 0), DOWN, 0.06)
+    assert run_guarded({"main": Diverges(), "retry": Holds()}, model, HoldTest(), *args).held
+    r = run_guarded({"main": Diverges(), "retry": Diverges()}, model, HoldTest(), *args)
+    assert not r.held and math.isnan(r.slip_m)
+    with pytest.raises(RuntimeError, match="index out of range"):  # a bug is not an outcome
+        run_guarded({"main": Bug()}, model, HoldTest(), *args)
+
+
+def test_a_settled_pose_a_few_degrees_off_uses_its_orientation_s_table_and_far_off_is_named(tmp_path):
+    import math
+
+    import numpy as np
+
+    from drake_grasp.core.holds import MissingHoldTable, candidates
+    from drake_grasp.core.scene import given_pool, resting_pose
+    from drake_grasp.visuomotor.cost import HoldChecked, hold_table_items
+
+    (_, model, grasps, d), = hold_table_items(given_pool(["cube"]))
+    _write_table(tmp_path, model, grasps, d, np.ones(len(candidates(grasps, d)), bool))
+    X = resting_pose(model, model.rest_poses[0].rpy, 0.3, (0.4, 0.1))
+
+    def tilted(deg):
+        c, s = math.cos(math.radians(deg)), math.sin(math.radians(deg))
+        T = np.eye(4)
+        T[:3, :3] = [[1, 0, 0], [0, c, -s], [0, s, c]]
+        return T @ X
+
+    h = HoldChecked(tmp_path)
+    assert h.mask(model, tilted(3.0)).sum() == len(candidates(grasps, d))
+    with pytest.raises(MissingHoldTable, match="more than 5 degrees"):
+        h.mask(model, tilted(10.0))

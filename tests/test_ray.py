@@ -182,3 +182,20 @@ def test_on_policy_collection_on_ray_is_the_local_chunk(local_ray, tmp_path):
     assert s["written"] > 0
     a, b = _tree(local), _tree(on_ray)
     assert sorted(a) == ["chunk_00000.npz", "collection.json"] and a == b
+
+
+def test_hold_tables_built_on_ray_are_the_local_files_byte_for_byte(local_ray, tmp_path):
+    import numpy as np
+
+    from drake_grasp.core.antipodal import AntipodalGrasps
+    from drake_grasp.core.holds import HoldTest, build_tables
+    from drake_grasp.core.objects import get_object
+
+    model = get_object("sphere")
+    g = AntipodalGrasps(np.array([[0, 0, 0], [0, 0.02, 0]], float), np.array([[1, 0, 0], [1, 0, 0]], float),
+                        np.full(2, 0.06))
+    items, test = [(model, g, np.array([0.0, 0.0, -1.0]))], HoldTest(sweep_s=1.2)
+    a = build_tables(items, tmp_path / "ray", test, workers=2, executor="ray")
+    b = build_tables(items, tmp_path / "local", test, workers=1)
+    assert a[0]["held"] == b[0]["held"] == 1 and a[0]["file"] == b[0]["file"]
+    assert (tmp_path / "ray" / a[0]["file"]).read_bytes() == (tmp_path / "local" / b[0]["file"]).read_bytes()

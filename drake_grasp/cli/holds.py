@@ -76,7 +76,8 @@ def cmd_build(args) -> int:
     cand = sum(s["candidates"] for s in summaries)
     held = sum(s["held"] for s in summaries)
     print(f"{built} tables built, {len(summaries) - built} already there, in {time.perf_counter() - t0:.0f} s; "
-          f"{held} of {cand} candidate grasps held ({100 * held / max(cand, 1):.1f} %); index {index}")
+          f"{held} of {cand} candidate grasps held ({100 * held / max(cand, 1):.1f} %), "
+          f"{sum(s['unsolved'] for s in summaries)} unsolvable (diverged at both time steps: not held); index {index}")
     if args.table:
         by = {}
         for s in summaries:

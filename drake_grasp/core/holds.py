@@ -97,10 +97,13 @@ class _Weight(LeafSystem):
 class HoldScene:
     """The gripper-only scene for one object model (catalogue, procedural or imported)."""
 
-    def __init__(self, model, test: HoldTest | None = None):
+    def __init__(self, model, test: HoldTest | None = None, time_step: float | None = None):
         self.model, self.test = model, test or HoldTest()
         b = DiagramBuilder()
-        plant, _sg = AddMultibodyPlant(default_plant_config(), b)
+        config = default_plant_config()
+        if time_step is not None:  # the retry of a diverged contact solve (run_guarded)
+            config.time_step = time_step
+        plant, _sg = AddMultibodyPlant(config, b)
         parser = make_parser(plant)
         mount = plant.AddModelInstance("mount")
         parent = plant.world_body()
@@ -188,17 +191,41 @@ class HoldScene:
 
 # ---- many grasps: parallel, cached ---------------------------------------------------------------
 CHUNK = 16  # grasps per job
+RETRY_TIME_STEP = 0.005  # a diverged contact solve is run again at this plant step (as the trials do)
+_DIVERGED = ("failed to converge", "NaN", "non-finite")
 _SCENE = {}
 
 
+def run_guarded(scenes: dict, model, test: HoldTest, c, a, d, w) -> HoldResult:
+    """scene.run, where a diverged contact solve (Drake's SAP not converging, NaN checks) is run
+    again once at RETRY_TIME_STEP; diverging twice, the grasp is not held (slip NaN): a grasp whose
+    physics cannot be solved is no ground truth. `scenes` caches the two scenes ("main", "retry")."""
+    if "main" not in scenes:
+        scenes["main"] = HoldScene(model, test)
+    try:
+        return scenes["main"].run(c, a, d, w)
+    except RuntimeError as e:
+        if not any(m in str(e) for m in _DIVERGED):
+            raise
+    if "retry" not in scenes:
+        scenes["retry"] = HoldScene(model, test, time_step=RETRY_TIME_STEP)
+    try:
+        return scenes["retry"].run(c, a, d, w)
+    except RuntimeError as e:
+        if not any(m in str(e) for m in _DIVERGED):
+            raise
+    return HoldResult(False, float("nan"), float("nan"))
+
+
 def _init_scene(model, test: HoldTest) -> None:
-    _SCENE["scene"] = HoldScene(model, test)
+    _SCENE.clear()
+    _SCENE["model"], _SCENE["test"] = model, test
 
 
 def _run_chunk(job):
     start, center, axis, approach, width = job
-    scene = _SCENE["scene"]
-    rs = [scene.run(c, a, d, w) for c, a, d, w in zip(center, axis, approach, width)]
+    rs = [run_guarded(_SCENE, _SCENE["model"], _SCENE["test"], c, a, d, w)
+          for c, a, d, w in zip(center, axis, approach, width)]
     return start, np.array([r.held for r in rs]), np.array([r.slip_m for r in rs])
 
 
@@ -323,10 +350,10 @@ def _init_tables(test: HoldTest) -> None:
 def _run_table_chunk(job):
     t, start, model, center, axis, approach, width = job
     key = (model.name, assets.object_sdf(model))
-    if _SCENES.get("key") != key:  # one object's scene at a time: the jobs come table by table
-        _SCENES["key"], _SCENES["scene"] = key, HoldScene(model, _SCENES["test"])
-    scene = _SCENES["scene"]
-    rs = [scene.run(c, a, d, w) for c, a, d, w in zip(center, axis, approach, width)]
+    if _SCENES.get("key") != key:  # one object's scenes at a time: the jobs come table by table
+        _SCENES["key"], _SCENES["scenes"] = key, {}
+    rs = [run_guarded(_SCENES["scenes"], model, _SCENES["test"], c, a, d, w)
+          for c, a, d, w in zip(center, axis, approach, width)]
     return t, start, np.array([r.held for r in rs], dtype=bool), np.array([r.slip_m for r in rs])
 
 
@@ -335,7 +362,8 @@ def build_tables(items, cache_dir, test: HoldTest | None = None, workers: int = 
     """Builds the missing tables of items [(model, grasps, approach_O)] in cache_dir, every grasp of
     every table in one pool (core.jobs.map_jobs: local or Ray). A table is written as soon as its
     grasps are done, so an interrupted build keeps them and a rerun does the rest.
-    progress(done, total) counts grasps. Returns one summary per item (candidates, held, built)."""
+    progress(done, total) counts grasps. Returns one summary per item (candidates, held, unsolved:
+    diverged at both time steps, built)."""
     from drake_grasp.core.jobs import map_jobs, write_files
 
     test = test or HoldTest()
@@ -370,7 +398,7 @@ def build_tables(items, cache_dir, test: HoldTest | None = None, workers: int = 
         path = cache_dir / s["file"]
         if path.exists():
             with np.load(path) as z:
-                s["held"] = int(z["held"].sum())
+                s["held"], s["unsolved"] = int(z["held"].sum()), int(np.isnan(z["slip_m"]).sum())
         else:
-            s["held"] = 0
+            s["held"], s["unsolved"] = 0, 0
     return summaries

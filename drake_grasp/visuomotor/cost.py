@@ -177,6 +177,18 @@ class HoldChecked:
         best = max(known, key=lambda a: float(a @ d))
         return best if float(best @ d) >= math.cos(math.radians(self.SNAP_DEG)) else None
 
+    def preload(self, pool: dict) -> "HoldChecked":
+        """Reads every table the scenes of `pool` need (hold_table_items) into memory, so that a
+        copy of this object sent to workers (a local pool or Ray nodes, which need no shared file
+        system) never reads cache_dir. MissingHoldTable if one is missing. Returns self."""
+        from drake_grasp.core.holds import hold_mask
+
+        for _key, model, grasps, d in hold_table_items(pool, self.n_samples):
+            k = (model.name, model.primitives, d.tobytes())
+            if k not in self._masks:
+                self._masks[k] = hold_mask(model, grasps, d, self.cache_dir, self.test)
+        return self
+
     def as_config(self) -> dict:
         return {"hold_tables": self.cache_dir, "n_samples": self.n_samples, "test": self.test.as_config()}
 

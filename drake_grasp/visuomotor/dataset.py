@@ -93,13 +93,13 @@ def hand_rotation(theta: float):
 _W = {}
 
 
-def _init(objects=(), object_sha256=None, holds_dir=None):
+def _init(objects=(), object_sha256=None, holds=None):
     if object_sha256:
         from drake_grasp.core.library import check_object_hashes
 
         check_object_hashes(object_sha256)
     seen, unseen = object_pools(CATALOGUE_SCALES, objects)  # given objects: no unseen split
-    _W["holds"] = HoldChecked(holds_dir) if holds_dir else None
+    _W["holds"] = holds  # HoldChecked, preloaded by the driver (no file is read here)
     sc = visuomotor_scenario()
     sc.workspace.center = list(WORKSPACE_CENTER)
     _W["seen"], _W["unseen"] = list(seen), list(unseen)
@@ -202,10 +202,11 @@ def read_collection(path, error=ValueError) -> dict:
         raise error(f"{path}: not JSON ({e})") from None
 
 
-def check_hold_tables(holds_dir, objects=(), flag: str = "--holds") -> dict:
+def check_hold_tables(holds_dir, objects=(), flag: str = "--holds") -> tuple[dict, HoldChecked]:
     """Before any work: every hold table the scenes of this pool need is in holds_dir (ValueError
     naming the folder, how many are missing and of which objects, and the command that builds
-    them). Returns what the collection records of them."""
+    them). Returns what the collection records of them, and the tables read into a HoldChecked
+    for the workers."""
     from drake_grasp.core.holds import HoldTest, candidates, table_path
 
     seen, unseen = object_pools(CATALOGUE_SCALES, objects)
@@ -226,7 +227,8 @@ def check_hold_tables(holds_dir, objects=(), flag: str = "--holds") -> dict:
     h = hashlib.sha256()  # the tables' contents, as read: what decides the labels
     for name in sorted({table_path(d, m, g, a, test).name for _, m, g, a in items if len(candidates(g, a))}):
         h.update(name.encode() + (d / name).read_bytes())
-    return {"dir": str(holds_dir), "tables": len(items), "sha256": h.hexdigest(), "test": test.as_config()}
+    record = {"dir": str(holds_dir), "tables": len(items), "sha256": h.hexdigest(), "test": test.as_config()}
+    return record, HoldChecked(holds_dir, test=test).preload({**seen, **unseen})
 
 
 def generate(out_dir, images: int, seed: int = 0, workers: int = 2, progress: bool = True, objects=(),
@@ -249,7 +251,7 @@ def generate(out_dir, images: int, seed: int = 0, workers: int = 2, progress: bo
         from drake_grasp.core.library import object_hashes
 
         hashes = object_hashes(objects)
-    holds = check_hold_tables(holds_dir, objects) if holds_dir else None
+    holds, checked = check_hold_tables(holds_dir, objects) if holds_dir else (None, None)
     mf = out / "collection.json"
     old = read_collection(mf)
     if old:
@@ -277,8 +279,7 @@ def generate(out_dir, images: int, seed: int = 0, workers: int = 2, progress: bo
     jobs = [(None if executor == "ray" else str(out), c, seed) for c in todo]
     t0 = time.perf_counter()
     written = 0
-    results = run_chunks(_chunk, jobs, workers, _init, (objects, hashes, str(holds_dir) if holds_dir else None),
-                         executor, address)
+    results = run_chunks(_chunk, jobs, workers, _init, (objects, hashes, checked), executor, address)
     for k, (_, n, files) in enumerate(interruptible(results, chunks_kept(out, chunks, "images")), 1):
         if files:
             write_files(out, files)
@@ -362,10 +363,10 @@ def relabel(out_dir, workers: int = 2, progress: bool = True, holds_dir=None) ->
     if not files:
         raise ValueError(f"{out}: no chunk_*.npz files to relabel")
     objects = tuple(meta.get("objects") or ())
-    holds = check_hold_tables(holds_dir, objects) if holds_dir else None
+    holds, checked = check_hold_tables(holds_dir, objects) if holds_dir else (None, None)
     t0 = time.perf_counter()
     done = 0
-    init_args = (objects, meta.get("object_sha256") or {}, str(holds_dir) if holds_dir else None)
+    init_args = (objects, meta.get("object_sha256") or {}, checked)
     for k, (_, near) in enumerate(run_chunks(_relabel_chunk, [(str(f), meta["seed"]) for f in files], workers,
                                              _init, init_args), 1):
         done += near is not None

@@ -220,7 +220,8 @@ class VisuomotorSystem:
     q0: np.ndarray
     scene_attempt: int = 0  # how many drawn scenes had an object roll off the table first
     settle_s: float = 0.0  # physics simulated for the scene to come to rest
-    truth_holds: object = None  # cost.HoldChecked: the truth is the true grasps that held (a study's option)
+    truth_holds: object = None  # cost.HoldChecked: the truth the controller is given is the true grasps that held
+    # (a study's option: benchmarks/holds_oracle.py); the record's distances stay to every true grasp
 
     def new_context(self):
         """A fresh Context of the diagram at the trial's start: the arm at q0, the objects settled;
@@ -450,7 +451,7 @@ class _TrialWatch:
         hand = s.actual_hand(context)
         # the scene as it is when the approach ends (an object may have been pushed by the fingers
         # or moved by the scenario)
-        truth = true_grasps(s.scene_now(context), holds=s.truth_holds)
+        truth = true_grasps(s.scene_now(context))  # the record's distances: to every true grasp, as always
         mc = s.monitor.GetMyContextFromRoot(context)
         if self.moved is not None:
             plant = s.station.plant

@@ -20,17 +20,19 @@ from drake_grasp.visuomotor.trial import SCENARIOS, campaign_name, specs_of, sto
 
 
 def stored_trials(store, scenario: str, motion_noise: bool, which: str, method: str = "ctr") -> tuple[list[int], dict]:
-    """The trial numbers `which` names ('failed': the failed ones of the stored campaign; or a
+    """The trial numbers `which` names ('failed', 'succeeded' or 'all' of the stored campaign; or a
     comma-separated list) and the stored records by trial number."""
     camp = campaign_name(scenario, method, motion_noise)
     with sqlite3.connect(f"{store}/results.sqlite") as con:
         recs = {r["trial"]: r for r in (json.loads(x[0]) for x in
                                          con.execute("select record from trials where campaign=?", (camp,)))}
-    if which != "failed":
+    if which not in ("failed", "succeeded", "all"):
         return [int(t) for t in which.split(",")], recs
     if not recs:
         raise SystemExit(f"error: no trials of campaign {camp!r} in {store}/results.sqlite")
-    return sorted(t for t, r in recs.items() if not r.get("success")), recs
+    keep = {"failed": lambda r: not r.get("success"), "succeeded": lambda r: bool(r.get("success")),
+            "all": lambda r: True}[which]
+    return sorted(t for t, r in recs.items() if keep(r)), recs
 
 
 def replay_parser(doc: str, store: str) -> argparse.ArgumentParser:
@@ -39,7 +41,8 @@ def replay_parser(doc: str, store: str) -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=doc.splitlines()[0])
     ap.add_argument("--scenario", default="clutter", choices=SCENARIOS)
     ap.add_argument("--motion-noise", action="store_true")
-    ap.add_argument("--trials", default="failed", help="'failed' or a comma-separated list of trial numbers")
+    ap.add_argument("--trials", default="failed", help="'failed', 'succeeded', 'all' or a comma-separated list of "
+                    "trial numbers")
     ap.add_argument("--store", default=store, help="where the campaign is stored")
     ap.add_argument("--weights", nargs="+", default=None,
                     help="the network(s) driving the loop (default: those in models/ that drove the stored "

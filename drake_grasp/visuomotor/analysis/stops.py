@@ -13,7 +13,7 @@ records; others change the approach, and a note says so). --holds DIR (hold tabl
 holds build visuomotor`): also whether that closest true grasp held in the gripper-only physics
 test, and the distance to the closest one that held.
 
-    python -m drake_grasp.visuomotor.analysis.stops --store results/visuomotor_m2h2 --scenario single --holds data/holds
+    python -m drake_grasp.visuomotor.analysis.stops --store results/visuomotor_m2h2 --scenario single --trials all --object drill@1 --holds data/holds
 """
 
 from __future__ import annotations
@@ -73,9 +73,13 @@ def stop_error(spec, holds_dir=None) -> tuple[int, dict | None]:
 def main(argv=None):
     ap = replay_parser(__doc__, "results/visuomotor_m2h2")
     ap.add_argument("--holds", default=None, metavar="DIR", help="hold tables: did the closest true grasp hold?")
+    ap.add_argument("--object", default=None, metavar="KEY", help="only the stored trials with this object in "
+                    "their scene (a pool key, e.g. drill@1)")
     args = ap.parse_args(argv)
     specs = replay_specs(args, "ctr")
     trials, recs = stored_trials(args.store, args.scenario, args.motion_noise, args.trials)
+    if args.object:
+        trials = [t for t in trials if args.object in recs.get(t, {}).get("objects", ())]
     with mp.get_context("spawn").Pool(args.workers) as pool:
         out = sorted(pool.imap_unordered(functools.partial(stop_error, holds_dir=args.holds), [specs[t] for t in trials]))
     print(f"{'trial':>5} {'stored outcome':<18} {'distance':>8} {'across':>7} {'along':>7} {'yaw':>5} {'predicted':>9}  object")
@@ -94,9 +98,14 @@ def main(argv=None):
           f"{sum(abs(o['along_m']) > 0.015 for o in far)}")
     print(f"median distance {np.median([o['distance_m'] for o in far]) * 100:.1f} cm, median predicted cost of "
           f"the hand's pose in the last image {np.nanmedian([o['predicted_m'] for o in far]) * 100:.1f} cm")
-    if args.holds and far:
-        print(f"the closest true grasp held in the gripper-only test at {sum(o['closest_held'] for o in far)} of "
-              f"{len(far)} stops")
+    tabled = [(t, o) for t, o in out if o is not None and "closest_held" in o]
+    if args.holds and tabled:
+        failed = {t for t, _ in tabled if t in recs and not recs[t].get("success")}
+        at_held = [t for t, o in tabled if o["closest_held"]]
+        at_not = [t for t, o in tabled if not o["closest_held"]]
+        print(f"the closest true grasp held in the gripper-only test at {len(at_held)} of the {len(tabled)} stops "
+              f"whose objects have hold tables; stored failures: {len(failed & set(at_held))} of the {len(at_held)} "
+              f"stops at a grasp that held, {len(failed & set(at_not))} of the {len(at_not)} at one that did not")
 
 
 if __name__ == "__main__":
