@@ -28,10 +28,10 @@ from pathlib import Path
 _H = {}
 
 
-def _init(holds_dir):
+def _init(holds_dir, height="centre"):
     from drake_grasp.visuomotor.cost import HoldChecked
 
-    _H["holds"] = HoldChecked(holds_dir)
+    _H["holds"] = HoldChecked(holds_dir, height=height)
 
 
 def _run(job):
@@ -61,17 +61,19 @@ def _run(job):
     return truth, spec.trial, rec
 
 
-def covered(specs, holds_dir):
+def covered(specs, holds_dir, height="centre", objects=None):
     """{trial: (spec, object key)} of the specs whose scene objects all have hold tables (checked on
     the drawn scene)."""
     from drake_grasp.core.holds import MissingHoldTable
     from drake_grasp.visuomotor.cost import HoldChecked, true_grasps
     from drake_grasp.visuomotor.trial import trial_scene
 
-    h = HoldChecked(holds_dir)
+    h = HoldChecked(holds_dir, height=height)
     out = {}
     for s in specs:
         placed, _, _ = trial_scene(s)
+        if objects and not {p.key for p in placed} & set(objects):
+            continue
         try:
             true_grasps([(p.model, p.X_WO) for p in placed], holds=h)
         except MissingHoldTable:
@@ -80,27 +82,48 @@ def covered(specs, holds_dir):
     return out
 
 
+def sign_test(wins: int, losses: int) -> float:
+    """Two-sided exact binomial test of wins against losses (the discordant pairs), p = 1/2."""
+    from math import comb
+
+    n, k = wins + losses, min(wins, losses)
+    if n == 0:
+        return 1.0
+    return min(1.0, 2 * sum(comb(n, i) for i in range(k + 1)) / 2 ** n)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--holds", required=True, help="the hold tables' folder")
     ap.add_argument("--trials", type=int, default=400)
     ap.add_argument("--motion-noise", action="store_true")
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--height", choices=("centre", "executed"), default="centre",
+                    help="the tables' grasp height (holds build --height)")
+    ap.add_argument("--objects", nargs="+", default=None, metavar="KEY",
+                    help="only the scenes with one of these objects (pool keys, e.g. drill@1)")
+    ap.add_argument("--scene-objects", nargs="+", default=None, metavar="NAME",
+                    help="draw every scene from these objects only (as experiment visuomotor --objects; e.g. drill)")
     ap.add_argument("--out", default=None)
     args = ap.parse_args(argv)
     if not Path(args.holds).is_dir():
         sys.exit(f"error: --holds {args.holds}: no such folder")
+    from dataclasses import replace
+
+    from drake_grasp.visuomotor.config import VisuomotorConfig
     from drake_grasp.visuomotor.trial import visuomotor_specs
 
-    scenes = covered(visuomotor_specs("single", "oracle", args.trials, seed=0, motion_noise=args.motion_noise),
-                     args.holds)
+    config = replace(VisuomotorConfig(), objects=tuple(args.scene_objects)) if args.scene_objects else None
+    scenes = covered(visuomotor_specs("single", "oracle", args.trials, seed=0, motion_noise=args.motion_noise,
+                                      config=config),
+                     args.holds, args.height, args.objects)
     specs = [s for s, _ in scenes.values()]
     jobs = [(s, t) for s in specs for t in ("every", "held")]
     print(f"{len(specs)} of {args.trials} single scenes have hold tables; {len(jobs)} oracle trials", flush=True)
     t0 = time.perf_counter()
     recs = {"every": {}, "held": {}}
     uncovered = set()
-    with mp.get_context("forkserver").Pool(args.workers, _init, (args.holds,), maxtasksperchild=32) as pool:
+    with mp.get_context("forkserver").Pool(args.workers, _init, (args.holds, args.height), maxtasksperchild=32) as pool:
         for k, (truth, trial, rec) in enumerate(pool.imap_unordered(_run, jobs), 1):
             if rec is None:
                 uncovered.add(trial)
@@ -127,6 +150,9 @@ def main(argv=None):
     summary["differ"] = [{"trial": t, "object": scenes[t][1],
                           "every": bool(recs["every"][t].get("success")), "held": bool(recs["held"][t].get("success"))}
                          for t in differ]
+    wins = sum(1 for x in summary["differ"] if x["held"])
+    losses = len(summary["differ"]) - wins
+    summary["sign_test"] = {"held_only_wins": wins, "every_wins": losses, "p_two_sided": sign_test(wins, losses)}
     summary["wall_s"] = time.perf_counter() - t0
     out = Path(args.out or Path(__file__).with_name("holds_oracle" + ("_noise" if args.motion_noise else "") + ".json"))
     out.write_text(json.dumps(summary, indent=1) + "\n")
@@ -136,6 +162,8 @@ def main(argv=None):
         e, h = summary["truth"]["every"]["per_object"][o], summary["truth"]["held"]["per_object"].get(o, {"successes": 0})
         print(f"| {o} | {e['trials']} | {e['successes']} | {h['successes']} |")
     print(f"| all | {len(specs) - len(uncovered)} | {summary['truth']['every']['successes']} | {summary['truth']['held']['successes']} |")
+    print(f"paired: held only wins {wins}, every true grasp wins {losses} (exact sign test, two-sided p = "
+          f"{summary['sign_test']['p_two_sided']:.3f})")
     print(f"{len(differ)} trials differ; {len(uncovered)} scenes left out (an object settled off every tabled "
           f"orientation); written {out}")
 

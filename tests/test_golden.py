@@ -2,7 +2,8 @@
 again from their stored seeds and must give the same records as before:
 
 - Niryo: trials of the seed-0 protocol whose records were taken before the layout change
-  (tests/golden/golden_trials.json): success, completion, failure, the chosen grasp, the lift.
+  (tests/golden/golden_trials.json): success, completion, failure, the chosen grasp, the lift
+  (floats to six significant digits: CPUs differ in the last bits of the contact solve).
 - Visuomotor: trials of the canonical store results/visuomotor_m2h2, compared with the stored
   record itself: success, failure, held object, iterations, stop, final distance within 1e-6.
 """
@@ -26,7 +27,9 @@ def test_niryo_golden(case):
     want = case["record"]
     for k, v in want.items():
         if isinstance(v, float):
-            assert rec[k] == pytest.approx(v, abs=1e-6), k
+            # six significant digits (and 1e-6 near zero): the same trial's contact solve differs in
+            # the last bits between CPUs (drill/0/right/1's slip_mm by 1.5e-6 of 22.3 mm on an AMD EPYC)
+            assert rec[k] == pytest.approx(v, rel=1e-6, abs=1e-6), k
         else:
             assert rec[k] == v, k
 

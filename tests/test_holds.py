@@ -126,7 +126,7 @@ def test_hold_checked_labels_use_only_the_grasps_that_held_and_relabel_both_ways
     assert main(["dataset", "visuomotor", "--out", str(out), "--images", "128", "--objects", "cube",
                  "--holds", str(holds), "--workers", "1"]) == 2
     assert "--holds" in capsys.readouterr().err and not out.exists()
-    items = hold_table_items(given_pool(["cube"]))
+    items = hold_table_items(given_pool(["cube"]), height="executed")  # the tables --holds reads by default
     assert len(items) == 1  # the cube's three rest poses differ by a yaw
     _, model, grasps, d = items[0]
     from drake_grasp.core.holds import candidates
@@ -138,7 +138,7 @@ def test_hold_checked_labels_use_only_the_grasps_that_held_and_relabel_both_ways
     from drake_grasp.core.scene import resting_pose
 
     X = resting_pose(model, model.rest_poses[0].rpy, 0.4, (0.45, 0.0))
-    every, checked = true_grasps([(model, X)]), true_grasps([(model, X)], holds=HoldChecked(holds))
+    every, checked = true_grasps([(model, X)]), true_grasps([(model, X)], holds=HoldChecked(holds, height="executed"))
     assert 0 < len(checked) < len(every)
     assert {tuple(p) for p in checked.poses} <= {tuple(p) for p in every.poses}
 
@@ -148,7 +148,8 @@ def test_hold_checked_labels_use_only_the_grasps_that_held_and_relabel_both_ways
     assert main(["dataset", "visuomotor", "--out", str(out), "--images", "128", "--seed", "2", "--objects", "cube",
                  "--holds", str(holds), "--workers", "1"]) == 0
     meta = json.loads((out / "collection.json").read_text())
-    assert meta["holds"]["dir"] == str(holds) and meta["command"].endswith(f"--holds {holds}")
+    assert meta["holds"]["dir"] == str(holds) and meta["holds"]["height"] == "executed"
+    assert meta["command"].endswith(f"--holds {holds} --hold-height executed")
     z = np.load(out / "chunk_00000.npz")
     assert bool(z["hold_checked"]) and np.allclose(z["cost"], NO_GRASP_COST)
     # relabelling keeps the images and offsets (drawn near every true grasp) and changes the labels
@@ -157,7 +158,7 @@ def test_hold_checked_labels_use_only_the_grasps_that_held_and_relabel_both_ways
     assert main(["dataset", "visuomotor", "--relabel", "--out", str(plain), "--holds", str(holds), "--workers", "1"]) == 0
     z = np.load(plain / "chunk_00000.npz")
     assert np.array_equal(z["depth"], fresh["depth"]) and np.allclose(z["cost"], NO_GRASP_COST) and z["hold_checked"]
-    assert json.loads((plain / "collection.json").read_text())["command"].endswith(f"--holds {holds}")
+    assert json.loads((plain / "collection.json").read_text())["command"].endswith(f"--holds {holds} --hold-height executed")
     assert main(["dataset", "visuomotor", "--relabel", "--out", str(plain), "--workers", "1"]) == 0
     z = np.load(plain / "chunk_00000.npz")
     assert np.allclose(z["cost"], fresh["cost"], atol=1e-7) and "hold_checked" not in z.files
@@ -224,3 +225,27 @@ def test_a_settled_pose_a_few_degrees_off_uses_its_orientation_s_table_and_far_o
     assert h.mask(model, tilted(3.0)).sum() == len(candidates(grasps, d))
     with pytest.raises(MissingHoldTable, match="more than 5 degrees"):
         h.mask(model, tilted(10.0))
+
+
+def test_executed_grasps_close_where_the_trial_s_grasp_motion_does():
+    """At the controller's height: grasp_depth_m below the highest surface under the TCP (a cube's
+    top face), at least min_tcp_z_m above the table; the same axes and order, jaws fully open."""
+    import numpy as np
+
+    from drake_grasp.core.antipodal import MAX_WIDTH, AntipodalGrasps, object_mesh
+    from drake_grasp.visuomotor.config import ControllerConfig
+    from drake_grasp.visuomotor.cost import executed_grasps
+
+    cube = get_object("cube")
+    V, _, _ = object_mesh(cube)
+    g = AntipodalGrasps(np.array([[0.0, 0.0, -0.01], [0.005, 0.0, 0.0]]), np.array([[1.0, 0, 0], [0, 1.0, 0]]),
+                        np.full(2, 0.05))
+    e = executed_grasps(cube, g, (0.0, 0.0, -1.0))
+    c = ControllerConfig()
+    top, table = V[:, 2].max(), V[:, 2].min()
+    assert np.allclose(e.center[:, 2], max(top - c.grasp_depth_m, table + c.min_tcp_z_m), atol=1e-9)
+    assert np.allclose(e.center[:, :2], g.center[:, :2]) and np.array_equal(e.axis, g.axis)
+    assert np.all(e.width == MAX_WIDTH)
+    # approached from the side (the cube's +y face up): the same rule in that orientation
+    side = executed_grasps(cube, g, (0.0, -1.0, 0.0))
+    assert np.allclose(side.center[:, 1], max(V[:, 1].max() - c.grasp_depth_m, V[:, 1].min() + c.min_tcp_z_m))

@@ -51,7 +51,7 @@ def cmd_build(args) -> int:
     pool = _pool(args.objects)
     out = output_folder(args.out)
     test = HoldTest()
-    items = hold_table_items(pool)
+    items = hold_table_items(pool, height=args.height)
     n = sum(len(candidates(g, d)) for _, _, g, d in items)
     print(f"holds build visuomotor: {len(pool)} objects, {len(items)} tables, {n} grasps (those not yet in {out} "
           f"are run: about 0.3-1.3 s of one core each)", flush=True)
@@ -69,6 +69,9 @@ def cmd_build(args) -> int:
     index = out / "tables.json"
     old = json.loads(index.read_text()) if index.exists() else {}
     known = {(t["key"], t["file"]): t for t in old.get("tables", [])}
+    known.update({(s["key"], s["file"]): {k: v for k, v in s.items() if k != "built"} for s in summaries})
+    for s in summaries:
+        s["height"] = args.height
     known.update({(s["key"], s["file"]): {k: v for k, v in s.items() if k != "built"} for s in summaries})
     index.write_text(json.dumps({"test": test.as_config(), "n_samples": 400, "tables": list(known.values())},
                                 indent=1) + "\n")
@@ -102,6 +105,10 @@ def add_commands(sub) -> None:
     v.add_argument("--objects", nargs="+", default=None, metavar="OBJECT",
                    help="only these (a catalogue name: all three scales; a procedural shape; or a library entry "
                    "or mesh file); default the whole pool: catalogue, procedural and held-out shapes")
+    v.add_argument("--height", choices=("executed", "centre"), default="executed",
+                   help="where the jaws close: where the trial's fixed grasp motion closes at the grasp's (x, y, yaw), "
+                   "2 cm below the highest surface under the TCP (default: what dataset visuomotor --holds reads), "
+                   "or at the grasp's centre")
     v.add_argument("--workers", type=count, default=2)
     v.add_argument("--table", action="store_true", help="print the share held per object")
     add_executor_args(v)

@@ -51,7 +51,7 @@ def cmd_dataset(args) -> int:
             from drake_grasp.visuomotor.dataset import check_hold_tables
 
             try:
-                check_hold_tables(args.holds, objects)
+                check_hold_tables(args.holds, objects, height=args.hold_height)
             except ValueError as e:
                 raise UsageError(str(e)) from None
     output_folder(args.out)  # after every check of the flags: a refused command creates nothing
@@ -67,7 +67,8 @@ def cmd_dataset(args) -> int:
         print(f"error: --images must be >= 1, not {args.images}", file=sys.stderr)
         return 2
     try:
-        s = generate(args.out, args.images, args.seed, args.workers, objects=objects, holds_dir=args.holds, **ex)
+        s = generate(args.out, args.images, args.seed, args.workers, objects=objects, holds_dir=args.holds,
+                     hold_height=args.hold_height, **ex)
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -86,7 +87,7 @@ def _cmd_relabel(args) -> int:
     from drake_grasp.visuomotor.dataset import relabel
 
     try:
-        s = relabel(args.out, args.workers, holds_dir=args.holds)
+        s = relabel(args.out, args.workers, holds_dir=args.holds, hold_height=args.hold_height)
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -291,6 +292,9 @@ def add_dataset(sub) -> None:
     ds.add_argument("--holds", default=None, metavar="DIR", help="label from the true grasps that held in the "
                     "gripper-only physics test (the hold tables `drake-grasp holds build visuomotor --out DIR` "
                     "builds; with --relabel: relabel the folder so)")
+    ds.add_argument("--hold-height", choices=("executed", "centre"), default="executed",
+                    help="with --holds: which tables (holds build --height; default executed, the grasp as the "
+                    "trial's motion closes it: docs/studies/hold_truth.md)")
     ds.add_argument("--on-policy", action="store_true", help="images of the closed loop driven by --weights in "
                     "physics trials on training shapes, labelled (a DAgger round)")
     ds.add_argument("--weights", nargs="+", default=None, help="--on-policy: the cost network(s) driving the loop "

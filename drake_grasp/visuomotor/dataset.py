@@ -202,37 +202,39 @@ def read_collection(path, error=ValueError) -> dict:
         raise error(f"{path}: not JSON ({e})") from None
 
 
-def check_hold_tables(holds_dir, objects=(), flag: str = "--holds") -> tuple[dict, HoldChecked]:
+def check_hold_tables(holds_dir, objects=(), flag: str = "--holds", height: str = "executed") -> tuple[dict, HoldChecked]:
     """Before any work: every hold table the scenes of this pool need is in holds_dir (ValueError
     naming the folder, how many are missing and of which objects, and the command that builds
     them). Returns what the collection records of them, and the tables read into a HoldChecked
-    for the workers."""
+    for the workers. height: the tables' grasp height (`holds build --height`; "executed", the
+    grasp as the trial's motion closes it, is the one studies/hold_truth.md adopted)."""
     from drake_grasp.core.holds import HoldTest, candidates, table_path
 
     seen, unseen = object_pools(CATALOGUE_SCALES, objects)
     d = Path(holds_dir)
     if not d.is_dir():
         raise ValueError(f"{flag} {holds_dir}: no such folder; build the tables: drake-grasp holds build visuomotor "
-                         f"--out {holds_dir}" + (" --objects " + " ".join(objects) if objects else ""))
+                         f"--out {holds_dir} --height {height}" + (" --objects " + " ".join(objects) if objects else ""))
     test = HoldTest()
-    items = hold_table_items({**seen, **unseen})
+    items = hold_table_items({**seen, **unseen}, height=height)
     missing = sorted({key for key, m, g, a in items if len(candidates(g, a)) and not table_path(d, m, g, a, test).exists()})
     if missing:
         shown = " ".join(missing[:6]) + (f" and {len(missing) - 6} more" if len(missing) > 6 else "")
         raise ValueError(f"{flag} {holds_dir}: no hold tables for {len(missing)} of the pool's {len(seen) + len(unseen)} "
-                         f"objects ({shown}); build them: drake-grasp holds build visuomotor --out {holds_dir}"
+                         f"objects ({shown}); build them: drake-grasp holds build visuomotor --out {holds_dir} --height {height}"
                          + (" --objects " + " ".join(objects) if objects else ""))
     import hashlib
 
     h = hashlib.sha256()  # the tables' contents, as read: what decides the labels
     for name in sorted({table_path(d, m, g, a, test).name for _, m, g, a in items if len(candidates(g, a))}):
         h.update(name.encode() + (d / name).read_bytes())
-    record = {"dir": str(holds_dir), "tables": len(items), "sha256": h.hexdigest(), "test": test.as_config()}
-    return record, HoldChecked(holds_dir, test=test).preload({**seen, **unseen})
+    record = {"dir": str(holds_dir), "height": height, "tables": len(items), "sha256": h.hexdigest(),
+              "test": test.as_config()}
+    return record, HoldChecked(holds_dir, test=test, height=height).preload({**seen, **unseen})
 
 
 def generate(out_dir, images: int, seed: int = 0, workers: int = 2, progress: bool = True, objects=(),
-             executor: str = "local", address: str | None = None, holds_dir=None) -> dict:
+             executor: str = "local", address: str | None = None, holds_dir=None, hold_height: str = "executed") -> dict:
     """Writes at least `images` images (whole chunks) and DIR/collection.json (seed, images: what
     model cards cite); resumable, with the same seed and objects only (ValueError naming the folder
     otherwise). `objects`: the scenes' objects (catalogue names or object library entries, in their
@@ -251,7 +253,7 @@ def generate(out_dir, images: int, seed: int = 0, workers: int = 2, progress: bo
         from drake_grasp.core.library import object_hashes
 
         hashes = object_hashes(objects)
-    holds, checked = check_hold_tables(holds_dir, objects) if holds_dir else (None, None)
+    holds, checked = check_hold_tables(holds_dir, objects, height=hold_height) if holds_dir else (None, None)
     mf = out / "collection.json"
     old = read_collection(mf)
     if old:
@@ -272,7 +274,7 @@ def generate(out_dir, images: int, seed: int = 0, workers: int = 2, progress: bo
         command += " --objects " + " ".join(objects)
     if holds:
         meta["holds"] = holds
-        command += f" --holds {holds_dir}"
+        command += f" --holds {holds_dir} --hold-height {hold_height}"
     meta["command"] = command
     mf.write_text(json.dumps(meta, indent=1) + "\n")
     todo = [c for c in range(chunks) if not (out / f"chunk_{c:05d}.npz").exists()]
@@ -347,7 +349,7 @@ def _relabel_chunk(args):
     return path, near
 
 
-def relabel(out_dir, workers: int = 2, progress: bool = True, holds_dir=None) -> dict:
+def relabel(out_dir, workers: int = 2, progress: bool = True, holds_dir=None, hold_height: str = "executed") -> dict:
     """Rewrites the cost labels of an offline data folder with the current metric, in place and
     resumably; collection.json records the new version when every chunk has it. holds_dir: from
     the true grasps that held (checked first, as generate); without it, from every true grasp (a
@@ -363,7 +365,7 @@ def relabel(out_dir, workers: int = 2, progress: bool = True, holds_dir=None) ->
     if not files:
         raise ValueError(f"{out}: no chunk_*.npz files to relabel")
     objects = tuple(meta.get("objects") or ())
-    holds, checked = check_hold_tables(holds_dir, objects) if holds_dir else (None, None)
+    holds, checked = check_hold_tables(holds_dir, objects, height=hold_height) if holds_dir else (None, None)
     t0 = time.perf_counter()
     done = 0
     init_args = (objects, meta.get("object_sha256") or {}, checked)
@@ -380,7 +382,8 @@ def relabel(out_dir, workers: int = 2, progress: bool = True, holds_dir=None) ->
     if holds:  # the data is now what generating it with --holds writes
         meta["holds"] = holds
     if meta.get("command"):
-        meta["command"] = meta["command"].split(" --holds ")[0] + (f" --holds {holds_dir}" if holds else "")
+        meta["command"] = meta["command"].split(" --holds ")[0] + (
+            f" --holds {holds_dir} --hold-height {hold_height}" if holds else "")
     mf.write_text(json.dumps(meta, indent=1) + "\n")
     return {"out": str(out), "chunks": len(files), "relabelled": done, "metric_version": METRIC_VERSION,
             "wall_s": time.perf_counter() - t0}
