@@ -14,7 +14,7 @@ from drake_grasp.core.antipodal import sample_antipodal
 from drake_grasp.core.holds import approach_in_object, candidates
 from drake_grasp.core.scene import CATALOGUE_SCALES, object_pools, orientations, resting_pose
 from drake_grasp.niryo.dataset import GT_SURFACE_SAMPLES
-from drake_grasp.visuomotor.cost import hold_table_items
+from drake_grasp.visuomotor.holdtruth import hold_table_items
 
 
 def main():

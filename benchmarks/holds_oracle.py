@@ -4,7 +4,7 @@ The visuomotor oracle drives the hand to the closest true grasp of the scene and
 success rate is the success of the ground truth itself. This runs the oracle on the same scenes
 twice, with the true grasps as the labels define them today (antipodal, fingers clear of table and
 objects: `cost.true_grasps`) and with only those that held in the gripper-only physics test
-(`cost.HoldChecked`, the tables of `drake-grasp holds build visuomotor`), and compares the
+(`holdtruth.HoldChecked`, the tables of `drake-grasp holds build visuomotor`), and compares the
 outcomes, which the full trial physics judges (a lift and the monitor, as every trial).
 
 The scenes: the `single` scenario's 400 (seed 0), those whose object has hold tables in --holds
@@ -29,7 +29,7 @@ _H = {}
 
 
 def _init(holds_dir, height="centre"):
-    from drake_grasp.visuomotor.cost import HoldChecked
+    from drake_grasp.visuomotor.holdtruth import HoldChecked
 
     _H["holds"] = HoldChecked(holds_dir, height=height)
 
@@ -65,7 +65,8 @@ def covered(specs, holds_dir, height="centre", objects=None):
     """{trial: (spec, object key)} of the specs whose scene objects all have hold tables (checked on
     the drawn scene)."""
     from drake_grasp.core.holds import MissingHoldTable
-    from drake_grasp.visuomotor.cost import HoldChecked, true_grasps
+    from drake_grasp.visuomotor.cost import true_grasps
+    from drake_grasp.visuomotor.holdtruth import HoldChecked
     from drake_grasp.visuomotor.trial import trial_scene
 
     h = HoldChecked(holds_dir, height=height)

@@ -117,7 +117,8 @@ def test_hold_checked_labels_use_only_the_grasps_that_held_and_relabel_both_ways
 
     from drake_grasp.cli.app import main
     from drake_grasp.core.scene import given_pool
-    from drake_grasp.visuomotor.cost import NO_GRASP_COST, HoldChecked, hold_table_items, true_grasps
+    from drake_grasp.visuomotor.cost import NO_GRASP_COST, true_grasps
+    from drake_grasp.visuomotor.holdtruth import HoldChecked, hold_table_items
     from drake_grasp.visuomotor.dataset import generate
 
     holds = tmp_path / "holds"
@@ -209,7 +210,7 @@ def test_a_settled_pose_a_few_degrees_off_uses_its_orientation_s_table_and_far_o
 
     from drake_grasp.core.holds import MissingHoldTable, candidates
     from drake_grasp.core.scene import given_pool, resting_pose
-    from drake_grasp.visuomotor.cost import HoldChecked, hold_table_items
+    from drake_grasp.visuomotor.holdtruth import HoldChecked, hold_table_items
 
     (_, model, grasps, d), = hold_table_items(given_pool(["cube"]))
     _write_table(tmp_path, model, grasps, d, np.ones(len(candidates(grasps, d)), bool))
@@ -234,7 +235,7 @@ def test_executed_grasps_close_where_the_trial_s_grasp_motion_does():
 
     from drake_grasp.core.antipodal import MAX_WIDTH, AntipodalGrasps, object_mesh
     from drake_grasp.visuomotor.config import ControllerConfig
-    from drake_grasp.visuomotor.cost import executed_grasps
+    from drake_grasp.visuomotor.holdtruth import executed_grasps
 
     cube = get_object("cube")
     V, _, _ = object_mesh(cube)

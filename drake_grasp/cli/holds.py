@@ -44,7 +44,7 @@ def _pool(names):
 
 def cmd_build(args) -> int:
     from drake_grasp.core.holds import HoldTest, build_tables, candidates
-    from drake_grasp.visuomotor.cost import hold_table_items
+    from drake_grasp.visuomotor.holdtruth import hold_table_items
 
     ex = executor_choice(args)
     args.workers = checked_workers(args.workers, args=args)

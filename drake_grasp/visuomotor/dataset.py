@@ -36,9 +36,9 @@ from pydrake.math import RigidTransform, RotationMatrix
 from drake_grasp.core.jobs import interruptible, map_jobs, write_files
 from drake_grasp.core.scene import CATALOGUE_SCALES, SceneRenderer, object_pools, place_objects
 from drake_grasp.visuomotor.cost import (
-    METRIC_VERSION, HoldChecked, compose, cost_to_go, hold_table_items, object_top, relative, true_grasps,
-    wrap_half_turn,
+    METRIC_VERSION, compose, cost_to_go, object_top, relative, true_grasps, wrap_half_turn,
 )
+from drake_grasp.visuomotor.holdtruth import HoldChecked, hold_table_items
 from drake_grasp.visuomotor.station import CAMERA_BEHIND_TCP, WORKSPACE_CENTER, visuomotor_scenario
 
 IMAGES_PER_SCENE = 16

@@ -220,7 +220,7 @@ class VisuomotorSystem:
     q0: np.ndarray
     scene_attempt: int = 0  # how many drawn scenes had an object roll off the table first
     settle_s: float = 0.0  # physics simulated for the scene to come to rest
-    truth_holds: object = None  # cost.HoldChecked: the truth the controller is given is the true grasps that held
+    truth_holds: object = None  # holdtruth.HoldChecked: the truth the controller is given is the true grasps that held
     # (a study's option: benchmarks/holds_oracle.py); the record's distances stay to every true grasp
 
     def new_context(self):

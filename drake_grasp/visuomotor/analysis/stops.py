@@ -25,7 +25,8 @@ import multiprocessing as mp
 import numpy as np
 
 from drake_grasp.visuomotor.analysis.replay import replay_parser, replay_specs, stored_trials
-from drake_grasp.visuomotor.cost import HoldChecked, hand_distance, true_grasps, wrap_half_turn
+from drake_grasp.visuomotor.cost import hand_distance, true_grasps, wrap_half_turn
+from drake_grasp.visuomotor.holdtruth import HoldChecked
 from drake_grasp.visuomotor.policies import network_cost
 from drake_grasp.visuomotor.trial import build_visuomotor_diagram, default_model, failure_kind, simulate_trial
 
