@@ -7,10 +7,12 @@ objects: `cost.true_grasps`) and with only those that held in the gripper-only p
 (`holdtruth.HoldChecked`, the tables of `drake-grasp holds build visuomotor`), and compares the
 outcomes, which the full trial physics judges (a lift and the monitor, as every trial).
 
-The scenes: the `single` scenario's 400 (seed 0), those whose object has hold tables in --holds
-(by default the catalogue's: `--objects cube cylinder sphere banana drill` was built).
+The scenes: the `single` scenario's 400 (seed 0), or drawn from --scene-objects only; of them
+those whose object has hold tables of --height in --holds and settles within 5 degrees of a
+tabled orientation (results/holds covers every object of the trials at centre height, the
+catalogue at executed height).
 
-    python benchmarks/holds_oracle.py --holds data/holds [--motion-noise] [--trials 400] [--workers 2]
+    python benchmarks/holds_oracle.py --holds results/holds [--height centre|executed] [--motion-noise] [--trials 400]
 
 Writes benchmarks/holds_oracle[_noise].json: per truth, successes per object, and the trials that
 differ.

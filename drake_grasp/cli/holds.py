@@ -65,13 +65,10 @@ def cmd_build(args) -> int:
     summaries = build_tables([(m, g, d) for _, m, g, d in items], out, test, args.workers, progress=progress, **ex)
     sys.stderr.write("\n")
     for (key, _, _, _), s in zip(items, summaries):
-        s["key"] = key
+        s["key"], s["height"] = key, args.height
     index = out / "tables.json"
     old = json.loads(index.read_text()) if index.exists() else {}
     known = {(t["key"], t["file"]): t for t in old.get("tables", [])}
-    known.update({(s["key"], s["file"]): {k: v for k, v in s.items() if k != "built"} for s in summaries})
-    for s in summaries:
-        s["height"] = args.height
     known.update({(s["key"], s["file"]): {k: v for k, v in s.items() if k != "built"} for s in summaries})
     index.write_text(json.dumps({"test": test.as_config(), "n_samples": 400, "tables": list(known.values())},
                                 indent=1) + "\n")

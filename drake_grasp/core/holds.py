@@ -193,7 +193,7 @@ class HoldScene:
 CHUNK = 16  # grasps per job
 RETRY_TIME_STEP = 0.005  # a diverged contact solve is run again at this plant step (as the trials do)
 _DIVERGED = ("failed to converge", "NaN", "non-finite")
-_SCENE = {}
+_WORKER: dict = {}
 
 
 def run_guarded(scenes: dict, model, test: HoldTest, c, a, d, w) -> HoldResult:
@@ -217,16 +217,39 @@ def run_guarded(scenes: dict, model, test: HoldTest, c, a, d, w) -> HoldResult:
     return HoldResult(False, float("nan"), float("nan"))
 
 
-def _init_scene(model, test: HoldTest) -> None:
-    _SCENE.clear()
-    _SCENE["model"], _SCENE["test"] = model, test
+def _init_worker(test: HoldTest) -> None:
+    _WORKER.clear()
+    _WORKER["test"] = test
 
 
-def _run_chunk(job):
-    start, center, axis, approach, width = job
-    rs = [run_guarded(_SCENE, _SCENE["model"], _SCENE["test"], c, a, d, w)
+def _run_job(job):
+    """One job of hold_labels or build_tables: (tag, start, model, centres, axes, approaches, widths)
+    -> (tag, start, held, slip_m). A worker keeps one object's scenes at a time: jobs come object by
+    object."""
+    tag, start, model, center, axis, approach, width = job
+    key = (model.name, assets.object_sdf(model))
+    if _WORKER.get("key") != key:
+        _WORKER["key"], _WORKER["scenes"] = key, {}
+    rs = [run_guarded(_WORKER["scenes"], model, _WORKER["test"], c, a, d, w)
           for c, a, d, w in zip(center, axis, approach, width)]
-    return start, np.array([r.held for r in rs]), np.array([r.slip_m for r in rs])
+    return tag, start, np.array([r.held for r in rs], dtype=bool), np.array([r.slip_m for r in rs])
+
+
+def _jobs(tag, model, center, axis, approach, width) -> list:
+    return [(tag, s, model, center[s:s + CHUNK], axis[s:s + CHUNK], approach[s:s + CHUNK], width[s:s + CHUNK])
+            for s in range(0, len(center), CHUNK)]
+
+
+def _labels_file(cache_dir, model, center, axis, approach, width, test: HoldTest) -> Path:
+    return Path(cache_dir) / f"holds_{labels_key(model, center, axis, approach, width, test)[:24]}.npz"
+
+
+def _write_labels(path: Path, held, slip) -> None:
+    from drake_grasp.core.jobs import write_files
+
+    buf = io.BytesIO()
+    np.savez(buf, held=held, slip_m=slip)
+    write_files(path.parent, {path.name: buf.getvalue()})
 
 
 def labels_key(model, center, axis, approach, width, test: HoldTest) -> str:
@@ -255,33 +278,22 @@ def hold_labels(model, center, axis, approach, width, test: HoldTest | None = No
     width = np.broadcast_to(np.asarray(width, float), (n,)).copy()
     path = None
     if cache_dir is not None:
-        path = Path(cache_dir) / f"holds_{labels_key(model, center, axis, approach, width, test)[:24]}.npz"
+        path = _labels_file(cache_dir, model, center, axis, approach, width, test)
         if path.exists():
             with np.load(path) as z:
                 return {"held": z["held"], "slip_m": z["slip_m"]}
-    held, slip = np.zeros(n, dtype=bool), np.zeros(n)
-    jobs = [(s, center[s:s + CHUNK], axis[s:s + CHUNK], approach[s:s + CHUNK], width[s:s + CHUNK])
-            for s in range(0, n, CHUNK)]
-    if workers <= 1 and executor == "local":
-        _init_scene(model, test)
-        results = map(_run_chunk, jobs)
-    else:
-        from drake_grasp.core.jobs import map_jobs
+    from drake_grasp.core.jobs import map_jobs  # in this process when workers <= 1
 
-        results = map_jobs(_run_chunk, jobs, workers, init=_init_scene, initargs=(model, test), executor=executor,
-                           address=address)
+    held, slip = np.zeros(n, dtype=bool), np.zeros(n)
     done = 0
-    for start, h, s in results:
+    for _, start, h, s in map_jobs(_run_job, _jobs(0, model, center, axis, approach, width), workers, _init_worker,
+                                   (test,), executor=executor, address=address):
         held[start:start + len(h)], slip[start:start + len(s)] = h, s
         done += len(h)
         if progress:
             progress(done, n)
     if path is not None:
-        from drake_grasp.core.jobs import write_files
-
-        buf = io.BytesIO()
-        np.savez(buf, held=held, slip_m=slip)
-        write_files(path.parent, {path.name: buf.getvalue()})
+        _write_labels(path, held, slip)
     return {"held": held, "slip_m": slip}
 
 
@@ -321,40 +333,24 @@ def _table_inputs(grasps, approach_O):
 def table_path(cache_dir, model, grasps, approach_O, test: HoldTest | None = None) -> Path:
     """Where hold_labels keeps the table of these grasps (the same file it reads and writes)."""
     _, c, a, d, w = _table_inputs(grasps, approach_O)
-    return Path(cache_dir) / f"holds_{labels_key(model, c, a, d, w, test or HoldTest())[:24]}.npz"
+    return _labels_file(cache_dir, model, c, a, d, w, test or HoldTest())
 
 
-def hold_mask(model, grasps, approach_O, cache_dir, test: HoldTest | None = None, build: bool = False,
-              **kw) -> np.ndarray:
+def hold_mask(model, grasps, approach_O, cache_dir, test: HoldTest | None = None) -> np.ndarray:
     """(N,) bool over `grasps` (core.antipodal.AntipodalGrasps in O): True where the grasp is a
-    candidate for the approach and held in the gripper-only test. Read from its table in cache_dir;
-    a missing table raises MissingHoldTable unless build=True (then it is run: kw go to hold_labels)."""
+    candidate for the approach and held in the gripper-only test, read from its table in cache_dir
+    (MissingHoldTable where there is none: build_tables makes them)."""
+    test = test or HoldTest()
     idx, c, a, d, w = _table_inputs(grasps, approach_O)
     out = np.zeros(len(grasps), dtype=bool)
     if not len(idx):
         return out
-    if not build and not table_path(cache_dir, model, grasps, approach_O, test).exists():
+    path = _labels_file(cache_dir, model, c, a, d, w, test)
+    if not path.exists():
         raise MissingHoldTable(f"no hold table for {model.name} approached along {list(approach_O)} in {cache_dir}")
-    out[idx] = hold_labels(model, c, a, d, w, test=test, cache_dir=cache_dir, **kw)["held"]
+    with np.load(path) as z:
+        out[idx] = z["held"]
     return out
-
-
-_SCENES: dict = {}
-
-
-def _init_tables(test: HoldTest) -> None:
-    _SCENES.clear()
-    _SCENES["test"] = test
-
-
-def _run_table_chunk(job):
-    t, start, model, center, axis, approach, width = job
-    key = (model.name, assets.object_sdf(model))
-    if _SCENES.get("key") != key:  # one object's scenes at a time: the jobs come table by table
-        _SCENES["key"], _SCENES["scenes"] = key, {}
-    rs = [run_guarded(_SCENES["scenes"], model, _SCENES["test"], c, a, d, w)
-          for c, a, d, w in zip(center, axis, approach, width)]
-    return t, start, np.array([r.held for r in rs], dtype=bool), np.array([r.slip_m for r in rs])
 
 
 def build_tables(items, cache_dir, test: HoldTest | None = None, workers: int = 1, executor: str = "local",
@@ -364,7 +360,7 @@ def build_tables(items, cache_dir, test: HoldTest | None = None, workers: int = 
     grasps are done, so an interrupted build keeps them and a rerun does the rest.
     progress(done, total) counts grasps. Returns one summary per item (candidates, held, unsolved:
     diverged at both time steps, built)."""
-    from drake_grasp.core.jobs import map_jobs, write_files
+    from drake_grasp.core.jobs import map_jobs
 
     test = test or HoldTest()
     cache_dir = Path(cache_dir)
@@ -378,19 +374,16 @@ def build_tables(items, cache_dir, test: HoldTest | None = None, workers: int = 
         if path.exists() or not len(idx):
             continue
         pending[t] = {"path": path, "held": np.zeros(len(idx), bool), "slip": np.zeros(len(idx)), "left": len(idx)}
-        jobs += [(t, s, model, c[s:s + CHUNK], a[s:s + CHUNK], d[s:s + CHUNK], w[s:s + CHUNK])
-                 for s in range(0, len(idx), CHUNK)]
+        jobs += _jobs(t, model, c, a, d, w)
     total, done = sum(p["left"] for p in pending.values()), 0
-    for t, start, h, s in map_jobs(_run_table_chunk, jobs, workers, _init_tables, (test,), executor=executor,
+    for t, start, h, s in map_jobs(_run_job, jobs, workers, _init_worker, (test,), executor=executor,
                                    address=address, jobs_per_worker=64):
         p = pending[t]
         p["held"][start:start + len(h)], p["slip"][start:start + len(s)] = h, s
         p["left"] -= len(h)
         done += len(h)
         if p["left"] == 0:
-            buf = io.BytesIO()
-            np.savez(buf, held=p["held"], slip_m=p["slip"])
-            write_files(p["path"].parent, {p["path"].name: buf.getvalue()})
+            _write_labels(p["path"], p["held"], p["slip"])
             summaries[t]["built"] = True
         if progress:
             progress(done, total)
