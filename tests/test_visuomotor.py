@@ -499,6 +499,11 @@ def test_a_diverged_contact_solve_is_run_again_at_a_finer_step_and_only_that(tmp
     assert "NaN" in rec["physics_retry"]["first_error"]
     assert not E.is_divergence(E.SceneLeftTable("NaN-free scene left the table"))
     assert not E.is_divergence(ValueError("NaN in an offset"))
+    # SAP's own words for a diverged solve are retried too, as the hold tests retry them
+    assert E.is_divergence(RuntimeError("SapSolver: the solver failed to converge in 100 iterations"))
+    from drake_grasp.core.errors import WeightsError
+
+    assert not E.is_divergence(WeightsError("model.pt: NaN weights"))
     assert E.summarise([rec, {"success": True, "physics_retry": {"time_step": 0.005}}])["physics_retries"] == 2
 
     # the finer step reaches the plant

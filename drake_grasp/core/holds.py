@@ -39,6 +39,7 @@ from pydrake.trajectories import PiecewisePolynomial
 
 from drake_grasp.core import assets
 from drake_grasp.core.cell import FINGER_JOINTS, configure_robot, make_parser
+from drake_grasp.core.errors import is_divergence
 from drake_grasp.core.scenario import default_plant_config
 
 GRAVITY = 9.81
@@ -192,7 +193,6 @@ class HoldScene:
 # ---- many grasps: parallel, cached ---------------------------------------------------------------
 CHUNK = 16  # grasps per job
 RETRY_TIME_STEP = 0.005  # a diverged contact solve is run again at this plant step (as the trials do)
-_DIVERGED = ("failed to converge", "NaN", "non-finite")
 _WORKER: dict = {}
 
 
@@ -205,14 +205,14 @@ def run_guarded(scenes: dict, model, test: HoldTest, c, a, d, w) -> HoldResult:
     try:
         return scenes["main"].run(c, a, d, w)
     except RuntimeError as e:
-        if not any(m in str(e) for m in _DIVERGED):
+        if not is_divergence(e):
             raise
     if "retry" not in scenes:
         scenes["retry"] = HoldScene(model, test, time_step=RETRY_TIME_STEP)
     try:
         return scenes["retry"].run(c, a, d, w)
     except RuntimeError as e:
-        if not any(m in str(e) for m in _DIVERGED):
+        if not is_divergence(e):
             raise
     return HoldResult(False, float("nan"), float("nan"))
 

@@ -38,13 +38,13 @@ from pydrake.systems.primitives import ConstantValueSource
 
 from drake_grasp.core.camera import CameraModel
 from drake_grasp.core.control import make_diff_ik
-from drake_grasp.core.errors import WeightsError
+from drake_grasp.core.errors import is_divergence as core_is_divergence
 from drake_grasp.core.objects import CATALOGUE
 from drake_grasp.core.outcome import JudgedPhases, OutcomeMonitor
 from drake_grasp.core.paths import DEFAULT_VISUOMOTOR_NETWORKS, MODELS_DIR
 from drake_grasp.core.scene import footprint_radius, given_pool, place_objects
 from drake_grasp.core.shapes import procedural_shapes, split_shapes
-from drake_grasp.core.store import ResultsStore, StoreError, run_stored_campaign
+from drake_grasp.core.store import ResultsStore, run_stored_campaign
 from drake_grasp.core.weights import weights_sha256
 from drake_grasp.visuomotor.config import (  # noqa: F401  (SCENARIOS, METHODS re-exported)
     METHODS, NETWORK_METHODS, SCENARIOS, ControllerConfig, MotionNoise, PolicyConfig, VisuomotorConfig,
@@ -77,7 +77,6 @@ SCENE_ATTEMPTS = 5  # scenes re-drawn when an object rolls off the table while s
 # again from its start at this plant time step; the record keeps the first error (`physics_retry`).
 # A numerical failure is not a physical outcome; the finer step is the same contact model
 RETRY_TIME_STEP = 0.005
-_DIVERGENCE_MARKS = ("NaN", "non-finite")
 
 
 @dataclass(frozen=True)
@@ -562,12 +561,10 @@ def _move_target(system: VisuomotorSystem, context, at: float) -> dict | None:
 
 
 def is_divergence(error: BaseException) -> bool:
-    """Whether an exception of a trial is the contact solve diverging (Drake's NaN checks: the
-    solver's line search, SceneGraph's pose inputs), not a bug. The project's own RuntimeErrors
-    (weights, store, a scene off the table) are not."""
-    if not isinstance(error, RuntimeError) or isinstance(error, (WeightsError, StoreError, SceneLeftTable)):
-        return False
-    return any(m in str(error) for m in _DIVERGENCE_MARKS)
+    """Whether an exception of a trial is the contact solve diverging (core.errors.is_divergence:
+    SAP not converging, Drake's NaN checks), not a bug. The project's own errors (weights, store, a
+    scene off the table) are not."""
+    return not isinstance(error, SceneLeftTable) and core_is_divergence(error)
 
 
 def run_trial_record(spec: VisuomotorSpec, run=None) -> dict:
