@@ -127,6 +127,9 @@ def test_hold_checked_labels_use_only_the_grasps_that_held_and_relabel_both_ways
     assert main(["dataset", "visuomotor", "--out", str(out), "--images", "128", "--objects", "cube",
                  "--holds", str(holds), "--workers", "1"]) == 2
     assert "--holds" in capsys.readouterr().err and not out.exists()
+    with pytest.raises(ValueError, match="no such folder"):  # nor through the API
+        generate(out, 128, seed=2, workers=1, progress=False, objects=("cube",), holds_dir=holds)
+    assert not out.exists()
     items = hold_table_items(given_pool(["cube"]), height="executed")  # the tables --holds reads by default
     assert len(items) == 1  # the cube's three rest poses differ by a yaw
     _, model, grasps, d = items[0]

@@ -43,6 +43,7 @@ def cmd_dataset(args) -> int:
     if args.relabel and ex["executor"] != "local":
         raise UsageError("--relabel: runs on the local pool; drop --executor ray")
     objects = tuple(resolve_objects(args.objects, "--objects")) if args.objects else ()
+    hold_check = None
     if args.holds:
         if args.on_policy:
             raise UsageError("--holds: for offline data and --relabel (on-policy labels come from the trials' own "
@@ -50,8 +51,8 @@ def cmd_dataset(args) -> int:
         if not args.relabel:
             from drake_grasp.visuomotor.dataset import check_hold_tables
 
-            try:
-                check_hold_tables(args.holds, objects, height=args.hold_height)
+            try:  # before the folder is made; generate() reuses the tables read here
+                hold_check = check_hold_tables(args.holds, objects, height=args.hold_height)
             except ValueError as e:
                 raise UsageError(str(e)) from None
     output_folder(args.out)  # after every check of the flags: a refused command creates nothing
@@ -68,7 +69,7 @@ def cmd_dataset(args) -> int:
         return 2
     try:
         s = generate(args.out, args.images, args.seed, args.workers, objects=objects, holds_dir=args.holds,
-                     hold_height=args.hold_height, **ex)
+                     hold_height=args.hold_height, hold_check=hold_check, **ex)
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -234,16 +234,18 @@ def check_hold_tables(holds_dir, objects=(), flag: str = "--holds", height: str 
 
 
 def generate(out_dir, images: int, seed: int = 0, workers: int = 2, progress: bool = True, objects=(),
-             executor: str = "local", address: str | None = None, holds_dir=None, hold_height: str = "executed") -> dict:
+             executor: str = "local", address: str | None = None, holds_dir=None, hold_height: str = "executed",
+             hold_check: tuple | None = None) -> dict:
     """Writes at least `images` images (whole chunks) and DIR/collection.json (seed, images: what
     model cards cite); resumable, with the same seed and objects only (ValueError naming the folder
     otherwise). `objects`: the scenes' objects (catalogue names or object library entries, in their
     rest poses; default the catalogue at three scales and the procedural shapes), with no unseen
     split. executor "ray": chunks made by Ray tasks and written here by this process (identical
     files). holds_dir: labels from the true grasps that held (HoldChecked; every table the pool
-    needs must be there, checked first). Returns a summary with images/s."""
+    needs must be there, checked first; hold_check: what check_hold_tables returned for these
+    holds_dir, objects and hold_height, when the caller has already checked). Returns a summary
+    with images/s."""
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     per_chunk = SCENES_PER_CHUNK * IMAGES_PER_SCENE
     chunks = math.ceil(images / per_chunk)
 
@@ -253,7 +255,10 @@ def generate(out_dir, images: int, seed: int = 0, workers: int = 2, progress: bo
         from drake_grasp.core.library import object_hashes
 
         hashes = object_hashes(objects)
-    holds, checked = check_hold_tables(holds_dir, objects, height=hold_height) if holds_dir else (None, None)
+    if holds_dir and hold_check is None:
+        hold_check = check_hold_tables(holds_dir, objects, height=hold_height)
+    holds, checked = hold_check if holds_dir else (None, None)
+    out.mkdir(parents=True, exist_ok=True)  # after the checks: a refused call creates nothing
     mf = out / "collection.json"
     old = read_collection(mf)
     if old:
