@@ -253,3 +253,39 @@ def test_executed_grasps_close_where_the_trial_s_grasp_motion_does():
     # approached from the side (the cube's +y face up): the same rule in that orientation
     side = executed_grasps(cube, g, (0.0, -1.0, 0.0))
     assert np.allclose(side.center[:, 1], max(V[:, 1].max() - c.grasp_depth_m, V[:, 1].min() + c.min_tcp_z_m))
+
+
+def test_an_interrupted_build_keeps_its_finished_tables_and_lists_them(tmp_path, monkeypatch, capsys):
+    """Ctrl-C (or SIGTERM) mid-build: the tables finished so far stay, tables.json lists exactly
+    those, the command line says how many are there in one line (exit 130), and the same command
+    then builds only the rest. The physics is replaced by fixed verdicts here (tested above)."""
+    import json
+
+    import numpy as np
+
+    from drake_grasp.cli.app import main
+    from drake_grasp.core import holds
+
+    runs = []
+
+    def fake_job(job, stop_at=1):
+        tag, start, _model, center = job[:4]
+        if tag == stop_at:
+            raise KeyboardInterrupt
+        runs.append(tag)
+        return tag, start, np.ones(len(center), bool), np.zeros(len(center))
+
+    monkeypatch.setattr(holds, "_run_job", fake_job)
+    out = tmp_path / "holds"
+    cmd = ["holds", "build", "visuomotor", "--out", str(out), "--objects", "cube", "--workers", "1"]
+    assert main(cmd) == 130
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert err.startswith(f"interrupted: 1 of 3 hold tables are in {out} (1 built now)"), err
+    index = json.loads((out / "tables.json").read_text())
+    assert [t["key"] for t in index["tables"]] == ["cube@0.85"] and index["tables"][0]["height"] == "executed"
+    assert {t["file"] for t in index["tables"]} == {p.name for p in out.glob("holds_*.npz")}
+    runs.clear()
+    monkeypatch.setattr(holds, "_run_job", lambda job: fake_job(job, stop_at=None))
+    assert main(cmd) == 0 and set(runs) == {1, 2}  # table 0 is not run again
+    index = json.loads((out / "tables.json").read_text())
+    assert sorted(t["key"] for t in index["tables"]) == ["cube@0.85", "cube@1", "cube@1.15"]

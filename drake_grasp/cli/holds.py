@@ -43,7 +43,8 @@ def _pool(names):
 
 
 def cmd_build(args) -> int:
-    from drake_grasp.core.holds import HoldTest, build_tables, candidates
+    from drake_grasp.core.holds import HoldTest, build_tables, candidates, table_summaries
+    from drake_grasp.core.store import Interrupted
     from drake_grasp.visuomotor.holdtruth import hold_table_items
 
     ex = executor_choice(args)
@@ -62,16 +63,14 @@ def cmd_build(args) -> int:
         sys.stderr.write(f"\rholds build: {done}/{total} grasps, {rate:.1f}/s, eta {(total - done) / max(rate, 1e-9):.0f} s   ")
         sys.stderr.flush()
 
-    summaries = build_tables([(m, g, d) for _, m, g, d in items], out, test, args.workers, progress=progress, **ex)
+    tables = [(m, g, d) for _, m, g, d in items]
+    try:
+        summaries = build_tables(tables, out, test, args.workers, progress=progress, **ex)
+    except Interrupted:  # the index lists every table there, then the command line says what is kept
+        _write_index(out, test, items, table_summaries(tables, out, test), args.height)
+        raise
     sys.stderr.write("\n")
-    for (key, _, _, _), s in zip(items, summaries):
-        s["key"], s["height"] = key, args.height
-    index = out / "tables.json"
-    old = json.loads(index.read_text()) if index.exists() else {}
-    known = {(t["key"], t["file"]): t for t in old.get("tables", [])}
-    known.update({(s["key"], s["file"]): {k: v for k, v in s.items() if k != "built"} for s in summaries})
-    index.write_text(json.dumps({"test": test.as_config(), "n_samples": 400, "tables": list(known.values())},
-                                indent=1) + "\n")
+    index = _write_index(out, test, items, summaries, args.height)
     built = sum(s["built"] for s in summaries)
     cand = sum(s["candidates"] for s in summaries)
     held = sum(s["held"] for s in summaries)
@@ -89,6 +88,21 @@ def cmd_build(args) -> int:
     _emit(args, {"out": str(out), "tables": len(summaries), "built": built, "candidates": cand, "held": held,
                  "wall_s": time.perf_counter() - t0})
     return 0
+
+
+def _write_index(out: Path, test, items, summaries, height: str) -> Path:
+    """DIR/tables.json: what each table there holds (its key, height, file, candidates, held,
+    unsolved), merged with the entries already listed; a table not (yet) built is not listed."""
+    for (key, _, _, _), s in zip(items, summaries):
+        s["key"], s["height"] = key, height
+    index = out / "tables.json"
+    old = json.loads(index.read_text()) if index.exists() else {}
+    known = {(t["key"], t["file"]): t for t in old.get("tables", [])}
+    known.update({(s["key"], s["file"]): {k: v for k, v in s.items() if k not in ("built", "exists")}
+                  for s in summaries if s["exists"] and s["candidates"]})
+    index.write_text(json.dumps({"test": test.as_config(), "n_samples": 400, "tables": list(known.values())},
+                                indent=1) + "\n")
+    return index
 
 
 def add_commands(sub) -> None:

@@ -357,41 +357,60 @@ def build_tables(items, cache_dir, test: HoldTest | None = None, workers: int = 
                  address: str | None = None, progress=None) -> list[dict]:
     """Builds the missing tables of items [(model, grasps, approach_O)] in cache_dir, every grasp of
     every table in one pool (core.jobs.map_jobs: local or Ray). A table is written as soon as its
-    grasps are done, so an interrupted build keeps them and a rerun does the rest.
-    progress(done, total) counts grasps. Returns one summary per item (candidates, held, unsolved:
-    diverged at both time steps, built)."""
-    from drake_grasp.core.jobs import map_jobs
+    grasps are done, so an interrupted build keeps them and a rerun does the rest: Ctrl-C or SIGTERM
+    raises core.store.Interrupted saying how many tables are there. progress(done, total) counts
+    grasps. Returns table_summaries, with `built` set for the tables this call wrote."""
+    from drake_grasp.core.jobs import interruptible, map_jobs
 
     test = test or HoldTest()
     cache_dir = Path(cache_dir)
     cache_dir.mkdir(parents=True, exist_ok=True)
-    summaries, jobs, pending = [], [], {}
+    jobs, pending, built = [], {}, set()
     for t, (model, grasps, approach_O) in enumerate(items):
         idx, c, a, d, w = _table_inputs(grasps, approach_O)
         path = table_path(cache_dir, model, grasps, approach_O, test)
-        summaries.append({"object": model.name, "approach_O": [float(x) for x in approach_O],
-                          "candidates": int(len(idx)), "file": path.name, "built": False})
         if path.exists() or not len(idx):
             continue
         pending[t] = {"path": path, "held": np.zeros(len(idx), bool), "slip": np.zeros(len(idx)), "left": len(idx)}
         jobs += _jobs(t, model, c, a, d, w)
+
+    def kept():
+        there = sum(s["exists"] for s in table_summaries(items, cache_dir, test))
+        return (f"interrupted: {there} of {len(items)} hold tables are in {cache_dir} ({len(built)} built now); "
+                "the same command builds the rest")
+
     total, done = sum(p["left"] for p in pending.values()), 0
-    for t, start, h, s in map_jobs(_run_job, jobs, workers, _init_worker, (test,), executor=executor,
-                                   address=address, jobs_per_worker=64):
+    results = map_jobs(_run_job, jobs, workers, _init_worker, (test,), executor=executor, address=address,
+                       jobs_per_worker=64)
+    for t, start, h, s in interruptible(results, kept):
         p = pending[t]
         p["held"][start:start + len(h)], p["slip"][start:start + len(s)] = h, s
         p["left"] -= len(h)
         done += len(h)
         if p["left"] == 0:
             _write_labels(p["path"], p["held"], p["slip"])
-            summaries[t]["built"] = True
+            built.add(t)
         if progress:
             progress(done, total)
-    for s in summaries:
-        path = cache_dir / s["file"]
+    summaries = table_summaries(items, cache_dir, test)
+    for t, s in enumerate(summaries):
+        s["built"] = t in built
+    return summaries
+
+
+def table_summaries(items, cache_dir, test: HoldTest | None = None) -> list[dict]:
+    """One summary per item [(model, grasps, approach_O)]: object, approach_O, candidates, file,
+    exists (a table with no candidates needs no file and counts as there), and of an existing
+    table held and unsolved (diverged at both time steps)."""
+    test = test or HoldTest()
+    out = []
+    for model, grasps, approach_O in items:
+        n = len(candidates(grasps, approach_O))
+        path = table_path(cache_dir, model, grasps, approach_O, test)
+        s = {"object": model.name, "approach_O": [float(x) for x in approach_O], "candidates": int(n),
+             "file": path.name, "exists": bool(path.exists() or not n), "held": 0, "unsolved": 0}
         if path.exists():
             with np.load(path) as z:
                 s["held"], s["unsolved"] = int(z["held"].sum()), int(np.isnan(z["slip_m"]).sum())
-        else:
-            s["held"], s["unsolved"] = 0, 0
-    return summaries
+        out.append(s)
+    return out
