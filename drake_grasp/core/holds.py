@@ -190,6 +190,47 @@ class HoldScene:
         return (X_WT.inverse() @ self.plant.EvalBodyPoseInWorld(pc, self._body)).translation()
 
 
+# ---- where a fixed vertical grasp motion closes ---------------------------------------------------
+def executed_grasps(model, grasps, approach_O, window, grasp_depth_m: float, min_tcp_z_m: float, width):
+    """The grasps (core.antipodal.AntipodalGrasps in O) as a fixed vertical grasp motion executes
+    them, for an object whose downward approach in its frame is approach_O: the same closing axis
+    and (x, y) across the approach; the pads' centre grasp_depth_m below the highest surface within
+    the window under the TCP (where the motion reads the object's top), and at least min_tcp_z_m
+    above the table (the object's lowest point in this orientation); where no ray of the window
+    meets the object, the grasp's own height. window(axes, widths) -> (B, K, 2): the window's
+    points as (x, y) offsets from each grasp's centre, given the closing axes (B, 3) and widths
+    (B,) in the frame where the approach points down; width(widths) -> (N,): how far the jaws open.
+    The top is found by casting rays straight down on the object's mesh."""
+    from drake_grasp.core.antipodal import AntipodalGrasps, _ray_hits, object_mesh
+
+    d = np.asarray(approach_O, float) / np.linalg.norm(approach_O)
+    v, cos = np.cross(d, DOWN), float(d @ DOWN)  # R: d -> down (Rodrigues; d = up is a half turn)
+    if np.linalg.norm(v) < 1e-9:
+        R = np.eye(3) if cos > 0 else np.diag([1.0, -1.0, -1.0])
+    else:
+        K = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+        R = np.eye(3) + K + K @ K / (1 + cos)
+    V, F, _ = object_mesh(model)
+    tri = (V @ R.T)[F]
+    table = float((V @ R.T)[:, 2].min())
+    top0 = float((V @ R.T)[:, 2].max()) + 0.01
+    cw = grasps.center @ R.T
+    aw = grasps.axis @ R.T
+    z = cw[:, 2].copy()
+    for s0 in range(0, len(cw), 32):
+        block = cw[s0:s0 + 32]
+        offsets = np.asarray(window(aw[s0:s0 + 32], grasps.width[s0:s0 + 32]), float)
+        k = offsets.shape[1]
+        xy = block[:, None, :2] + offsets
+        origins = np.concatenate([xy, np.full((len(block), k, 1), top0)], axis=2).reshape(-1, 3)
+        t = _ray_hits(origins, np.tile(DOWN, (len(origins), 1)), tri).min(axis=1).reshape(len(block), k)
+        seen = np.isfinite(t).any(axis=1)
+        top = top0 - np.where(np.isfinite(t), t, np.inf).min(axis=1)
+        z[s0:s0 + len(block)] = np.where(seen, np.maximum(top - grasp_depth_m, table + min_tcp_z_m), block[:, 2])
+    cw = np.column_stack([cw[:, :2], z])
+    return AntipodalGrasps(cw @ R, grasps.axis, np.asarray(width(grasps.width), float))
+
+
 # ---- many grasps: parallel, cached ---------------------------------------------------------------
 CHUNK = 16  # grasps per job
 RETRY_TIME_STEP = 0.005  # a diverged contact solve is run again at this plant step (as the trials do)

@@ -29,45 +29,28 @@ HEIGHTS = ("centre", "executed")  # where the hold test closes the jaws (HoldChe
 
 def executed_grasps(model: ObjectModel, grasps: AntipodalGrasps, approach_O) -> AntipodalGrasps:
     """The grasps as the trial's fixed grasp motion executes them, for an object whose downward
-    approach in its frame is approach_O: the same closing axis and (x, y) across the approach, the
-    pads' centre at the height the controller picks (`controller._stop`): grasp_depth_m below the
-    highest surface within the grasp window under the TCP (its footprint at the stop distance), and
-    at least min_tcp_z_m above the table (the object's lowest point in this orientation)."""
-    from drake_grasp.core.antipodal import _ray_hits, object_mesh
+    approach in its frame is approach_O (core.holds.executed_grasps with the controller's
+    settings, `controller._stop`): the pads' centre grasp_depth_m below the highest surface within
+    the grasp window under the TCP (its footprint at the stop distance, a circle), at least
+    min_tcp_z_m above the table. The jaws open fully: at another height the object's extent along
+    the closing axis is not the contacts' width (the trial's adaptive pre-shape opens to what the
+    image shows there)."""
+    from drake_grasp.core.antipodal import MAX_WIDTH
+    from drake_grasp.core.holds import executed_grasps as executed
     from drake_grasp.visuomotor.config import ControllerConfig
     from drake_grasp.visuomotor.station import FOV_DEG, IMAGE_SIZE
 
     c = ControllerConfig()
     fx = (IMAGE_SIZE / 2) / math.tan(math.radians(FOV_DEG) / 2)
     radius = c.grasp_window_px / fx * c.stop_distance_m  # the window's half-size on the object
-    d = np.asarray(approach_O, float) / np.linalg.norm(approach_O)
-    down = np.array([0.0, 0.0, -1.0])
-    v, cos = np.cross(d, down), float(d @ down)  # R: d -> down (Rodrigues; d = up is a half turn)
-    if np.linalg.norm(v) < 1e-9:
-        R = np.eye(3) if cos > 0 else np.diag([1.0, -1.0, -1.0])
-    else:
-        K = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
-        R = np.eye(3) + K + K @ K / (1 + cos)
-    V, F, _ = object_mesh(model)
-    tri = (V @ R.T)[F]
-    table = float((V @ R.T)[:, 2].min())
-    top0 = float((V @ R.T)[:, 2].max()) + 0.01
-    cw = grasps.center @ R.T
-    ring = [(0.0, 0.0)] + [(radius * math.cos(a), radius * math.sin(a)) for a in np.linspace(0, 2 * math.pi, 8, endpoint=False)]
-    z = cw[:, 2].copy()
-    for s0 in range(0, len(cw), 32):
-        block = cw[s0:s0 + 32]
-        origins = np.array([[x + dx, y + dy, top0] for x, y, _ in block for dx, dy in ring])
-        t = _ray_hits(origins, np.tile(down, (len(origins), 1)), tri).min(axis=1).reshape(len(block), len(ring))
-        seen = np.isfinite(t).any(axis=1)
-        top = top0 - np.where(np.isfinite(t), t, np.inf).min(axis=1)
-        z[s0:s0 + len(block)] = np.where(seen, np.maximum(top - c.grasp_depth_m, table + c.min_tcp_z_m), block[:, 2])
-    cw = np.column_stack([cw[:, :2], z])
-    # the jaws open fully: at another height the object's extent along the closing axis is not
-    # the contacts' width (the trial's adaptive pre-shape opens to what the image shows there)
-    from drake_grasp.core.antipodal import MAX_WIDTH
+    ring = np.array([(0.0, 0.0)] + [(radius * math.cos(a), radius * math.sin(a))
+                                    for a in np.linspace(0, 2 * math.pi, 8, endpoint=False)])
 
-    return AntipodalGrasps(cw @ R, grasps.axis, np.full(len(cw), MAX_WIDTH))
+    def window(axes, widths):  # the same circle whatever the grasp
+        return np.broadcast_to(ring, (len(axes), len(ring), 2))
+
+    return executed(model, grasps, approach_O, window, c.grasp_depth_m, c.min_tcp_z_m,
+                    lambda w: np.full(len(w), MAX_WIDTH))
 
 
 class HoldChecked:
