@@ -289,3 +289,51 @@ def test_an_interrupted_build_keeps_its_finished_tables_and_lists_them(tmp_path,
     assert main(cmd) == 0 and set(runs) == {1, 2}  # table 0 is not run again
     index = json.loads((out / "tables.json").read_text())
     assert sorted(t["key"] for t in index["tables"]) == ["cube@0.85", "cube@1", "cube@1.15"]
+
+
+def test_grconvnet_tables_test_its_own_grasp_sets_where_the_niryo_pick_closes(tmp_path, monkeypatch):
+    """`holds build grconvnet`: GR-ConvNet's grasp sets (3000 samples per object, as its dataset
+    labels from), each grasp moved to where the Niryo pick's vertical approach closes: on a
+    standing cube, GRASP_DEPTH below its top face, the jaws opened 2 cm wider than the grasp.
+    Their tables sit beside the visuomotor ones in one folder, each entry naming its system."""
+    import inspect
+    import json
+
+    import numpy as np
+
+    from drake_grasp.cli import holds as cli_holds
+    from drake_grasp.cli.app import main
+    from drake_grasp.core import holds
+    from drake_grasp.core.holds import candidates
+    from drake_grasp.core.scene import given_pool, resting_pose, surface_points
+    from drake_grasp.niryo import holds as niryo_holds
+    from drake_grasp.niryo.detector import GRASP_DEPTH
+    from drake_grasp.visuomotor.cost import object_grasps
+
+    assert cli_holds.SAMPLES == {"grconvnet": niryo_holds.GT_SURFACE_SAMPLES,
+                                 "visuomotor": inspect.signature(object_grasps).parameters["n_samples"].default}
+    pool = given_pool(["cube"])
+    items = niryo_holds.hold_table_items(pool)
+    assert len(items) == 1  # the cube's rest poses differ by a yaw
+    key, model, tested, d = items[0]
+    g = niryo_holds.grasp_set(key, model)
+    assert len(g) == len(tested) and np.array_equal(g.axis, tested.axis)
+    idx = candidates(tested, d)
+    top = float((surface_points(model) @ resting_pose(model, model.rest_poses[0].rpy, 0.0, (0, 0))[:3, :3].T)[:, 2].max())
+    assert len(idx) > 100 and np.allclose(tested.center[idx, 2], top - GRASP_DEPTH, atol=1e-6)
+    assert np.allclose(tested.width, g.width + 0.02)
+
+    def fake_job(job):
+        tag, start, _model, center = job[:4]
+        return tag, start, np.arange(start, start + len(center)) % 3 > 0, np.zeros(len(center))
+
+    monkeypatch.setattr(holds, "_run_job", fake_job)
+    out = tmp_path / "holds"
+    assert main(["holds", "build", "grconvnet", "--out", str(out), "--objects", "cube", "--workers", "1"]) == 0
+    assert main(["holds", "build", "visuomotor", "--out", str(out), "--objects", "cube", "--workers", "1"]) == 0
+    index = json.loads((out / "tables.json").read_text())["tables"]
+    by = {(t["system"], t["key"]): t for t in index}
+    assert len(index) == 6 and len({t["file"] for t in index}) == 6
+    assert by[("grconvnet", "cube@1")]["n_samples"] == 3000 and by[("visuomotor", "cube@1")]["n_samples"] == 400
+    assert by[("grconvnet", "cube@1")]["candidates"] > 2 * by[("visuomotor", "cube@1")]["candidates"]
+    assert holds.hold_mask(model, tested, d, out).sum() == by[("grconvnet", "cube@1")]["held"]

@@ -1,10 +1,13 @@
-"""`drake-grasp holds build visuomotor`: the hold tables behind ground truth that holds (core.holds).
+"""`drake-grasp holds build visuomotor | grconvnet`: the hold tables behind ground truth that holds
+(core.holds).
 
-Every antipodal grasp a downward gripper can close on, of every object of the visuomotor dataset's
-pool in each of its orientations, executed once in the gripper-only physics scene and labelled by
-whether it held. The tables are cached files in --out (one per object x approach, named by what
-decides them), so a rerun builds only what is missing, and an interrupted build keeps every
-finished table. `dataset visuomotor --holds DIR` then labels with the grasps that held.
+Every antipodal grasp a downward gripper can close on, of every object of a dataset's pool in each
+of its orientations, executed once in the gripper-only physics scene and labelled by whether it
+held: the visuomotor labels' grasp sets (400 surface samples, where the trial's grasp motion closes)
+or GR-ConvNet's (niryo.holds: 3000 samples, where the Niryo pick's vertical approach closes). The
+tables are cached files in --out (one per object x approach, named by what decides them), so a
+rerun builds only what is missing, and an interrupted build keeps every finished table.
+`dataset visuomotor --holds DIR` then labels with the grasps that held.
 """
 
 from __future__ import annotations
@@ -42,20 +45,35 @@ def _pool(names):
     return out
 
 
+# surface samples of each system's grasp sets (visuomotor.cost.object_grasps' default, and
+# niryo.holds.GT_SURFACE_SAMPLES: a test checks both)
+SAMPLES = {"visuomotor": 400, "grconvnet": 3000}
+
+
+def _items(kind: str, pool: dict, height: str) -> list:
+    if kind == "grconvnet":
+        from drake_grasp.niryo.holds import hold_table_items
+
+        return hold_table_items(pool)
+    from drake_grasp.visuomotor.holdtruth import hold_table_items
+
+    return hold_table_items(pool, height=height)
+
+
 def cmd_build(args) -> int:
     from drake_grasp.core.holds import HoldTest, build_tables, candidates, table_summaries
     from drake_grasp.core.store import Interrupted
-    from drake_grasp.visuomotor.holdtruth import hold_table_items
 
     ex = executor_choice(args)
     args.workers = checked_workers(args.workers, args=args)
     pool = _pool(args.objects)
     out = output_folder(args.out)
     test = HoldTest()
-    items = hold_table_items(pool, height=args.height)
+    height = getattr(args, "height", "executed")
+    items = _items(args.kind, pool, height)
     n = sum(len(candidates(g, d)) for _, _, g, d in items)
-    print(f"holds build visuomotor: {len(pool)} objects, {len(items)} tables, {n} grasps (those not yet in {out} "
-          f"are run: about 0.3-1.3 s of one core each)", flush=True)
+    print(f"holds build {args.kind}: {len(pool)} objects, {len(items)} tables, {n} grasps (those not yet in {out} "
+          f"are run: about 0.5-1.3 s of one core each)", flush=True)
     t0 = time.perf_counter()
 
     def progress(done, total):
@@ -67,10 +85,10 @@ def cmd_build(args) -> int:
     try:
         summaries = build_tables(tables, out, test, args.workers, progress=progress, **ex)
     except Interrupted:  # the index lists every table there, then the command line says what is kept
-        _write_index(out, test, items, table_summaries(tables, out, test), args.height)
+        _write_index(out, test, items, table_summaries(tables, out, test), args.kind, height)
         raise
     sys.stderr.write("\n")
-    index = _write_index(out, test, items, summaries, args.height)
+    index = _write_index(out, test, items, summaries, args.kind, height)
     built = sum(s["built"] for s in summaries)
     cand = sum(s["candidates"] for s in summaries)
     held = sum(s["held"] for s in summaries)
@@ -90,18 +108,22 @@ def cmd_build(args) -> int:
     return 0
 
 
-def _write_index(out: Path, test, items, summaries, height: str) -> Path:
-    """DIR/tables.json: what each table there holds (its key, height, file, candidates, held,
-    unsolved), merged with the entries already listed; a table not (yet) built is not listed."""
+def _write_index(out: Path, test, items, summaries, system: str, height: str) -> Path:
+    """DIR/tables.json: what each table there holds (the system whose grasp sets it tests, their
+    surface samples, its key, height, file, candidates, held, unsolved), merged with the entries
+    already listed; a table not (yet) built is not listed."""
     for (key, _, _, _), s in zip(items, summaries):
-        s["key"], s["height"] = key, height
+        s.update(system=system, n_samples=SAMPLES[system], key=key, height=height)
     index = out / "tables.json"
     old = json.loads(index.read_text()) if index.exists() else {}
-    known = {(t["key"], t["file"]): t for t in old.get("tables", [])}
+    known = {}
+    for t in old.get("tables", []):  # entries written before the system was named: the visuomotor ones
+        t.setdefault("system", "visuomotor")
+        t.setdefault("n_samples", old.get("n_samples", SAMPLES["visuomotor"]))
+        known[(t["key"], t["file"])] = t
     known.update({(s["key"], s["file"]): {k: v for k, v in s.items() if k not in ("built", "exists")}
                   for s in summaries if s["exists"] and s["candidates"]})
-    index.write_text(json.dumps({"test": test.as_config(), "n_samples": 400, "tables": list(known.values())},
-                                indent=1) + "\n")
+    index.write_text(json.dumps({"test": test.as_config(), "tables": list(known.values())}, indent=1) + "\n")
     return index
 
 
@@ -112,16 +134,20 @@ def add_commands(sub) -> None:
     b = ops.add_parser("build", help="build the missing hold tables of a dataset's objects (cached, resumable)")
     kinds = b.add_subparsers(dest="kind", required=True, metavar="SYSTEM")
     v = kinds.add_parser("visuomotor", help="the tables `dataset visuomotor --holds DIR` reads")
-    v.add_argument("--out", required=True, help="the tables' folder (files holds_*.npz and tables.json)")
-    v.add_argument("--objects", nargs="+", default=None, metavar="OBJECT",
-                   help="only these (a catalogue name: all three scales; a procedural shape; or a library entry "
-                   "or mesh file); default the whole pool: catalogue, procedural and held-out shapes")
+    g = kinds.add_parser("grconvnet", help="the tables over GR-ConvNet's grasp sets (3000 surface samples per "
+                         "object), each grasp tested where the Niryo pick's vertical approach closes on it")
+    for p in (v, g):
+        p.add_argument("--out", required=True, help="the tables' folder (files holds_*.npz and tables.json)")
+        p.add_argument("--objects", nargs="+", default=None, metavar="OBJECT",
+                       help="only these (a catalogue name: all three scales; a procedural shape; or a library entry "
+                       "or mesh file); default the whole pool: catalogue, procedural and held-out shapes")
     v.add_argument("--height", choices=("executed", "centre"), default="executed",
                    help="where the jaws close: where the trial's fixed grasp motion closes at the grasp's (x, y, yaw), "
                    "2 cm below the highest surface under the TCP (default: what dataset visuomotor --holds reads), "
                    "or at the grasp's centre")
-    v.add_argument("--workers", type=count, default=2)
-    v.add_argument("--table", action="store_true", help="print the share held per object")
-    add_executor_args(v)
-    v.add_argument("--json", action="store_true")
-    v.set_defaults(func=cmd_build)
+    for p in (v, g):
+        p.add_argument("--workers", type=count, default=2)
+        p.add_argument("--table", action="store_true", help="print the share held per object")
+        add_executor_args(p)
+        p.add_argument("--json", action="store_true")
+        p.set_defaults(func=cmd_build)

@@ -16,7 +16,6 @@ Files per sample, in folders 01, 02, ... of 100 samples (Cornell's layout):
 from __future__ import annotations
 
 import json
-import zlib
 import math
 import sys
 import time
@@ -27,12 +26,13 @@ import cv2
 import numpy as np
 
 from drake_grasp.core.antipodal import (FINGER_THICKNESS, FINGER_WIDTH, FINGERTIP_BEYOND_TCP, PALM_BEHIND_TCP,
-                                       _finger_grid, grasps_in_world, sample_antipodal)
+                                       _finger_grid, grasps_in_world)
 from drake_grasp.core.camera import CameraModel
 from drake_grasp.core.errors import DrakeGraspError
 from drake_grasp.core.jobs import interruptible, map_jobs, write_files
 from drake_grasp.core.scenario import Scenario
 from drake_grasp.core.scene import CATALOGUE_SCALES, look_at, object_pools, place_objects, SceneRenderer
+from drake_grasp.niryo.holds import GT_SURFACE_SAMPLES, grasp_set  # noqa: F401  (GT_SURFACE_SAMPLES re-exported)
 from drake_grasp.niryo.rectangles import angle_difference, cornell_text, GraspRectangle, read_cornell, write_cornell
 
 # Every executable antipodal grasp becomes a rectangle (None = no cap). The first dataset capped
@@ -40,10 +40,6 @@ from drake_grasp.niryo.rectangles import angle_difference, cornell_text, GraspRe
 # (taught as "no grasp") and from the Cornell metric (a correct grasp scored wrong); `relabel`
 # rewrites an existing dataset's labels without rendering it again.
 MAX_POSITIVES_PER_OBJECT = None
-# Surface samples per object for its antipodal grasps. Only grasps whose closing axis is within 15
-# degrees of perpendicular to the viewing ray are executable in a view, so sparse sampling (the
-# first dataset used 300) leaves whole graspable stretches of a banana or a bar without a label.
-GT_SURFACE_SAMPLES = 3000
 # A grasp is true when the pipeline can execute it: straight down through the detected point (the
 # Niryo experiment's default, `--approach vertical`) or along the camera's optical axis
 # (`--approach camera`). The first dataset labelled only the second; on tilted views that leaves
@@ -71,8 +67,7 @@ def _worker_init(objects=(), object_sha256=None):
 def _grasps_O(key):
     cache = _WORKER["grasps"]
     if key not in cache:
-        cache[key] = sample_antipodal(_WORKER["renderer"].pool[key], GT_SURFACE_SAMPLES,
-                                      np.random.default_rng(zlib.crc32(key.encode())))
+        cache[key] = grasp_set(key, _WORKER["renderer"].pool[key])
     return cache[key]
 
 

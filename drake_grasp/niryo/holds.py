@@ -1,0 +1,81 @@
+"""Hold tables over GR-ConvNet's grasp sets (issue 33, point 4; docs/studies/hold_truth.md).
+
+niryo.dataset labels a scene from every antipodal grasp of each object (`grasp_set`:
+GT_SURFACE_SAMPLES surface samples, seeded by the pool key) that the gripper can execute. Here
+each downward candidate of those sets is tested in core.holds' gripper-only physics scene where
+the Niryo pick's vertical approach closes on it (`tested_grasps`), one table per object and
+orientation (`hold_table_items`; `drake-grasp holds build grconvnet` builds them).
+
+The tested grasp follows `niryo.detector.vertical_grasp_point` and the planner, without the image:
+the grasp's own (x, y) and closing axis laid flat; the TCP GRASP_DEPTH below the highest object
+point between the jaws (a window along the closing axis over the opening + 1 cm either side, and
+JAW_HALF_WINDOW across it), its fingertips no lower than TABLE_CLEARANCE above the table; each
+finger opened to half the width + 2 cm. Not modelled: the pipeline's re-centring of the grasp on
+the object's extent between the jaws, and the depth image's noise.
+"""
+
+from __future__ import annotations
+
+import zlib
+
+import numpy as np
+
+from drake_grasp.core.antipodal import FINGERTIP_BEYOND_TCP, AntipodalGrasps, sample_antipodal
+from drake_grasp.core.objects import ObjectModel
+
+# Surface samples per object for its antipodal grasps. Only grasps whose closing axis is within 15
+# degrees of perpendicular to the viewing ray are executable in a view, so sparse sampling (the
+# first dataset used 300) leaves whole graspable stretches of a banana or a bar without a label.
+GT_SURFACE_SAMPLES = 3000
+_TESTED: dict = {}
+
+
+def grasp_set(key: str, model: ObjectModel) -> AntipodalGrasps:
+    """Every antipodal grasp of a pool object in its frame, as niryo.dataset labels from."""
+    return sample_antipodal(model, GT_SURFACE_SAMPLES, np.random.default_rng(zlib.crc32(key.encode())))
+
+
+def _jaw_window(axes: np.ndarray, widths: np.ndarray) -> np.ndarray:
+    """(B, 15, 2): where the pick reads the object's top between the jaws, for grasps with these
+    closing axes (laid flat) and widths: 5 points along the axis over the opening (the labelled
+    rectangle's, the width + JAW_MARGIN) + 1 cm either side, 3 across it over +-JAW_HALF_WINDOW."""
+    from drake_grasp.niryo.detector import JAW_HALF_WINDOW, JAW_MARGIN
+
+    a = np.asarray(axes, float)[:, :2]
+    a = a / np.maximum(np.linalg.norm(a, axis=1, keepdims=True), 1e-12)
+    b = np.column_stack([-a[:, 1], a[:, 0]])
+    reach = (np.asarray(widths, float) + JAW_MARGIN) / 2 + 0.01
+    along = np.linspace(-1.0, 1.0, 5)[None, :] * reach[:, None]  # (B, 5)
+    across = np.linspace(-JAW_HALF_WINDOW, JAW_HALF_WINDOW, 3)  # (3,)
+    pts = along[:, :, None, None] * a[:, None, None, :] + across[None, None, :, None] * b[:, None, None, :]
+    return pts.reshape(len(a), 15, 2)
+
+
+def tested_grasps(key: str, model: ObjectModel, approach_O) -> AntipodalGrasps:
+    """The pool object's grasp set as the Niryo pick's vertical approach executes it, for an
+    orientation whose downward approach in the object's frame is approach_O (cached)."""
+    from drake_grasp.core.holds import executed_grasps
+    from drake_grasp.niryo.detector import GRASP_DEPTH, TABLE_CLEARANCE
+
+    k = (key, model.name, model.primitives, np.asarray(approach_O, float).tobytes())
+    if k not in _TESTED:
+        _TESTED[k] = executed_grasps(model, grasp_set(key, model), approach_O, _jaw_window, GRASP_DEPTH,
+                                     FINGERTIP_BEYOND_TCP + TABLE_CLEARANCE, lambda w: np.asarray(w) + 0.02)
+    return _TESTED[k]
+
+
+def hold_table_items(pool: dict) -> list:
+    """[(key, model, grasps, approach_O)]: the tables GR-ConvNet's labels need for scenes of `pool`
+    (key -> model, in core.scene.orientations), one per distinct downward approach."""
+    from drake_grasp.core.holds import approach_in_object
+    from drake_grasp.core.scene import orientations, resting_pose
+
+    items = []
+    for key, model in pool.items():
+        seen = set()
+        for rpy in orientations(key, model):
+            d = approach_in_object(resting_pose(model, rpy, 0.0, (0.0, 0.0))[:3, :3])
+            if d.tobytes() not in seen:
+                seen.add(d.tobytes())
+                items.append((key, model, tested_grasps(key, model, d), d))
+    return items
