@@ -337,3 +337,49 @@ def test_grconvnet_tables_test_its_own_grasp_sets_where_the_niryo_pick_closes(tm
     assert by[("grconvnet", "cube@1")]["n_samples"] == 3000 and by[("visuomotor", "cube@1")]["n_samples"] == 400
     assert by[("grconvnet", "cube@1")]["candidates"] > 2 * by[("visuomotor", "cube@1")]["candidates"]
     assert holds.hold_mask(model, tested, d, out).sum() == by[("grconvnet", "cube@1")]["held"]
+
+
+def test_grconvnet_labels_with_holds_leave_out_the_downward_grasps_that_did_not_hold(tmp_path, capsys):
+    """`dataset grconvnet --holds DIR`: the tables must be there first (one line, nothing made);
+    with a table in which no downward candidate held, every rectangle of such a grasp is gone and
+    only the ray-only ones stay; dataset.json records the tables and the command; `--relabel
+    --holds` gives exactly those labels, and `--relabel` alone gives back the plain ones."""
+    import json
+
+    import numpy as np
+
+    from drake_grasp.cli.app import main
+    from drake_grasp.core.holds import candidates
+    from drake_grasp.core.scene import CATALOGUE_SCALES, object_pools
+    from drake_grasp.niryo import holds as nh
+    from drake_grasp.niryo.dataset import data_command, find_samples
+
+    holds, out, plain = tmp_path / "holds", tmp_path / "checked", tmp_path / "plain"
+    cmd = ["dataset", "grconvnet", "--scenes", "6", "--seed", "3", "--objects", "cube", "--workers", "1"]
+    assert main(cmd + ["--out", str(out), "--holds", str(holds)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"error: --holds {holds}: no such folder") and "holds build grconvnet" in err
+    assert err.count("\n") == 1 and not out.exists()
+    seen, unseen = object_pools(CATALOGUE_SCALES, ("cube",))
+    for _key, model, g, d in nh.hold_table_items({**seen, **unseen}):
+        _write_table(holds, model, g, d, np.zeros(len(candidates(g, d)), bool))
+
+    def positives(folder):
+        return {s.name: s.pos_path.read_text() for s in find_samples(folder)}
+
+    assert main(cmd + ["--out", str(plain)]) == 0
+    assert main(cmd + ["--out", str(out), "--holds", str(holds)]) == 0
+    a, b = positives(plain), positives(out)
+    n = {k: v.count("\n") for k, v in a.items()}
+    m = {k: v.count("\n") for k, v in b.items()}
+    assert a.keys() == b.keys() and all(m[k] <= n[k] for k in n) and sum(m.values()) < sum(n.values()) / 2
+    info = json.loads((out / "dataset.json").read_text())
+    assert info["holds"]["dir"] == str(holds) and info["holds"]["tables"] == 1
+    assert data_command(out).endswith(f"--holds {holds}")
+    assert main(cmd + ["--out", str(out)]) == 2  # resuming without the tables it began with is refused
+    assert "holds" in capsys.readouterr().err
+    assert main(["dataset", "grconvnet", "--relabel", "--out", str(plain), "--seed", "3", "--holds", str(holds),
+                 "--workers", "1"]) == 0
+    assert positives(plain) == b and json.loads((plain / "dataset.json").read_text())["holds"] == info["holds"]
+    assert main(["dataset", "grconvnet", "--relabel", "--out", str(plain), "--seed", "3", "--workers", "1"]) == 0
+    assert positives(plain) == a and "holds" not in json.loads((plain / "dataset.json").read_text())

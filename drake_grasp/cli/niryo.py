@@ -395,12 +395,20 @@ def cmd_dataset(args) -> int:
         raise UsageError("--relabel: runs on the local pool from the folder's own dataset.json; drop "
                          + ("--executor ray" if ex["executor"] != "local" else "--objects"))
     objects = tuple(resolve_objects(args.objects, "--objects")) if args.objects else ()
+    hold_check = None
+    if args.holds and not args.relabel:  # the tables, before the folder is made (generate reuses them)
+        from drake_grasp.niryo.dataset import DatasetError, hold_tables
+
+        try:
+            hold_check = hold_tables(args.holds, objects)
+        except DatasetError as e:
+            raise UsageError(str(e)) from None
     output_folder(args.out)  # after every check of the flags: a refused command creates nothing
     if args.relabel:
         from drake_grasp.niryo.dataset import RelabelError, relabel
 
         try:
-            summary = relabel(args.out, args.seed, args.workers)
+            summary = relabel(args.out, args.seed, args.workers, holds_dir=args.holds)
         except RelabelError as e:
             print(f"error: {e}", file=sys.stderr)
             return 2
@@ -413,7 +421,8 @@ def cmd_dataset(args) -> int:
     from drake_grasp.niryo.dataset import DatasetError, generate
 
     try:
-        summary = generate(args.out, args.scenes, args.seed, args.workers, objects=objects, **ex)
+        summary = generate(args.out, args.scenes, args.seed, args.workers, objects=objects, holds_dir=args.holds,
+                           hold_check=hold_check, **ex)
     except DatasetError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -640,6 +649,10 @@ def add_dataset(sub) -> None:
                     help="draw the scenes from these objects only, in their rest poses (catalogue names, object "
                     "library entries or mesh/model files; no unseen split); default the catalogue at three scales "
                     "and the procedural shapes. Add such a folder to training with `train grconvnet --extra-data`")
+    ds.add_argument("--holds", default=None, metavar="DIR",
+                    help="hold tables (`drake-grasp holds build grconvnet --out DIR`): a grasp the Niryo pick would "
+                    "execute straight down is a rectangle only if it held in the gripper-only physics test (grasps "
+                    "executable along the viewing ray only stay unchecked); with --relabel, rewrites the labels so")
     add_executor_args(ds)
     ds.add_argument("--json", action="store_true")
     ds.set_defaults(func=cmd_dataset)

@@ -53,7 +53,7 @@ PLACEMENT_HALF = 0.05
 _WORKER = {}
 
 
-def _worker_init(objects=(), object_sha256=None):
+def _worker_init(objects=(), object_sha256=None, drops=None):
     if object_sha256:
         from drake_grasp.core.library import check_object_hashes
 
@@ -62,6 +62,7 @@ def _worker_init(objects=(), object_sha256=None):
     _WORKER["seen"], _WORKER["unseen"] = list(seen), list(unseen)
     _WORKER["renderer"] = SceneRenderer({**seen, **unseen})
     _WORKER["grasps"] = {}
+    _WORKER["drops"] = drops
 
 
 def _grasps_O(key):
@@ -150,9 +151,11 @@ def grasps_in_world_culled(grasps_W, approach_of, scene, max_axis_tilt_deg: floa
 
 
 def rectangles_for_scene(placed, grasps_of, X_WC, camera, depth, rng, max_per_object=MAX_POSITIVES_PER_OBJECT,
-                         approaches=APPROACHES, culled: bool = True):
+                         approaches=APPROACHES, culled: bool = True, drops=None):
     """Ground-truth rectangles: antipodal grasps executable along one of `approaches` ("ray": the
-    camera's viewing ray through the grasp; "down": straight down), projected into the image."""
+    camera's viewing ray through the grasp; "down": straight down), projected into the image.
+    drops(key, X_WO) -> (N,) bool over grasps_of(key) (niryo.holds.HoldDrops): grasps left out,
+    the downward candidates that did not hold in their hold table."""
     unknown = set(approaches) - {"ray", "down"}
     if unknown or not approaches:
         raise ValueError(f"approaches {approaches!r}: use 'ray' and/or 'down'")
@@ -167,6 +170,8 @@ def rectangles_for_scene(placed, grasps_of, X_WC, camera, depth, rng, max_per_ob
     for p in placed:
         gW = grasps_of(p.key).transformed(p.X_WO)
         keep = np.unique(np.concatenate([executable(gW, directions[a], scene) for a in approaches])).astype(int)
+        if drops is not None:
+            keep = keep[~drops(p.key, p.X_WO)[keep]]
         if max_per_object is not None and len(keep) > max_per_object:
             keep = rng.choice(keep, max_per_object, replace=False)
         for i in keep:
@@ -244,7 +249,7 @@ def _generate_one(args):
     sc = r.scenario
     rng, unseen, placed, X_WC, tilt = _scene(r, seed, i, unseen_fraction)
     rgb, depth = r.render(placed, X_WC, rng, noise=True)
-    rects = rectangles_for_scene(placed, _grasps_O, X_WC, r.camera, depth, rng)
+    rects = rectangles_for_scene(placed, _grasps_O, X_WC, r.camera, depth, rng, drops=_WORKER.get("drops"))
     centre_px = r.camera.project(X_WC.inverse() @ np.array([*sc.workspace.center, 0.0]))
     neg = negatives_for(rects, r.camera, centre_px, rng)
     meta = {
@@ -303,20 +308,24 @@ def data_command(out_dir) -> str | None:
     command = f"drake-grasp dataset grconvnet --out {out_dir} --scenes {info['scenes']} --seed {info['seed']}"
     if info.get("objects"):  # a dataset of given objects (their content hashes are in dataset.json)
         command += " --objects " + " ".join(info["objects"])
+    if info.get("holds"):  # labels from the grasps that held (the tables' SHA-256 is in dataset.json)
+        command += f" --holds {info['holds']['dir']}"
     return command
 
 
-def _record_dataset(out: Path, scenes: int, seed: int, unseen_fraction: float, objects=()) -> None:
-    """Writes dataset.json; refuses to resume a folder begun with another seed, unseen fraction or
-    objects (the scenes would mix two datasets and `relabel` could not replay them)."""
+def _record_dataset(out: Path, scenes: int, seed: int, unseen_fraction: float, objects=(), holds=None) -> None:
+    """Writes dataset.json; refuses to resume a folder begun with another seed, unseen fraction,
+    objects or hold tables (the scenes would mix two datasets and `relabel` could not replay them)."""
     from drake_grasp.core.library import object_hashes
 
     info = dataset_info(out)
     record = {"generator": "drake-grasp dataset grconvnet", "seed": seed, "unseen_fraction": unseen_fraction}
     if objects:  # only when set: a default dataset's record is as before
         record.update(objects=list(objects), object_sha256=object_hashes(objects))
+    if holds:
+        record["holds"] = holds
     if info is not None:
-        for field_ in ("seed", "unseen_fraction", "objects", "object_sha256"):
+        for field_ in ("seed", "unseen_fraction", "objects", "object_sha256", "holds"):
             if info.get(field_) != record.get(field_):
                 raise DatasetError(f"{out / 'dataset.json'}: this folder was begun with {field_} = "
                                    f"{info.get(field_)!r}, not {record.get(field_)!r}; resume it with the same "
@@ -326,18 +335,24 @@ def _record_dataset(out: Path, scenes: int, seed: int, unseen_fraction: float, o
 
 
 def generate(out_dir, scenes: int, seed: int = 0, workers: int = 2, unseen_fraction: float = 0.15,
-             progress: bool = True, objects=(), executor: str = "local", address: str | None = None) -> dict:
+             progress: bool = True, objects=(), executor: str = "local", address: str | None = None,
+             holds_dir=None, hold_check: tuple | None = None) -> dict:
     """Writes `scenes` samples; resumable (existing complete samples are kept; a folder begun with
     another seed is refused with DatasetError). `objects`: the scenes' objects (catalogue names or
     library entries; default the catalogue and procedural shapes), with no unseen split. executor
     "ray": the scenes are rendered by Ray tasks and their files written here by this process (the
-    nodes need not share a filesystem); the folder is the one a local run writes. Returns a summary."""
+    nodes need not share a filesystem); the folder is the one a local run writes. holds_dir: hold
+    tables (`holds build grconvnet`): a downward candidate that did not hold is no rectangle
+    (niryo.holds.HoldDrops; every table the pool needs must be there, checked first: DatasetError;
+    hold_check: what hold_tables returned for these holds_dir and objects, when the caller has
+    already checked). Returns a summary."""
     objects = tuple(objects or ())
     if objects:
         unseen_fraction = 0.0
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    _record_dataset(out, scenes, seed, unseen_fraction, objects)
+    holds, drops = hold_check if holds_dir and hold_check else hold_tables(holds_dir, objects)
+    out.mkdir(parents=True, exist_ok=True)  # after the checks: a refused call creates nothing
+    _record_dataset(out, scenes, seed, unseen_fraction, objects, holds)
     hashes = json.loads((out / "dataset.json").read_text()).get("object_sha256") or {}
     todo = [i for i in range(scenes) if not sample_path(out, i, "camera.json").exists()]
     t0 = time.perf_counter()
@@ -349,7 +364,7 @@ def generate(out_dir, scenes: int, seed: int = 0, workers: int = 2, unseen_fract
         return (f"interrupted: {done} of {scenes} scenes are in {out}; rerun the same command to finish "
                 "(the finished ones are kept)")
 
-    results = _map_scenes(_generate_one, _worker_init, jobs, workers, 4, executor, address, (objects, hashes))
+    results = _map_scenes(_generate_one, _worker_init, jobs, workers, 4, executor, address, (objects, hashes, drops))
     for k, (_, npos, files) in enumerate(interruptible(results, kept), 1):
         if files:
             write_files(out, files)
@@ -371,13 +386,28 @@ class RelabelError(DrakeGraspError, ValueError):
     pass
 
 
-def _relabel_init(objects=()):
+def hold_tables(holds_dir, objects=()) -> tuple[dict | None, object]:
+    """(dataset.json's record of the tables, niryo.holds.HoldDrops), or (None, None) without
+    holds_dir; DatasetError naming what is missing."""
+    if not holds_dir:
+        return None, None
+    from drake_grasp.niryo.holds import check_tables
+
+    seen, unseen = object_pools(SCALES, objects)
+    try:
+        return check_tables(holds_dir, {**seen, **unseen})
+    except ValueError as e:
+        raise DatasetError(str(e)) from None
+
+
+def _relabel_init(objects=(), drops=None):
     import types
 
     seen, unseen = object_pools(SCALES, objects)
     _WORKER["seen"], _WORKER["unseen"] = list(seen), list(unseen)
     _WORKER["renderer"] = types.SimpleNamespace(pool={**seen, **unseen}, scenario=Scenario())
     _WORKER["grasps"] = {}
+    _WORKER["drops"] = drops
 
 
 def _relabel_one(args):
@@ -395,17 +425,19 @@ def _relabel_one(args):
         raise RelabelError(f"{sample_path(out, i, 'd.tiff')}: not a readable depth TIFF")
     camera = CameraModel(**meta["camera"])
     rng = np.random.default_rng([seed, i, 1])
-    rects = rectangles_for_scene(placed, _grasps_O, X_WC, camera, depth, rng, max_per_object)
+    rects = rectangles_for_scene(placed, _grasps_O, X_WC, camera, depth, rng, max_per_object, drops=_WORKER.get("drops"))
     write_cornell(sample_path(out, i, "cpos.txt"), rects)
     write_cornell(sample_path(out, i, "cneg.txt"), negatives_for(rects, camera, meta["workspace_center_px"], rng))
     return i, len(rects)
 
 
 def relabel(out_dir, seed: int = 0, workers: int = 2, unseen_fraction: float = 0.15,
-            max_per_object=MAX_POSITIVES_PER_OBJECT, progress: bool = True) -> dict:
+            max_per_object=MAX_POSITIVES_PER_OBJECT, progress: bool = True, holds_dir=None) -> dict:
     """Rewrites the ground-truth rectangles (cpos/cneg) of a dataset this generator wrote, from its
     saved depth images and the scenes replayed from `seed` (no rendering). Raises RelabelError when a
-    replayed scene differs from the saved one (objects or camera pose)."""
+    replayed scene differs from the saved one (objects or camera pose). holds_dir: from the grasps
+    that held, as generate's (checked first); without it, from every executable grasp (a
+    hold-checked folder is relabelled back). dataset.json records which, once every scene is done."""
     out = Path(out_dir)
     idx = sorted(int(p.name[3:-11]) for p in out.rglob("pcd*camera.json"))
     if not idx:
@@ -415,16 +447,28 @@ def relabel(out_dir, seed: int = 0, workers: int = 2, unseen_fraction: float = 0
     objects = tuple(info.get("objects") or ())
     if objects:  # a dataset of given objects has no unseen split
         unseen_fraction = info.get("unseen_fraction", 0.0)
+    if holds_dir and not info:
+        raise RelabelError(f"{out}: no dataset.json, so the folder could not record its hold tables; write it again "
+                           "with `drake-grasp dataset grconvnet --holds`")
+    try:
+        holds, drops = hold_tables(holds_dir, objects)
+    except DatasetError as e:
+        raise RelabelError(str(e)) from None
     jobs = [(str(out), i, seed, unseen_fraction, max_per_object) for i in idx]
     t0 = time.perf_counter()
     counts = []
-    for k, (_, n) in enumerate(_map_scenes(_relabel_one, _relabel_init, jobs, workers, 8, initargs=(objects,)), 1):
+    for k, (_, n) in enumerate(_map_scenes(_relabel_one, _relabel_init, jobs, workers, 8, initargs=(objects, drops)), 1):
         counts.append(n)
         if progress and (k % 50 == 0 or k == len(jobs)):
             sys.stderr.write(f"\rrelabel: {k}/{len(jobs)} scenes, {k / (time.perf_counter() - t0):.1f}/s   ")
             sys.stderr.flush()
     if progress:
         sys.stderr.write("\n")
+    if info:  # the labels are now what generating the folder with (or without) these tables writes
+        info.pop("holds", None)
+        if holds:
+            info["holds"] = holds
+        (out / "dataset.json").write_text(json.dumps(info))
     return {"out": str(out), "relabelled": len(counts), "wall_s": time.perf_counter() - t0,
             "mean_positives": float(np.mean(counts)), "empty_scenes": int(sum(1 for n in counts if n == 0))}
 

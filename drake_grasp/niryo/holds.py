@@ -17,6 +17,7 @@ the object's extent between the jaws, and the depth image's noise.
 from __future__ import annotations
 
 import zlib
+from pathlib import Path
 
 import numpy as np
 
@@ -79,3 +80,57 @@ def hold_table_items(pool: dict) -> list:
                 seen.add(d.tobytes())
                 items.append((key, model, tested_grasps(key, model, d), d))
     return items
+
+
+class HoldDrops:
+    """Which of an object's grasps `dataset grconvnet --holds` drops: (key, approach) -> (N,) bool
+    over grasp_set, True for a downward candidate that did not hold in its table. A grasp that is
+    no downward candidate in that orientation (executable along the viewing ray only) is kept
+    unchecked: the gripper-only test approaches straight down. Read once from the tables
+    (`check_tables`), so the workers (a local pool or Ray nodes) never read the folder."""
+
+    def __init__(self, drops: dict):
+        self._drops = drops
+
+    def __call__(self, key: str, X_WO) -> np.ndarray:
+        from drake_grasp.core.holds import MissingHoldTable, approach_in_object
+
+        d = approach_in_object(np.asarray(X_WO)[:3, :3])
+        try:
+            return self._drops[(key, d.tobytes())]
+        except KeyError:
+            raise MissingHoldTable(f"{key}: no hold table for the approach {list(d)} (the dataset places objects "
+                                   "in core.scene.orientations, which the tables cover)") from None
+
+
+def check_tables(holds_dir, pool: dict, flag: str = "--holds") -> tuple[dict, HoldDrops]:
+    """Before any work: every table GR-ConvNet's labels need for scenes of `pool` is in holds_dir
+    (ValueError naming the folder, the missing objects and the command that builds them). Returns
+    what dataset.json records of them (folder, table count, SHA-256 of their contents, the test)
+    and the HoldDrops read from them."""
+    import hashlib
+
+    from drake_grasp.core.holds import HoldTest, candidates, hold_mask, table_path
+
+    d = Path(holds_dir)
+    build = f"drake-grasp holds build grconvnet --out {holds_dir}"
+    if not d.is_dir():
+        raise ValueError(f"{flag} {holds_dir}: no such folder; build the tables: {build}")
+    test = HoldTest()
+    items = [it for it in hold_table_items(pool) if len(candidates(it[2], it[3]))]
+    missing = sorted({key for key, m, g, a in items if not table_path(d, m, g, a, test).exists()})
+    if missing:
+        shown = " ".join(missing[:6]) + (f" and {len(missing) - 6} more" if len(missing) > 6 else "")
+        raise ValueError(f"{flag} {holds_dir}: no GR-ConvNet hold tables for {len(missing)} of the pool's {len(pool)} "
+                         f"objects ({shown}); build them: {build}")
+    h = hashlib.sha256()
+    drops = {}
+    for key, m, g, a in sorted(items, key=lambda it: table_path(d, it[1], it[2], it[3], test).name):
+        path = table_path(d, m, g, a, test)
+        h.update(path.name.encode() + path.read_bytes())
+        drop = np.zeros(len(g), dtype=bool)
+        idx = candidates(g, a)
+        drop[idx] = ~hold_mask(m, g, a, d, test)[idx]
+        drops[(key, np.asarray(a, float).tobytes())] = drop
+    record = {"dir": str(holds_dir), "tables": len(items), "sha256": h.hexdigest(), "test": test.as_config()}
+    return record, HoldDrops(drops)
