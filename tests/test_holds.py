@@ -359,6 +359,7 @@ def test_grconvnet_labels_with_holds_leave_out_the_downward_grasps_that_did_not_
     assert main(cmd + ["--out", str(out), "--holds", str(holds)]) == 2
     err = capsys.readouterr().err
     assert err.startswith(f"error: --holds {holds}: no such folder") and "holds build grconvnet" in err
+    assert err.rstrip().endswith("--objects cube")
     assert err.count("\n") == 1 and not out.exists()
     seen, unseen = object_pools(CATALOGUE_SCALES, ("cube",))
     for _key, model, g, d in nh.hold_table_items({**seen, **unseen}):

@@ -395,7 +395,7 @@ def hold_tables(holds_dir, objects=()) -> tuple[dict | None, object]:
 
     seen, unseen = object_pools(SCALES, objects)
     try:
-        return check_tables(holds_dir, {**seen, **unseen})
+        return check_tables(holds_dir, {**seen, **unseen}, objects=objects)
     except ValueError as e:
         raise DatasetError(str(e)) from None
 

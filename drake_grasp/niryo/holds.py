@@ -103,9 +103,10 @@ class HoldDrops:
                                    "in core.scene.orientations, which the tables cover)") from None
 
 
-def check_tables(holds_dir, pool: dict, flag: str = "--holds") -> tuple[dict, HoldDrops]:
+def check_tables(holds_dir, pool: dict, flag: str = "--holds", objects=()) -> tuple[dict, HoldDrops]:
     """Before any work: every table GR-ConvNet's labels need for scenes of `pool` is in holds_dir
-    (ValueError naming the folder, the missing objects and the command that builds them). Returns
+    (ValueError naming the folder, the missing objects and the command that builds them: with
+    `objects`, the dataset's --objects, for those alone). Returns
     what dataset.json records of them (folder, table count, SHA-256 of their contents, the test)
     and the HoldDrops read from them."""
     import hashlib
@@ -113,18 +114,19 @@ def check_tables(holds_dir, pool: dict, flag: str = "--holds") -> tuple[dict, Ho
     from drake_grasp.core.holds import HoldTest, candidates, hold_mask, table_path
 
     d = Path(holds_dir)
-    build = f"drake-grasp holds build grconvnet --out {holds_dir}"
+    build = f"drake-grasp holds build grconvnet --out {holds_dir}" + (" --objects " + " ".join(objects) if objects else "")
     if not d.is_dir():
         raise ValueError(f"{flag} {holds_dir}: no such folder; build the tables: {build}")
     test = HoldTest()
-    items = [it for it in hold_table_items(pool) if len(candidates(it[2], it[3]))]
+    every = hold_table_items(pool)
+    drops = {(key, np.asarray(a, float).tobytes()): np.zeros(len(g), dtype=bool) for key, _m, g, a in every}
+    items = [it for it in every if len(candidates(it[2], it[3]))]  # an orientation with no candidate needs no file
     missing = sorted({key for key, m, g, a in items if not table_path(d, m, g, a, test).exists()})
     if missing:
         shown = " ".join(missing[:6]) + (f" and {len(missing) - 6} more" if len(missing) > 6 else "")
         raise ValueError(f"{flag} {holds_dir}: no GR-ConvNet hold tables for {len(missing)} of the pool's {len(pool)} "
                          f"objects ({shown}); build them: {build}")
     h = hashlib.sha256()
-    drops = {}
     for key, m, g, a in sorted(items, key=lambda it: table_path(d, it[1], it[2], it[3], test).name):
         path = table_path(d, m, g, a, test)
         h.update(path.name.encode() + path.read_bytes())
