@@ -7,7 +7,8 @@ held: the visuomotor labels' grasp sets (400 surface samples, where the trial's 
 or GR-ConvNet's (niryo.holds: 3000 samples, where the Niryo pick's vertical approach closes). The
 tables are cached files in --out (one per object x approach, named by what decides them), so a
 rerun builds only what is missing, and an interrupted build keeps every finished table.
-`dataset visuomotor --holds DIR` then labels with the grasps that held.
+`dataset visuomotor --holds DIR` and `dataset grconvnet --holds DIR` then label with the grasps
+that held.
 """
 
 from __future__ import annotations
