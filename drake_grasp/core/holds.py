@@ -359,6 +359,22 @@ def approach_in_object(R_WO) -> np.ndarray:
     return np.round(d / np.linalg.norm(d), 6) + 0.0  # + 0.0: no negative zeros in the key
 
 
+def pool_approaches(pool: dict) -> list:
+    """[(key, model, approach_O)]: each pool object's distinct downward approaches over the
+    orientations a dataset places it in (core.scene.orientations), one hold table each."""
+    from drake_grasp.core.scene import orientations, resting_pose
+
+    out = []
+    for key, model in pool.items():
+        seen = set()
+        for rpy in orientations(key, model):
+            d = approach_in_object(resting_pose(model, rpy, 0.0, (0.0, 0.0))[:3, :3])
+            if d.tobytes() not in seen:
+                seen.add(d.tobytes())
+                out.append((key, model, d))
+    return out
+
+
 def candidates(grasps, approach_O, max_axis_tilt_deg: float = MAX_AXIS_TILT_DEG) -> np.ndarray:
     """Indices of the grasps a gripper approaching along approach_O can close on: closing axis within
     max_axis_tilt_deg of perpendicular to the approach (what grasps_in_world checks first)."""

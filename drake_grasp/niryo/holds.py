@@ -67,19 +67,10 @@ def tested_grasps(key: str, model: ObjectModel, approach_O) -> AntipodalGrasps:
 
 def hold_table_items(pool: dict) -> list:
     """[(key, model, grasps, approach_O)]: the tables GR-ConvNet's labels need for scenes of `pool`
-    (key -> model, in core.scene.orientations), one per distinct downward approach."""
-    from drake_grasp.core.holds import approach_in_object
-    from drake_grasp.core.scene import orientations, resting_pose
+    (key -> model), one per distinct downward approach (core.holds.pool_approaches)."""
+    from drake_grasp.core.holds import pool_approaches
 
-    items = []
-    for key, model in pool.items():
-        seen = set()
-        for rpy in orientations(key, model):
-            d = approach_in_object(resting_pose(model, rpy, 0.0, (0.0, 0.0))[:3, :3])
-            if d.tobytes() not in seen:
-                seen.add(d.tobytes())
-                items.append((key, model, tested_grasps(key, model, d), d))
-    return items
+    return [(key, model, tested_grasps(key, model, d), d) for key, model, d in pool_approaches(pool)]
 
 
 class HoldDrops:

@@ -130,16 +130,7 @@ def tested_grasps(model: ObjectModel, approach_O, n_samples: int = 400, height: 
 
 def hold_table_items(pool: dict, n_samples: int = 400, height: str = "centre") -> list:
     """[(key, model, grasps, approach_O)]: every table HoldChecked reads for scenes of `pool` (key ->
-    model; core.scene.orientations gives each key's orientations), one per distinct approach."""
-    from drake_grasp.core.holds import approach_in_object
-    from drake_grasp.core.scene import orientations, resting_pose
+    model), one per distinct downward approach (core.holds.pool_approaches)."""
+    from drake_grasp.core.holds import pool_approaches
 
-    items = []
-    for key, model in pool.items():
-        seen = set()
-        for rpy in orientations(key, model):
-            d = approach_in_object(resting_pose(model, rpy, 0.0, (0.0, 0.0))[:3, :3])
-            if d.tobytes() not in seen:
-                seen.add(d.tobytes())
-                items.append((key, model, tested_grasps(model, d, n_samples, height), d))
-    return items
+    return [(key, model, tested_grasps(model, d, n_samples, height), d) for key, model, d in pool_approaches(pool)]
