@@ -497,3 +497,29 @@ def test_every_shipped_network_has_a_card_and_loads_as_a_state_dict():
         card = w.with_suffix(".md").read_text()
         assert "drake-grasp train" in card and "held-out" in card.lower(), w
         assert isinstance(loaders[meta["architecture"]](w), torch.nn.Module), w
+
+
+def test_card_of_hold_checked_data_says_so_and_remeasures_on_its_own_data(tmp_path, monkeypatch):
+    """A card whose data folder was collected with --holds names the hold tables (folder, count, hash) its
+    labels kept grasps from, and its re-measure command reads that folder, not data/visuomotor."""
+    from drake_grasp.visuomotor.card import write_costtogo_card
+
+    monkeypatch.chdir(tmp_path)
+    data = tmp_path / "data" / "vm_holds"
+    data.mkdir(parents=True)
+    holds = {"dir": "results/holds", "height": "executed", "tables": 268, "sha256": "ab" * 32}
+    (data / "collection.json").write_text(json.dumps(
+        {"command": "drake-grasp dataset visuomotor --out data/vm_holds --holds results/holds", "holds": holds}))
+    (tmp_path / "models").mkdir()
+    w = tmp_path / "models" / "net.pt"
+    save_model(CostToGoNet(CostToGoConfig()), w)
+    meta = {"config": {"conv1": 32, "conv2": 32, "hidden": 256}, "data": "data/vm_holds", "images": 8,
+            "metric_version": 2, "command": "drake-grasp train visuomotor --data data/vm_holds"}
+    w.with_suffix(".json").write_text(json.dumps(meta))
+    card = write_costtogo_card(w).read_text()
+    assert "held in the gripper-only physics test" in card and "268 hold tables in results/holds" in card
+    assert "sha256 abababababababab" in card
+    assert "--data data/vm_holds --weights models/net.pt" in card
+    meta["data"] = "data/plain"
+    w.with_suffix(".json").write_text(json.dumps(meta))
+    assert "held in the" not in write_costtogo_card(w).read_text()

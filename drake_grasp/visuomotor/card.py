@@ -50,7 +50,13 @@ def write_costtogo_card(weights, data_command: str = COSTTOGO_DATA_COMMAND) -> P
 
     img, obj = meta.get("image_wise", {}), meta.get("object_wise", {})
     onpolicy_data, onpolicy_rows, init = "", "", ""
-    data_command = _collection(meta.get("data", "")).get("command") or data_command
+    collection = _collection(meta.get("data", ""))
+    data_command = collection.get("command") or data_command
+    holds = collection.get("holds")
+    truth = ("on the complete geometry, executable straight down" if not holds else
+             f"on the complete geometry, executable straight down, and kept only where the grasp held in the "
+             f"gripper-only physics test (`core.holds`: close, lift, the ±140° turn), at the {holds['height']} height "
+             f"({holds['tables']} hold tables in {holds['dir']}, sha256 {holds['sha256'][:16]})")
     for e in meta.get("extra_data", []):
         c = _collection(e["data"])
         d = e.get("held_out") or e.get("on_policy") or {}
@@ -101,7 +107,7 @@ leads to, to the closest true grasp (`drake_grasp/visuomotor/cost.py`, cost metr
 Simulated 64x64 wrist depth images only (RealSense-like noise), {meta.get('images')} images with 10
 labelled offsets each: 1 object or clutter of 2-6 (the five catalogue objects at three scales and
 procedural shapes in eight categories), camera 12-42 cm above an object; labels from antipodal grasps
-on the complete geometry, executable straight down.
+{truth}.
 
     {data_command}
 {old_labels}{onpolicy_data}
@@ -122,7 +128,7 @@ epoch {meta.get('best_epoch')} by L1 on a validation slice (5 %) of the training
 | image-wise (held-out scenes of seen shapes) | {cm(img)} | {pct(img)} | {img.get('images')} |
 | object-wise (scenes of shapes never seen in training) | {cm(obj)} | {pct(obj)} | {obj.get('images')} |
 {onpolicy_rows}
-Re-measure: `drake-grasp eval visuomotor --data data/visuomotor --weights {weights} --json`
+Re-measure: `drake-grasp eval visuomotor --data {meta.get('data') or 'data/visuomotor'} --weights {weights} --json`
 """
     card = weights.with_suffix(".md")
     card.write_text(text)
