@@ -384,3 +384,35 @@ def test_grconvnet_labels_with_holds_leave_out_the_downward_grasps_that_did_not_
     assert positives(plain) == b and json.loads((plain / "dataset.json").read_text())["holds"] == info["holds"]
     assert main(["dataset", "grconvnet", "--relabel", "--out", str(plain), "--seed", "3", "--workers", "1"]) == 0
     assert positives(plain) == a and "holds" not in json.loads((plain / "dataset.json").read_text())
+
+
+def test_stops_reports_a_scene_object_by_object_where_one_settled_off_its_tables():
+    """analysis.stops: an object with no table in its settled pose counts as unknown, not as a reason to drop
+    the scene's other objects' holds (before, one such object voided the whole scene)."""
+    import numpy as np
+
+    from drake_grasp.core.holds import MissingHoldTable
+    from drake_grasp.visuomotor.analysis.stops import _TabledOnly
+    from drake_grasp.visuomotor.cost import object_grasps, true_grasps
+
+    cube, sphere = get_object("cube"), get_object("sphere")
+
+    class Checked:  # the cube has a table that says every grasp held; the sphere has none
+        n_samples = 400
+
+        def mask(self, model, X_WO):
+            if model.name == "sphere":
+                raise MissingHoldTable("sphere: no table")
+            return np.ones(len(object_grasps(model, 400)), dtype=bool)
+
+    X_cube, X_sphere = np.eye(4), np.eye(4)
+    X_cube[:3, 3] = [0.0, 0.0, 0.025]
+    X_sphere[:3, 3] = [0.2, 0.0, 0.03]
+    scene = [(cube, X_cube), (sphere, X_sphere)]
+    tabled = _TabledOnly(Checked())
+    held = true_grasps(scene, holds=tabled)
+    every = true_grasps(scene)
+    assert tabled.untabled == {"sphere"}
+    assert len(held) == len(every.of_object(0)) > 0 and set(held.object_index) == {0}
+    with pytest.raises(MissingHoldTable):  # the plain check still refuses the scene as a whole
+        true_grasps(scene, holds=Checked())

@@ -11,9 +11,11 @@ the same whatever follows it, so this reads the failures of a stored campaign wi
 the loop (default: the files in models/ that drove the stored campaign, by the SHA-256s its config
 records; others change the approach, and a note says so). --holds DIR (hold tables, `drake-grasp
 holds build visuomotor`): also whether that closest true grasp held in the gripper-only physics
-test, and the distance to the closest one that held.
+test, and the distance to the closest one that held (--hold-height: which tables, default executed).
+An object that settled more than 5 degrees from every tabled orientation has no table: a stop whose
+closest true grasp is on it is reported without a hold, and its grasps are left out of "closest held".
 
-    python -m drake_grasp.visuomotor.analysis.stops --store results/visuomotor_m2h2 --scenario single --trials all --object drill@1 --holds data/holds
+    python -m drake_grasp.visuomotor.analysis.stops --store results/visuomotor_m2h2 --scenario single --trials all --object drill@1 --holds results/holds
 """
 
 from __future__ import annotations
@@ -25,13 +27,31 @@ import multiprocessing as mp
 import numpy as np
 
 from drake_grasp.visuomotor.analysis.replay import replay_parser, replay_specs, stored_trials
-from drake_grasp.visuomotor.cost import hand_distance, true_grasps, wrap_half_turn
+from drake_grasp.visuomotor.cost import hand_distance, object_grasps, true_grasps, wrap_half_turn
 from drake_grasp.visuomotor.holdtruth import HoldChecked
 from drake_grasp.visuomotor.policies import network_cost
 from drake_grasp.visuomotor.trial import build_visuomotor_diagram, default_model, failure_kind, simulate_trial
 
 
-def stop_error(spec, holds_dir=None) -> tuple[int, dict | None]:
+class _TabledOnly:
+    """HoldChecked for a scene whose objects may have settled away from every tabled orientation: such an
+    object's grasps count as not held (so the closest held grasp is among the tabled objects) and its name is
+    kept in `untabled`, so a stop whose closest true grasp is on it is reported as unknown, not as not held."""
+
+    def __init__(self, checked: HoldChecked):
+        self.checked, self.untabled = checked, set()
+
+    def mask(self, model, X_WO) -> np.ndarray:
+        from drake_grasp.core.holds import MissingHoldTable
+
+        try:
+            return self.checked.mask(model, X_WO)
+        except MissingHoldTable:
+            self.untabled.add(model.name)
+            return np.zeros(len(object_grasps(model, self.checked.n_samples)), dtype=bool)
+
+
+def stop_error(spec, holds_dir=None, hold_height: str = "executed") -> tuple[int, dict | None]:
     """The trial's stop against the closest true grasp of the scene then (None: no true grasp left);
     with holds_dir, whether that grasp held and the distance to the closest that did."""
     # torch in the workers only: one thread each (the pool is the parallelism)
@@ -43,20 +63,19 @@ def stop_error(spec, holds_dir=None) -> tuple[int, dict | None]:
     system = build_visuomotor_diagram(spec, model, observe=last.append)
     stop = simulate_trial(system, approach_only=True).stop
     G = stop.truth
-    held = None
+    held, untabled = None, set()
     if holds_dir is not None:  # the scene where the approach ended, as stop.truth was taken
-        from drake_grasp.core.holds import MissingHoldTable
-
-        try:
-            held = true_grasps(system.scene_now(system.context), holds=HoldChecked(holds_dir)).poses
-        except MissingHoldTable:  # an object without tables: said as "-"
-            held = None
+        tabled = _TabledOnly(HoldChecked(holds_dir, height=hold_height))
+        held = true_grasps(system.scene_now(system.context), holds=tabled).poses
+        untabled = tabled.untabled
     if len(G) == 0:
         return spec.trial, None
     h = stop.hand
     d = hand_distance(h[None], G.poses)[0]
     k = int(np.argmin(d))
     g = G.poses[k]
+    if system.placed[G.object_index[k]].model.name in untabled:
+        held = None  # the closest true grasp's object has no table in its settled pose: said as "-"
     e = h[:2] - g[:2]
     a = np.array([math.cos(g[2]), math.sin(g[2])])
     # the cost of staying put in the last image the policy was given
@@ -74,6 +93,8 @@ def stop_error(spec, holds_dir=None) -> tuple[int, dict | None]:
 def main(argv=None):
     ap = replay_parser(__doc__, "results/visuomotor_m2h2")
     ap.add_argument("--holds", default=None, metavar="DIR", help="hold tables: did the closest true grasp hold?")
+    ap.add_argument("--hold-height", choices=("executed", "centre"), default="executed",
+                    help="with --holds: which tables (holds build --height; default executed, as dataset --holds)")
     ap.add_argument("--object", default=None, metavar="KEY", help="only the stored trials with this object in "
                     "their scene (a pool key, e.g. drill@1)")
     args = ap.parse_args(argv)
@@ -82,7 +103,7 @@ def main(argv=None):
     if args.object:
         trials = [t for t in trials if args.object in recs.get(t, {}).get("objects", ())]
     with mp.get_context("spawn").Pool(args.workers) as pool:
-        out = sorted(pool.imap_unordered(functools.partial(stop_error, holds_dir=args.holds), [specs[t] for t in trials]))
+        out = sorted(pool.imap_unordered(functools.partial(stop_error, holds_dir=args.holds, hold_height=args.hold_height), [specs[t] for t in trials]))
     print(f"{'trial':>5} {'stored outcome':<18} {'distance':>8} {'across':>7} {'along':>7} {'yaw':>5} {'predicted':>9}  object")
     for t, o in out:
         kind = "held" if recs.get(t, {}).get("success") else (failure_kind(recs[t]) if t in recs else "-")
