@@ -1,0 +1,103 @@
+"""Do nearby grasps hold alike? If they do, a hold table could test one grasp of each small cluster
+and give its label to the rest: this measures, on the visuomotor tables already built, how often
+that label would be wrong, and counts how many grasps GR-ConvNet's tables would then need to test.
+
+For each built executed-height table (400 surface samples an object), the candidates are clustered
+greedily (seeded order): a grasp not yet in a cluster starts one, and takes every unclustered grasp
+whose closing point is within R of its own and whose closing axis is within A of its own (sign
+ignored). Each member gets its representative's label; "error" is the share of members (the
+representatives excluded) whose own label differs. The same clustering is then counted on
+GR-ConvNet's grasp sets (3,000 surface samples, as niryo.holds tests them). Reads tables only; no
+physics. About two minutes on one core.
+
+    python benchmarks/hold_neighbours.py --holds results/holds        # writes benchmarks/hold_neighbours.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from drake_grasp.core.holds import candidates, table_path
+from drake_grasp.core.scene import CATALOGUE_SCALES, object_pools
+from drake_grasp.visuomotor.holdtruth import hold_table_items
+
+RADII_M = (0.002, 0.004, 0.006)
+ANGLES_DEG = (5.0, 10.0, 15.0)
+
+
+def clusters(center: np.ndarray, axis: np.ndarray, radius: float, angle_deg: float, seed: int = 0) -> np.ndarray:
+    """(N,) index of each grasp's representative (greedy, in a seeded random order)."""
+    n = len(center)
+    rep = np.full(n, -1)
+    cos_a = math.cos(math.radians(angle_deg))
+    for i in np.random.default_rng(seed).permutation(n):
+        if rep[i] >= 0:
+            continue
+        free = rep < 0
+        near = free & (np.linalg.norm(center - center[i], axis=1) <= radius) & (np.abs(axis @ axis[i]) >= cos_a)
+        rep[near] = i
+    return rep
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--holds", default="results/holds", help="a folder of visuomotor executed-height hold tables")
+    ap.add_argument("--out", default="benchmarks/hold_neighbours.json")
+    ap.add_argument("--skip-grconvnet", action="store_true", help="only the visuomotor tables' errors")
+    args = ap.parse_args(argv)
+    seen, unseen = object_pools(CATALOGUE_SCALES)
+    pool = {**seen, **unseen}
+    tables = []
+    for key, model, g, d in hold_table_items(pool, height="executed"):
+        path = table_path(args.holds, model, g, d)
+        if not path.exists():
+            continue
+        idx = candidates(g, d)
+        with np.load(path) as z:
+            tables.append((key, g.center[idx], g.axis[idx], z["held"].astype(bool)))
+    n_grasps = sum(len(t[3]) for t in tables)
+    print(f"{len(tables)} visuomotor tables found in {args.holds}, {n_grasps} grasps, "
+          f"{100 * np.mean(np.concatenate([t[3] for t in tables])):.1f} % held")
+    rows = []
+    for r in RADII_M:
+        for a in ANGLES_DEG:
+            reps = members = wrong = 0
+            for _, c, ax, held in tables:
+                rep = clusters(c, ax, r, a)
+                m = rep != np.arange(len(rep))
+                reps += int((~m).sum())
+                members += int(m.sum())
+                wrong += int((held[m] != held[rep[m]]).sum())
+            rows.append({"radius_m": r, "angle_deg": a, "visuomotor_tested": reps, "visuomotor_grasps": n_grasps,
+                         "members": members, "wrong": wrong,
+                         "error_of_all": wrong / n_grasps if n_grasps else float("nan")})
+            print(f"R {1000 * r:.0f} mm, A {a:.0f} deg: visuomotor tests {reps} of {n_grasps} "
+                  f"({n_grasps / max(reps, 1):.2f}x fewer), {wrong} of {members} members labelled wrong "
+                  f"({100 * wrong / n_grasps:.2f} % of all grasps)", flush=True)
+    if not args.skip_grconvnet:
+        from drake_grasp.niryo.holds import hold_table_items as grconvnet_items
+
+        items = grconvnet_items(pool)
+        sets = []
+        for _, _, g, d in items:
+            idx = candidates(g, d)
+            sets.append((g.center[idx], g.axis[idx]))
+        total = sum(len(c) for c, _ in sets)
+        for row in rows:
+            row["grconvnet_grasps"] = total
+            row["grconvnet_tested"] = sum(int((clusters(c, ax, row["radius_m"], row["angle_deg"])
+                                               == np.arange(len(c))).sum()) for c, ax in sets)
+            print(f"R {1000 * row['radius_m']:.0f} mm, A {row['angle_deg']:.0f} deg: GR-ConvNet tests "
+                  f"{row['grconvnet_tested']} of {total} ({total / max(row['grconvnet_tested'], 1):.1f}x fewer)",
+                  flush=True)
+    Path(args.out).write_text(json.dumps({"holds": args.holds, "tables": len(tables), "rows": rows}, indent=2))
+    print(args.out)
+
+
+if __name__ == "__main__":
+    main()
