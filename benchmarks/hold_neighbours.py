@@ -8,9 +8,11 @@ whose closing point is within R of its own and whose closing axis is within A of
 ignored). Each member gets its representative's label; "error" is the share of members (the
 representatives excluded) whose own label differs. The same clustering is then counted on
 GR-ConvNet's grasp sets (3,000 surface samples, as niryo.holds tests them). Reads tables only; no
-physics. About two minutes on one core.
+physics. The visuomotor part took 78 s on one core (2026-12-22, --skip-grconvnet); the GR-ConvNet
+count has not been run to the end.
 
-    python benchmarks/hold_neighbours.py --holds results/holds        # writes benchmarks/hold_neighbours.json
+    python benchmarks/hold_neighbours.py --holds results/holds                   # writes benchmarks/hold_neighbours.json
+    python benchmarks/hold_neighbours.py --holds results/holds --skip-grconvnet  # the committed JSON
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from drake_grasp.core.holds import candidates, table_path
+from drake_grasp.core.holds import MissingHoldTable, candidates, hold_mask
 from drake_grasp.core.scene import CATALOGUE_SCALES, object_pools
 from drake_grasp.visuomotor.holdtruth import hold_table_items
 
@@ -53,21 +55,22 @@ def main(argv=None):
     seen, unseen = object_pools(CATALOGUE_SCALES)
     pool = {**seen, **unseen}
     tables = []
-    for key, model, g, d in hold_table_items(pool, height="executed"):
-        path = table_path(args.holds, model, g, d)
-        if not path.exists():
-            continue
+    for _, model, g, d in hold_table_items(pool, height="executed"):
         idx = candidates(g, d)
-        with np.load(path) as z:
-            tables.append((key, g.center[idx], g.axis[idx], z["held"].astype(bool)))
-    n_grasps = sum(len(t[3]) for t in tables)
+        try:
+            held = hold_mask(model, g, d, args.holds)[idx]
+        except MissingHoldTable:
+            continue
+        if len(idx):
+            tables.append((g.center[idx], g.axis[idx], held))
+    n_grasps = sum(len(held) for _, _, held in tables)
     print(f"{len(tables)} visuomotor tables found in {args.holds}, {n_grasps} grasps, "
-          f"{100 * np.mean(np.concatenate([t[3] for t in tables])):.1f} % held")
+          f"{100 * np.mean(np.concatenate([held for _, _, held in tables])):.1f} % held")
     rows = []
     for r in RADII_M:
         for a in ANGLES_DEG:
             reps = members = wrong = 0
-            for _, c, ax, held in tables:
+            for c, ax, held in tables:
                 rep = clusters(c, ax, r, a)
                 m = rep != np.arange(len(rep))
                 reps += int((~m).sum())

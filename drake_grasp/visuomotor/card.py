@@ -53,10 +53,10 @@ def write_costtogo_card(weights, data_command: str = COSTTOGO_DATA_COMMAND) -> P
     collection = _collection(meta.get("data", ""))
     data_command = collection.get("command") or data_command
     holds = collection.get("holds")
-    truth = ("on the complete geometry, executable straight down" if not holds else
-             f"on the complete geometry, executable straight down, and kept only where the grasp held in the "
-             f"gripper-only physics test (`core.holds`: close, lift, the ±140° turn), at the {holds['height']} height "
-             f"({holds['tables']} hold tables in {holds['dir']}, sha256 {holds['sha256'][:16]})")
+    truth = "on the complete geometry, executable straight down" + (
+        f", and kept only where the grasp held in the gripper-only physics test (`core.holds`: close, lift, the "
+        f"±140° turn), at the {holds['height']} height ({holds['tables']} hold tables in {holds['dir']}, sha256 "
+        f"{holds['sha256'][:16]})" if holds else "")
     for e in meta.get("extra_data", []):
         c = _collection(e["data"])
         d = e.get("held_out") or e.get("on_policy") or {}
