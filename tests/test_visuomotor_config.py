@@ -129,3 +129,26 @@ def test_the_canonical_stores_campaigns_are_todays_default_campaigns(tmp_path):
     specs = visuomotor_specs("single", "gpd", 400)
     recs = run_campaign(specs, tmp_path, workers=1, resume=True, progress=False)
     assert len(recs) == 400
+
+
+def test_the_protocol_checks_its_flags_before_any_trial_and_says_how_to_go_on(tmp_path, capsys, monkeypatch):
+    from drake_grasp.core.store import Interrupted
+    from drake_grasp.visuomotor import protocol
+
+    out = tmp_path / "run"
+    small = ["--trials", "1", "--scenarios", "single", "--methods", "ctr", "--noise", "off", "--out", str(out)]
+    assert protocol.main(["--config", str(tmp_path / "missing.yaml")] + small) == 2
+    assert capsys.readouterr().err.strip() == f"error: --config {tmp_path / 'missing.yaml'}: No such file or directory"
+    assert protocol.main(["--weights", str(tmp_path / "none.pt")] + small) == 2
+    assert capsys.readouterr().err.strip() == f"error: weights file not found: {tmp_path / 'none.pt'}"
+    assert not out.exists()  # refused before the folder was made
+
+    def stop(specs, out_dir, **kw):
+        raise Interrupted("interrupted: ...; rerun the same command with --resume to finish",
+                          stored=3, total=400, campaign="visuomotor/single/ctr/clean", out=out_dir)
+
+    monkeypatch.setattr(protocol, "run_campaign", stop)
+    assert protocol.main(small) == 130
+    err = capsys.readouterr().err.strip()
+    assert err == (f"interrupted: 3 of 400 trials of visuomotor/single/ctr/clean are stored in {out}; rerun the "
+                   "same command to go on (finished trials and campaigns are kept)")  # the protocol has no --resume

@@ -41,7 +41,14 @@ class StoreError(DrakeGraspError, RuntimeError):
 
 
 class Interrupted(DrakeGraspError):
-    """A campaign stopped by SIGINT or SIGTERM: every finished trial is stored."""
+    """A campaign stopped by SIGINT or SIGTERM: every finished trial is stored.
+
+    `stored`, `total`, `campaign` and `out` say what is kept, for a caller (such as the visuomotor
+    protocol, which always resumes) that words the way on differently from the message."""
+
+    def __init__(self, message: str, stored: int = 0, total: int = 0, campaign: str = "", out=None):
+        super().__init__(message)
+        self.stored, self.total, self.campaign, self.out = stored, total, campaign, out
 
 
 def _as_stored(config: dict) -> dict:
@@ -337,7 +344,8 @@ def _run(store, out, name, config, specs, fn, workers, resume, progress, serial_
         if progress:
             sys.stderr.write("\n")
         raise Interrupted(f"interrupted: {stored} of {len(specs)} trials of {name} are stored in {out}; "
-                          "rerun the same command with --resume to finish") from None
+                          "rerun the same command with --resume to finish",
+                          stored=stored, total=len(specs), campaign=name, out=out) from None
     finally:
         ex.close()
     if progress and todo:

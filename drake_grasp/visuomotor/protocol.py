@@ -15,15 +15,19 @@ campaign: success rate [95 % Wilson], mean final distance, wall time.
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from dataclasses import replace
 
+from drake_grasp.core.errors import DrakeGraspError
+from drake_grasp.core.store import Interrupted
 from drake_grasp.visuomotor.config import METHODS, NETWORK_METHODS, SCENARIOS, load_config
 from drake_grasp.visuomotor.report import make_report
 from drake_grasp.visuomotor.trial import run_campaign, summarise, visuomotor_specs
 
 
-def main(argv=None):
+def main(argv=None) -> int:
+    """Runs the protocol; Ctrl-C or SIGTERM stops it with one line saying what is kept (exit 130)."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--config", default=None, help="a VisuomotorConfig YAML file (default: the defaults)")
     ap.add_argument("--trials", type=int, default=400)
@@ -45,7 +49,30 @@ def main(argv=None):
     ap.add_argument("--reuse", nargs="+", default=[], metavar="DIR",
                     help="results folders to copy a campaign's trials from where they ran it with the same config")
     args = ap.parse_args(argv)
-    config = load_config(args.config, iterations=args.iterations)
+    try:  # every check before the first trial: the config file, then every campaign's specs (weights)
+        config = load_config(args.config, iterations=args.iterations)
+        campaigns = _campaigns(args, config)
+    except OSError as e:
+        print(f"error: --config {args.config}: {e.strerror or e}", file=sys.stderr)
+        return 2
+    except ValueError as e:  # the message names the file (config or weights) and the problem
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    try:
+        _run(args, campaigns)
+    except Interrupted as e:  # the protocol always resumes: no --resume flag to name
+        print(f"interrupted: {e.stored} of {e.total} trials of {e.campaign} are stored in {e.out}; "
+              "rerun the same command to go on (finished trials and campaigns are kept)", file=sys.stderr)
+        return 130
+    except DrakeGraspError as e:  # a refused results folder or weights file: one line
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
+def _campaigns(args, config) -> list:
+    """(scenario, method, noise, specs) of every campaign asked for, in the order they run."""
+    out = []
     for sc in args.scenarios:
         for noise in args.noise:
             for m in args.methods:
@@ -53,17 +80,23 @@ def main(argv=None):
                 specs = visuomotor_specs(sc, m, args.trials, args.seed, config.iterations, noise == "on",
                                          args.weights if net else None,
                                          config=config if net else replace(config, weights=()))
-                t0 = time.perf_counter()
-                recs = run_campaign(specs, args.out, workers=args.workers, resume=True, retry_errors=args.retry_errors,
-                                    reuse=args.reuse, executor=args.executor, address=args.address)
-                s = summarise(recs)
-                lo, hi = s["success_rate_ci95"]
-                print(f"{sc:<15}{m:<8} noise {noise:<4} {s['successes']:>4}/{s['trials']:<4} "
-                      f"{100 * s['success_rate']:5.1f} % [{100 * lo:5.1f}, {100 * hi:5.1f}]  final distance "
-                      f"{100 * (s['mean_final_distance_m'] or 0):.2f} cm  errors {s['errors']}  retried {s['physics_retries']}  "
-                      f"{(time.perf_counter() - t0) / 60:.1f} min", flush=True)
+                out.append((sc, m, noise, specs))
+    return out
+
+
+def _run(args, campaigns) -> None:
+    for sc, m, noise, specs in campaigns:
+        t0 = time.perf_counter()
+        recs = run_campaign(specs, args.out, workers=args.workers, resume=True, retry_errors=args.retry_errors,
+                            reuse=args.reuse, executor=args.executor, address=args.address)
+        s = summarise(recs)
+        lo, hi = s["success_rate_ci95"]
+        print(f"{sc:<15}{m:<8} noise {noise:<4} {s['successes']:>4}/{s['trials']:<4} "
+              f"{100 * s['success_rate']:5.1f} % [{100 * lo:5.1f}, {100 * hi:5.1f}]  final distance "
+              f"{100 * (s['mean_final_distance_m'] or 0):.2f} cm  errors {s['errors']}  retried {s['physics_retries']}  "
+              f"{(time.perf_counter() - t0) / 60:.1f} min", flush=True)
     print("\n".join(make_report(args.out)["files"]))
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())
