@@ -3,9 +3,9 @@ and give its label to the rest: this measures, on the visuomotor tables already 
 that label would be wrong, and counts how many grasps GR-ConvNet's tables would then need to test.
 
 For each built executed-height table (400 surface samples an object), the candidates are clustered
-greedily (seeded order): a grasp not yet in a cluster starts one, and takes every unclustered grasp
-whose closing point is within R of its own and whose closing axis is within A of its own (sign
-ignored). Each member gets its representative's label; "error" is the share of members (the
+as a sharing table's build groups them (core.holds.share_groups, greedy in a seeded order): a grasp
+not yet in a cluster starts one, and takes every unclustered grasp whose closing point is within R
+of its own and whose closing axis is within A of its own (sign ignored). Each member gets its representative's label; "error" is the share of members (the
 representatives excluded) whose own label differs. The same clustering is then counted on
 GR-ConvNet's grasp sets (3,000 surface samples, as niryo.holds tests them). Reads tables only; no
 physics. The visuomotor part took 78 s on one core (2026-12-22, --skip-grconvnet); the GR-ConvNet
@@ -19,31 +19,16 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 from pathlib import Path
 
 import numpy as np
 
-from drake_grasp.core.holds import MissingHoldTable, candidates, hold_mask
+from drake_grasp.core.holds import MissingHoldTable, candidates, hold_mask, share_groups
 from drake_grasp.core.scene import CATALOGUE_SCALES, object_pools
 from drake_grasp.visuomotor.holdtruth import hold_table_items
 
 RADII_M = (0.002, 0.004, 0.006)
 ANGLES_DEG = (5.0, 10.0, 15.0)
-
-
-def clusters(center: np.ndarray, axis: np.ndarray, radius: float, angle_deg: float, seed: int = 0) -> np.ndarray:
-    """(N,) index of each grasp's representative (greedy, in a seeded random order)."""
-    n = len(center)
-    rep = np.full(n, -1)
-    cos_a = math.cos(math.radians(angle_deg))
-    for i in np.random.default_rng(seed).permutation(n):
-        if rep[i] >= 0:
-            continue
-        free = rep < 0
-        near = free & (np.linalg.norm(center - center[i], axis=1) <= radius) & (np.abs(axis @ axis[i]) >= cos_a)
-        rep[near] = i
-    return rep
 
 
 def main(argv=None):
@@ -71,7 +56,7 @@ def main(argv=None):
         for a in ANGLES_DEG:
             reps = members = wrong = 0
             for c, ax, held in tables:
-                rep = clusters(c, ax, r, a)
+                rep = share_groups(c, ax, r, a)
                 m = rep != np.arange(len(rep))
                 reps += int((~m).sum())
                 members += int(m.sum())
@@ -93,7 +78,7 @@ def main(argv=None):
         total = sum(len(c) for c, _ in sets)
         for row in rows:
             row["grconvnet_grasps"] = total
-            row["grconvnet_tested"] = sum(int((clusters(c, ax, row["radius_m"], row["angle_deg"])
+            row["grconvnet_tested"] = sum(int((share_groups(c, ax, row["radius_m"], row["angle_deg"])
                                                == np.arange(len(c))).sum()) for c, ax in sets)
             print(f"R {1000 * row['radius_m']:.0f} mm, A {row['angle_deg']:.0f} deg: GR-ConvNet tests "
                   f"{row['grconvnet_tested']} of {total} ({total / max(row['grconvnet_tested'], 1):.1f}x fewer)",

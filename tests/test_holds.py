@@ -1,5 +1,7 @@
 """core.holds: a grasp executed in the gripper-only scene is judged by the physics."""
 
+import math
+
 import pytest
 
 from drake_grasp.core.holds import HoldScene, HoldTest
@@ -56,13 +58,13 @@ def test_many_grasps_are_labelled_in_parallel_and_cached(tmp_path):
 
 
 # ---- hold tables: built once per object x approach, read by the visuomotor labels ---------------
-def _write_table(cache_dir, model, grasps, approach, held):
+def _write_table(cache_dir, model, grasps, approach, held, test=None):
     """A table as build_tables writes it, with chosen verdicts (the physics is tested above)."""
     import numpy as np
 
     from drake_grasp.core.holds import table_path
 
-    path = table_path(cache_dir, model, grasps, approach)
+    path = table_path(cache_dir, model, grasps, approach, test)
     path.parent.mkdir(parents=True, exist_ok=True)
     np.savez(path, held=np.asarray(held, bool), slip_m=np.zeros(len(held)))
     return path
@@ -105,6 +107,35 @@ def test_tables_are_built_for_candidates_only_read_back_and_a_missing_one_is_nam
     assert hold_mask(model, g, down, tmp_path).tolist() == [True, False, False]
     again = build_tables([(model, g, down)], tmp_path, HoldTest())  # nothing left to run
     assert not again[0]["built"] and again[0]["held"] == 1
+
+
+def test_a_sharing_table_executes_one_grasp_of_each_near_group_and_gives_the_others_its_label(tmp_path):
+    import numpy as np
+
+    from drake_grasp.core.antipodal import AntipodalGrasps
+    from drake_grasp.core.holds import build_tables, hold_mask, share_groups, table_path
+
+    model = get_object("sphere")
+    # two groups 1 mm / 3 degrees apart within each: on the diameter (holds) and 2 cm off it (falls)
+    t = math.radians(3.0)
+    center = np.array([[0, 0, 0], [0.001, 0, 0], [0, 0.02, 0], [0, 0.021, 0]], float)
+    axis = np.array([[1, 0, 0], [math.cos(t), math.sin(t), 0], [1, 0, 0], [-1, 0, 0]], float)
+    g = AntipodalGrasps(center, axis, np.full(4, 0.06))
+    rep = share_groups(center, axis, 0.002, 5.0)
+    assert rep[0] == rep[1] and rep[2] == rep[3] and rep[0] != rep[2]
+    assert len(set(share_groups(center, axis, 0.0005, 5.0).tolist())) == 4  # nothing that near: all run
+    down = np.array([0.0, 0.0, -1.0])
+    shared = HoldTest(share_radius_m=0.002, share_angle_deg=5.0)
+    assert "share_radius_m" not in HoldTest().as_config()  # the tables built before sharing keep their names
+    assert table_path(tmp_path, model, g, down, shared) != table_path(tmp_path, model, g, down, HoldTest())
+    calls = []
+    summary = build_tables([(model, g, down)], tmp_path, shared, progress=lambda d, n: calls.append((d, n)))
+    assert calls[-1] == (2, 2)  # two executions for four grasps
+    assert summary[0]["candidates"] == 4 and summary[0]["tested"] == 2 and summary[0]["held"] == 2
+    assert hold_mask(model, g, down, tmp_path, shared).tolist() == [True, True, False, False]
+    with np.load(table_path(tmp_path, model, g, down, shared)) as z:
+        assert z["tested"].sum() == 2 and z["tested"][rep[0]] and z["tested"][rep[2]]
+        assert z["slip_m"][0] == z["slip_m"][1]
 
 
 def test_hold_checked_labels_use_only_the_grasps_that_held_and_relabel_both_ways(tmp_path, capsys):
@@ -336,7 +367,13 @@ def test_grconvnet_tables_test_its_own_grasp_sets_where_the_niryo_pick_closes(tm
     assert len(index) == 6 and len({t["file"] for t in index}) == 6
     assert by[("grconvnet", "cube@1")]["n_samples"] == 3000 and by[("visuomotor", "cube@1")]["n_samples"] == 400
     assert by[("grconvnet", "cube@1")]["candidates"] > 2 * by[("visuomotor", "cube@1")]["candidates"]
-    assert holds.hold_mask(model, tested, d, out).sum() == by[("grconvnet", "cube@1")]["held"]
+    test = niryo_holds.grconvnet_test()
+    assert holds.hold_mask(model, tested, d, out, test).sum() == by[("grconvnet", "cube@1")]["held"]
+    # near-duplicates shared executions: fewer ran than there are candidates, and the index says how many
+    g1 = by[("grconvnet", "cube@1")]
+    assert 0 < g1["tested"] < g1["candidates"] / 4 and g1["share_radius_m"] == 0.002
+    assert "tested" not in by[("visuomotor", "cube@1")] and "share_radius_m" not in json.loads(
+        (out / "tables.json").read_text())["test"]
 
 
 def test_grconvnet_labels_with_holds_leave_out_the_downward_grasps_that_did_not_hold(tmp_path, capsys):
@@ -363,7 +400,7 @@ def test_grconvnet_labels_with_holds_leave_out_the_downward_grasps_that_did_not_
     assert err.count("\n") == 1 and not out.exists()
     seen, unseen = object_pools(CATALOGUE_SCALES, ("cube",))
     for _key, model, g, d in nh.hold_table_items({**seen, **unseen}):
-        _write_table(holds, model, g, d, np.zeros(len(candidates(g, d)), bool))
+        _write_table(holds, model, g, d, np.zeros(len(candidates(g, d)), bool), nh.grconvnet_test())
 
     def positives(folder):
         return {s.name: s.pos_path.read_text() for s in find_samples(folder)}

@@ -4,7 +4,8 @@
 Every antipodal grasp a downward gripper can close on, of every object of a dataset's pool in each
 of its orientations, executed once in the gripper-only physics scene and labelled by whether it
 held: the visuomotor labels' grasp sets (400 surface samples, where the trial's grasp motion closes)
-or GR-ConvNet's (niryo.holds: 3000 samples, where the Niryo pick's vertical approach closes). The
+or GR-ConvNet's (niryo.holds: 3000 samples, where the Niryo pick's vertical approach closes; grasps
+within 2 mm and 5 degrees of a tested one take its label instead of running: niryo.holds.grconvnet_test). The
 tables are cached files in --out (one per object x approach, named by what decides them), so a
 rerun builds only what is missing, and an interrupted build keeps every finished table.
 `dataset visuomotor --holds DIR` and `dataset grconvnet --holds DIR` then label with the grasps
@@ -62,19 +63,35 @@ def _items(kind: str, pool: dict, height: str) -> list:
 
 
 def cmd_build(args) -> int:
-    from drake_grasp.core.holds import HoldTest, build_tables, candidates, table_summaries
+    import numpy as np
+
+    from drake_grasp.core.holds import HoldTest, build_tables, candidates, share_groups, table_summaries
     from drake_grasp.core.store import Interrupted
 
     ex = executor_choice(args)
     args.workers = checked_workers(args.workers, args=args)
     pool = _pool(args.objects)
     out = output_folder(args.out)
-    test = HoldTest()
+    if args.kind == "grconvnet":
+        from drake_grasp.niryo.holds import grconvnet_test
+
+        test = grconvnet_test()
+    else:
+        test = HoldTest()
     height = getattr(args, "height", "executed")
     items = _items(args.kind, pool, height)
     n = sum(len(candidates(g, d)) for _, _, g, d in items)
-    print(f"holds build {args.kind}: {len(pool)} objects, {len(items)} tables, {n} grasps (those not yet in {out} "
-          f"are run: about 0.5-1.3 s of one core each)", flush=True)
+    share = ""
+    if test.shares:
+        runs = 0
+        for _, _, g, d in items:
+            idx = candidates(g, d)
+            rep = share_groups(g.center[idx], g.axis[idx], test.share_radius_m, test.share_angle_deg)
+            runs += int((rep == np.arange(len(rep))).sum())
+        share = (f" executed as {runs} (a grasp within {1000 * test.share_radius_m:g} mm and "
+                 f"{test.share_angle_deg:g} degrees of a tested one takes its label)")
+    print(f"holds build {args.kind}: {len(pool)} objects, {len(items)} tables, {n} grasps{share}; those not yet in "
+          f"{out} are run, about 0.5-1.3 s of one core each", flush=True)
     t0 = time.perf_counter()
 
     def progress(done, total):
@@ -110,11 +127,14 @@ def cmd_build(args) -> int:
 
 
 def _write_index(out: Path, test, items, summaries, system: str, height: str) -> Path:
-    """DIR/tables.json: what each table there holds (the system whose grasp sets it tests, their
-    surface samples, its key, height, file, candidates, held, unsolved), merged with the entries
-    already listed; a table not (yet) built is not listed."""
+    """DIR/tables.json: the test's motions, and what each table there holds (the system whose grasp
+    sets it tests, their surface samples, its key, height, file, candidates, held, unsolved; where its
+    grasps shared executions, tested and how near shares), merged with the entries already listed;
+    a table not (yet) built is not listed."""
     for (key, _, _, _), s in zip(items, summaries):
         s.update(system=system, n_samples=SAMPLES[system], key=key, height=height)
+        if test.shares:  # which of its grasps ran is in the table (`tested`); how near shares, here
+            s.update(share_radius_m=test.share_radius_m, share_angle_deg=test.share_angle_deg)
     index = out / "tables.json"
     old = json.loads(index.read_text()) if index.exists() else {}
     known = {}
@@ -124,7 +144,8 @@ def _write_index(out: Path, test, items, summaries, system: str, height: str) ->
         known[(t["key"], t["file"])] = t
     known.update({(s["key"], s["file"]): {k: v for k, v in s.items() if k not in ("built", "exists")}
                   for s in summaries if s["exists"] and s["candidates"]})
-    index.write_text(json.dumps({"test": test.as_config(), "tables": list(known.values())}, indent=1) + "\n")
+    motions = {k: v for k, v in test.as_config().items() if not k.startswith("share_")}  # as every system's tables
+    index.write_text(json.dumps({"test": motions, "tables": list(known.values())}, indent=1) + "\n")
     return index
 
 
@@ -136,7 +157,8 @@ def add_commands(sub) -> None:
     kinds = b.add_subparsers(dest="kind", required=True, metavar="SYSTEM")
     v = kinds.add_parser("visuomotor", help="the tables `dataset visuomotor --holds DIR` reads")
     g = kinds.add_parser("grconvnet", help="the tables over GR-ConvNet's grasp sets (3000 surface samples per "
-                         "object), each grasp tested where the Niryo pick's vertical approach closes on it")
+                         "object), each grasp tested where the Niryo pick's vertical approach closes on it (near-duplicates "
+                         "within 2 mm and 5 degrees share one execution)")
     for p in (v, g):
         p.add_argument("--out", required=True, help="the tables' folder (files holds_*.npz and tables.json)")
         p.add_argument("--objects", nargs="+", default=None, metavar="OBJECT",

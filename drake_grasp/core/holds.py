@@ -61,12 +61,26 @@ class HoldTest:
     sweep_deg: float = 140.0
     sweep_s: float = 2.4  # 0 -> +sweep -> -sweep -> 0
     max_slip_m: float = 0.01
+    # A table's grasps that nearly coincide share one execution (build_tables, share_groups): a grasp
+    # whose closing point is within share_radius_m of a tested grasp's and whose closing axis is within
+    # share_angle_deg of its axis takes that grasp's label. 0, 0: every grasp is executed.
+    share_radius_m: float = 0.0
+    share_angle_deg: float = 0.0
 
     def duration(self) -> float:
         return self.close_s + self.settle_s + self.lift_s + self.sweep_s + self.settle_s
 
+    @property
+    def shares(self) -> bool:
+        return self.share_radius_m > 0.0 or self.share_angle_deg > 0.0
+
     def as_config(self) -> dict:
-        return asdict(self)
+        """The fields that decide the labels; the sharing ones only where a table shares (so the
+        tables built before sharing existed keep their names)."""
+        c = asdict(self)
+        if not self.shares:
+            del c["share_radius_m"], c["share_angle_deg"]
+        return c
 
 
 @dataclass(frozen=True)
@@ -285,12 +299,30 @@ def _labels_file(cache_dir, model, center, axis, approach, width, test: HoldTest
     return Path(cache_dir) / f"holds_{labels_key(model, center, axis, approach, width, test)[:24]}.npz"
 
 
-def _write_labels(path: Path, held, slip) -> None:
+def _write_labels(path: Path, held, slip, tested=None) -> None:
     from drake_grasp.core.jobs import write_files
 
     buf = io.BytesIO()
-    np.savez(buf, held=held, slip_m=slip)
+    np.savez(buf, held=held, slip_m=slip, **({} if tested is None else {"tested": tested}))
     write_files(path.parent, {path.name: buf.getvalue()})
+
+
+def share_groups(center, axis, radius_m: float, angle_deg: float, seed: int = 0) -> np.ndarray:
+    """(N,) index of the grasp whose execution each grasp shares (itself where it is tested). Greedy
+    in a seeded order: a grasp not yet in a group is tested and takes every ungrouped grasp whose
+    closing point is within radius_m of its own and whose closing axis is within angle_deg of its own
+    (the axis's sign ignored). benchmarks/hold_neighbours.py measures how often a shared label
+    differs from the grasp's own."""
+    center, axis = np.asarray(center, float), np.asarray(axis, float)
+    n = len(center)
+    rep = np.full(n, -1)
+    cos_a = math.cos(math.radians(angle_deg))
+    for i in np.random.default_rng(seed).permutation(n):
+        if rep[i] >= 0:
+            continue
+        near = (rep < 0) & (np.linalg.norm(center - center[i], axis=1) <= radius_m) & (np.abs(axis @ axis[i]) >= cos_a)
+        rep[near] = i
+    return rep
 
 
 def labels_key(model, center, axis, approach, width, test: HoldTest) -> str:
@@ -311,7 +343,8 @@ def hold_labels(model, center, axis, approach, width, test: HoldTest | None = No
     for all; (N,) widths) in the gripper-only scene. Returns {"held": (N,) bool, "slip_m": (N,)}.
     With `cache_dir`, the labels are kept in a file named by labels_key and read back on the next
     call with the same inputs (a changed object, gripper, test or grasp set is a new file).
-    progress(done, total) is called as chunks finish."""
+    progress(done, total) is called as chunks finish. Every grasp is executed: sharing (HoldTest's
+    share_* fields) is build_tables'."""
     test = test or HoldTest()
     center, axis = np.atleast_2d(np.asarray(center, float)), np.atleast_2d(np.asarray(axis, float))
     n = len(center)
@@ -413,10 +446,11 @@ def hold_mask(model, grasps, approach_O, cache_dir, test: HoldTest | None = None
 def build_tables(items, cache_dir, test: HoldTest | None = None, workers: int = 1, executor: str = "local",
                  address: str | None = None, progress=None) -> list[dict]:
     """Builds the missing tables of items [(model, grasps, approach_O)] in cache_dir, every grasp of
-    every table in one pool (core.jobs.map_jobs: local or Ray). A table is written as soon as its
-    grasps are done, so an interrupted build keeps them and a rerun does the rest: Ctrl-C or SIGTERM
-    raises core.store.Interrupted saying how many tables are there. progress(done, total) counts
-    grasps. Returns table_summaries, with `built` set for the tables this call wrote."""
+    every table in one pool (core.jobs.map_jobs: local or Ray); where `test` shares (HoldTest's
+    share_* fields), only each group's tested grasp (share_groups), the table recording which.
+    A table is written as soon as its grasps are done, so an interrupted build keeps them and a
+    rerun does the rest: Ctrl-C or SIGTERM raises core.store.Interrupted saying how many tables are
+    there. progress(done, total) counts executed grasps. Returns table_summaries, with `built` set for the tables this call wrote."""
     from drake_grasp.core.jobs import interruptible, map_jobs
 
     test = test or HoldTest()
@@ -428,8 +462,14 @@ def build_tables(items, cache_dir, test: HoldTest | None = None, workers: int = 
         path = table_path(cache_dir, model, grasps, approach_O, test)
         if path.exists() or not len(idx):
             continue
-        pending[t] = {"path": path, "held": np.zeros(len(idx), bool), "slip": np.zeros(len(idx)), "left": len(idx)}
-        jobs += _jobs(t, model, c, a, d, w)
+        if test.shares:  # run the groups' tested grasps only; the others take their labels when the table is written
+            rep = share_groups(c, a, test.share_radius_m, test.share_angle_deg)
+            run = np.flatnonzero(rep == np.arange(len(rep)))
+        else:
+            rep, run = None, np.arange(len(idx))
+        pending[t] = {"path": path, "held": np.zeros(len(run), bool), "slip": np.zeros(len(run)), "left": len(run),
+                      "rep": rep, "run": run}
+        jobs += _jobs(t, model, c[run], a[run], d[run], w[run])
 
     def kept():
         there = sum(s["exists"] for s in table_summaries(items, cache_dir, test))
@@ -445,7 +485,11 @@ def build_tables(items, cache_dir, test: HoldTest | None = None, workers: int = 
         p["left"] -= len(h)
         done += len(h)
         if p["left"] == 0:
-            _write_labels(p["path"], p["held"], p["slip"])
+            if p["rep"] is None:
+                _write_labels(p["path"], p["held"], p["slip"])
+            else:  # every grasp gets its group's tested grasp's label; `tested` says which ran
+                at = np.searchsorted(p["run"], p["rep"])
+                _write_labels(p["path"], p["held"][at], p["slip"][at], tested=p["rep"] == np.arange(len(p["rep"])))
             built.add(t)
         if progress:
             progress(done, total)
@@ -458,7 +502,8 @@ def build_tables(items, cache_dir, test: HoldTest | None = None, workers: int = 
 def table_summaries(items, cache_dir, test: HoldTest | None = None) -> list[dict]:
     """One summary per item [(model, grasps, approach_O)]: object, approach_O, candidates, file,
     exists (a table with no candidates needs no file and counts as there), and of an existing
-    table held and unsolved (diverged at both time steps)."""
+    table held and unsolved (diverged at both time steps; a shared label counts each grasp that
+    takes it); where the test shares, `tested` (the grasps executed)."""
     test = test or HoldTest()
     out = []
     for model, grasps, approach_O in items:
@@ -466,8 +511,12 @@ def table_summaries(items, cache_dir, test: HoldTest | None = None) -> list[dict
         path = table_path(cache_dir, model, grasps, approach_O, test)
         s = {"object": model.name, "approach_O": [float(x) for x in approach_O], "candidates": int(n),
              "file": path.name, "exists": bool(path.exists() or not n), "held": 0, "unsolved": 0}
+        if test.shares:
+            s["tested"] = 0
         if path.exists():
             with np.load(path) as z:
                 s["held"], s["unsolved"] = int(z["held"].sum()), int(np.isnan(z["slip_m"]).sum())
+                if "tested" in z.files:
+                    s["tested"] = int(z["tested"].sum())
         out.append(s)
     return out

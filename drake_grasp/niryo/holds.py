@@ -31,6 +31,18 @@ GT_SURFACE_SAMPLES = 3000
 _TESTED: dict = {}
 
 
+def grconvnet_test():
+    """The hold test of GR-ConvNet's tables: core.holds.HoldTest's motions, and its grasp sets'
+    near-duplicates sharing one execution. At 3,000 samples many grasps nearly coincide once moved to
+    where the pick closes; a grasp within 2 mm and 5 degrees of a tested one takes its label
+    (core.holds.share_groups). On the visuomotor tables, where every grasp ran, a label shared that
+    way differs from the grasp's own for 1.2 % of grasps (benchmarks/hold_neighbours.py; 10.3 % did
+    not hold), about the test's own sensitivity to a millimetre's change."""
+    from drake_grasp.core.holds import HoldTest
+
+    return HoldTest(share_radius_m=0.002, share_angle_deg=5.0)
+
+
 def grasp_set(key: str, model: ObjectModel) -> AntipodalGrasps:
     """Every antipodal grasp of a pool object in its frame, as niryo.dataset labels from."""
     return sample_antipodal(model, GT_SURFACE_SAMPLES, np.random.default_rng(zlib.crc32(key.encode())))
@@ -102,13 +114,13 @@ def check_tables(holds_dir, pool: dict, flag: str = "--holds", objects=()) -> tu
     and the HoldDrops read from them."""
     import hashlib
 
-    from drake_grasp.core.holds import HoldTest, candidates, hold_mask, table_path
+    from drake_grasp.core.holds import candidates, hold_mask, table_path
 
     d = Path(holds_dir)
     build = f"drake-grasp holds build grconvnet --out {holds_dir}" + (" --objects " + " ".join(objects) if objects else "")
     if not d.is_dir():
         raise ValueError(f"{flag} {holds_dir}: no such folder; build the tables: {build}")
-    test = HoldTest()
+    test = grconvnet_test()
     every = hold_table_items(pool)
     drops = {(key, np.asarray(a, float).tobytes()): np.zeros(len(g), dtype=bool) for key, _m, g, a in every}
     items = [it for it in every if len(candidates(it[2], it[3]))]  # an orientation with no candidate needs no file
