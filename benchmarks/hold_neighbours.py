@@ -5,11 +5,13 @@ that label would be wrong, and counts how many grasps GR-ConvNet's tables would 
 For each built executed-height table (400 surface samples an object), the candidates are clustered
 as a sharing table's build groups them (core.holds.share_groups, greedy in a seeded order): a grasp
 not yet in a cluster starts one, and takes every unclustered grasp whose closing point is within R
-of its own and whose closing axis is within A of its own (sign ignored). Each member gets its representative's label; "error" is the share of members (the
-representatives excluded) whose own label differs. The same clustering is then counted on
-GR-ConvNet's grasp sets (3,000 surface samples, as niryo.holds tests them). Reads tables only; no
-physics. The visuomotor part took 78 s on one core (2026-12-22, --skip-grconvnet); the GR-ConvNet
-count has not been run to the end.
+of its own and whose closing axis is within A of its own (sign ignored). Each member gets its
+representative's label; "error" is the share of members (the representatives excluded) whose own
+label differs. The same clustering is then counted on GR-ConvNet's grasp sets (3,000 surface
+samples, as niryo.holds tests them). Reads tables only; no physics. The visuomotor part took 78 s
+on one core (2026-12-22, --skip-grconvnet). The GR-ConvNet count has not been run to the end here:
+working out where the pick closes on its grasps takes about 20 minutes of one core. At 2 mm / 5°
+`holds build grconvnet` prints it: 19,779 executions for 333,643 grasps (2026-12-23).
 
     python benchmarks/hold_neighbours.py --holds results/holds                   # writes benchmarks/hold_neighbours.json
     python benchmarks/hold_neighbours.py --holds results/holds --skip-grconvnet  # the committed JSON
