@@ -10,7 +10,8 @@ representative's label; "error" is the share of members (the representatives exc
 label differs. The same clustering is then counted on GR-ConvNet's grasp sets (3,000 surface
 samples, as niryo.holds tests them). Reads tables only; no physics. The visuomotor part took 78 s
 on one core (2026-12-22, --skip-grconvnet). The GR-ConvNet count has not been run to the end here:
-working out where the pick closes on its grasps takes about 20 minutes of one core. At 2 mm / 5°
+working out where the pick closes on its grasps took about 20 minutes of one core (12 min of wall
+clock under load since the ray pruning of 2026-12-23, studies/hold_truth.md). At 2 mm / 5°
 `holds build grconvnet` prints it: 19,779 executions for 333,643 grasps (2026-12-23).
 
     python benchmarks/hold_neighbours.py --holds results/holds                   # writes benchmarks/hold_neighbours.json

@@ -286,6 +286,28 @@ def test_executed_grasps_close_where_the_trial_s_grasp_motion_does():
     assert np.allclose(side.center[:, 1], max(V[:, 1].max() - c.grasp_depth_m, V[:, 1].min() + c.min_tcp_z_m))
 
 
+def test_downward_rays_skip_the_triangles_they_cannot_meet_and_give_the_same_numbers():
+    """core.holds._down_hits leaves out triangles whose (x, y) box misses the rays' before the exact
+    test: the distances are bit for bit those of testing every triangle (the tables' names hash the
+    grasps it places), misses included."""
+    import numpy as np
+
+    from drake_grasp.core.antipodal import _ray_hits, object_mesh
+    from drake_grasp.core.holds import _down_hits
+
+    V, F, _ = object_mesh(get_object("banana"))
+    tri = V[F]
+    lo, hi = tri[:, :, :2].min(axis=1), tri[:, :, :2].max(axis=1)
+    rng, met = np.random.default_rng(3), []
+    for _ in range(20):
+        xy = rng.uniform(V[:, :2].min(axis=0) - 0.02, V[:, :2].max(axis=0) + 0.02) + rng.normal(0, 0.01, (15, 2))
+        origins = np.column_stack([xy, np.full(15, V[:, 2].max() + 0.01)])
+        full = _ray_hits(origins, np.tile(DOWN, (15, 1)), tri).min(axis=1)
+        assert np.array_equal(_down_hits(origins, tri, lo, hi), full)
+        met += list(np.isfinite(full))
+    assert 0 < sum(met) < len(met)  # rays that met the banana and rays that missed it
+
+
 def test_an_interrupted_build_keeps_its_finished_tables_and_lists_them(tmp_path, monkeypatch, capsys):
     """Ctrl-C (or SIGTERM) mid-build: the tables finished so far stay, tables.json lists exactly
     those, the command line says how many are there in one line (exit 130), and the same command

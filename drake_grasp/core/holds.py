@@ -205,6 +205,22 @@ class HoldScene:
 
 
 # ---- where a fixed vertical grasp motion closes ---------------------------------------------------
+def _down_hits(origins, tri, lo_xy, hi_xy, margin: float = 1e-7) -> np.ndarray:
+    """(R,) distance along straight-down rays from `origins` to the nearest triangle of `tri` (inf
+    where none is met). A vertical ray can only meet a triangle whose (x, y) bounding box holds the
+    ray's (x, y): the triangles no ray can meet (boxes grown by `margin`, far beyond Moller-Trumbore's
+    rounding) are left out before the exact test, which gives the same numbers as testing them all
+    (benchmarks/tested_grasps_speed.py measures both)."""
+    from drake_grasp.core.antipodal import _ray_hits
+
+    x, y = origins[:, :1], origins[:, 1:2]
+    near = np.flatnonzero(((lo_xy[:, 0] - margin <= x) & (x <= hi_xy[:, 0] + margin) & (lo_xy[:, 1] - margin <= y)
+                           & (y <= hi_xy[:, 1] + margin)).any(axis=0))
+    if not len(near):
+        return np.full(len(origins), np.inf)
+    return _ray_hits(origins, np.tile(DOWN, (len(origins), 1)), tri[near]).min(axis=1)
+
+
 def executed_grasps(model, grasps, approach_O, window, grasp_depth_m: float, min_tcp_z_m: float, width):
     """The grasps (core.antipodal.AntipodalGrasps in O) as a fixed vertical grasp motion executes
     them, for an object whose downward approach in its frame is approach_O: the same closing axis
@@ -215,7 +231,7 @@ def executed_grasps(model, grasps, approach_O, window, grasp_depth_m: float, min
     points as (x, y) offsets from each grasp's centre, given the closing axes (B, 3) and widths
     (B,) in the frame where the approach points down; width(widths) -> (N,): how far the jaws open.
     The top is found by casting rays straight down on the object's mesh."""
-    from drake_grasp.core.antipodal import AntipodalGrasps, _ray_hits, object_mesh
+    from drake_grasp.core.antipodal import AntipodalGrasps, object_mesh
 
     d = np.asarray(approach_O, float) / np.linalg.norm(approach_O)
     v, cos = np.cross(d, DOWN), float(d @ DOWN)  # R: d -> down (Rodrigues; d = up is a half turn)
@@ -226,6 +242,7 @@ def executed_grasps(model, grasps, approach_O, window, grasp_depth_m: float, min
         R = np.eye(3) + K + K @ K / (1 + cos)
     V, F, _ = object_mesh(model)
     tri = (V @ R.T)[F]
+    lo_xy, hi_xy = tri[:, :, :2].min(axis=1), tri[:, :, :2].max(axis=1)
     table = float((V @ R.T)[:, 2].min())
     top0 = float((V @ R.T)[:, 2].max()) + 0.01
     cw = grasps.center @ R.T
@@ -237,7 +254,8 @@ def executed_grasps(model, grasps, approach_O, window, grasp_depth_m: float, min
         k = offsets.shape[1]
         xy = block[:, None, :2] + offsets
         origins = np.concatenate([xy, np.full((len(block), k, 1), top0)], axis=2).reshape(-1, 3)
-        t = _ray_hits(origins, np.tile(DOWN, (len(origins), 1)), tri).min(axis=1).reshape(len(block), k)
+        t = np.concatenate([_down_hits(origins[i:i + k], tri, lo_xy, hi_xy)  # one grasp's window at a time
+                            for i in range(0, len(origins), k)]).reshape(len(block), k)
         seen = np.isfinite(t).any(axis=1)
         top = top0 - np.where(np.isfinite(t), t, np.inf).min(axis=1)
         z[s0:s0 + len(block)] = np.where(seen, np.maximum(top - grasp_depth_m, table + min_tcp_z_m), block[:, 2])

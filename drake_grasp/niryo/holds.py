@@ -29,6 +29,7 @@ from drake_grasp.core.objects import ObjectModel
 # first dataset used 300) leaves whole graspable stretches of a banana or a bar without a label.
 GT_SURFACE_SAMPLES = 3000
 _TESTED: dict = {}
+_SETS: dict = {}
 
 
 def grconvnet_test():
@@ -44,8 +45,12 @@ def grconvnet_test():
 
 
 def grasp_set(key: str, model: ObjectModel) -> AntipodalGrasps:
-    """Every antipodal grasp of a pool object in its frame, as niryo.dataset labels from."""
-    return sample_antipodal(model, GT_SURFACE_SAMPLES, np.random.default_rng(zlib.crc32(key.encode())))
+    """Every antipodal grasp of a pool object in its frame, as niryo.dataset labels from (seeded by
+    the key, so the same every call; kept for this process: a table per approach reads it again)."""
+    k = (key, model.name, model.primitives)
+    if k not in _SETS:
+        _SETS[k] = sample_antipodal(model, GT_SURFACE_SAMPLES, np.random.default_rng(zlib.crc32(key.encode())))
+    return _SETS[k]
 
 
 def _jaw_window(axes: np.ndarray, widths: np.ndarray) -> np.ndarray:
