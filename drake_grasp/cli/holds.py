@@ -63,9 +63,7 @@ def _items(kind: str, pool: dict, height: str) -> list:
 
 
 def cmd_build(args) -> int:
-    import numpy as np
-
-    from drake_grasp.core.holds import HoldTest, build_tables, candidates, share_groups, table_summaries
+    from drake_grasp.core.holds import HoldTest, build_tables, candidates, executions, table_summaries
     from drake_grasp.core.store import Interrupted
 
     ex = executor_choice(args)
@@ -86,8 +84,7 @@ def cmd_build(args) -> int:
         runs = 0
         for _, _, g, d in items:
             idx = candidates(g, d)
-            rep = share_groups(g.center[idx], g.axis[idx], test.share_radius_m, test.share_angle_deg)
-            runs += int((rep == np.arange(len(rep))).sum())
+            runs += len(executions(g.center[idx], g.axis[idx], test)[1])
         share = (f" executed as {runs} (a grasp within {1000 * test.share_radius_m:g} mm and "
                  f"{test.share_angle_deg:g} degrees of a tested one takes its label)")
     print(f"holds build {args.kind}: {len(pool)} objects, {len(items)} tables, {n} grasps{share}; those not yet in "

@@ -343,6 +343,15 @@ def share_groups(center, axis, radius_m: float, angle_deg: float, seed: int = 0)
     return rep
 
 
+def executions(center, axis, test: HoldTest) -> tuple:
+    """(rep, run) of a table's candidates under `test`: rep as share_groups (None where the test does
+    not share) and the indices of the grasps executed (every one where it does not)."""
+    if not test.shares:
+        return None, np.arange(len(center))
+    rep = share_groups(center, axis, test.share_radius_m, test.share_angle_deg)
+    return rep, np.flatnonzero(rep == np.arange(len(rep)))
+
+
 def labels_key(model, center, axis, approach, width, test: HoldTest) -> str:
     """What decides the labels: the object's and the gripper's models, the test, the plant's
     configuration and the grasps themselves (SHA-256, hex)."""
@@ -480,11 +489,7 @@ def build_tables(items, cache_dir, test: HoldTest | None = None, workers: int = 
         path = table_path(cache_dir, model, grasps, approach_O, test)
         if path.exists() or not len(idx):
             continue
-        if test.shares:  # run the groups' tested grasps only; the others take their labels when the table is written
-            rep = share_groups(c, a, test.share_radius_m, test.share_angle_deg)
-            run = np.flatnonzero(rep == np.arange(len(rep)))
-        else:
-            rep, run = None, np.arange(len(idx))
+        rep, run = executions(c, a, test)  # sharing: the others take their labels when the table is written
         pending[t] = {"path": path, "held": np.zeros(len(run), bool), "slip": np.zeros(len(run)), "left": len(run),
                       "rep": rep, "run": run}
         jobs += _jobs(t, model, c[run], a[run], d[run], w[run])
