@@ -106,3 +106,21 @@ def test_scenario_plant_is_drakes_config_with_the_old_field_names(tmp_path):
     p.write_text("plant: {penetration_allowance: 0.002}\n")  # a Drake field a scenario can now set
     assert load_scenario(p).plant.penetration_allowance == 0.002 and load_scenario(p).plant.time_step == 0.01
     assert np.isclose(make_station(scenario_for_object("cube", 0, plant=s.plant)).plant.time_step(), 0.005)
+
+
+
+def test_drakes_half_space_note_is_dropped_and_other_drake_warnings_pass():
+    """The floor's "no deformable contact for rigid half spaces" note is filtered from the "drake"
+    logger (every worker process of a protocol printed it); any other Drake message passes."""
+    import logging
+
+    from drake_grasp.core.cell import HALF_SPACE_NOTE
+
+    def record(msg):
+        return logging.LogRecord("drake", logging.WARNING, "", 0, msg, None, None)
+
+    assert HALF_SPACE_NOTE in logging.getLogger("drake").filters
+    assert not HALF_SPACE_NOTE.filter(record("Rigid (non-deformable) half spaces are not currently supported for "
+                                             "deformable contact; registration is allowed, but no contact data "
+                                             "will be reported."))
+    assert HALF_SPACE_NOTE.filter(record("another Drake warning"))

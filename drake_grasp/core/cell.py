@@ -46,6 +46,7 @@ the floor, then the objects in the order given, are added exactly in that order.
 
 
 import importlib.util
+import logging
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Optional, Sequence
@@ -83,6 +84,20 @@ from drake_grasp.core import assets
 from drake_grasp.core.camera import DepthNoise
 
 SDF_DIR = assets.SDF_DIR
+
+
+class _NoDeformableHalfSpaceNote(logging.Filter):
+    """Drops Drake's note that a rigid half space gets no deformable contact. The floor is a rigid
+    HalfSpace and no cell has deformable bodies, so the note says nothing about these scenes; Drake
+    prints it once per process, so once per worker of every campaign in a protocol's log. Every
+    other message passes."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return not record.getMessage().startswith("Rigid (non-deformable) half spaces are not currently supported")
+
+
+HALF_SPACE_NOTE = _NoDeformableHalfSpaceNote()
+logging.getLogger("drake").addFilter(HALF_SPACE_NOTE)  # pydrake routes Drake's log here; adding it twice is a no-op
 FINGER_JOINTS = ("left_finger_slider", "right_finger_slider")  # the project's parallel-jaw gripper
 FINGER_BODIES = ("left_finger", "right_finger")
 
