@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from drake_grasp.core.holds import HoldTest, candidates, hold_labels, table_path
-from drake_grasp.core.scene import CATALOGUE_SCALES, object_pools
+from drake_grasp.core.scene import pool_entries
 from drake_grasp.core.stats import wilson
 from drake_grasp.niryo.holds import grconvnet_test, hold_table_items
 
@@ -38,16 +38,15 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default="benchmarks/hold_share_audit.json")
     args = ap.parse_args(argv)
-    seen, unseen = object_pools(CATALOGUE_SCALES)
-    pool = {**seen, **unseen}
-    bad = [k for k in args.objects if k not in pool]
-    if bad:
-        print(f"error: --objects: not in the pool: {' '.join(bad)} (keys such as cube@1, box_00)")
+    try:
+        chosen = pool_entries(args.objects)
+    except ValueError as e:
+        print(f"error: --objects: {e}")
         return 2
     shared, own = grconvnet_test(), HoldTest()
     rng = np.random.default_rng(args.seed)
     rows, skipped, t0 = [], [], time.perf_counter()
-    for key, model, g, d in hold_table_items({k: pool[k] for k in args.objects}):
+    for key, model, g, d in hold_table_items(chosen):
         idx = candidates(g, d)
         path = table_path(args.holds, model, g, d, shared)
         if not len(idx):

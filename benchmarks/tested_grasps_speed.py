@@ -22,7 +22,7 @@ import numpy as np
 
 from drake_grasp.core import holds
 from drake_grasp.core.antipodal import _ray_hits
-from drake_grasp.core.scene import CATALOGUE_SCALES, object_pools
+from drake_grasp.core.scene import pool_entries
 
 
 def _every_triangle(origins, tri, lo_xy, hi_xy, margin=0.0):
@@ -47,14 +47,13 @@ def main(argv=None) -> int:
     from drake_grasp.core.antipodal import object_mesh
     from drake_grasp.niryo.holds import grasp_set
 
-    seen, unseen = object_pools(CATALOGUE_SCALES)
-    pool = {**seen, **unseen}
-    bad = [k for k in args.objects if k not in pool]
-    if bad:
-        print(f"error: --objects: not in the pool: {' '.join(bad)} (keys such as cube@1, box_00)")
+    try:
+        chosen = pool_entries(args.objects)
+    except ValueError as e:
+        print(f"error: --objects: {e}")
         return 2
     rows = []
-    for key, model, d in holds.pool_approaches({k: pool[k] for k in args.objects}):
+    for key, model, d in holds.pool_approaches(chosen):
         grasp_set(key, model)  # sampled once, outside both timings
         base, t_base = _executed(key, model, d, _every_triangle)
         new, t_new = _executed(key, model, d, holds._down_hits)

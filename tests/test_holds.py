@@ -475,3 +475,14 @@ def test_stops_reports_a_scene_object_by_object_where_one_settled_off_its_tables
     assert len(held) == len(every.of_object(0)) > 0 and set(held.object_index) == {0}
     with pytest.raises(MissingHoldTable):  # the plain check still refuses the scene as a whole
         true_grasps(scene, holds=Checked())
+
+
+def test_pool_entries_gives_exactly_the_keys_asked_for_and_names_every_unknown_one():
+    from drake_grasp.core.scene import object_pools, pool_entries
+
+    got = pool_entries(["drill@1.15", "box_00", "cube@1"])
+    assert list(got) == ["drill@1.15", "box_00", "cube@1"]
+    seen, _unseen = object_pools((0.85, 1.0, 1.15))
+    assert got["drill@1.15"] is not None and got["box_00"].name == seen["box_00"].name
+    with pytest.raises(ValueError, match=r"not in the pool: cube@2 drill \("):
+        pool_entries(["cube@2", "cube@1", "drill"])

@@ -203,6 +203,17 @@ def object_pools(scales=(1.0,), objects=()) -> tuple[dict, dict]:
     return seen, unseen
 
 
+def pool_entries(keys, scales=CATALOGUE_SCALES) -> dict:
+    """key -> ObjectModel for exactly these keys of the default pools (object_pools(scales), seen
+    and unseen), in their order; ValueError naming every key that is not in them."""
+    seen, unseen = object_pools(scales)
+    pool = {**seen, **unseen}
+    bad = [k for k in keys if k not in pool]
+    if bad:
+        raise ValueError(f"not in the pool: {' '.join(bad)} (keys such as cube@1, box_00)")
+    return {k: pool[k] for k in keys}
+
+
 def orientations(key: str, model: ObjectModel) -> list:
     """The orientations (rpy) place_objects draws for a pool key: a catalogue or library key
     ("name@scale") its model's rest poses, a procedural shape one of AXIS_ORIENTATIONS."""
