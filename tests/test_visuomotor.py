@@ -304,6 +304,25 @@ def test_comparison_table_puts_methods_side_by_side(tmp_path):
     assert "controller version N" in text
 
 
+def test_a_campaign_stopped_before_its_first_trial_is_left_out_of_the_report(tmp_path):
+    """An interrupted protocol registers the next campaign before any of its trials is stored; the
+    report lists the campaigns that have trials and no empty "n/a" row."""
+    from drake_grasp.core.store import ResultsStore
+    from drake_grasp.visuomotor.report import make_report
+
+    store = ResultsStore(tmp_path / "results.sqlite")
+    store.register("visuomotor/clutter/reg/clean", {"controller_version": 3})
+    for i in range(4):
+        store.add("visuomotor/clutter/reg/clean", f"clutter/reg/clean/{i}", {},
+                  {"success": i < 3, "final_distance_m": 0.01, "init_distance_m": 0.03,
+                   "failure": None if i < 3 else "not_lifted"})
+    store.register("visuomotor/clutter/reg+ctr/clean", {"controller_version": 3})  # stopped here
+    store.close()
+    rep = make_report(tmp_path)
+    assert [(r["method"], r["trials"]) for r in rep["rows"]] == [("reg", 4)]
+    assert "n/a" not in (tmp_path / "success.md").read_text()
+
+
 class _Still:
     """A stand-in policy: stay put."""
 
