@@ -108,7 +108,6 @@ def test_scenario_plant_is_drakes_config_with_the_old_field_names(tmp_path):
     assert np.isclose(make_station(scenario_for_object("cube", 0, plant=s.plant)).plant.time_step(), 0.005)
 
 
-
 def test_drakes_half_space_note_is_dropped_and_other_drake_warnings_pass():
     """The floor's "no deformable contact for rigid half spaces" note is filtered from the "drake"
     logger (every worker process of a protocol printed it); any other Drake message passes."""

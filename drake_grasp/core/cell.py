@@ -84,6 +84,8 @@ from drake_grasp.core import assets
 from drake_grasp.core.camera import DepthNoise
 
 SDF_DIR = assets.SDF_DIR
+FINGER_JOINTS = ("left_finger_slider", "right_finger_slider")  # the project's parallel-jaw gripper
+FINGER_BODIES = ("left_finger", "right_finger")
 
 
 class _NoDeformableHalfSpaceNote(logging.Filter):
@@ -98,8 +100,6 @@ class _NoDeformableHalfSpaceNote(logging.Filter):
 
 HALF_SPACE_NOTE = _NoDeformableHalfSpaceNote()
 logging.getLogger("drake").addFilter(HALF_SPACE_NOTE)  # pydrake routes Drake's log here; adding it twice is a no-op
-FINGER_JOINTS = ("left_finger_slider", "right_finger_slider")  # the project's parallel-jaw gripper
-FINGER_BODIES = ("left_finger", "right_finger")
 
 
 class CellError(ValueError):

@@ -176,8 +176,13 @@ class ResultsStore:
         row = self._db.execute("SELECT config FROM campaigns WHERE campaign = ?", (campaign,)).fetchone()
         return None if row is None else json.loads(row[0])
 
-    def campaigns(self) -> list[str]:
-        return [r[0] for r in self._db.execute("SELECT campaign FROM campaigns ORDER BY created_at")]
+    def campaigns(self, with_trials: bool = False) -> list[str]:
+        """The registered campaigns, oldest first; with_trials: only those with a stored trial (a run
+        stopped right after registering its next campaign leaves one with none, which has no rate)."""
+        q = "SELECT campaign FROM campaigns"
+        if with_trials:
+            q += " WHERE EXISTS (SELECT 1 FROM trials WHERE trials.campaign = campaigns.campaign)"
+        return [r[0] for r in self._db.execute(q + " ORDER BY created_at")]
 
     def created_at(self) -> dict:
         """{campaign: the time it was registered (seconds since the epoch)}."""

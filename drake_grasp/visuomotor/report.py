@@ -29,21 +29,17 @@ METHOD_ORDER = ("ctr", "reg", "reg+ctr", "gpd", "oracle")
 
 def _load(run_dir, configs: dict | None = None) -> dict:
     """{(scenario, method, noisy): records} of the folder's visuomotor campaigns that have trials
-    (and their configs into `configs`, if given). A campaign stopped before its first trial was
-    stored is left out: it has no rate to report."""
+    (and their configs into `configs`, if given)."""
     path = Path(run_dir) / "results.sqlite"
     if not path.exists():
         raise FileNotFoundError(f"{path}: no results database (run `drake-grasp experiment visuomotor --out {run_dir}`)")
     store = ResultsStore(path, readonly=True)  # plotting never writes the store
     try:
         out = {}
-        for c in store.campaigns():
+        for c in store.campaigns(with_trials=True):
             if c.startswith("visuomotor/"):
                 _, scenario, method, noise = c.split("/")
-                records = store.records(c)
-                if not records:
-                    continue
-                out[(scenario, method, noise == "noise")] = records
+                out[(scenario, method, noise == "noise")] = store.records(c)
                 if configs is not None:
                     configs[(scenario, method, noise == "noise")] = store.config(c) or {}
         return out

@@ -39,9 +39,9 @@ def _campaign_of(key_or_record) -> str:
 
 def load(store) -> tuple[dict, dict, dict]:
     """({(scenario, method, noisy): records}, {same key: stored config}, {campaign: rows}) of the
-    store's visuomotor campaigns."""
+    store's visuomotor campaigns that have trials."""
     runs, configs, rows = {}, {}, {}
-    for c in store.campaigns():
+    for c in store.campaigns(with_trials=True):
         if c.startswith(PREFIX):
             _, scenario, method, noise = c.split("/")
             k = (scenario, method, noise == "noise")

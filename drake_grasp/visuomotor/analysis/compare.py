@@ -40,7 +40,7 @@ def main(argv=None) -> int:
             return 2
         stores.append(ResultsStore(db))
     a, b = stores
-    shared = [c for c in a.campaigns() if c in set(b.campaigns())]
+    shared = [c for c in a.campaigns(with_trials=True) if c in set(b.campaigns(with_trials=True))]
     if args.methods:
         shared = [c for c in shared if c.split("/")[2] in args.methods]
     if not shared:
