@@ -4,8 +4,8 @@ again from their stored seeds and must give the same records as before:
 - Niryo: trials of the seed-0 protocol whose records were taken before the layout change
   (tests/golden/golden_trials.json): success, completion, failure, the chosen grasp, the lift
   (floats to six significant digits: CPUs differ in the last bits of the contact solve).
-- Visuomotor: trials of the canonical store results/visuomotor_m2h2, compared with the stored
-  record itself: success, failure, held object, iterations, stop, final distance within 1e-6.
+- Visuomotor: trials of the default pair's canonical store (paths.CANONICAL_VISUOMOTOR_STORE),
+  compared with the stored record itself: success, failure, held object, iterations, stop, final distance within 1e-6.
 """
 
 import json
@@ -14,9 +14,10 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parent.parent
+from drake_grasp.core.paths import CANONICAL_VISUOMOTOR_STORE
+
 GOLDEN = json.loads((Path(__file__).parent / "golden" / "golden_trials.json").read_text())
-STORE = ROOT / "results" / "visuomotor_m2h2" / "results.sqlite"
+STORE = CANONICAL_VISUOMOTOR_STORE / "results.sqlite"
 
 
 @pytest.mark.parametrize("case", GOLDEN["niryo"], ids=lambda c: "{object}/{pose}/{gdp}/{trial}".format(**c["spec"]))

@@ -52,20 +52,24 @@ def _tmp_repo(tmp_path: Path, readme: str, files: dict[str, str]) -> Path:
 
 
 def test_check_detects_a_stale_block_and_rewrite_fixes_it(tmp_path, capsys):
-    table = (ROOT / "results/visuomotor_m2h2/comparison.md").read_text()
-    root = _tmp_repo(tmp_path, README.read_text(), {"results/visuomotor_m2h2/comparison.md": table})
+    from drake_grasp.core.paths import CANONICAL_VISUOMOTOR_STORE
+
+    rel = f"{CANONICAL_VISUOMOTOR_STORE.relative_to(ROOT)}/comparison.md"  # the README's visuomotor table
+    table = (ROOT / rel).read_text()
+    root = _tmp_repo(tmp_path, README.read_text(), {rel: table})
     shutil.copy(ROOT / "docs" / "visuomotor.md", root / "docs" / "visuomotor.md")
-    # a stale copy: the store's file changes, the README does not
-    (root / "results/visuomotor_m2h2/comparison.md").write_text(table.replace("97.2 %", "12.3 %", 1))
+    # a stale copy: the store's file changes (its first rate), the README does not
+    first = re.search(r"\d+\.\d %", table).group(0)
+    (root / rel).write_text(table.replace(first, "12.3 %", 1))
     assert make_tables.main(["--check", "--root", str(root)]) == 1
     err = capsys.readouterr().err
-    assert "README.md:" in err and "'results/visuomotor_m2h2/comparison.md' is stale" in err
+    assert "README.md:" in err and f"'{rel}' is stale" in err
     assert "docs/visuomotor.md:" in err
     make_tables.main(["--root", str(root)])  # rewrites the visuomotor blocks (the Niryo ones may stay missing)
     capsys.readouterr()
     assert "12.3 %" in (root / "README.md").read_text()
     problems = [p for doc in make_tables.documents(root) if doc.is_file() for _, p in make_tables.stale(doc, root)]
-    assert not [p for p in problems if "visuomotor_m2h2" in p]
+    assert not [p for p in problems if rel in p]
 
 
 def test_missing_file_is_a_one_line_error(tmp_path, capsys):

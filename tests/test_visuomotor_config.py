@@ -5,18 +5,17 @@ the same campaign)."""
 import json
 import shutil
 import sqlite3
-from pathlib import Path
 
 import pytest
 
+from drake_grasp.core.paths import CANONICAL_VISUOMOTOR_STORE
 from drake_grasp.visuomotor.config import (
     ControllerConfig, PolicyConfig, VisuomotorConfig, dump_config, load_config, with_overrides,
 )
 from drake_grasp.visuomotor.migrate import MigrationError, main as migrate_main, migrate_config, migrate_store
 from drake_grasp.visuomotor.trial import campaign_config, visuomotor_specs
 
-ROOT = Path(__file__).resolve().parent.parent
-CANONICAL = ROOT / "results" / "visuomotor_m2h2"
+CANONICAL = CANONICAL_VISUOMOTOR_STORE  # the default pair's table
 PAIR = ["fe3b898a564f5bab", "4d935263eb50813e"]
 
 
@@ -108,7 +107,7 @@ def test_migrating_a_store_rewrites_configs_only(tmp_path, capsys):
 
 
 def test_the_canonical_stores_campaigns_are_todays_default_campaigns(tmp_path):
-    """results/visuomotor_m2h2 (migrated): each stored campaign's config is the identity today's
+    """The default pair's canonical store (migrated): each stored campaign's config is the identity today's
     default config gives it, so a resume runs nothing; and the store plots as before."""
     from drake_grasp.core.store import ResultsStore, _as_stored
 

@@ -5,7 +5,8 @@ CPUs differ in the contact solve's last bits; the chunks' arrays by their SHA-25
 - tests/golden/visuomotor_exact_records.json: the records (every field but the wall times) of nine
   trials run by commit 047eb5f (before the issue 32 changes): the six golden trials of
   results/visuomotor_m2h2 and three more (clutter-moving ctr, clutter oracle). Four run by default
-  (~40 s), all nine with DRAKE_GRASP_EXACT_ALL=1.
+  (~40 s), all nine with DRAKE_GRASP_EXACT_ALL=1. Their specs name no weights (the default pair
+  then): they run with the pair that recorded them (RECORDED_WITH), whatever the default is now.
 - tests/golden/visuomotor_dataset_digests.json: SHA-256 of every array of dataset chunks 0 and 3 of
   seed 7 written by that commit's `dataset._chunk` (depth images, offsets, cost labels, hands, ...).
 """
@@ -24,6 +25,7 @@ RECORDS = json.loads((GOLDEN / "visuomotor_exact_records.json").read_text())
 DEFAULT_KEYS = {"clutter/ctr/noise/0000", "clutter-moving/ctr/clean/0000", "clutter-moving/ctr/clean/0001",
                 "clutter/oracle/clean/0000"}
 CASES = [c for c in RECORDS if os.environ.get("DRAKE_GRASP_EXACT_ALL") or c["record"]["key"] in DEFAULT_KEYS]
+RECORDED_WITH = ("models/costtogo.pt", "models/costtogo_m2h2.pt")  # the default pair at commit 047eb5f
 
 
 @pytest.mark.parametrize("case", CASES, ids=lambda c: c["record"]["key"])
@@ -32,9 +34,15 @@ def test_trial_record_is_bit_identical(case):
 
     from drake_grasp.visuomotor.trial import VisuomotorSpec, run_trial_record
 
+    from drake_grasp.core.paths import ROOT
+
     torch.set_num_threads(1)  # as the campaign workers (and the reference run)
-    rec = run_trial_record(VisuomotorSpec(**case["spec"]))
+    spec = dict(case["spec"])
+    if spec["weights"] is None and spec["method"] in ("ctr", "reg", "reg+ctr"):
+        spec["weights"] = [str(ROOT / w) for w in RECORDED_WITH]
+    rec = run_trial_record(VisuomotorSpec(**spec))
     got = {k: v for k, v in rec.items() if k not in ("wall_s", "sim_wall_s")}
+    got["weights"] = case["spec"]["weights"]  # the record names the spec's weights: as recorded
     # through JSON as the reference went (floats round-trip exactly)
     _same(json.loads(json.dumps(got, sort_keys=True)), case["record"], case["record"]["key"])
 

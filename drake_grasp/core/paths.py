@@ -10,5 +10,7 @@ DEFAULT_COSTTOGO = MODELS_DIR / "costtogo.pt"
 # models/costtogo_m2.pt continued through two on-policy (DAgger) rounds with hard negatives
 DEFAULT_COSTTOGO_M2H2 = MODELS_DIR / "costtogo_m2h2.pt"
 # the network methods' default: a pair, their predictions combined by the larger (the policy
-# config's ensemble rule); results/visuomotor_m2h2 holds its table (docs/artifacts.md)
+# config's ensemble rule); CANONICAL_VISUOMOTOR_STORE holds its table (docs/artifacts.md). The two
+# change together: the golden trials, the canonical-store test and the analysis tools read the store.
 DEFAULT_VISUOMOTOR_NETWORKS = (DEFAULT_COSTTOGO, DEFAULT_COSTTOGO_M2H2)
+CANONICAL_VISUOMOTOR_STORE = RESULTS_DIR / "visuomotor_m2h2"

@@ -29,7 +29,7 @@ def _run(spec):
 
 
 def main(argv=None):
-    ap = replay_parser(__doc__, "results/visuomotor_m2h2")
+    ap = replay_parser(__doc__)
     ap.add_argument("--speed", type=float, default=None,
                     help=f"m/s a finger; 0: a step (default: the stored campaign's, {ControllerConfig.close_speed_m_s})")
     ap.add_argument("--preshape", default=None, choices=["adaptive", "open"],

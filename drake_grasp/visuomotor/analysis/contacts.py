@@ -17,6 +17,7 @@ import argparse
 import numpy as np
 from pydrake.systems.analysis import Simulator
 
+from drake_grasp.core.paths import CANONICAL_VISUOMOTOR_STORE
 from drake_grasp.visuomotor.analysis.replay import replay_specs
 from drake_grasp.visuomotor.controller import Phase
 from drake_grasp.visuomotor.trial import MAX_SIM_S, METHODS, SCENARIOS, build_visuomotor_diagram
@@ -28,7 +29,8 @@ def main(argv=None):
     ap.add_argument("--method", default="ctr", choices=METHODS)
     ap.add_argument("--motion-noise", action="store_true")
     ap.add_argument("--trial", type=int, required=True)
-    ap.add_argument("--store", default="results/visuomotor_m2h2", help="the results folder holding the trial's campaign")
+    ap.add_argument("--store", default=str(CANONICAL_VISUOMOTOR_STORE),
+                    help="the results folder holding the trial's campaign (default: the default pair's canonical store)")
     ap.add_argument("--weights", nargs="+", default=None,
                     help="the network(s) driving the loop (default: those in models/ that drove the stored campaign)")
     args = ap.parse_args(argv)

@@ -12,6 +12,7 @@ import json
 import sqlite3
 import sys
 
+from drake_grasp.core.paths import CANONICAL_VISUOMOTOR_STORE
 from drake_grasp.core.store import ResultsStore
 from drake_grasp.core.weights import weights_sha256
 from drake_grasp.visuomotor.config import VisuomotorConfig, config_of_identity, with_overrides
@@ -35,9 +36,9 @@ def stored_trials(store, scenario: str, motion_noise: bool, which: str, method: 
     return sorted(t for t, r in recs.items() if keep(r)), recs
 
 
-def replay_parser(doc: str, store: str) -> argparse.ArgumentParser:
+def replay_parser(doc: str, store: str = str(CANONICAL_VISUOMOTOR_STORE)) -> argparse.ArgumentParser:
     """The arguments of a tool that reruns stored trials: which campaign, which trials, the
-    network(s) and the workers."""
+    network(s) and the workers. --store defaults to the default pair's canonical store."""
     ap = argparse.ArgumentParser(description=doc.splitlines()[0])
     ap.add_argument("--scenario", default="clutter", choices=SCENARIOS)
     ap.add_argument("--motion-noise", action="store_true")

@@ -91,7 +91,7 @@ def stop_error(spec, holds_dir=None, hold_height: str = "executed") -> tuple[int
 
 
 def main(argv=None):
-    ap = replay_parser(__doc__, "results/visuomotor_m2h2")
+    ap = replay_parser(__doc__)
     ap.add_argument("--holds", default=None, metavar="DIR", help="hold tables: did the closest true grasp hold?")
     ap.add_argument("--hold-height", choices=("executed", "centre"), default="executed",
                     help="with --holds: which tables (holds build --height; default executed, as dataset --holds)")
