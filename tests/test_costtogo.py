@@ -318,7 +318,7 @@ def test_on_policy_collection_and_training_on_it(tmp_path, monkeypatch, capsys):
     from drake_grasp.visuomotor import onpolicy as onp
     from drake_grasp.visuomotor.dataset import generate, load
     from drake_grasp.visuomotor.trial import trial_pool
-    from drake_grasp.core.paths import DEFAULT_COSTTOGO
+    from drake_grasp.core.paths import DEFAULT_COSTTOGO, DEFAULT_VISUOMOTOR_NETWORKS, ROOT
 
     # the experiments' held-out shapes never drive a collection
     held_out = {k for k in trial_pool() if "@" not in k}
@@ -329,7 +329,8 @@ def test_on_policy_collection_and_training_on_it(tmp_path, monkeypatch, capsys):
     s = onp.collect(out, 2, None, seed=3, workers=1, progress=False)  # driven by the default pair
     assert s["trials"] == 2 and s["written"] == 12  # every image of 6 iterations x 2 approaches
     meta = json.loads((out / "collection.json").read_text())
-    assert meta["weights"] == ["models/costtogo.pt", "models/costtogo_m2h2.pt"] and meta["ensemble"] == "max" and meta["hard_offsets"] == onp.HARD_OFFSETS > 0
+    pair = [str(w.relative_to(ROOT)) for w in DEFAULT_VISUOMOTOR_NETWORKS]  # as a command names them
+    assert meta["weights"] == pair and meta["ensemble"] == "max" and meta["hard_offsets"] == onp.HARD_OFFSETS > 0
     z = np.load(out / "chunk_00000.npz")
     assert z["depth"].shape == (6, 64, 64) and z["cost"].shape == (6, 10) and not z["unseen"].any()
     # the last HARD_OFFSETS offsets of an image are the driving pair's favourites: cheaper, as the
