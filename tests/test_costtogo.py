@@ -524,3 +524,42 @@ def test_card_of_hold_checked_data_says_so_and_remeasures_on_its_own_data(tmp_pa
     meta["data"] = "data/plain"
     w.with_suffix(".json").write_text(json.dumps(meta))
     assert "held in the" not in write_costtogo_card(w).read_text()
+
+
+def test_stop_after_repeats_a_run_that_a_minutes_budget_stopped(tmp_path, monkeypatch, capsys, request):
+    """The cost network's trainer as GR-ConvNet's: --stop-after K is the budgeted run that stopped
+    after epoch K (same weights and losses), recorded in the weights' JSON; a K outside the schedule
+    is one line before any data."""
+    import itertools
+    import types
+
+    from drake_grasp.cli.app import main
+    from drake_grasp.visuomotor import costtogo as C
+    from drake_grasp.visuomotor.dataset import generate, load
+
+    generate(tmp_path / "d", 128, seed=2, workers=1, progress=False)
+    data = load(tmp_path / "d")
+    cfg = CostToGoConfig(conv1=4, conv2=4, hidden=16)
+    kw = dict(batch_size=64, lr=1e-3, seed=1, log=lambda m: None, config=cfg)
+    threads = torch.get_num_threads()
+    request.addfinalizer(lambda: torch.set_num_threads(threads))
+    torch.set_num_threads(1)
+    clock = itertools.count(0.0, 60.0)  # a minute an epoch: a 2.5 min budget stops after epoch 2 of 4
+    monkeypatch.setattr(C, "time", types.SimpleNamespace(perf_counter=lambda: next(clock)))
+    budget, ib = C.train(data, epochs=4, max_minutes=2.5, **kw)
+    monkeypatch.undo()
+    stopped, istop = C.train(data, epochs=4, stop_after=2, **kw)
+    losses = lambda info: [h["train_l1_m"] for h in info["history"]]  # noqa: E731
+    assert len(ib["history"]) == 2 and losses(istop) == losses(ib)
+    assert all(torch.equal(a, b) for a, b in zip(budget.state_dict().values(), stopped.state_dict().values()))
+    w = tmp_path / "w.pt"
+    assert main(["train", "visuomotor", "--data", str(tmp_path / "d"), "--epochs", "3", "--stop-after", "1",
+                 "--conv1", "4", "--conv2", "4", "--hidden", "16", "--out", str(w), "--threads", "1"]) == 0
+    meta = json.loads(w.with_suffix(".json").read_text())
+    assert meta["stop_after"] == 1 and meta["epochs"] == 3 and len(meta["history"]) == 1
+    capsys.readouterr()
+    assert main(["train", "visuomotor", "--data", str(tmp_path / "none"), "--epochs", "3", "--stop-after", "4",
+                 "--out", str(tmp_path / "x.pt")]) == 2
+    assert capsys.readouterr().err.strip().splitlines() == [
+        "error: --stop-after 4: must be an epoch of the schedule, 1 to --epochs 3"]
+    assert not (tmp_path / "x.pt").exists()

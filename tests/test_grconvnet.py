@@ -195,3 +195,42 @@ def test_the_card_lists_each_data_folder_once_with_its_latest_command(tmp_path):
     # a model trained once on another folder names that folder, not the default's
     q = save_model(GRConvNet(GRConvNetConfig(channels=4)), tmp_path / "q.pt", {"data_command": s5})
     assert s5 in write_grconvnet_card(q).read_text() and DATA_COMMAND not in write_grconvnet_card(q).read_text()
+
+
+def test_stop_after_repeats_a_run_that_a_minutes_budget_stopped(tmp_path, monkeypatch, capsys, request):
+    """--max-minutes stops where the machine's speed puts it; --stop-after K ends the same schedule
+    after epoch K on any machine: the same weights and losses as the budgeted run that stopped
+    there, and not those of a K-epoch schedule. A K outside the schedule is one line, before any data."""
+    import itertools
+    import types
+
+    from drake_grasp.cli.app import main
+    from drake_grasp.niryo import train as T
+
+    write_tiny_cornell(tmp_path / "d", with_meta=False)
+    p = [T.prepare(s) for s in find_samples(tmp_path / "d")]
+    cfg, quiet = GRConvNetConfig(channels=4), (lambda m: None)
+    kw = dict(batch_size=2, lr=1e-2, seed=3, log=quiet, bf16=False)
+    threads = torch.get_num_threads()
+    request.addfinalizer(lambda: torch.set_num_threads(threads))
+    torch.set_num_threads(1)  # the runs compared to the bit
+    clock = itertools.count(0.0, 60.0)  # every reading a minute later: a machine too slow for the budget
+    monkeypatch.setattr(T, "time", types.SimpleNamespace(perf_counter=lambda: next(clock)))
+    budget, ib = T.train(p[:4], p[4:], cfg, epochs=3, max_minutes=12.0, **kw)
+    monkeypatch.undo()
+    k = len(ib["history"])
+    assert k == 2  # the budget stopped it after epoch 2 of 3
+    stopped, istop = T.train(p[:4], p[4:], cfg, epochs=3, stop_after=k, **kw)
+    _, ishort = T.train(p[:4], p[4:], cfg, epochs=k, **kw)
+    losses = lambda info: [h["loss"] for h in info["history"]]  # noqa: E731
+    assert losses(istop) == losses(ib)
+    assert all(torch.equal(a, b) for a, b in zip(budget.state_dict().values(), stopped.state_dict().values()))
+    assert losses(ishort)[0] == losses(ib)[0] and losses(ishort)[1] != losses(ib)[1]  # a 2-epoch schedule's own rate
+    with pytest.raises(ValueError, match=r"--stop-after 4: must be an epoch of the schedule, 1 to --epochs 3"):
+        T.train(p[:4], p[4:], cfg, epochs=3, stop_after=4, **kw)
+    capsys.readouterr()
+    assert main(["train", "grconvnet", "--data", str(tmp_path / "none"), "--epochs", "3", "--stop-after", "4",
+                 "--out", str(tmp_path / "w.pt")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["error: --stop-after 4: must be an epoch of the schedule, 1 to --epochs 3"]
+    assert not (tmp_path / "w.pt").exists()

@@ -71,6 +71,15 @@ def checked_workers(workers: int, trials: int | None = None, args=None) -> int:
     return n
 
 
+def add_budget_args(parser) -> None:
+    """--max-minutes and --stop-after, for the training commands."""
+    parser.add_argument("--max-minutes", type=positive, default=None, help="stop before passing this budget (where "
+                        "it stops depends on the machine's speed: the weights' JSON records the epochs run)")
+    parser.add_argument("--stop-after", type=count, default=None, metavar="EPOCH",
+                        help="end after this epoch of the --epochs schedule (the learning rate still follows "
+                        "--epochs): repeats, on any machine, a run that --max-minutes stopped")
+
+
 def add_executor_args(parser) -> None:
     """--executor local|ray and --address, for the commands that run campaigns."""
     parser.add_argument("--executor", choices=("local", "ray"), default="local",

@@ -14,6 +14,7 @@ from pathlib import Path
 from drake_grasp.cli.common import (
     UsageError,
     _emit,
+    add_budget_args,
     add_executor_args,
     checked_workers,
     executor_choice,
@@ -451,7 +452,7 @@ def cmd_train(args) -> int:
         extra = train_and_save(args.data, args.out, GRConvNetConfig(channels=args.channels, modality=args.modality),
                                epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
                                val_fraction=args.val_fraction, max_minutes=args.max_minutes, bf16=not args.fp32,
-                               init_path=args.init, extra_data=args.extra_data,
+                               init_path=args.init, extra_data=args.extra_data, stop_after=args.stop_after,
                                command="drake-grasp " + " ".join(sys.argv[1:]), log=lambda m: print(m, flush=True))
     except WeightsError as e:
         print(f"error: --init: {e}", file=sys.stderr)
@@ -668,7 +669,7 @@ def add_train(sub) -> None:
     tr.add_argument("--batch-size", type=count, default=8)
     tr.add_argument("--lr", type=positive, default=1e-3)
     tr.add_argument("--val-fraction", type=fraction, default=0.1)
-    tr.add_argument("--max-minutes", type=positive, default=None, help="stop before passing this budget")
+    add_budget_args(tr)
     tr.add_argument("--threads", type=count, default=2)
     tr.add_argument("--fp32", action="store_true", help="no bfloat16 autocast in training (slower)")
     tr.add_argument("--init", help="continue training from these weights (their config is kept)")

@@ -13,6 +13,7 @@ from pathlib import Path
 from drake_grasp.cli.common import (
     UsageError,
     _emit,
+    add_budget_args,
     add_executor_args,
     checked_workers,
     executor_choice,
@@ -140,7 +141,7 @@ def cmd_train(args) -> int:
     try:
         meta = train_and_save(args.data, args.out, cfg, extra_data=args.extra_data, init_path=args.init,
                               epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
-                              max_minutes=args.max_minutes, device=args.device,
+                              max_minutes=args.max_minutes, device=args.device, stop_after=args.stop_after,
                               command="drake-grasp " + " ".join(sys.argv[1:]))
     except WeightsError as e:
         print(f"error: --init: {e}", file=sys.stderr)
@@ -317,7 +318,7 @@ def add_train(sub) -> None:
     tr.add_argument("--epochs", type=count, default=12)
     tr.add_argument("--batch-size", type=count, default=256)
     tr.add_argument("--lr", type=positive, default=3e-4)
-    tr.add_argument("--max-minutes", type=positive, default=None, help="stop before passing this budget")
+    add_budget_args(tr)
     tr.add_argument("--threads", type=count, default=2)
     tr.add_argument("--device", default="cpu", help="the torch device to train on (cpu, cuda, cuda:1); "
                     "the result is the same network on the CPU")

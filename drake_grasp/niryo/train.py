@@ -19,6 +19,7 @@ import cv2
 import numpy as np
 import torch
 
+from drake_grasp.core.weights import check_stop_after
 from drake_grasp.niryo.card import GROUND_TRUTH, write_grconvnet_card
 from drake_grasp.niryo.dataset import data_command, find_samples, image_wise_split, object_wise_split
 from drake_grasp.niryo.grconvnet import GRConvNet, GRConvNetConfig, count_parameters, load_model, save_model
@@ -89,9 +90,12 @@ def train(
     log=print,
     bf16: bool = True,
     init: GRConvNet | None = None,
+    stop_after: int | None = None,
 ) -> tuple[GRConvNet, dict]:
     """bf16: autocast the forward pass to bfloat16 (about 3x faster on these CPUs); weights,
-    optimiser and evaluation stay float32. init: continue from these weights (same config)."""
+    optimiser and evaluation stay float32. init: continue from these weights (same config).
+    stop_after: end after that epoch of the `epochs`-long schedule (core.weights.check_stop_after)."""
+    check_stop_after(stop_after, epochs)
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
     model = GRConvNet(config)
@@ -137,6 +141,9 @@ def train(
             best = {"accuracy": val["accuracy"], "epoch": epoch, "state": {k: v.clone() for k, v in model.state_dict().items()}}
             if out_path:
                 save_model(model, out_path, {"epoch": epoch, "validation_accuracy": val["accuracy"]})
+        if stop_after and epoch >= stop_after and epoch < epochs:
+            log(f"stopping after epoch {epoch} of the {epochs}-epoch schedule (--stop-after)")
+            break
         if max_minutes and elapsed * (epoch + 1) / epoch > max_minutes:
             log(f"stopping: the next epoch would pass the {max_minutes} min budget")
             break
@@ -194,10 +201,11 @@ def continue_rounds(extra: dict, init_json: Path) -> None:
 
 def train_and_save(data, out, config: GRConvNetConfig, *, epochs: int, batch_size: int, lr: float, seed: int,
                    val_fraction: float, max_minutes: float | None, bf16: bool, init_path=None, extra_data=(),
-                   command: str = "", log=print) -> dict:
+                   command: str = "", log=print, stop_after: int | None = None) -> dict:
     """The whole run: splits, a validation slice of the training images for model selection (never
     the held-out test set), training, held-out scores, the weights and their model card. Returns the
     metadata saved beside the weights (with `card`)."""
+    check_stop_after(stop_after, epochs)  # before the data is read
     train_s, test_s, unseen = grconvnet_sets(data, seed, val_fraction)
     init = None
     if init_path:
@@ -214,7 +222,7 @@ def train_and_save(data, out, config: GRConvNetConfig, *, epochs: int, batch_siz
     val_p = [prepare(s) for s in val_s]
     test_p = [prepare(s) for s in test_s]
     model, info = train(train_p, val_p, config, epochs=epochs, batch_size=batch_size, lr=lr, seed=seed,
-                        max_minutes=max_minutes, out_path=out, bf16=bf16, init=init)
+                        max_minutes=max_minutes, out_path=out, bf16=bf16, init=init, stop_after=stop_after)
     res_img = evaluate(model, test_p)
     res_obj = evaluate(model, [prepare(s) for s in unseen]) if unseen else {"accuracy": None, "images": 0}
     extra = {
@@ -229,6 +237,7 @@ def train_and_save(data, out, config: GRConvNetConfig, *, epochs: int, batch_siz
         "best_epoch": info["best_epoch"],
         "selection": "best epoch by accuracy on a validation slice (10 %) of the training images",
         "epochs_run": len(info["history"]),
+        **({"stop_after": stop_after} if stop_after is not None else {}),
         "history": info["history"],
         "command": command,
     }

@@ -32,7 +32,7 @@ import torch
 from torch import nn
 
 from drake_grasp.core.errors import WeightsError
-from drake_grasp.core.weights import check_pairing, pairing
+from drake_grasp.core.weights import check_pairing, check_stop_after, pairing
 from drake_grasp.visuomotor.dataset import CostToGoData
 
 NEAR, FAR = 0.05, 0.80
@@ -265,13 +265,15 @@ def training_device(name: str):
 
 def train(data, epochs: int = 10, batch_size: int = 256, lr: float = 3e-4, seed: int = 0, max_minutes=None,
           log=print, config: CostToGoConfig | None = None, extra=(), init: "CostToGoNet | None" = None,
-          device: str = "cpu"):
+          device: str = "cpu", stop_after: int | None = None):
     """L1 regression on (image, offset) -> cost. data: datasets.visuomotor.CostToGoData; `extra`:
     more of them (on-policy data) whose training images are added; `init`: a model to continue
     from (its config is kept); `device`: where the network trains (a torch device name; the
     images stay in host memory, a batch at a time goes over). Returns (model, info), the model on
     the CPU: validation is the last 5 % (by scene) of the training images of `data` and of each
-    of `extra`; held-out images (test, unseen) are never used."""
+    of `extra`; held-out images (test, unseen) are never used. `stop_after`: end after that epoch
+    of the `epochs`-long schedule (what a max_minutes budget did, repeated on any machine)."""
+    check_stop_after(stop_after, epochs)
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
     trains, vals = [], []
@@ -328,6 +330,9 @@ def train(data, epochs: int = 10, batch_size: int = 256, lr: float = 3e-4, seed:
         log(f"epoch {epoch}: train L1 {np.mean(losses) * 100:.2f} cm, validation L1 {v['l1_m'] * 100:.2f} cm, {el:.1f} min")
         if v["l1_m"] < best[0]:
             best = (v["l1_m"], {k: t.clone() for k, t in model.state_dict().items()}, epoch)
+        if stop_after and epoch >= stop_after and epoch < epochs:
+            log(f"stopping after epoch {epoch} of the {epochs}-epoch schedule (--stop-after)")
+            break
         if max_minutes and el * (epoch + 1) / epoch > max_minutes:
             log(f"stopping: the next epoch would pass the {max_minutes} min budget")
             break

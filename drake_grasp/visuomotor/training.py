@@ -7,17 +7,20 @@ from pathlib import Path
 
 from drake_grasp.visuomotor.card import write_costtogo_card
 from drake_grasp.visuomotor.cost import METRIC_VERSION
+from drake_grasp.core.weights import check_stop_after
 from drake_grasp.visuomotor.costtogo import CostToGoConfig, evaluate, load_model, save_model, train, training_device
 from drake_grasp.visuomotor.dataset import load
 
 
 def train_and_save(data, out, config: CostToGoConfig, *, extra_data=(), init_path=None, epochs: int, batch_size: int,
-                   lr: float, seed: int, max_minutes: float | None, device: str, command: str = "") -> dict:
+                   lr: float, seed: int, max_minutes: float | None, device: str, command: str = "",
+                   stop_after: int | None = None) -> dict:
     """Trains on `data` (and the training images of each `extra_data` folder), scores the held-out
     images (seen and unseen shapes), writes `out` with its JSON and model card; returns the
     metadata saved (with `card`). Bad folders, devices or weights raise ValueError / WeightsError
     before any training."""
     training_device(device)  # before the data is loaded
+    check_stop_after(stop_after, epochs)
     dirs = [str(Path(d).resolve()) for d in [data, *extra_data]]
     if len(set(dirs)) < len(dirs):
         raise ValueError("a data folder is given twice (--data / --extra-data): its images would count twice")
@@ -25,7 +28,7 @@ def train_and_save(data, out, config: CostToGoConfig, *, extra_data=(), init_pat
     extra_sets = [load(d) for d in extra_data]
     init = load_model(init_path) if init_path else None
     model, info = train(train_set, epochs=epochs, batch_size=batch_size, lr=lr, seed=seed, max_minutes=max_minutes,
-                        config=config, extra=extra_sets, init=init, device=device)
+                        config=config, extra=extra_sets, init=init, device=device, stop_after=stop_after)
     img = evaluate(model, train_set.subset(train_set.test & ~train_set.unseen))
     obj = evaluate(model, train_set.subset(train_set.unseen))
     meta = {"data": str(data), "images": len(train_set), "metric_version": METRIC_VERSION,
@@ -33,6 +36,8 @@ def train_and_save(data, out, config: CostToGoConfig, *, extra_data=(), init_pat
             "epochs": epochs, "image_wise": img, "object_wise": obj,
             "best_epoch": info["best_epoch"], "history": info["history"], "device": info["device"],
             "command": command}
+    if stop_after is not None:
+        meta["stop_after"] = stop_after
     if init is not None:
         meta["init"] = str(init_path)
     if extra_sets:
