@@ -437,6 +437,13 @@ def test_offline_data_records_its_seed_and_cards_cite_extra_data(tmp_path, capsy
     card = w.with_suffix(".md").read_text()
     assert f"--out {a} --images 128 --seed 2" in card and f"--out {b} --images 128 --seed 3" in card
     assert "on-policy" not in card and f"| image-wise ({b}, held-out scenes of seen shapes)" in card
+    # the folders' records travel in the weights' JSON: the card is the same without the data
+    from drake_grasp.visuomotor.card import write_costtogo_card
+
+    (a / "collection.json").unlink()
+    (b / "collection.json").unlink()
+    assert write_costtogo_card(w).read_text() == card
+    (a / "collection.json").write_text(json.dumps(meta))  # as it was, for the resume check below
     assert main(["dataset", "visuomotor", "--out", str(a), "--images", "128", "--seed", "5"]) == 2
     assert "collection.json" in capsys.readouterr().err
 

@@ -50,7 +50,8 @@ def write_costtogo_card(weights, data_command: str = COSTTOGO_DATA_COMMAND) -> P
 
     img, obj = meta.get("image_wise", {}), meta.get("object_wise", {})
     onpolicy_data, onpolicy_rows, init = "", "", ""
-    collection = _collection(meta.get("data", ""))
+    # what training recorded of the folders; older weights' JSONs have none: their folders are read
+    collection = meta.get("data_collection") or _collection(meta.get("data", ""))
     data_command = collection.get("command") or data_command
     holds = collection.get("holds")
     truth = "on the complete geometry, executable straight down" + (
@@ -58,7 +59,7 @@ def write_costtogo_card(weights, data_command: str = COSTTOGO_DATA_COMMAND) -> P
         f"±140° turn), at the {holds['height']} height ({holds['tables']} hold tables in {holds['dir']}, sha256 "
         f"{holds['sha256'][:16]})" if holds else "")
     for e in meta.get("extra_data", []):
-        c = _collection(e["data"])
+        c = e.get("collection") or _collection(e["data"])
         d = e.get("held_out") or e.get("on_policy") or {}
         if c.get("kind") == OFFLINE_KIND:
             onpolicy_data += f"""

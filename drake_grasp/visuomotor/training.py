@@ -9,7 +9,7 @@ from drake_grasp.visuomotor.card import write_costtogo_card
 from drake_grasp.visuomotor.cost import METRIC_VERSION
 from drake_grasp.core.weights import check_stop_after
 from drake_grasp.visuomotor.costtogo import CostToGoConfig, evaluate, load_model, save_model, train, training_device
-from drake_grasp.visuomotor.dataset import load
+from drake_grasp.visuomotor.dataset import load, read_collection
 
 
 def train_and_save(data, out, config: CostToGoConfig, *, extra_data=(), init_path=None, epochs: int, batch_size: int,
@@ -31,7 +31,10 @@ def train_and_save(data, out, config: CostToGoConfig, *, extra_data=(), init_pat
                         config=config, extra=extra_sets, init=init, device=device, stop_after=stop_after)
     img = evaluate(model, train_set.subset(train_set.test & ~train_set.unseen))
     obj = evaluate(model, train_set.subset(train_set.unseen))
-    meta = {"data": str(data), "images": len(train_set), "metric_version": METRIC_VERSION,
+    # how each folder was made (its command, hold tables, ...), kept with the weights: the card is
+    # written from them, so it can be rewritten where the data is gone
+    meta = {"data": str(data), "data_collection": read_collection(Path(data) / "collection.json"),
+            "images": len(train_set), "metric_version": METRIC_VERSION,
             "seed": seed, "lr": lr, "batch_size": batch_size,
             "epochs": epochs, "image_wise": img, "object_wise": obj,
             "best_epoch": info["best_epoch"], "history": info["history"], "device": info["device"],
@@ -41,7 +44,8 @@ def train_and_save(data, out, config: CostToGoConfig, *, extra_data=(), init_pat
     if init is not None:
         meta["init"] = str(init_path)
     if extra_sets:
-        meta["extra_data"] = [{"data": str(d), "images": len(e), "held_out": evaluate(model, e.subset(e.test))}
+        meta["extra_data"] = [{"data": str(d), "images": len(e), "held_out": evaluate(model, e.subset(e.test)),
+                               "collection": read_collection(Path(d) / "collection.json")}
                               for d, e in zip(extra_data, extra_sets)]
     save_model(model, out, meta)
     return {**meta, "card": str(write_costtogo_card(out))}
