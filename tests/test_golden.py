@@ -5,7 +5,8 @@ again from their stored seeds and must give the same records as before:
   (tests/golden/golden_trials.json): success, completion, failure, the chosen grasp, the lift
   (floats to six significant digits: CPUs differ in the last bits of the contact solve).
 - Visuomotor: trials of the default pair's canonical store (paths.CANONICAL_VISUOMOTOR_STORE),
-  compared with the stored record itself: success, failure, held object, iterations, stop, final distance within 1e-6.
+  compared with the stored record itself: success, failure, held object, iterations, stop, final
+  distance within 1e-6.
 """
 
 import json

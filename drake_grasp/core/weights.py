@@ -1,4 +1,4 @@
-"""Weights files: what results driven by them cite, and the training schedule's stop."""
+"""Weights files: what results driven by them cite."""
 
 from __future__ import annotations
 
@@ -12,14 +12,6 @@ from drake_grasp.core.errors import WeightsError
 def weights_sha256(path) -> str:
     """The first 16 hex digits of the SHA-256 of a weights file: what results driven by it cite."""
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
-
-
-def check_stop_after(stop_after: int | None, epochs: int) -> None:
-    """A trainer's `stop_after` (end after that epoch of the `epochs`-long schedule, whose learning
-    rate still follows `epochs`: what a minutes budget did, repeated on any machine). ValueError
-    unless None or 1 .. epochs."""
-    if stop_after is not None and not 1 <= stop_after <= epochs:
-        raise ValueError(f"--stop-after {stop_after}: must be an epoch of the schedule, 1 to --epochs {epochs}")
 
 
 def _config_digest(config: dict) -> str:

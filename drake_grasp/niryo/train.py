@@ -19,7 +19,7 @@ import cv2
 import numpy as np
 import torch
 
-from drake_grasp.core.weights import check_stop_after
+from drake_grasp.core.training import check_stop_after, early_stop
 from drake_grasp.niryo.card import GROUND_TRUTH, write_grconvnet_card
 from drake_grasp.niryo.dataset import data_command, find_samples, image_wise_split, object_wise_split
 from drake_grasp.niryo.grconvnet import GRConvNet, GRConvNetConfig, count_parameters, load_model, save_model
@@ -94,7 +94,7 @@ def train(
 ) -> tuple[GRConvNet, dict]:
     """bf16: autocast the forward pass to bfloat16 (about 3x faster on these CPUs); weights,
     optimiser and evaluation stay float32. init: continue from these weights (same config).
-    stop_after: end after that epoch of the `epochs`-long schedule (core.weights.check_stop_after)."""
+    stop_after: end after that epoch of the `epochs`-long schedule (core.training.check_stop_after)."""
     check_stop_after(stop_after, epochs)
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
@@ -141,11 +141,9 @@ def train(
             best = {"accuracy": val["accuracy"], "epoch": epoch, "state": {k: v.clone() for k, v in model.state_dict().items()}}
             if out_path:
                 save_model(model, out_path, {"epoch": epoch, "validation_accuracy": val["accuracy"]})
-        if stop_after and epoch >= stop_after and epoch < epochs:
-            log(f"stopping after epoch {epoch} of the {epochs}-epoch schedule (--stop-after)")
-            break
-        if max_minutes and elapsed * (epoch + 1) / epoch > max_minutes:
-            log(f"stopping: the next epoch would pass the {max_minutes} min budget")
+        why = early_stop(epoch, epochs, elapsed, max_minutes, stop_after)
+        if why:
+            log(why)
             break
     if "state" in best:
         model.load_state_dict(best["state"])

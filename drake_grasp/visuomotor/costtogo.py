@@ -32,7 +32,8 @@ import torch
 from torch import nn
 
 from drake_grasp.core.errors import WeightsError
-from drake_grasp.core.weights import check_pairing, check_stop_after, pairing
+from drake_grasp.core.training import check_stop_after, early_stop
+from drake_grasp.core.weights import check_pairing, pairing
 from drake_grasp.visuomotor.dataset import CostToGoData
 
 NEAR, FAR = 0.05, 0.80
@@ -330,11 +331,9 @@ def train(data, epochs: int = 10, batch_size: int = 256, lr: float = 3e-4, seed:
         log(f"epoch {epoch}: train L1 {np.mean(losses) * 100:.2f} cm, validation L1 {v['l1_m'] * 100:.2f} cm, {el:.1f} min")
         if v["l1_m"] < best[0]:
             best = (v["l1_m"], {k: t.clone() for k, t in model.state_dict().items()}, epoch)
-        if stop_after and epoch >= stop_after and epoch < epochs:
-            log(f"stopping after epoch {epoch} of the {epochs}-epoch schedule (--stop-after)")
-            break
-        if max_minutes and el * (epoch + 1) / epoch > max_minutes:
-            log(f"stopping: the next epoch would pass the {max_minutes} min budget")
+        why = early_stop(epoch, epochs, el, max_minutes, stop_after)
+        if why:
+            log(why)
             break
     model.load_state_dict(best[1])
     model.to("cpu")

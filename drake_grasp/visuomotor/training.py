@@ -5,9 +5,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from drake_grasp.core.training import check_stop_after
 from drake_grasp.visuomotor.card import write_costtogo_card
 from drake_grasp.visuomotor.cost import METRIC_VERSION
-from drake_grasp.core.weights import check_stop_after
 from drake_grasp.visuomotor.costtogo import CostToGoConfig, evaluate, load_model, save_model, train, training_device
 from drake_grasp.visuomotor.dataset import load, read_collection
 
