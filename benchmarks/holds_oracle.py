@@ -27,6 +27,8 @@ import sys
 import time
 from pathlib import Path
 
+from drake_grasp.core.stats import sign_test
+
 _H = {}
 
 
@@ -83,16 +85,6 @@ def covered(specs, holds_dir, height="centre", objects=None):
             continue
         out[s.trial] = (s, placed[0].key)
     return out
-
-
-def sign_test(wins: int, losses: int) -> float:
-    """Two-sided exact binomial test of wins against losses (the discordant pairs), p = 1/2."""
-    from math import comb
-
-    n, k = wins + losses, min(wins, losses)
-    if n == 0:
-        return 1.0
-    return min(1.0, 2 * sum(comb(n, i) for i in range(k + 1)) / 2 ** n)
 
 
 def main(argv=None):

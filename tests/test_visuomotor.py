@@ -323,6 +323,26 @@ def test_a_campaign_stopped_before_its_first_trial_is_left_out_of_the_report(tmp
     assert "n/a" not in (tmp_path / "success.md").read_text()
 
 
+def test_compare_counts_scenes_won_and_lost_with_their_sign_test(tmp_path, capsys):
+    """analysis.compare: the same trial numbers are the same scenes; a campaign registered without
+    a trial is left out; p is the two-sided sign test of won against lost."""
+    from drake_grasp.core.store import ResultsStore
+    from drake_grasp.visuomotor.analysis.compare import main
+
+    camp = "visuomotor/clutter/reg/clean"
+    for name, wins in (("a", [1, 1, 0, 0, 1, 0]), ("b", [1, 0, 1, 1, 1, 1])):
+        store = ResultsStore(tmp_path / name / "results.sqlite")
+        store.register(camp, {"controller_version": 3})
+        for t, w in enumerate(wins):
+            store.add(camp, f"clutter/reg/clean/{t}", {}, {"trial": t, "success": bool(w), "failure": None if w else "not_lifted"})
+        store.register("visuomotor/clutter/reg+ctr/clean", {"controller_version": 3})  # no trial
+        store.close()
+    assert main([str(tmp_path / "a"), str(tmp_path / "b")]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert lines[0].split() == ["campaign", "trials", "first", "second", "won", "lost", "p"]
+    assert lines[1:] == [f"{camp:42s}      6      3      5    3    1  0.62"]  # p = 2 x 5/16
+
+
 class _Still:
     """A stand-in policy: stay put."""
 

@@ -1,4 +1,5 @@
-"""Statistics both systems report: Wilson score intervals of success counts."""
+"""Statistics both systems report: Wilson score intervals of success counts, and the sign test of
+two runs over the same scenes."""
 
 from __future__ import annotations
 
@@ -18,3 +19,11 @@ def wilson(k: int, n: int, z: float = Z95) -> tuple[float | None, float | None]:
     lo = 0.0 if k == 0 else max(0.0, centre - half)
     hi = 1.0 if k == n else min(1.0, centre + half)
     return lo, hi
+
+
+def sign_test(wins: int, losses: int) -> float:
+    """Two-sided exact binomial test of wins against losses (the scenes where two runs differ), p = 1/2."""
+    n, k = wins + losses, min(wins, losses)
+    if n == 0:
+        return 1.0
+    return min(1.0, 2 * sum(math.comb(n, i) for i in range(k + 1)) / 2 ** n)

@@ -1,6 +1,6 @@
 """Two results stores scene by scene: for every campaign they share, the successes of each over the
 trials both ran (the same seed gives the same scenes), and how many scenes the second won and lost
-against the first. Row-to-row counts move by a few trials between equivalent variants (any change
+against the first, with the two-sided sign test of that split (p). Row-to-row counts move by a few trials between equivalent variants (any change
 to the approach re-rolls a fragile trial), so the won/lost split says more than the two totals.
 
     python -m drake_grasp.visuomotor.analysis.compare results/visuomotor_m2h2 runs/pair_h
@@ -17,6 +17,7 @@ import sys
 from collections import Counter
 from pathlib import Path
 
+from drake_grasp.core.stats import sign_test
 from drake_grasp.core.store import ResultsStore
 
 
@@ -46,13 +47,14 @@ def main(argv=None) -> int:
     if not shared:
         print(f"error: {args.first} and {args.second} share no campaign", file=sys.stderr)
         return 2
-    print(f"{'campaign':42s} {'trials':>6s} {'first':>6s} {'second':>6s} {'won':>4s} {'lost':>4s}")
+    print(f"{'campaign':42s} {'trials':>6s} {'first':>6s} {'second':>6s} {'won':>4s} {'lost':>4s} {'p':>5s}")
     for c in shared:
         x, y = outcomes(a, c), outcomes(b, c)
         both = sorted(set(x) & set(y))
         won = sum(y[t] and not x[t] for t in both)
         lost = sum(x[t] and not y[t] for t in both)
-        print(f"{c:42s} {len(both):6d} {sum(x[t] for t in both):6d} {sum(y[t] for t in both):6d} {won:4d} {lost:4d}")
+        print(f"{c:42s} {len(both):6d} {sum(x[t] for t in both):6d} {sum(y[t] for t in both):6d} {won:4d} {lost:4d} "
+              f"{sign_test(won, lost):5.2f}")
         if args.failures:
             failed = [r for r in b.records(c) if not r["success"] and not str(r.get("failure", "")).startswith("error")]
             if failed:
