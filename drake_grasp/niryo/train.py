@@ -126,7 +126,7 @@ def train(
             opt.zero_grad()
             loss.backward()
             opt.step()
-            losses.append(float(loss))
+            losses.append(loss.item())  # float(loss) warns about requires_grad; the same value
             if b // batch_size % 25 == 0:
                 sys.stderr.write(f"\repoch {epoch}: {b + len(xs)}/{len(order)} loss {np.mean(losses[-25:]):.4f}   ")
                 sys.stderr.flush()
