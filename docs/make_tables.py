@@ -2,7 +2,7 @@
 
 A table block is two marker comments and what lies between them:
 
-    <!-- table: results/visuomotor_m2h2/comparison.md -->
+    <!-- table: results/visuomotor_holds/comparison.md -->
     ...the file's content, written by this script...
     <!-- end table -->
 

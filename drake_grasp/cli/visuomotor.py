@@ -27,7 +27,7 @@ from drake_grasp.cli.common import (
     time_step,
     writable_file,
 )
-from drake_grasp.core.paths import DEFAULT_COSTTOGO
+from drake_grasp.core.paths import DEFAULT_COSTTOGO, DEFAULT_PAIR_TEXT
 
 SCENARIOS = ["single", "clutter", "clutter-moving"]
 METHODS = ["ctr", "reg", "reg+ctr", "gpd", "oracle"]
@@ -269,8 +269,8 @@ def add_experiment(sub) -> None:
     e.add_argument("--iterations", type=count, default=None, help="control iterations at most (default: the config's, 75)")
     e.add_argument("--motion-noise", action="store_true", default=None, help="perturb every commanded motion")
     e.add_argument("--weights", nargs="+", default=None,
-                   help="ctr/reg/reg+ctr: the cost network's weights (default models/costtogo.pt and "
-                        "models/costtogo_m2h2.pt; several files: the larger of their predictions); "
+                   help=f"ctr/reg/reg+ctr: the cost network's weights (default {DEFAULT_PAIR_TEXT}; "
+                        "several files: the larger of their predictions); "
                         "a campaign is tied to its weights' SHA-256, so other weights need another --out")
     e.add_argument("--workers", type=count, default=2)
     add_executor_args(e)

@@ -4,7 +4,7 @@ results folder, then the histograms and the success table (`drake-grasp plot`).
     python -m drake_grasp.visuomotor.protocol --trials 400 --workers 2 --out runs/visuomotor
     python -m drake_grasp.visuomotor.protocol --trials 100 --scenarios single --methods ctr reg
     python -m drake_grasp.visuomotor.protocol --config study.yaml --out runs/study
-    python -m drake_grasp.visuomotor.protocol --methods gpd --reuse results/visuomotor_m2h2 --out runs/new
+    python -m drake_grasp.visuomotor.protocol --methods gpd --reuse results/visuomotor_holds --out runs/new
 
 --config: a VisuomotorConfig YAML file (config.py) whose controller, policy and noise model every
 campaign runs with (its scenario, method and motion noise are those of the loops here). Re-running
@@ -20,6 +20,7 @@ import time
 from dataclasses import replace
 
 from drake_grasp.core.errors import DrakeGraspError
+from drake_grasp.core.paths import DEFAULT_PAIR_TEXT
 from drake_grasp.core.store import Interrupted
 from drake_grasp.visuomotor.config import METHODS, NETWORK_METHODS, SCENARIOS, load_config
 from drake_grasp.visuomotor.report import make_report
@@ -42,8 +43,8 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default="runs/visuomotor")
     ap.add_argument("--weights", nargs="+", default=None,
-                    help="the network methods' weights (default: the config's, else models/costtogo.pt and "
-                         "models/costtogo_m2h2.pt; several: combined by policy.ensemble)")
+                    help=f"the network methods' weights (default: the config's, else {DEFAULT_PAIR_TEXT}; "
+                         "several: combined by policy.ensemble)")
     ap.add_argument("--retry-errors", action="store_true",
                     help="run the stored trials whose record is an error again (RETRY_TIME_STEP)")
     ap.add_argument("--reuse", nargs="+", default=[], metavar="DIR",

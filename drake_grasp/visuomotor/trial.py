@@ -163,7 +163,7 @@ _MODEL = {}
 
 def weight_paths(weights=None) -> list[str]:
     """The weights files a network campaign names: a file, several, or None (the default pair,
-    paths.DEFAULT_VISUOMOTOR_NETWORKS: models/costtogo.pt and models/costtogo_m2h2.pt)."""
+    paths.DEFAULT_VISUOMOTOR_NETWORKS)."""
     if not weights:
         return [str(p) for p in DEFAULT_VISUOMOTOR_NETWORKS]
     return [str(weights)] if isinstance(weights, (str, Path)) else [str(w) for w in weights]

@@ -2,7 +2,7 @@
 speed and the gripper's pre-shape set, and prints which were held and how the others failed. The
 approach is the same trial for trial whatever the close does, so variants compare scene by scene.
 
-    python -m drake_grasp.visuomotor.analysis.close --trials failed --store results/visuomotor_m2h2 --speed 0 --preshape open
+    python -m drake_grasp.visuomotor.analysis.close --trials failed --store results/visuomotor_holds --speed 0 --preshape open
     python -m drake_grasp.visuomotor.analysis.close --trials 19,34,37 --speed 0.075
 
 --trials failed: the failed trials of that campaign in --store. --speed 0: a step (controller

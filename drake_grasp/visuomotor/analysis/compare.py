@@ -3,8 +3,8 @@ trials both ran (the same seed gives the same scenes), and how many scenes the s
 against the first, with the two-sided sign test of that split (p). Row-to-row counts move by a few trials between equivalent variants (any change
 to the approach re-rolls a fragile trial), so the won/lost split says more than the two totals.
 
-    python -m drake_grasp.visuomotor.analysis.compare results/visuomotor_m2h2 runs/pair_h
-    python -m drake_grasp.visuomotor.analysis.compare results/visuomotor_m2h2 runs/pair_h --methods ctr --failures
+    python -m drake_grasp.visuomotor.analysis.compare results/visuomotor_holds runs/pair_h
+    python -m drake_grasp.visuomotor.analysis.compare results/visuomotor_holds runs/pair_h --methods ctr --failures
 
 --failures: also the second store's failed scenes by object (each object counted once in every
 failed scene it is in), with the range of their final distance to the closest true grasp.

@@ -4,7 +4,7 @@ and prints the final hand pose's error to the closest true grasp, split in that 
 predicted cost of the hand's own pose in the last image of the approach. The approach of a trial is
 the same whatever follows it, so this reads the failures of a stored campaign without grasping again.
 
-    python -m drake_grasp.visuomotor.analysis.stops --store results/visuomotor_m2h2 --trials failed
+    python -m drake_grasp.visuomotor.analysis.stops --store results/visuomotor_holds --trials failed
     python -m drake_grasp.visuomotor.analysis.stops --trials 19,34 --weights models/costtogo.pt
 
 --trials failed: the failed trials of the campaign in --store; --weights: the network(s) that drive
@@ -15,7 +15,7 @@ test, and the distance to the closest one that held (--hold-height: which tables
 An object that settled more than 5 degrees from every tabled orientation has no table: a stop whose
 closest true grasp is on it is reported without a hold, and its grasps are left out of "closest held".
 
-    python -m drake_grasp.visuomotor.analysis.stops --store results/visuomotor_m2h2 --scenario single --trials all --object drill@1 --holds results/holds
+    python -m drake_grasp.visuomotor.analysis.stops --store results/visuomotor_holds --scenario single --trials all --object drill@1 --holds results/holds
 """
 
 from __future__ import annotations
