@@ -8,9 +8,9 @@ import sqlite3
 
 import pytest
 
-from drake_grasp.core.paths import CANONICAL_VISUOMOTOR_STORE, MODELS_DIR
+from drake_grasp.core.paths import CANONICAL_VISUOMOTOR_STORE, DEFAULT_COSTTOGO, DEFAULT_COSTTOGO_M2H2
 from drake_grasp.visuomotor.config import (
-    ControllerConfig, PolicyConfig, VisuomotorConfig, dump_config, load_config, with_overrides,
+    NETWORK_METHODS, ControllerConfig, PolicyConfig, VisuomotorConfig, dump_config, load_config, with_overrides,
 )
 from drake_grasp.visuomotor.migrate import MigrationError, main as migrate_main, migrate_config, migrate_store
 from drake_grasp.visuomotor.trial import campaign_config, visuomotor_specs
@@ -18,7 +18,7 @@ from drake_grasp.visuomotor.trial import campaign_config, visuomotor_specs
 CANONICAL = CANONICAL_VISUOMOTOR_STORE  # the default pair's table
 PAIR = ["fe3b898a564f5bab", "4d935263eb50813e"]
 # the files of PAIR (costtogo.pt + costtogo_m2h2.pt: the default pair the old-style configs named)
-PAIR_FILES = [str(MODELS_DIR / "costtogo.pt"), str(MODELS_DIR / "costtogo_m2h2.pt")]
+PAIR_FILES = [DEFAULT_COSTTOGO, DEFAULT_COSTTOGO_M2H2]
 
 
 def old_style(scenario="clutter", method="ctr", noise=True, **extra):
@@ -60,7 +60,7 @@ def test_old_configs_migrate_to_the_identity_of_the_same_config_today():
     for scenario, method, noise in (("clutter", "ctr", True), ("single", "reg+ctr", False), ("clutter", "gpd", True)):
         seed = visuomotor_specs(scenario, method, 1)[0].seed
         new = migrate_config(old_style(scenario, method, noise, trial0_seed=seed))
-        weights = PAIR_FILES if method != "gpd" else None  # the same config today, with the pair it ran
+        weights = PAIR_FILES if method in NETWORK_METHODS else None  # the same config today, with the pair it ran
         today = campaign_config(visuomotor_specs(scenario, method, 400, motion_noise=noise, weights=weights))
         assert json.loads(json.dumps(new)) == json.loads(json.dumps(today)), (scenario, method)
         assert migrate_config(new) == new  # typed: unchanged
