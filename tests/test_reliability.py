@@ -210,13 +210,13 @@ def test_a_signal_to_the_leader_stops_the_workers_and_keeps_the_finished_trials(
     deadline = time.time() + 60
     while time.time() < deadline:
         time.sleep(0.2)
-        if db.exists() and sqlite3.connect(db).execute("SELECT COUNT(*) FROM trials").fetchone()[0] >= 3:
+        if _stored(db) >= 3:
             break
     children = _children(p.pid)
     p.send_signal(sig)
     out, err = p.communicate(timeout=30)
     assert p.returncode == 130, err
-    stored = sqlite3.connect(db).execute("SELECT COUNT(*) FROM trials").fetchone()[0]
+    stored = _stored(db)
     assert 3 <= stored < 40
     assert out.strip() == f"interrupted: {stored} of 40 trials of c are stored in {tmp_path}; rerun the same command with --resume to finish"
     assert "Traceback" not in err
@@ -232,15 +232,13 @@ def test_a_killed_leader_keeps_every_committed_trial_and_a_finished_store_is_one
     p = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                          start_new_session=True)
     db = tmp_path / "results.sqlite"
-    def count():  # each reader closed at once: the last connection to close folds the log back
-        with contextlib.closing(sqlite3.connect(db)) as con:
-            return con.execute("SELECT COUNT(*) FROM trials").fetchone()[0]
+    def count():
+        return _stored(db)
 
     deadline, seen = time.time() + 60, 0
     while time.time() < deadline and seen < 4:
         time.sleep(0.2)
-        if db.exists():
-            seen = count()
+        seen = count()
     os.killpg(p.pid, signal.SIGKILL)  # the leader and its workers, no chance to clean up
     p.communicate(timeout=30)
     assert (tmp_path / "results.sqlite-wal").exists()  # killed mid-campaign: the log is still there
@@ -254,6 +252,18 @@ def test_a_killed_leader_keeps_every_committed_trial_and_a_finished_store_is_one
     with contextlib.closing(sqlite3.connect(f"file:{db}?mode=ro", uri=True)) as con:
         assert con.execute("PRAGMA journal_mode").fetchone()[0] == "delete"
         assert con.execute("SELECT COUNT(*) FROM trials").fetchone()[0] == 40
+
+
+def _stored(db: Path) -> int:
+    """Trials stored so far in a campaign another process writes; 0 before the leader has made the
+    file or its tables (the file exists a moment before the schema). Each reader is closed at once:
+    the last connection to close folds the write-ahead log back."""
+    if not db.exists():
+        return 0
+    with contextlib.closing(sqlite3.connect(db)) as con:
+        if con.execute("SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = 'trials'").fetchone() is None:
+            return 0
+        return con.execute("SELECT COUNT(*) FROM trials").fetchone()[0]
 
 
 def _children(pid: int) -> list[int]:
