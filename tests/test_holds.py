@@ -398,6 +398,29 @@ def test_grconvnet_tables_test_its_own_grasp_sets_where_the_niryo_pick_closes(tm
         (out / "tables.json").read_text())["test"]
 
 
+def test_grconvnet_tables_grasps_are_the_same_numbers_found_on_two_workers():
+    """`holds build grconvnet` and `dataset grconvnet --holds` find where the pick closes on every
+    grasp before any table is read (the tables are keyed by those grasps): shared out object by
+    object, the grasps and their order are bit for bit the serial ones, and progress counts objects."""
+    import numpy as np
+
+    from drake_grasp.core.scene import given_pool
+    from drake_grasp.niryo import holds as niryo_holds
+
+    pool = given_pool(["cube", "sphere"])
+    serial = niryo_holds.hold_table_items(pool)
+    niryo_holds._TESTED.clear()
+    seen = []
+    shared = niryo_holds.hold_table_items(pool, workers=2, progress=lambda done, total: seen.append((done, total)))
+    assert seen == [(1, 2), (2, 2)]
+    assert [(k, m.name) for k, m, _g, _d in shared] == [(k, m.name) for k, m, _g, _d in serial] and len(serial) >= 2
+    for (_, _, g1, d1), (_, _, g2, d2) in zip(serial, shared):
+        assert np.array_equal(d1, d2)
+        for f in ("center", "axis", "width"):
+            assert np.array_equal(getattr(g1, f), getattr(g2, f))
+    assert len(niryo_holds._TESTED) == len(serial)  # the caller's cache holds what the workers found
+
+
 def test_grconvnet_labels_with_holds_leave_out_the_downward_grasps_that_did_not_hold(tmp_path, capsys):
     """`dataset grconvnet --holds DIR`: the tables must be there first (one line, nothing made);
     with a table in which no downward candidate held, every rectangle of such a grasp is gone and

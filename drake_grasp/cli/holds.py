@@ -52,11 +52,17 @@ def _pool(names):
 SAMPLES = {"visuomotor": 400, "grconvnet": 3000}
 
 
-def _items(kind: str, pool: dict, height: str) -> list:
-    if kind == "grconvnet":
+def _items(kind: str, pool: dict, height: str, workers: int = 1, ex: dict | None = None) -> list:
+    if kind == "grconvnet":  # 3,000 samples an object: minutes for a large pool, so shared out and shown
         from drake_grasp.niryo.holds import hold_table_items
 
-        return hold_table_items(pool)
+        def shown(done, total):
+            sys.stderr.write(f"\rholds build: where the pick closes, {done}/{total} objects   ")
+            sys.stderr.flush()
+
+        items = hold_table_items(pool, workers, progress=shown, **(ex or {}))
+        sys.stderr.write("\n")
+        return items
     from drake_grasp.visuomotor.holdtruth import hold_table_items
 
     return hold_table_items(pool, height=height)
@@ -77,7 +83,7 @@ def cmd_build(args) -> int:
     else:
         test = HoldTest()
     height = getattr(args, "height", "executed")
-    items = _items(args.kind, pool, height)
+    items = _items(args.kind, pool, height, args.workers, ex)
     n = sum(len(candidates(g, d)) for _, _, g, d in items)
     share = ""
     if test.shares:

@@ -401,7 +401,7 @@ def cmd_dataset(args) -> int:
         from drake_grasp.niryo.dataset import DatasetError, hold_tables
 
         try:
-            hold_check = hold_tables(args.holds, objects)
+            hold_check = hold_tables(args.holds, objects, args.workers, progress=True)
         except DatasetError as e:
             raise UsageError(str(e)) from None
     output_folder(args.out)  # after every check of the flags: a refused command creates nothing

@@ -350,7 +350,7 @@ def generate(out_dir, scenes: int, seed: int = 0, workers: int = 2, unseen_fract
     if objects:
         unseen_fraction = 0.0
     out = Path(out_dir)
-    holds, drops = hold_check if holds_dir and hold_check else hold_tables(holds_dir, objects)
+    holds, drops = hold_check if holds_dir and hold_check else hold_tables(holds_dir, objects, workers, progress)
     out.mkdir(parents=True, exist_ok=True)  # after the checks: a refused call creates nothing
     _record_dataset(out, scenes, seed, unseen_fraction, objects, holds)
     hashes = json.loads((out / "dataset.json").read_text()).get("object_sha256") or {}
@@ -386,16 +386,22 @@ class RelabelError(DrakeGraspError, ValueError):
     pass
 
 
-def hold_tables(holds_dir, objects=()) -> tuple[dict | None, object]:
+def hold_tables(holds_dir, objects=(), workers: int = 1, progress: bool = False) -> tuple[dict | None, object]:
     """(dataset.json's record of the tables, niryo.holds.HoldDrops), or (None, None) without
-    holds_dir; DatasetError naming what is missing."""
+    holds_dir; DatasetError naming what is missing. `workers` share out finding the tables' grasps
+    (minutes for the whole pool on one core); `progress` shows it on stderr."""
     if not holds_dir:
         return None, None
     from drake_grasp.niryo.holds import check_tables
 
+    def shown(done, total):
+        sys.stderr.write(f"\rdataset: reading hold tables, {done}/{total} objects" + ("\n" if done == total else "   "))
+        sys.stderr.flush()
+
     seen, unseen = object_pools(SCALES, objects)
     try:
-        return check_tables(holds_dir, {**seen, **unseen}, objects=objects)
+        return check_tables(holds_dir, {**seen, **unseen}, objects=objects, workers=workers,
+                            progress=shown if progress else None)
     except ValueError as e:
         raise DatasetError(str(e)) from None
 
@@ -451,7 +457,7 @@ def relabel(out_dir, seed: int = 0, workers: int = 2, unseen_fraction: float = 0
         raise RelabelError(f"{out}: no dataset.json, so the folder could not record its hold tables; write it again "
                            "with `drake-grasp dataset grconvnet --holds`")
     try:
-        holds, drops = hold_tables(holds_dir, objects)
+        holds, drops = hold_tables(holds_dir, objects, workers, progress)
     except DatasetError as e:
         raise RelabelError(str(e)) from None
     jobs = [(str(out), i, seed, unseen_fraction, max_per_object) for i in idx]

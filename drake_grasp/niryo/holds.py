@@ -82,12 +82,35 @@ def tested_grasps(key: str, model: ObjectModel, approach_O) -> AntipodalGrasps:
     return _TESTED[k]
 
 
-def hold_table_items(pool: dict) -> list:
-    """[(key, model, grasps, approach_O)]: the tables GR-ConvNet's labels need for scenes of `pool`
-    (key -> model), one per distinct downward approach (core.holds.pool_approaches)."""
+def _object_tables(job) -> tuple:
+    """One pool object's tables: (index, [(approach_O, tested grasps)]), for hold_table_items' map."""
     from drake_grasp.core.holds import pool_approaches
 
-    return [(key, model, tested_grasps(key, model, d), d) for key, model, d in pool_approaches(pool)]
+    i, key, model = job
+    return i, [(d, tested_grasps(key, model, d)) for _k, _m, d in pool_approaches({key: model})]
+
+
+def hold_table_items(pool: dict, workers: int = 1, executor: str = "local", address: str | None = None,
+                     progress=None) -> list:
+    """[(key, model, grasps, approach_O)]: the tables GR-ConvNet's labels need for scenes of `pool`
+    (key -> model), one per distinct downward approach (core.holds.pool_approaches), in that order.
+    Finding where the pick closes casts rays down on each grasp's window: about 6 s of one core an
+    object at 3,000 samples, 8.5 min for the whole pool, so `workers` (a local pool or Ray, as
+    core.jobs.map_jobs) share it out object by object; the grasps are the same numbers whatever the
+    workers (each object's set is seeded by its key). progress(done, total) counts objects."""
+    from drake_grasp.core.jobs import map_jobs
+
+    keyed = list(pool.items())
+    found: dict = {}
+    jobs = [(i, key, model) for i, (key, model) in enumerate(keyed)]
+    for i, tables in map_jobs(_object_tables, jobs, workers, executor=executor, address=address):
+        found[i] = tables
+        key, model = keyed[i]
+        for d, g in tables:  # this process's cache, as a serial call leaves it
+            _TESTED.setdefault((key, model.name, model.primitives, np.asarray(d, float).tobytes()), g)
+        if progress:
+            progress(len(found), len(jobs))
+    return [(key, model, g, d) for i, (key, model) in enumerate(keyed) for d, g in found[i]]
 
 
 class HoldDrops:
@@ -111,12 +134,14 @@ class HoldDrops:
                                    "in core.scene.orientations, which the tables cover)") from None
 
 
-def check_tables(holds_dir, pool: dict, flag: str = "--holds", objects=()) -> tuple[dict, HoldDrops]:
+def check_tables(holds_dir, pool: dict, flag: str = "--holds", objects=(), workers: int = 1,
+                 progress=None) -> tuple[dict, HoldDrops]:
     """Before any work: every table GR-ConvNet's labels need for scenes of `pool` is in holds_dir
     (ValueError naming the folder, the missing objects and the command that builds them: with
     `objects`, the dataset's --objects, for those alone). Returns
     what dataset.json records of them (folder, table count, SHA-256 of their contents, the test)
-    and the HoldDrops read from them."""
+    and the HoldDrops read from them. `workers`, `progress`: hold_table_items' (the grasps the tables
+    are keyed by are found first, on a missing folder after its check)."""
     import hashlib
 
     from drake_grasp.core.holds import candidates, hold_mask, table_path
@@ -126,7 +151,7 @@ def check_tables(holds_dir, pool: dict, flag: str = "--holds", objects=()) -> tu
     if not d.is_dir():
         raise ValueError(f"{flag} {holds_dir}: no such folder; build the tables: {build}")
     test = grconvnet_test()
-    every = hold_table_items(pool)
+    every = hold_table_items(pool, workers, progress=progress)
     drops = {(key, np.asarray(a, float).tobytes()): np.zeros(len(g), dtype=bool) for key, _m, g, a in every}
     items = [it for it in every if len(candidates(it[2], it[3]))]  # an orientation with no candidate needs no file
     missing = sorted({key for key, m, g, a in items if not table_path(d, m, g, a, test).exists()})
