@@ -83,6 +83,7 @@ def cmd_build(args) -> int:
     else:
         test = HoldTest()
     height = getattr(args, "height", "executed")
+    t_items = time.perf_counter()
     items = _items(args.kind, pool, height, args.workers, ex)
     n = sum(len(candidates(g, d)) for _, _, g, d in items)
     share = ""
@@ -93,8 +94,9 @@ def cmd_build(args) -> int:
             runs += len(executions(g.center[idx], g.axis[idx], test)[1])
         share = (f" executed as {runs} (a grasp within {1000 * test.share_radius_m:g} mm and "
                  f"{test.share_angle_deg:g} degrees of a tested one takes its label)")
-    print(f"holds build {args.kind}: {len(pool)} objects, {len(items)} tables, {n} grasps{share}; those not yet in "
-          f"{out} are run, about 0.5-1.3 s of one core each", flush=True)
+    print(f"holds build {args.kind}: {len(pool)} objects, {len(items)} tables, {n} grasps{share}, found in "
+          f"{time.perf_counter() - t_items:.0f} s; those not yet in {out} are run, about 0.5-1.3 s of one core each",
+          flush=True)
     t0 = time.perf_counter()
 
     def progress(done, total):
