@@ -27,7 +27,7 @@ from drake_grasp.cli.common import (
     time_step,
     writable_file,
 )
-from drake_grasp.core.paths import DEFAULT_COSTTOGO, DEFAULT_PAIR_TEXT
+from drake_grasp.core.paths import DEFAULT_COSTTOGO, DEFAULT_PAIR_TEXT, DEFAULT_VISUOMOTOR_NETWORKS, ROOT
 
 SCENARIOS = ["single", "clutter", "clutter-moving"]
 METHODS = ["ctr", "reg", "reg+ctr", "gpd", "oracle"]
@@ -343,6 +343,7 @@ def add_train(sub) -> None:
 def add_eval(sub) -> None:
     ev = sub.add_parser("visuomotor", help="held-out L1 of a cost-to-go network")
     ev.add_argument("--data", required=True)
-    ev.add_argument("--weights", default=str(DEFAULT_COSTTOGO), help=f"default {DEFAULT_COSTTOGO}")
+    ev.add_argument("--weights", default=str(DEFAULT_VISUOMOTOR_NETWORKS[0]),
+                    help=f"default {DEFAULT_VISUOMOTOR_NETWORKS[0].relative_to(ROOT)}, the network methods' first network")
     ev.add_argument("--json", action="store_true")
     ev.set_defaults(func=cmd_eval)
