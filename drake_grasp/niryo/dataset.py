@@ -389,9 +389,13 @@ class RelabelError(DrakeGraspError, ValueError):
 def hold_tables(holds_dir, objects=(), workers: int = 1, progress: bool = False) -> tuple[dict | None, object]:
     """(dataset.json's record of the tables, niryo.holds.HoldDrops), or (None, None) without
     holds_dir; DatasetError naming what is missing. `workers` share out finding the tables' grasps
-    (minutes for the whole pool on one core); `progress` shows it on stderr."""
+    (minutes for the whole pool on one core) on this machine, at most one a core (a Ray run's
+    --workers count the cluster's); `progress` shows it on stderr."""
     if not holds_dir:
         return None, None
+    import os
+
+    workers = max(1, min(int(workers), os.cpu_count() or 1))
     from drake_grasp.niryo.holds import check_tables
 
     def shown(done, total):
