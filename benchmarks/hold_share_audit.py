@@ -70,8 +70,8 @@ def main(argv=None) -> int:
               f"({int(tested.sum())} of {len(idx)} ran)", flush=True)
     n, w = sum(r["audited"] for r in rows), sum(r["wrong"] for r in rows)
     lo, hi = wilson(w, n) if n else (float("nan"), float("nan"))
-    summary = {"holds": args.holds, "objects": args.objects, "per_table": args.per_table, "seed": args.seed, "workers": args.workers,
-               "share_radius_m": shared.share_radius_m, "share_angle_deg": shared.share_angle_deg,
+    summary = {"holds": args.holds, "objects": args.objects, "per_table": args.per_table, "seed": args.seed,
+               "workers": args.workers, "share_radius_m": shared.share_radius_m, "share_angle_deg": shared.share_angle_deg,
                "audited": n, "wrong": w, "error": w / n if n else None, "error_ci95": [lo, hi],
                "skipped_unbuilt": skipped, "wall_s": time.perf_counter() - t0, "tables": rows}
     Path(args.out).write_text(json.dumps(summary, indent=1) + "\n")

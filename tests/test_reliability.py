@@ -232,17 +232,14 @@ def test_a_killed_leader_keeps_every_committed_trial_and_a_finished_store_is_one
     p = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                          start_new_session=True)
     db = tmp_path / "results.sqlite"
-    def count():
-        return _stored(db)
-
     deadline, seen = time.time() + 60, 0
     while time.time() < deadline and seen < 4:
         time.sleep(0.2)
-        seen = count()
+        seen = _stored(db)
     os.killpg(p.pid, signal.SIGKILL)  # the leader and its workers, no chance to clean up
     p.communicate(timeout=30)
     assert (tmp_path / "results.sqlite-wal").exists()  # killed mid-campaign: the log is still there
-    stored = count()
+    stored = _stored(db)
     assert 4 <= seen <= stored < 40
     recs = run_stored_campaign(tmp_path, "c", {}, [Spec(t) for t in range(40)],
                                lambda s: (dataclasses.asdict(s), {"key": s.key, "trial": s.trial}),

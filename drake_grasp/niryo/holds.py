@@ -69,13 +69,17 @@ def _jaw_window(axes: np.ndarray, widths: np.ndarray) -> np.ndarray:
     return pts.reshape(len(a), 15, 2)
 
 
+def _tested_key(key: str, model: ObjectModel, approach_O) -> tuple:
+    return key, model.name, model.primitives, np.asarray(approach_O, float).tobytes()
+
+
 def tested_grasps(key: str, model: ObjectModel, approach_O) -> AntipodalGrasps:
     """The pool object's grasp set as the Niryo pick's vertical approach executes it, for an
     orientation whose downward approach in the object's frame is approach_O (cached)."""
     from drake_grasp.core.holds import executed_grasps
     from drake_grasp.niryo.detector import GRASP_DEPTH, TABLE_CLEARANCE
 
-    k = (key, model.name, model.primitives, np.asarray(approach_O, float).tobytes())
+    k = _tested_key(key, model, approach_O)
     if k not in _TESTED:
         _TESTED[k] = executed_grasps(model, grasp_set(key, model), approach_O, _jaw_window, GRASP_DEPTH,
                                      FINGERTIP_BEYOND_TCP + TABLE_CLEARANCE, lambda w: np.asarray(w) + 0.02)
@@ -107,7 +111,7 @@ def hold_table_items(pool: dict, workers: int = 1, executor: str = "local", addr
         found[i] = tables
         key, model = keyed[i]
         for d, g in tables:  # this process's cache, as a serial call leaves it
-            _TESTED.setdefault((key, model.name, model.primitives, np.asarray(d, float).tobytes()), g)
+            _TESTED.setdefault(_tested_key(key, model, d), g)
         if progress:
             progress(len(found), len(jobs))
     return [(key, model, g, d) for i, (key, model) in enumerate(keyed) for d, g in found[i]]
