@@ -509,3 +509,53 @@ def test_pool_entries_gives_exactly_the_keys_asked_for_and_names_every_unknown_o
     assert got["drill@1.15"] is not None and got["box_00"].name == seen["box_00"].name
     with pytest.raises(ValueError, match=r"not in the pool: cube@2 drill \("):
         pool_entries(["cube@2", "cube@1", "drill"])
+
+
+def test_an_interrupted_table_keeps_its_executed_grasps_and_the_rerun_runs_only_the_others(tmp_path, monkeypatch, capsys):
+    """Ctrl-C in the middle of a table: the grasps it executed stay beside the folder's tables (not
+    as a table), the line says so, the rerun executes only the grasps that had not run, and the
+    finished table is the one an uninterrupted build writes. Fixed verdicts that differ grasp by
+    grasp stand in for the physics (tested above)."""
+    import numpy as np
+
+    from drake_grasp.cli.app import main
+    from drake_grasp.core import holds
+
+    runs = []
+
+    def fake_job(job, stop=None):
+        tag, start, _model, center = job[:4]
+        if (tag, start) == stop:
+            raise KeyboardInterrupt
+        runs.append((tag, len(center)))
+        return tag, start, center[:, 0] > 0, center[:, 1].copy()
+
+    def build(out, stop=None):
+        monkeypatch.setattr(holds, "_run_job", lambda job: fake_job(job, stop))
+        return main(["holds", "build", "visuomotor", "--out", str(out), "--objects", "cube", "--workers", "1"])
+
+    whole = tmp_path / "whole"
+    assert build(whole) == 0
+    sizes = {}
+    for tag, n in runs:
+        sizes[tag] = sizes.get(tag, 0) + n
+    assert sizes[1] > 2 * holds.CHUNK  # table 1 stops after two of its jobs
+    out = tmp_path / "stopped"
+    runs.clear()
+    assert build(out, stop=(1, 2 * holds.CHUNK)) == 130
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert f"1 built now, and {2 * holds.CHUNK} executed grasps of 1 unfinished tables beside them" in err, err
+    parts = list(out.glob("*.partial"))
+    assert len(parts) == 1 and len(list(out.glob("holds_*.npz"))) == 1
+    runs.clear()
+    assert build(out) == 0
+    assert sum(n for tag, n in runs if tag == 1) == sizes[1] - 2 * holds.CHUNK and 0 not in {t for t, _ in runs}
+    assert not list(out.glob("*.partial"))
+    tables = sorted(p.name for p in whole.glob("holds_*.npz"))
+    assert tables == sorted(p.name for p in out.glob("holds_*.npz"))
+    held = []
+    for name in tables:
+        with np.load(whole / name) as a, np.load(out / name) as b:
+            assert np.array_equal(a["held"], b["held"]) and np.array_equal(a["slip_m"], b["slip_m"])
+            held += list(a["held"])
+    assert 0 < sum(held) < len(held)  # the verdicts differ grasp by grasp, so a misplaced one would show

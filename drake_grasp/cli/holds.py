@@ -7,7 +7,8 @@ held: the visuomotor labels' grasp sets (400 surface samples, where the trial's 
 or GR-ConvNet's (niryo.holds: 3000 samples, where the Niryo pick's vertical approach closes; grasps
 within 2 mm and 5 degrees of a tested one take its label instead of running: niryo.holds.grconvnet_test). The
 tables are cached files in --out (one per object x approach, named by what decides them), so a
-rerun builds only what is missing, and an interrupted build keeps every finished table.
+rerun builds only what is missing; an interrupted build keeps every finished table, and each
+unfinished table's executed grasps beside it (FILE.npz.partial), which the rerun does not run again.
 `dataset visuomotor --holds DIR` and `dataset grconvnet --holds DIR` then label with the grasps
 that held.
 """

@@ -23,6 +23,7 @@ import hashlib
 import io
 import json
 import math
+import sys
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -476,8 +477,11 @@ def build_tables(items, cache_dir, test: HoldTest | None = None, workers: int = 
     every table in one pool (core.jobs.map_jobs: local or Ray); where `test` shares (HoldTest's
     share_* fields), only each group's tested grasp (share_groups), the table recording which.
     A table is written as soon as its grasps are done, so an interrupted build keeps them and a
-    rerun does the rest: Ctrl-C or SIGTERM raises core.store.Interrupted saying how many tables are
-    there. progress(done, total) counts executed grasps. Returns table_summaries, with `built` set for the tables this call wrote."""
+    rerun does the rest: Ctrl-C, SIGTERM or a failed job keeps each unfinished table's executed
+    grasps beside it (partial_path; a rerun executes only the others, and the finished table is the
+    same) and Ctrl-C or SIGTERM raises core.store.Interrupted saying how many tables are there.
+    progress(done, total) counts executed grasps. Returns table_summaries, with `built` set for the
+    tables this call wrote."""
     from drake_grasp.core.jobs import interruptible, map_jobs
 
     test = test or HoldTest()
@@ -490,36 +494,98 @@ def build_tables(items, cache_dir, test: HoldTest | None = None, workers: int = 
         if path.exists() or not len(idx):
             continue
         rep, run = executions(c, a, test)  # sharing: the others take their labels when the table is written
-        pending[t] = {"path": path, "held": np.zeros(len(run), bool), "slip": np.zeros(len(run)), "left": len(run),
-                      "rep": rep, "run": run}
-        jobs += _jobs(t, model, c[run], a[run], d[run], w[run])
+        p = _read_partial(path, len(run)) or {"held": np.zeros(len(run), bool), "slip": np.zeros(len(run)),
+                                              "done": np.zeros(len(run), bool)}
+        p.update(path=path, rep=rep, run=run, todo=np.flatnonzero(~p["done"]))
+        p["left"] = len(p["todo"])
+        pending[t] = p
+        if not p["left"]:  # an earlier build executed every grasp and stopped before writing the table
+            _finish_table(p)
+            built.add(t)
+            continue
+        todo = run[p["todo"]]
+        jobs += _jobs(t, model, c[todo], a[todo], d[todo], w[todo])
+
+    def unfinished():
+        return [p for t, p in pending.items() if t not in built and p["done"].any()]
 
     def kept():
         there = sum(s["exists"] for s in table_summaries(items, cache_dir, test))
-        return (f"interrupted: {there} of {len(items)} hold tables are in {cache_dir} ({len(built)} built now); "
+        part = unfinished()
+        partly = (f", and {sum(int(p['done'].sum()) for p in part)} executed grasps of {len(part)} unfinished "
+                  "tables beside them" if part else "")
+        return (f"interrupted: {there} of {len(items)} hold tables are in {cache_dir} ({len(built)} built now{partly}); "
                 "the same command builds the rest")
 
-    total, done = sum(p["left"] for p in pending.values()), 0
+    total, done = sum(p["left"] for t, p in pending.items() if t not in built), 0
     results = map_jobs(_run_job, jobs, workers, _init_worker, (test,), executor=executor, address=address,
                        jobs_per_worker=64)
-    for t, start, h, s in interruptible(results, kept):
-        p = pending[t]
-        p["held"][start:start + len(h)], p["slip"][start:start + len(s)] = h, s
-        p["left"] -= len(h)
-        done += len(h)
-        if p["left"] == 0:
-            if p["rep"] is None:
-                _write_labels(p["path"], p["held"], p["slip"])
-            else:  # every grasp gets its group's tested grasp's label; `tested` says which ran
-                at = np.searchsorted(p["run"], p["rep"])
-                _write_labels(p["path"], p["held"][at], p["slip"][at], tested=p["rep"] == np.arange(len(p["rep"])))
-            built.add(t)
-        if progress:
-            progress(done, total)
+    finished = False
+    try:
+        for t, start, h, s in interruptible(results, kept):
+            p = pending[t]
+            at = p["todo"][start:start + len(h)]  # the results' places among the table's executions
+            p["held"][at], p["slip"][at], p["done"][at] = h, s, True
+            p["left"] -= len(h)
+            done += len(h)
+            if p["left"] == 0:
+                _finish_table(p)
+                built.add(t)
+            if progress:
+                progress(done, total)
+        finished = True
+    finally:
+        if not finished:  # Ctrl-C, SIGTERM or a failed job: what ran stays for the rerun
+            for p in unfinished():
+                _write_partial(p)
     summaries = table_summaries(items, cache_dir, test)
     for t, s in enumerate(summaries):
         s["built"] = t in built
     return summaries
+
+
+def partial_path(path: Path) -> Path:
+    """Where build_tables keeps the executed grasps of the table at `path` when it stops before the
+    table is finished (not a holds_*.npz: nothing reads it as a table)."""
+    return path.with_name(path.name + ".partial")
+
+
+def _write_partial(p: dict) -> None:
+    from drake_grasp.core.jobs import write_files
+
+    buf = io.BytesIO()
+    np.savez(buf, held=p["held"], slip_m=p["slip"], done=p["done"])
+    part = partial_path(p["path"])
+    write_files(part.parent, {part.name: buf.getvalue()})
+
+
+def _read_partial(path: Path, n: int) -> dict | None:
+    """The executed grasps an interrupted build kept for the table at `path` (n executions), or None
+    where there are none. The table's name is its inputs' hash, so a partial file of another length
+    can only be damaged: it is named, and not used."""
+    part = partial_path(path)
+    if not part.exists():
+        return None
+    try:
+        with np.load(part) as z:
+            p = {"held": z["held"].astype(bool), "slip": z["slip_m"].astype(float), "done": z["done"].astype(bool)}
+    except Exception as e:  # a damaged file: its grasps run again
+        print(f"holds: {part} is not readable ({type(e).__name__}); its grasps run again", file=sys.stderr)
+        return None
+    if any(len(v) != n for v in p.values()):
+        print(f"holds: {part} has {len(p['done'])} executions, not {n}; its grasps run again", file=sys.stderr)
+        return None
+    return p
+
+
+def _finish_table(p: dict) -> None:
+    """Writes a table whose executions are all done, and drops its partial file."""
+    if p["rep"] is None:
+        _write_labels(p["path"], p["held"], p["slip"])
+    else:  # every grasp gets its group's tested grasp's label; `tested` says which ran
+        at = np.searchsorted(p["run"], p["rep"])
+        _write_labels(p["path"], p["held"][at], p["slip"][at], tested=p["rep"] == np.arange(len(p["rep"])))
+    partial_path(p["path"]).unlink(missing_ok=True)
 
 
 def table_summaries(items, cache_dir, test: HoldTest | None = None) -> list[dict]:
