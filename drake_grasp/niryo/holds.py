@@ -147,8 +147,9 @@ def check_tables(holds_dir, pool: dict, flag: str = "--holds", objects=(), worke
     and the HoldDrops read from them. `workers`, `progress`: hold_table_items' (the grasps the tables
     are keyed by are found first, on a missing folder after its check)."""
     import hashlib
+    import io
 
-    from drake_grasp.core.holds import candidates, hold_mask, table_path
+    from drake_grasp.core.holds import candidates, table_path
 
     d = Path(holds_dir)
     build = f"drake-grasp holds build grconvnet --out {holds_dir}" + (" --objects " + " ".join(objects) if objects else "")
@@ -158,18 +159,20 @@ def check_tables(holds_dir, pool: dict, flag: str = "--holds", objects=(), worke
     every = hold_table_items(pool, workers, progress=progress)
     drops = {(key, np.asarray(a, float).tobytes()): np.zeros(len(g), dtype=bool) for key, _m, g, a in every}
     items = [it for it in every if len(candidates(it[2], it[3]))]  # an orientation with no candidate needs no file
-    missing = sorted({key for key, m, g, a in items if not table_path(d, m, g, a, test).exists()})
+    paths = [table_path(d, m, g, a, test) for _key, m, g, a in items]
+    missing = sorted({it[0] for it, path in zip(items, paths) if not path.exists()})
     if missing:
         shown = " ".join(missing[:6]) + (f" and {len(missing) - 6} more" if len(missing) > 6 else "")
         raise ValueError(f"{flag} {holds_dir}: no GR-ConvNet hold tables for {len(missing)} of the pool's {len(pool)} "
                          f"objects ({shown}); build them: {build}")
     h = hashlib.sha256()
-    for key, m, g, a in sorted(items, key=lambda it: table_path(d, it[1], it[2], it[3], test).name):
-        path = table_path(d, m, g, a, test)
-        h.update(path.name.encode() + path.read_bytes())
+    for (key, _m, g, a), path in sorted(zip(items, paths), key=lambda ip: ip[1].name):
+        data = path.read_bytes()  # read once: the hash recorded is of the labels used
+        h.update(path.name.encode() + data)
+        with np.load(io.BytesIO(data)) as z:
+            held = z["held"]
         drop = np.zeros(len(g), dtype=bool)
-        idx = candidates(g, a)
-        drop[idx] = ~hold_mask(m, g, a, d, test)[idx]
+        drop[candidates(g, a)] = ~held  # a table holds its candidates' labels, in their order (core.holds.hold_mask)
         drops[(key, np.asarray(a, float).tobytes())] = drop
     record = {"dir": str(holds_dir), "tables": len(items), "sha256": h.hexdigest(), "test": test.as_config()}
     return record, HoldDrops(drops)
