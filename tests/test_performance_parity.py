@@ -167,3 +167,40 @@ def test_polygon_windows_hold_the_full_image_masks_pixels(scenes):
             assert pts is None
         else:
             assert np.array_equal(pts, cam.deproject(np.stack([u, v], axis=1).astype(float), depth[v, u]))
+
+
+def test_batched_exit_hits_give_the_per_ray_loop_s_grasps_bit_for_bit():
+    """sample_antipodal tests each ray's exit hits for all rays at once (core.antipodal._exit_faces);
+    the per-ray loop it replaced is benchmarks/antipodal_speed.py's baseline. On objects whose
+    primitives overlap (a hit buried in another primitive is skipped for the next) both give the
+    same grasps to the bit: every label and hold-table name depends on them."""
+    import importlib.util
+    import zlib
+    from pathlib import Path
+    from unittest import mock
+
+    from drake_grasp.core import antipodal
+    from drake_grasp.core.scene import pool_entries
+
+    spec = importlib.util.spec_from_file_location(
+        "antipodal_speed", Path(__file__).parents[1] / "benchmarks" / "antipodal_speed.py")
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    batched = antipodal._exit_faces
+    skipped = []
+
+    def counting(model, pts, dirs, t, order, prim, tries=4):
+        out = batched(model, pts, dirs, t, order, prim, tries)
+        skipped.append(int(((out >= 0) & (out != order[:, 0])).sum()))  # rays whose nearest exit was buried
+        return out
+
+    for key, model in pool_entries(["drill@1", "l_block_00", "dumbbell_01"]).items():
+        rng = lambda: np.random.default_rng(zlib.crc32(key.encode()))  # noqa: E731
+        with mock.patch.object(antipodal, "_exit_faces", counting):
+            new = antipodal.sample_antipodal(model, 600, rng())
+        with mock.patch.object(antipodal, "_exit_faces", bench._per_ray):
+            old = antipodal.sample_antipodal(model, 600, rng())
+        assert len(new) > 100
+        for f in ("center", "axis", "width"):
+            assert np.array_equal(getattr(old, f), getattr(new, f)), (key, f)
+    assert min(skipped) > 0, skipped  # each object had rays whose first exit hit was skipped

@@ -87,6 +87,27 @@ def _ray_hits(origins, dirs, tri):
     return np.where(hit, t, np.inf)
 
 
+def _exit_faces(model, pts, dirs, t, order, prim, tries: int = 4) -> np.ndarray:
+    """(R,) the face each ray leaves the object by, -1 where none: of a ray's `tries` nearest exit
+    hits, the first not buried in another primitive; a miss ends the search. Each hit's test runs
+    for all rays at once (a Python loop per ray was half of sample_antipodal's time)."""
+    n = len(pts)
+    out = np.full(n, -1)
+    open_ = np.ones(n, dtype=bool)
+    for k in range(min(tries, t.shape[1])):
+        j = order[:, k]
+        tk = t[np.arange(n), j]
+        open_ &= np.isfinite(tk)
+        rows = np.flatnonzero(open_)
+        if not len(rows):
+            break
+        p2 = pts[rows] + dirs[rows] * tk[rows, None]
+        clear = rows[~_inside_others(model, p2, prim[j[rows]])]
+        out[clear] = j[clear]
+        open_[clear] = False
+    return out
+
+
 def sample_antipodal(
     model: ObjectModel,
     n_samples: int = 400,
@@ -120,19 +141,15 @@ def sample_antipodal(
     centers, axes, widths = [], [], []
     cos_cone = math.cos(math.atan(mu))
     order = np.argsort(t, axis=1)
-    for i in range(len(pts)):
-        for j in order[i, :4]:
-            if not np.isfinite(t[i, j]):
-                break
-            p2 = pts[i] + dirs[i] * t[i, j]
-            if _inside_others(model, p2[None], np.array([prim[j]]))[0]:
-                continue
-            w = t[i, j]
-            if MIN_WIDTH <= w <= max_width and normals[j] @ dirs[i] >= cos_cone:
-                centers.append((pts[i] + p2) / 2)
-                axes.append(dirs[i])
-                widths.append(w)
-            break
+    for i, j in enumerate(_exit_faces(model, pts, dirs, t, order, prim)):
+        if j < 0:
+            continue
+        w = t[i, j]
+        p2 = pts[i] + dirs[i] * w
+        if MIN_WIDTH <= w <= max_width and normals[j] @ dirs[i] >= cos_cone:
+            centers.append((pts[i] + p2) / 2)
+            axes.append(dirs[i])
+            widths.append(w)
     if not centers:
         return AntipodalGrasps(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0))
     # The contact normals are face normals here, so the closing axis is -n1: within the cone by
