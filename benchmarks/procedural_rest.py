@@ -14,49 +14,23 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import time
 from pathlib import Path
 
-import numpy as np
 
 SETTLE_S = 1.5
 TURNED_DEG = 5.0  # as the hold tables' match of a settled pose to an orientation
 
 
 def settle_turns(model, rpys) -> list[float]:
-    from pydrake.geometry import AddContactMaterial, AddRigidHydroelasticProperties, Box, ProximityProperties
-    from pydrake.math import RigidTransform
-    from pydrake.multibody.parsing import Parser
-    from pydrake.multibody.plant import AddMultibodyPlant, CoulombFriction, MultibodyPlantConfig
-    from pydrake.systems.analysis import Simulator
-    from pydrake.systems.framework import DiagramBuilder
-
+    """Degrees each orientation turned, the shape dropped alone from its resting pose (core.mesh_import's
+    settle, at a 2-ms step for SETTLE_S)."""
     from drake_grasp.core import assets
+    from drake_grasp.core.mesh_import import settle_alone
     from drake_grasp.core.scene import resting_pose
 
-    builder = DiagramBuilder()
-    plant, _ = AddMultibodyPlant(MultibodyPlantConfig(time_step=0.002, discrete_contact_approximation="lagged",
-                                                      contact_model="hydroelastic_with_fallback"), builder)
-    props = ProximityProperties()
-    AddRigidHydroelasticProperties(props)
-    AddContactMaterial(friction=CoulombFriction(assets.TABLE_MU, assets.TABLE_MU), properties=props)
-    plant.RegisterCollisionGeometry(plant.world_body(), RigidTransform([0.0, 0.0, -0.05]), Box(1.0, 1.0, 0.1),
-                                    "table", props)
-    Parser(plant).AddModelsFromString(assets.object_sdf(model), "sdf")
-    plant.Finalize()
-    body = plant.GetBodyByName("body")
-    diagram = builder.Build()
-    out = []
-    for rpy in rpys:
-        ctx = diagram.CreateDefaultContext()
-        pc = plant.GetMyMutableContextFromRoot(ctx)
-        X0 = RigidTransform(resting_pose(model, rpy, 0.0, (0.0, 0.0)))
-        plant.SetFreeBodyPose(pc, body, X0)
-        Simulator(diagram, ctx).AdvanceTo(SETTLE_S)
-        X1 = plant.EvalBodyPoseInWorld(pc, body)
-        out.append(math.degrees(X0.rotation().InvertAndCompose(X1.rotation()).ToAngleAxis().angle()))
-    return out
+    poses = [resting_pose(model, rpy, 0.0, (0.0, 0.0)) for rpy in rpys]
+    return [turn for turn, _slide in settle_alone(assets.object_sdf(model), poses, SETTLE_S, time_step=0.002)]
 
 
 def main(argv=None) -> int:

@@ -386,10 +386,12 @@ def _footprint_axes(xy: np.ndarray) -> np.ndarray:
     return c @ vt.T
 
 
-def _settle(model: MeshObject, rotations: list[np.ndarray]) -> list[dict]:
-    """Drops the object in each orientation on a rigid table for SETTLE_S: turn (deg) and slide (m)."""
-    from pydrake.geometry import AddRigidHydroelasticProperties, Box, ProximityProperties
-    from pydrake.math import RigidTransform, RotationMatrix
+def settle_alone(sdf_text: str, poses, settle_s: float = SETTLE_S, time_step: float = 0.005) -> list[tuple]:
+    """Drops the one-body model of sdf_text (its link "body") alone on a rigid table from each 4x4
+    pose in turn, for settle_s of physics: [(turn_deg, slide_m)] between the pose and where it
+    settled. The import's rest-pose check; benchmarks/procedural_rest.py asks it of the shapes."""
+    from pydrake.geometry import AddContactMaterial, AddRigidHydroelasticProperties, Box, ProximityProperties
+    from pydrake.math import RigidTransform
     from pydrake.multibody.parsing import Parser
     from pydrake.multibody.plant import AddMultibodyPlant, CoulombFriction, MultibodyPlantConfig
     from pydrake.systems.analysis import Simulator
@@ -397,32 +399,38 @@ def _settle(model: MeshObject, rotations: list[np.ndarray]) -> list[dict]:
 
     out = []
     builder = DiagramBuilder()
-    plant, _ = AddMultibodyPlant(MultibodyPlantConfig(time_step=0.005, discrete_contact_approximation="lagged",
+    plant, _ = AddMultibodyPlant(MultibodyPlantConfig(time_step=time_step, discrete_contact_approximation="lagged",
                                                       contact_model="hydroelastic_with_fallback"), builder)
     props = ProximityProperties()
     AddRigidHydroelasticProperties(props)
-    from pydrake.geometry import AddContactMaterial
-
     AddContactMaterial(friction=CoulombFriction(assets.TABLE_MU, assets.TABLE_MU), properties=props)
     plant.RegisterCollisionGeometry(plant.world_body(), RigidTransform([0.0, 0.0, -0.05]), Box(1.0, 1.0, 0.1), "table",
                                     props)
-    Parser(plant).AddModelsFromString(model.sdf_text(), "sdf")
+    Parser(plant).AddModelsFromString(sdf_text, "sdf")
     plant.Finalize()
     body = plant.GetBodyByName("body")
     diagram = builder.Build()
-    for R in rotations:
+    for X in poses:
         ctx = diagram.CreateDefaultContext()
         pc = plant.GetMyMutableContextFromRoot(ctx)
-        z = -float((model.hull_points @ R.T)[:, 2].min()) + 0.0005
-        X0 = RigidTransform(RotationMatrix(R), [0.0, 0.0, z])
+        X0 = RigidTransform(np.asarray(X, float))
         plant.SetFreeBodyPose(pc, body, X0)
-        sim = Simulator(diagram, ctx)
-        sim.AdvanceTo(SETTLE_S)
+        Simulator(diagram, ctx).AdvanceTo(settle_s)
         X1 = plant.EvalBodyPoseInWorld(pc, body)
         turn = math.degrees(X0.rotation().InvertAndCompose(X1.rotation()).ToAngleAxis().angle())
-        slide = float(np.linalg.norm((X1.translation() - X0.translation())[:2]))
-        out.append({"turn_deg": round(turn, 2), "slide_m": round(slide, 4)})
+        out.append((turn, float(np.linalg.norm((X1.translation() - X0.translation())[:2]))))
     return out
+
+
+def _settle(model: MeshObject, rotations: list[np.ndarray]) -> list[dict]:
+    """Drops the object in each orientation on a rigid table for SETTLE_S: turn (deg) and slide (m)."""
+    poses = []
+    for R in rotations:
+        X = np.eye(4)
+        X[:3, :3] = R
+        X[2, 3] = -float((model.hull_points @ R.T)[:, 2].min()) + 0.0005
+        poses.append(X)
+    return [{"turn_deg": round(turn, 2), "slide_m": round(slide, 4)} for turn, slide in settle_alone(model.sdf_text(), poses)]
 
 
 # ---- the import ------------------------------------------------------------------------------------
