@@ -57,6 +57,44 @@ def test_many_grasps_are_labelled_in_parallel_and_cached(tmp_path):
     assert len(list(tmp_path.glob("holds_*.npz"))) == 2
 
 
+def test_an_interrupted_hold_labels_call_keeps_its_grasps_and_the_same_call_runs_only_the_rest(tmp_path, monkeypatch):
+    """Ctrl-C on the third chunk: Interrupted names what is kept, the two chunks that ran stay beside
+    the labels file (not as one), the same call again executes only the others and returns what an
+    uninterrupted call does. Verdicts that differ grasp by grasp stand in for the physics."""
+    import numpy as np
+
+    from drake_grasp.core import holds
+    from drake_grasp.core.store import Interrupted
+
+    runs, stop = [], {"at": 2 * holds.CHUNK}
+
+    def fake_job(job):
+        _tag, start, _model, center = job[:4]
+        if start == stop["at"]:
+            raise KeyboardInterrupt
+        runs.append(len(center))
+        return 0, start, center[:, 0] > 0, center[:, 1].copy()
+
+    monkeypatch.setattr(holds, "_run_job", fake_job)
+    model = get_object("cube")
+    rng = np.random.default_rng(0)
+    n = 5 * holds.CHUNK + 3
+    center, axis = rng.normal(size=(n, 3)) * 0.01, np.tile([1.0, 0, 0], (n, 1))
+    with pytest.raises(Interrupted, match=f"{2 * holds.CHUNK} of {n} grasps of cube executed, kept beside"):
+        holds.hold_labels(model, center, axis, DOWN, 0.06, cache_dir=tmp_path)
+    assert len(list(tmp_path.glob("*.partial"))) == 1 and not list(tmp_path.glob("holds_*.npz"))
+    runs.clear()
+    stop["at"] = None
+    out = holds.hold_labels(model, center, axis, DOWN, 0.06, cache_dir=tmp_path)
+    assert sum(runs) == n - 2 * holds.CHUNK
+    assert not list(tmp_path.glob("*.partial")) and len(list(tmp_path.glob("holds_*.npz"))) == 1
+    assert out["held"].tolist() == (center[:, 0] > 0).tolist() and np.array_equal(out["slip_m"], center[:, 1])
+    assert 0 < out["held"].sum() < n
+    runs.clear()
+    again = holds.hold_labels(model, center, axis, DOWN, 0.06, cache_dir=tmp_path)  # read back, nothing run
+    assert not runs and np.array_equal(again["slip_m"], out["slip_m"])
+
+
 # ---- hold tables: built once per object x approach, read by the visuomotor labels ---------------
 def _write_table(cache_dir, model, grasps, approach, held, test=None):
     """A table as build_tables writes it, with chosen verdicts (the physics is tested above)."""

@@ -370,7 +370,9 @@ def hold_labels(model, center, axis, approach, width, test: HoldTest | None = No
     """Executes every grasp ((N, 3) centres, closing axes and approaches in O, or one (3,) approach
     for all; (N,) widths) in the gripper-only scene. Returns {"held": (N,) bool, "slip_m": (N,)}.
     With `cache_dir`, the labels are kept in a file named by labels_key and read back on the next
-    call with the same inputs (a changed object, gripper, test or grasp set is a new file).
+    call with the same inputs (a changed object, gripper, test or grasp set is a new file), and an
+    interrupted call (Ctrl-C, SIGTERM: core.store.Interrupted; a failed job) keeps the grasps it
+    executed beside that file (partial_path), so the same call again executes only the others.
     progress(done, total) is called as chunks finish. Every grasp is executed: sharing (HoldTest's
     share_* fields) is build_tables'."""
     test = test or HoldTest()
@@ -378,25 +380,70 @@ def hold_labels(model, center, axis, approach, width, test: HoldTest | None = No
     n = len(center)
     approach = np.broadcast_to(np.asarray(approach, float), (n, 3)).copy()
     width = np.broadcast_to(np.asarray(width, float), (n,)).copy()
-    path = None
-    if cache_dir is not None:
+    if cache_dir is None:
+        p = _pending(None, None, np.arange(n))
+    else:
         path = _labels_file(cache_dir, model, center, axis, approach, width, test)
         if path.exists():
             with np.load(path) as z:
                 return {"held": z["held"], "slip_m": z["slip_m"]}
-    from drake_grasp.core.jobs import map_jobs  # in this process when workers <= 1
+        p = _pending(path, None, np.arange(n))
+    if p["path"] is not None and not p["left"]:  # an earlier call executed every grasp and stopped before writing
+        _finish_table(p)
+    todo = p["todo"]
+    jobs = _jobs(0, model, center[todo], axis[todo], approach[todo], width[todo])
 
-    held, slip = np.zeros(n, dtype=bool), np.zeros(n)
+    def kept():
+        return (f"interrupted: {int(p['done'].sum())} of {n} grasps of {model.name} executed"
+                + ("" if p["path"] is None else f", kept beside {p['path']}; the same call runs the rest"))
+
+    _execute({0: p}, jobs, test, workers, executor, address, kept, progress, jobs_per_worker=None)
+    return {"held": p["held"], "slip_m": p["slip"]}
+
+
+def _pending(path: Path | None, rep, run) -> dict:
+    """The state of one table being executed: its `run` executions (held, slip, done), with what an
+    interrupted call kept beside `path` (_read_partial) already done, and `todo`, the rest."""
+    p = (None if path is None else _read_partial(path, len(run))) or {
+        "held": np.zeros(len(run), bool), "slip": np.zeros(len(run)), "done": np.zeros(len(run), bool)}
+    p.update(path=path, rep=rep, run=run, todo=np.flatnonzero(~p["done"]))
+    p["left"] = len(p["todo"])
+    return p
+
+
+def _execute(pending: dict, jobs: list, test: HoldTest, workers: int, executor: str, address, kept, progress,
+             jobs_per_worker=64, built: set | None = None) -> set:
+    """Runs `jobs` (tagged by their table's key in `pending`, _jobs) and fills the tables' results;
+    a table whose executions are all done is written (_finish_table) and its key added to `built`.
+    Ctrl-C or SIGTERM raises core.store.Interrupted(kept()); then, or when a job fails, every
+    unfinished table's executed grasps are kept beside it (_write_partial)."""
+    from drake_grasp.core.jobs import interruptible, map_jobs
+
+    built = set() if built is None else built
+    total = sum(p["left"] for t, p in pending.items() if t not in built)
     done = 0
-    for _, start, h, s in map_jobs(_run_job, _jobs(0, model, center, axis, approach, width), workers, _init_worker,
-                                   (test,), executor=executor, address=address):
-        held[start:start + len(h)], slip[start:start + len(s)] = h, s
-        done += len(h)
-        if progress:
-            progress(done, n)
-    if path is not None:
-        _write_labels(path, held, slip)
-    return {"held": held, "slip_m": slip}
+    kw = {} if jobs_per_worker is None else {"jobs_per_worker": jobs_per_worker}
+    results = map_jobs(_run_job, jobs, workers, _init_worker, (test,), executor=executor, address=address, **kw)
+    finished = False
+    try:
+        for t, start, h, s in interruptible(results, kept):
+            p = pending[t]
+            at = p["todo"][start:start + len(h)]  # the results' places among the table's executions
+            p["held"][at], p["slip"][at], p["done"][at] = h, s, True
+            p["left"] -= len(h)
+            done += len(h)
+            if p["left"] == 0 and p["path"] is not None:
+                _finish_table(p)
+                built.add(t)
+            if progress:
+                progress(done, total)
+        finished = True
+    finally:
+        if not finished:  # Ctrl-C, SIGTERM or a failed job: what ran stays for the rerun
+            for t, p in pending.items():
+                if t not in built and p["path"] is not None and p["done"].any():
+                    _write_partial(p)
+    return built
 
 
 # ---- hold tables: one object's grasp set, labelled for one approach ----------------------------
@@ -482,8 +529,6 @@ def build_tables(items, cache_dir, test: HoldTest | None = None, workers: int = 
     same) and Ctrl-C or SIGTERM raises core.store.Interrupted saying how many tables are there.
     progress(done, total) counts executed grasps. Returns table_summaries, with `built` set for the
     tables this call wrote."""
-    from drake_grasp.core.jobs import interruptible, map_jobs
-
     test = test or HoldTest()
     cache_dir = Path(cache_dir)
     cache_dir.mkdir(parents=True, exist_ok=True)
@@ -494,11 +539,7 @@ def build_tables(items, cache_dir, test: HoldTest | None = None, workers: int = 
         if path.exists() or not len(idx):
             continue
         rep, run = executions(c, a, test)  # sharing: the others take their labels when the table is written
-        p = _read_partial(path, len(run)) or {"held": np.zeros(len(run), bool), "slip": np.zeros(len(run)),
-                                              "done": np.zeros(len(run), bool)}
-        p.update(path=path, rep=rep, run=run, todo=np.flatnonzero(~p["done"]))
-        p["left"] = len(p["todo"])
-        pending[t] = p
+        p = pending[t] = _pending(path, rep, run)
         if not p["left"]:  # an earlier build executed every grasp and stopped before writing the table
             _finish_table(p)
             built.add(t)
@@ -506,38 +547,15 @@ def build_tables(items, cache_dir, test: HoldTest | None = None, workers: int = 
         todo = run[p["todo"]]
         jobs += _jobs(t, model, c[todo], a[todo], d[todo], w[todo])
 
-    def unfinished():
-        return [p for t, p in pending.items() if t not in built and p["done"].any()]
-
     def kept():
         there = sum(s["exists"] for s in table_summaries(items, cache_dir, test))
-        part = unfinished()
+        part = [p for t, p in pending.items() if t not in built and p["done"].any()]
         partly = (f", and {sum(int(p['done'].sum()) for p in part)} executed grasps of {len(part)} unfinished "
                   "tables beside them" if part else "")
         return (f"interrupted: {there} of {len(items)} hold tables are in {cache_dir} ({len(built)} built now{partly}); "
                 "the same command builds the rest")
 
-    total, done = sum(p["left"] for t, p in pending.items() if t not in built), 0
-    results = map_jobs(_run_job, jobs, workers, _init_worker, (test,), executor=executor, address=address,
-                       jobs_per_worker=64)
-    finished = False
-    try:
-        for t, start, h, s in interruptible(results, kept):
-            p = pending[t]
-            at = p["todo"][start:start + len(h)]  # the results' places among the table's executions
-            p["held"][at], p["slip"][at], p["done"][at] = h, s, True
-            p["left"] -= len(h)
-            done += len(h)
-            if p["left"] == 0:
-                _finish_table(p)
-                built.add(t)
-            if progress:
-                progress(done, total)
-        finished = True
-    finally:
-        if not finished:  # Ctrl-C, SIGTERM or a failed job: what ran stays for the rerun
-            for p in unfinished():
-                _write_partial(p)
+    _execute(pending, jobs, test, workers, executor, address, kept, progress, built=built)
     summaries = table_summaries(items, cache_dir, test)
     for t, s in enumerate(summaries):
         s["built"] = t in built
@@ -545,8 +563,8 @@ def build_tables(items, cache_dir, test: HoldTest | None = None, workers: int = 
 
 
 def partial_path(path: Path) -> Path:
-    """Where build_tables keeps the executed grasps of the table at `path` when it stops before the
-    table is finished (not a holds_*.npz: nothing reads it as a table)."""
+    """Where build_tables (and hold_labels) keeps the executed grasps of the table at `path` when it
+    stops before the table is finished (not a holds_*.npz: nothing reads it as a table)."""
     return path.with_name(path.name + ".partial")
 
 
