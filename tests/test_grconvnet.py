@@ -234,3 +234,13 @@ def test_stop_after_repeats_a_run_that_a_minutes_budget_stopped(tmp_path, monkey
     err = capsys.readouterr().err.strip().splitlines()
     assert err == ["error: --stop-after 4: must be an epoch of the schedule, 1 to --epochs 3"]
     assert not (tmp_path / "w.pt").exists()
+
+
+def test_bfloat16_training_on_a_cpu_without_avx512_gets_one_line_saying_fp32_is_faster():
+    from drake_grasp.niryo.train import slow_bf16_note
+
+    note = slow_bf16_note(True, "AVX2")
+    assert note and "AVX2" in note and "--fp32" in note and "\n" not in note
+    assert slow_bf16_note(True, "AVX512") is None  # a CPU where bfloat16 is the faster choice
+    assert slow_bf16_note(False, "AVX2") is None  # --fp32 given: nothing to say
+    assert slow_bf16_note(True) in (None, slow_bf16_note(True, torch.backends.cpu.get_cpu_capability()))

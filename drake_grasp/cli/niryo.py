@@ -671,7 +671,7 @@ def add_train(sub) -> None:
     tr.add_argument("--val-fraction", type=fraction, default=0.1)
     add_budget_args(tr)
     tr.add_argument("--threads", type=count, default=2)
-    tr.add_argument("--fp32", action="store_true", help="no bfloat16 autocast in training (slower)")
+    tr.add_argument("--fp32", action="store_true", help="no bfloat16 autocast in training (slower on CPUs with AVX-512, much faster on those without)")
     tr.add_argument("--init", help="continue training from these weights (their config is kept)")
     tr.add_argument("--force", action="store_true", help="replace the weights file --out if it exists")
     tr.add_argument("--extra-data", action="append", default=[], metavar="DIR",

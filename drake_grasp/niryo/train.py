@@ -56,6 +56,25 @@ def example(p: Prepared, config: GRConvNetConfig, rotation: float = 0.0, zoom: f
     return x, grasp_targets(rects, config), rects
 
 
+def slow_bf16_note(bf16: bool, capability: str | None = None) -> str | None:
+    """One line for a trainer about to use bfloat16 autocast on an x86 CPU without AVX-512, where
+    torch runs GR-ConvNet's transposed convolutions in bfloat16 on its slow generic path (measured
+    192 s against 8.1 s in float32 for one step of 8 images: docs/studies/grconvnet_training.md,
+    round 9); None where autocast is off or the CPU has AVX-512. `capability`: as
+    torch.backends.cpu.get_cpu_capability() (read when None)."""
+    if not bf16:
+        return None
+    if capability is None:
+        import torch
+
+        capability = torch.backends.cpu.get_cpu_capability()
+    if capability not in ("AVX2", "NO AVX"):
+        return None
+    return (f"train: note: this CPU has {capability} and no AVX-512, where bfloat16 autocast trains GR-ConvNet "
+            "about 24x slower than float32 (docs/studies/grconvnet_training.md); --fp32 is faster here, "
+            "with float32 numerics")
+
+
 def evaluate(model: GRConvNet, prepared: list[Prepared], config: GRConvNetConfig | None = None) -> dict:
     config = config or model.config
     model.eval()
@@ -215,6 +234,9 @@ def train_and_save(data, out, config: GRConvNetConfig, *, epochs: int, batch_siz
         added = extra_training_data(extra_data, data, train_s)
     except ValueError as e:
         raise ValueError(f"--extra-data: {e}") from None
+    note = slow_bf16_note(bf16)  # after the checks: a bad flag or folder is one line alone
+    if note:
+        print(note, file=sys.stderr, flush=True)
     log(f"preparing {len(train_s)} training, {len(val_s)} validation and {len(test_s)} held-out test images ...")
     train_p = [prepare(s) for s in train_s]
     val_p = [prepare(s) for s in val_s]
