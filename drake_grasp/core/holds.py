@@ -422,8 +422,8 @@ def _execute(pending: dict, jobs: list, test: HoldTest, workers: int, executor: 
     built = set() if built is None else built
     total = sum(p["left"] for t, p in pending.items() if t not in built)
     done = 0
-    kw = {} if jobs_per_worker is None else {"jobs_per_worker": jobs_per_worker}
-    results = map_jobs(_run_job, jobs, workers, _init_worker, (test,), executor=executor, address=address, **kw)
+    results = map_jobs(_run_job, jobs, workers, _init_worker, (test,), executor=executor, address=address,
+                       jobs_per_worker=jobs_per_worker)
     finished = False
     try:
         for t, start, h, s in interruptible(results, kept):
