@@ -244,3 +244,105 @@ def test_bfloat16_training_on_a_cpu_without_avx512_gets_one_line_saying_fp32_is_
     assert slow_bf16_note(True, "AVX512") is None  # a CPU where bfloat16 is the faster choice
     assert slow_bf16_note(False, "AVX2") is None  # --fp32 given: nothing to say
     assert slow_bf16_note(True) in (None, slow_bf16_note(True, torch.backends.cpu.get_cpu_capability()))
+
+
+def test_a_run_stopped_by_signals_and_resumed_ends_as_one_never_stopped(tmp_path, monkeypatch, capsys, request):
+    """SIGTERM mid-epoch, then SIGINT on an epoch's last step: each stop writes the checkpoint and
+    says where; each --resume goes on from it, and the weights, losses and best epoch equal an
+    uninterrupted run's to the bit. A checkpoint of another run, or none, is one line."""
+    import os
+    import signal
+
+    from drake_grasp.cli.app import main
+    from drake_grasp.core.store import Interrupted
+    from drake_grasp.niryo import train as T
+
+    write_tiny_cornell(tmp_path / "d", with_meta=False)
+    p = [T.prepare(s) for s in find_samples(tmp_path / "d")]
+    cfg, quiet = GRConvNetConfig(channels=4), (lambda m: None)
+    kw = dict(epochs=3, batch_size=1, lr=1e-2, seed=3, log=quiet, bf16=False)
+    threads = torch.get_num_threads()
+    request.addfinalizer(lambda: torch.set_num_threads(threads))
+    torch.set_num_threads(1)  # the runs compared to the bit
+    whole, iwhole = T.train(p[:4], p[4:], cfg, **kw)
+
+    ckpt = tmp_path / "w.pt.resume"
+    real_example, calls = T.example, []
+
+    def signalling(at, sig):
+        def example(*a, **k):
+            calls.append(1)
+            if len(calls) == at:
+                os.kill(os.getpid(), sig)  # arrives inside the step: the step finishes, then the run stops
+            return real_example(*a, **k)
+        return example
+
+    monkeypatch.setattr(T, "example", signalling(8, signal.SIGTERM))  # epoch 2, its second image (validation calls it too)
+    with pytest.raises(Interrupted, match=r"interrupted \(SIGTERM\): epoch 2 of 3, 2 of 4 images done, saved in .*w\.pt\.resume; "
+                                          r"the same command with --resume goes on from there"):
+        T.train(p[:4], p[4:], cfg, checkpoint=ckpt, **kw)
+    calls.clear()
+    monkeypatch.setattr(T, "example", signalling(2, signal.SIGINT))  # the last image of epoch 2
+    with pytest.raises(Interrupted, match=r"\(SIGINT\): epoch 3 of 3, 0 of 4 images done"):
+        T.train(p[:4], p[4:], cfg, checkpoint=ckpt, resume=True, **kw)
+    monkeypatch.setattr(T, "example", real_example)
+    resumed, iresumed = T.train(p[:4], p[4:], cfg, checkpoint=ckpt, resume=True, **kw)
+    assert all(torch.equal(a, b) for a, b in zip(whole.state_dict().values(), resumed.state_dict().values()))
+    assert [h["loss"] for h in iresumed["history"]] == [h["loss"] for h in iwhole["history"]]
+    assert iresumed["best_epoch"] == iwhole["best_epoch"]
+    assert [(r["epoch"], r["image"]) for r in iresumed["resumed"]] == [(2, 2), (3, 0)]
+    assert all(v.is_contiguous() for v in resumed.state_dict().values())  # as load_model gives weights
+
+    # another run's checkpoint (another learning rate) is refused, naming what differs
+    with pytest.raises(ValueError, match=r"w\.pt\.resume is another run's checkpoint \(lr: 0\.01 -> 0\.02\)"):
+        T.train(p[:4], p[4:], cfg, checkpoint=ckpt, resume=True, **dict(kw, lr=2e-2))
+    # the command line: a leftover checkpoint is neither resumed nor replaced without a flag
+    args = ["train", "grconvnet", "--data", str(tmp_path / "d"), "--channels", "4", "--epochs", "1",
+            "--out", str(tmp_path / "w.pt"), "--fp32"]
+    capsys.readouterr()
+    assert main(args) == 2
+    assert capsys.readouterr().err.strip().splitlines() == [
+        f"error: --out {tmp_path / 'w.pt'}: {ckpt} holds an interrupted run of it; --resume goes on from there, "
+        "--force starts again and replaces it"]
+    assert main(args + ["--resume"]) == 2  # the checkpoint is of a 3-epoch run with another split
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "is another run's checkpoint (batch_size: 1 -> 8; " in err[0]
+    assert ckpt.exists()
+    ckpt.unlink()
+    assert main(args + ["--resume"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"error: --resume: {ckpt}: no such checkpoint (it is written while a run trains and removed when it finishes)"]
+    assert main(args) == 0 and not ckpt.exists() and (tmp_path / "w.pt").exists()
+
+
+def _targets_rectangle_by_rectangle(rects, config):
+    """grasp_targets as first written: each rectangle's central third drawn into the four maps in
+    turn (the rule of its docstring), kept here as the reference the fast version must equal."""
+    s = config.size
+    maps = np.zeros((4, s, s), np.float32)
+    for r in sorted(rects, key=lambda r: -abs(r.angle)):
+        core = np.round(GraspRectangle(r.x, r.y, r.angle, r.width / 3.0, r.jaw).corners()).astype(np.int32)
+        for m, v in zip(maps, (1.0, math.cos(2 * r.angle), math.sin(2 * r.angle), min(r.width / config.width_norm, 1.0))):
+            cv2.fillConvexPoly(m, core, v)
+    return maps
+
+
+def test_the_array_versions_of_the_rectangle_steps_equal_the_per_rectangle_ones():
+    """transform_rects and grasp_targets work on a whole image's rectangles at once (training
+    prepares and augments a thousand per image): the same rectangles and the same target maps,
+    to the bit, as one rectangle at a time, overlaps and the image border included."""
+    from drake_grasp.niryo.preprocess import transform_rects
+
+    rng = np.random.default_rng(11)
+    cfg = GRConvNetConfig(channels=4)
+    rects = [GraspRectangle(*rng.uniform([-20, -20, -1.6, 4, 2], [250, 250, 1.6, 120, 40])) for _ in range(800)]
+    for k in range(5):
+        M = crop_transform(rng.uniform(50, 300, 2), 224, float(rng.uniform(-math.pi, math.pi)), float(rng.uniform(0.7, 1.0)))
+        moved = transform_rects(rects, M)
+        assert moved == [transform_rect(r, M) for r in rects]
+        inside = [r for r in moved if 0 <= r.x < 224 and 0 <= r.y < 224][: 50 * (k + 1)]
+        want = _targets_rectangle_by_rectangle(inside, cfg)
+        got = grasp_targets(inside, cfg)
+        assert got.dtype == want.dtype and np.array_equal(got, want) and want[0].any()
+    assert transform_rects([], crop_transform((10, 10))) == []
+    assert np.array_equal(grasp_targets([], cfg), np.zeros((4, 224, 224), np.float32))

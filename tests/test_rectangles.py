@@ -86,3 +86,25 @@ def test_cornell_file_round_trip_and_errors(tmp_path):
     # the real Cornell set has rectangles with NaN corners: skipped
     p.write_text("NaN NaN\n1 1\n2 2\n3 3\n0 0\n4 0\n4 2\n0 2\n")
     assert len(read_cornell(p)) == 1
+
+
+def test_a_file_read_at_once_gives_the_rectangles_of_the_line_by_line_reader(tmp_path):
+    """The fast path of read_cornell (a thousand-rectangle file at once) returns what the reader
+    that names bad lines returns, float for float; a file it cannot take goes to that reader."""
+    from drake_grasp.niryo.rectangles import _read_cornell_lines
+
+    rng = np.random.default_rng(5)
+    rects = [GraspRectangle(*rng.uniform([0, 0, -1.5, 5, 3], [640, 480, 1.5, 90, 30])) for _ in range(500)]
+    p = tmp_path / "pcd0100cpos.txt"
+    write_cornell(p, rects)
+    with open(p, "a") as f:
+        f.write("\nNaN NaN\n1 1\n2 2\n3 3\n\n")
+    assert read_cornell(p) == _read_cornell_lines(p) and len(read_cornell(p)) == 500
+    p.write_text("1 2\n3 4\n5 6\n7 8 9\n")  # 8 numbers on 4 lines: the line reader names line 4
+    with pytest.raises(ValueError, match=r":4: expected 'x y', got '7 8 9'"):
+        read_cornell(p)
+    p.write_text("# a comment\n1 2\n3 4\n5 6\n")
+    with pytest.raises(ValueError, match=r":1: expected 'x y'"):
+        read_cornell(p)
+    p.write_text("\n\n")
+    assert read_cornell(p) == []

@@ -444,16 +444,26 @@ def cmd_train(args) -> int:
 
     from drake_grasp.core.errors import WeightsError
     from drake_grasp.niryo.grconvnet import GRConvNetConfig
-    from drake_grasp.niryo.train import train_and_save
+    from drake_grasp.niryo.train import checkpoint_path, train_and_save
 
-    new_file(args.out, "--out", args.force)  # the shipped weights are the default --out: never replaced silently
+    ckpt = checkpoint_path(args.out)
+    if args.resume and args.force:
+        raise UsageError("--resume goes on from the checkpoint that --force would discard: give one of them")
+    if not args.resume:
+        if ckpt.exists() and not args.force:
+            raise UsageError(f"--out {args.out}: {ckpt} holds an interrupted run of it; --resume goes on from "
+                             "there, --force starts again and replaces it")
+        new_file(args.out, "--out", args.force)  # the shipped weights are the default --out: never replaced silently
+        if args.force:
+            ckpt.unlink(missing_ok=True)
     torch.set_num_threads(args.threads)
     try:
         extra = train_and_save(args.data, args.out, GRConvNetConfig(channels=args.channels, modality=args.modality),
                                epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
                                val_fraction=args.val_fraction, max_minutes=args.max_minutes, bf16=not args.fp32,
                                init_path=args.init, extra_data=args.extra_data, stop_after=args.stop_after,
-                               command="drake-grasp " + " ".join(sys.argv[1:]), log=lambda m: print(m, flush=True))
+                               resume=args.resume, command=_train_command(),
+                               log=lambda m: print(m, flush=True))
     except WeightsError as e:
         print(f"error: --init: {e}", file=sys.stderr)
         return 2
@@ -464,6 +474,11 @@ def cmd_train(args) -> int:
           f"object-wise {extra['object_wise_accuracy']}")
     _emit(args, {k: v for k, v in extra.items() if k != "history"})
     return 0
+
+
+def _train_command() -> str:
+    """The command line the weights record: a resumed run records the run's command (no --resume)."""
+    return "drake-grasp " + " ".join(a for a in sys.argv[1:] if a != "--resume")
 
 
 def cmd_eval(args) -> int:
@@ -673,7 +688,12 @@ def add_train(sub) -> None:
     tr.add_argument("--threads", type=count, default=2)
     tr.add_argument("--fp32", action="store_true", help="no bfloat16 autocast in training (slower on CPUs with AVX-512, much faster on those without)")
     tr.add_argument("--init", help="continue training from these weights (their config is kept)")
-    tr.add_argument("--force", action="store_true", help="replace the weights file --out if it exists")
+    tr.add_argument("--force", action="store_true", help="replace the weights file --out if it exists (and "
+                    "discard an interrupted run's checkpoint OUT.resume)")
+    tr.add_argument("--resume", action="store_true",
+                    help="go on from the checkpoint OUT.resume that an interrupted run of the same command left "
+                    "(written every 10 min, after each epoch and on Ctrl-C/SIGTERM); the result equals an "
+                    "uninterrupted run's")
     tr.add_argument("--extra-data", action="append", default=[], metavar="DIR",
                     help="another Cornell-format folder whose seen-shape scenes are added to the training images "
                     "only (repeatable; validation and held-out images stay those of --data)")

@@ -21,3 +21,89 @@ def early_stop(epoch: int, epochs: int, minutes: float, max_minutes: float | Non
     if max_minutes and minutes * (epoch + 1) / epoch > max_minutes:
         return f"stopping: the next epoch would pass the {max_minutes} min budget"
     return None
+
+
+# ---- resumable runs: a checkpoint of everything the next step depends on ----------------------
+class StopRequest:
+    """SIGINT / SIGTERM during training, answered at the next step boundary: the first signal sets
+    `requested` (the trainer saves its checkpoint and stops), a second one raises
+    KeyboardInterrupt at once. Outside the main thread (no signal handlers) it never fires."""
+
+    def __init__(self):
+        self.requested = None  # the signal's name once one came
+
+    def __enter__(self):
+        import signal
+
+        self._old = {}
+
+        def handler(signum, frame):
+            if self.requested:
+                raise KeyboardInterrupt
+            self.requested = signal.Signals(signum).name
+
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            try:
+                self._old[sig] = signal.signal(sig, handler)
+            except ValueError:  # not the main thread
+                pass
+        return self
+
+    def __exit__(self, *exc):
+        import signal
+
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+        return False
+
+
+def rng_state(np_rng) -> dict:
+    """The random state a training step consumes: torch's global generator and a numpy Generator."""
+    import torch
+
+    return {"torch": torch.get_rng_state(), "numpy": np_rng.bit_generator.state}
+
+
+def set_rng_state(state: dict, np_rng) -> None:
+    import torch
+
+    torch.set_rng_state(state["torch"])
+    np_rng.bit_generator.state = state["numpy"]
+
+
+def save_checkpoint(path, state: dict) -> None:
+    """torch.save through a temporary file and a rename: the file on disk is always whole (a crash
+    while writing keeps the previous checkpoint)."""
+    from pathlib import Path
+
+    import torch
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    torch.save(state, tmp)
+    tmp.replace(path)
+
+
+def load_checkpoint(path, run: dict) -> dict:
+    """A checkpoint written by save_checkpoint for the same run: ValueError naming the file when it
+    is unreadable or another run's (`run`: what decides the outcome, compared key by key)."""
+    import json
+
+    import torch
+
+    from drake_grasp.core.store import config_differences
+
+    try:
+        state = torch.load(path, weights_only=True)
+        saved = state["run"]
+    except FileNotFoundError:
+        raise ValueError(f"--resume: {path}: no such checkpoint (it is written while a run trains and "
+                         "removed when it finishes)") from None
+    except Exception as e:  # noqa: BLE001 (torch raises many kinds for a damaged file)
+        raise ValueError(f"--resume: {path}: not a readable checkpoint ({type(e).__name__})") from None
+    diff = config_differences(saved, json.loads(json.dumps(run, sort_keys=True)))
+    if diff:
+        raise ValueError(f"--resume: {path} is another run's checkpoint ({'; '.join(diff[:3])}); "
+                         "resume with its command, or remove the file to start again")
+    return state

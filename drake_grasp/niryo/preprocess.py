@@ -45,6 +45,20 @@ def transform_rect(r: GraspRectangle, M: np.ndarray) -> GraspRectangle:
                           r.jaw * scale, r.quality)
 
 
+def transform_rects(rects: list[GraspRectangle], M: np.ndarray) -> list[GraspRectangle]:
+    """[transform_rect(r, M) for r in rects] at once, to the bit: each centre goes through the same
+    2x3-by-3 product (a stacked matmul), the rest is the same arithmetic element by element."""
+    if not rects:
+        return []
+    xy1 = np.array([(r.x, r.y, 1.0) for r in rects])
+    c = np.matmul(M[None], xy1[:, :, None])[:, :, 0]
+    scale = math.sqrt(abs(np.linalg.det(M[:, :2])))
+    rot = math.atan2(-M[1, 0], M[0, 0])
+    angle = wrap_angle(np.array([r.angle for r in rects]) + rot)
+    return [GraspRectangle(x, y, t, r.width * scale, r.jaw * scale, r.quality)
+            for x, y, t, r in zip(c[:, 0].tolist(), c[:, 1].tolist(), angle.tolist(), rects)]
+
+
 def normalise_depth(depth: np.ndarray, depth_scale: float) -> np.ndarray:
     d = np.asarray(depth, dtype=np.float32)
     ok = valid_depth(d)
@@ -81,19 +95,29 @@ def grasp_targets(rects: list[GraspRectangle], config: GRConvNetConfig) -> np.nd
     optimum is 0 and the angle heads learned nothing in three epochs. With the rule, the target
     is a function of the image: one valid mode, picked the same way everywhere."""
     s = config.size
-    q = np.zeros((s, s), np.float32)
-    cos = np.zeros((s, s), np.float32)
-    sin = np.zeros((s, s), np.float32)
-    w = np.zeros((s, s), np.float32)
-    for r in sorted(rects, key=lambda r: -abs(r.angle)):
-        core = np.round(GraspRectangle(r.x, r.y, r.angle, r.width / 3.0, r.jaw).corners()).astype(np.int32)
-        # drawn straight into each map: only the polygon's pixels are touched (hundreds of
-        # rectangles per image with the complete ground truth)
-        cv2.fillConvexPoly(q, core, 1.0)
-        cv2.fillConvexPoly(cos, core, math.cos(2 * r.angle))
-        cv2.fillConvexPoly(sin, core, math.sin(2 * r.angle))
-        cv2.fillConvexPoly(w, core, min(r.width / config.width_norm, 1.0))
-    return np.stack([q, cos, sin, w])
+    rects = sorted(rects, key=lambda r: -abs(r.angle))
+    if not rects:
+        return np.zeros((4, s, s), np.float32)
+    # each rectangle's central third, corner by corner as GraspRectangle.corners() computes them
+    # (the same arithmetic on arrays: the same pixels), drawn as its index + 1 into one label map
+    # (hundreds of rectangles per image with the complete ground truth); the last drawn wins
+    ang = [r.angle for r in rects]
+    a = np.array([(math.cos(t), -math.sin(t)) for t in ang])
+    b = np.stack([-a[:, 1], a[:, 0]], axis=1)
+    c = np.array([(r.x, r.y) for r in rects])
+    hw = np.array([r.width / 3.0 / 2 for r in rects])[:, None]
+    hj = np.array([r.jaw / 2 for r in rects])[:, None]
+    cores = np.round(np.stack([c - hw * a - hj * b, c + hw * a - hj * b, c + hw * a + hj * b, c - hw * a + hj * b],
+                              axis=1)).astype(np.int32)
+    label = np.zeros((s, s), np.int32)
+    for i, core in enumerate(cores, 1):
+        cv2.fillConvexPoly(label, core, i)
+    values = np.zeros((4, len(rects) + 1), np.float32)  # column 0: no rectangle
+    values[0, 1:] = 1.0
+    values[1, 1:] = [math.cos(2 * t) for t in ang]
+    values[2, 1:] = [math.sin(2 * t) for t in ang]
+    values[3, 1:] = [min(r.width / config.width_norm, 1.0) for r in rects]
+    return values[:, label]
 
 
 def decode(outputs, config: GRConvNetConfig, n: int = 5, threshold: float = Q_THRESHOLD):

@@ -26,7 +26,7 @@ from drake_grasp.niryo.grconvnet import GRConvNet, GRConvNetConfig, count_parame
 from drake_grasp.niryo.rectangles import cornell_correct
 from drake_grasp.niryo.reference_metric import evaluate_reference
 from drake_grasp.niryo.runtime import InferenceConfig, runtime_model
-from drake_grasp.niryo.preprocess import crop_transform, decode, grasp_targets, network_input, transform_rect
+from drake_grasp.niryo.preprocess import crop_transform, decode, grasp_targets, network_input, transform_rects
 
 REGION = 336  # pixels kept around each crop centre, enough for rotation and zoom-out
 
@@ -44,7 +44,7 @@ def prepare(sample) -> Prepared:
     M = crop_transform(sample.center_px(rgb.shape), REGION)
     r = cv2.warpAffine(rgb, M, (REGION, REGION), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
     d = cv2.warpAffine(depth, M, (REGION, REGION), flags=cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0.0)
-    return Prepared(r, d, [transform_rect(x, M) for x in rects], sample.name)
+    return Prepared(r, d, transform_rects(rects, M), sample.name)
 
 
 def example(p: Prepared, config: GRConvNetConfig, rotation: float = 0.0, zoom: float = 1.0):
@@ -52,7 +52,7 @@ def example(p: Prepared, config: GRConvNetConfig, rotation: float = 0.0, zoom: f
     M = crop_transform((REGION / 2, REGION / 2), config.size, rotation, zoom)
     x = network_input(p.rgb, p.depth, M, config)
     s = config.size
-    rects = [r for r in (transform_rect(r, M) for r in p.rects) if 0 <= r.x < s and 0 <= r.y < s]
+    rects = [r for r in transform_rects(p.rects, M) if 0 <= r.x < s and 0 <= r.y < s]
     return x, grasp_targets(rects, config), rects
 
 
@@ -96,6 +96,40 @@ def evaluate(model: GRConvNet, prepared: list[Prepared], config: GRConvNetConfig
             "skipped_no_ground_truth": skipped, "mean_inference_ms": float(np.mean(times)) if times else None}
 
 
+def checkpoint_path(out) -> Path:
+    """Where a run writing the weights `out` keeps its checkpoint while it trains (removed when it
+    finishes): `<out>.resume`."""
+    return Path(f"{out}.resume")
+
+
+def _digest(names) -> str:
+    import hashlib
+
+    names = list(names)
+    return f"{len(names)} images, sha256 " + hashlib.sha256("\n".join(names).encode()).hexdigest()[:16]
+
+
+def _weights_digest(model: GRConvNet | None) -> str | None:
+    if model is None:
+        return None
+    import hashlib
+
+    h = hashlib.sha256()
+    for k, v in model.state_dict().items():
+        h.update(k.encode())
+        h.update(v.detach().contiguous().numpy().tobytes())
+    return h.hexdigest()[:16]
+
+
+def training_run(config: GRConvNetConfig, *, epochs: int, batch_size: int, lr: float, seed: int, bf16: bool,
+                 train_names, val_names, init: GRConvNet | None = None, data: dict | None = None) -> dict:
+    """What decides a training run's weights, as its checkpoint records it: a --resume whose run
+    differs in any of it is refused (core.training.load_checkpoint)."""
+    return {"config": asdict(config), "epochs": epochs, "batch_size": batch_size, "lr": lr, "seed": seed,
+            "bf16": bf16, "memory_format": "channels_last", "train_images": _digest(train_names),
+            "val_images": _digest(val_names), "init_weights": _weights_digest(init), "data": data or {}}
+
+
 def train(
     train_set: list[Prepared],
     val_set: list[Prepared],
@@ -110,65 +144,136 @@ def train(
     bf16: bool = True,
     init: GRConvNet | None = None,
     stop_after: int | None = None,
+    checkpoint=None,
+    resume: bool = False,
+    checkpoint_minutes: float = 10.0,
+    data: dict | None = None,
 ) -> tuple[GRConvNet, dict]:
-    """bf16: autocast the forward pass to bfloat16 (about 3x faster on these CPUs); weights,
-    optimiser and evaluation stay float32. init: continue from these weights (same config).
-    stop_after: end after that epoch of the `epochs`-long schedule (core.training.check_stop_after)."""
+    """bf16: autocast the forward pass to bfloat16 (about 3x faster on CPUs with AVX-512, 24x
+    slower on those without: slow_bf16_note); weights, optimiser and evaluation stay float32. The
+    network trains in channels-last layout (about 1.25x faster in float32 on an AVX2 CPU:
+    docs/studies/timings.md) and is returned in the default one. init: continue from these weights
+    (same config). stop_after: end after that epoch of the `epochs`-long schedule
+    (core.training.check_stop_after).
+
+    checkpoint: a file where the run's whole state (weights, optimiser, schedule, random state, the
+    epoch's order and position, history, best epoch) is written every `checkpoint_minutes`, after
+    each epoch, and when SIGINT or SIGTERM stops the run at the next step (core.store.Interrupted
+    then says where it is); resume: go on from that file. A run stopped and resumed any number of
+    times ends with the weights and history of one never stopped. data: what else identifies the
+    run (its folders), recorded in the checkpoint."""
+    from drake_grasp.core.store import Interrupted
+    from drake_grasp.core.training import StopRequest, load_checkpoint, rng_state, save_checkpoint, set_rng_state
+
     check_stop_after(stop_after, epochs)
+    run = training_run(config, epochs=epochs, batch_size=batch_size, lr=lr, seed=seed, bf16=bf16,
+                       train_names=[p.name for p in train_set], val_names=[p.name for p in val_set], init=init,
+                       data=data)
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
     model = GRConvNet(config)
     if init is not None:
         model.load_state_dict(init.state_dict())
+    model = model.to(memory_format=torch.channels_last)
     opt = torch.optim.Adam(model.parameters(), lr=lr)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, max(epochs, 1))
     best = {"accuracy": -1.0}
     history = []
-    t_start = time.perf_counter()
+    first_epoch, first_image, order, losses, spent, resumed = 1, 0, None, [], 0.0, []
     log(f"GR-ConvNet C={config.channels} {config.modality}: {count_parameters(model):,} parameters; "
         f"{len(train_set)} training images, {len(val_set)} validation")
-    for epoch in range(1, epochs + 1):
-        model.train()
-        order = rng.permutation(len(train_set))
-        losses = []
-        for b in range(0, len(order), batch_size):
-            xs, ts = [], []
-            for i in order[b : b + batch_size]:
-                x, t, _ = example(train_set[i], config, rotation=float(rng.uniform(-math.pi, math.pi)),
-                                  zoom=float(rng.uniform(0.7, 1.0)))
-                xs.append(x)
-                ts.append(t)
-            x = torch.from_numpy(np.stack(xs))
-            t = torch.from_numpy(np.stack(ts))
-            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
-                loss = model.loss(x, [t[:, k : k + 1] for k in range(4)])
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
-            losses.append(loss.item())  # float(loss) warns about requires_grad; the same value
-            if b // batch_size % 25 == 0:
-                sys.stderr.write(f"\repoch {epoch}: {b + len(xs)}/{len(order)} loss {np.mean(losses[-25:]):.4f}   ")
-                sys.stderr.flush()
-        sched.step()
-        val = evaluate(model, val_set, config)
-        elapsed = (time.perf_counter() - t_start) / 60
-        history.append({"epoch": epoch, "loss": float(np.mean(losses)), "val_accuracy": val["accuracy"], "minutes": elapsed})
+    if resume:
+        st = load_checkpoint(checkpoint, run)
+        model.load_state_dict(st["model"])
+        opt.load_state_dict(st["optimizer"])
+        sched.load_state_dict(st["scheduler"])
+        set_rng_state(st["rng"], rng)
+        first_epoch, first_image, spent = st["epoch"], st["image"], st["minutes"]
+        order = None if st["order"] is None else st["order"].numpy()
+        losses, history, best = list(st["losses"]), st["history"], st["best"]
+        resumed = st["resumed"] + [{"epoch": first_epoch, "image": first_image, "minutes": spent}]
+        log(f"resuming from {checkpoint}: epoch {first_epoch}, {first_image} of {len(train_set)} images done, "
+            f"{spent:.1f} min trained before")
+
+    def save(epoch, image, order, losses):
+        save_checkpoint(checkpoint, {
+            "run": json.loads(json.dumps(run, sort_keys=True)), "model": model.state_dict(),
+            "optimizer": opt.state_dict(), "scheduler": sched.state_dict(), "rng": rng_state(rng),
+            "epoch": epoch, "image": image, "order": None if order is None else torch.from_numpy(order),
+            "losses": list(losses), "history": history, "best": best, "resumed": resumed,
+            "minutes": spent + (time.perf_counter() - t_start) / 60})
+
+    def stopped(epoch, image):
         sys.stderr.write("\n")
-        log(f"epoch {epoch}: loss {np.mean(losses):.4f}, validation accuracy {val['accuracy']:.3f} "
-            f"({val['images']} images), {elapsed:.1f} min")
-        if val["accuracy"] is not None and val["accuracy"] > best["accuracy"]:
-            best = {"accuracy": val["accuracy"], "epoch": epoch, "state": {k: v.clone() for k, v in model.state_dict().items()}}
-            if out_path:
-                save_model(model, out_path, {"epoch": epoch, "validation_accuracy": val["accuracy"]})
-        why = early_stop(epoch, epochs, elapsed, max_minutes, stop_after)
-        if why:
-            log(why)
-            break
+        return Interrupted(f"interrupted ({stop.requested}): epoch {epoch} of {epochs}, {image} of {len(train_set)} "
+                           f"images done, saved in {checkpoint}; the same command with --resume goes on from there")
+
+    t_start = time.perf_counter()
+    last_save = t_start
+    with StopRequest() as stop:
+        for epoch in range(first_epoch, epochs + 1):
+            model.train()
+            if order is None:
+                order, losses = rng.permutation(len(train_set)), []
+            for b in range(first_image, len(order), batch_size):
+                xs, ts = [], []
+                for i in order[b : b + batch_size]:
+                    x, t, _ = example(train_set[i], config, rotation=float(rng.uniform(-math.pi, math.pi)),
+                                      zoom=float(rng.uniform(0.7, 1.0)))
+                    xs.append(x)
+                    ts.append(t)
+                x = torch.from_numpy(np.stack(xs)).contiguous(memory_format=torch.channels_last)
+                t = torch.from_numpy(np.stack(ts))
+                with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+                    loss = model.loss(x, [t[:, k : k + 1] for k in range(4)])
+                opt.zero_grad()
+                loss.backward()
+                opt.step()
+                losses.append(loss.item())  # float(loss) warns about requires_grad; the same value
+                if b // batch_size % 25 == 0:
+                    sys.stderr.write(f"\repoch {epoch}: {b + len(xs)}/{len(order)} loss {np.mean(losses[-25:]):.4f}   ")
+                    sys.stderr.flush()
+                if stop.requested and not checkpoint:
+                    raise KeyboardInterrupt
+                done = b + len(xs)
+                if checkpoint and done < len(order) and (
+                        stop.requested or time.perf_counter() - last_save > checkpoint_minutes * 60):
+                    save(epoch, done, order, losses)
+                    last_save = time.perf_counter()
+                    if stop.requested:
+                        raise stopped(epoch, done)
+            first_image = 0
+            sched.step()
+            val = evaluate(model, val_set, config)
+            elapsed = spent + (time.perf_counter() - t_start) / 60
+            history.append({"epoch": epoch, "loss": float(np.mean(losses)), "val_accuracy": val["accuracy"], "minutes": elapsed})
+            sys.stderr.write("\n")
+            log(f"epoch {epoch}: loss {np.mean(losses):.4f}, validation accuracy {val['accuracy']:.3f} "
+                f"({val['images']} images), {elapsed:.1f} min")
+            if val["accuracy"] is not None and val["accuracy"] > best["accuracy"]:
+                best = {"accuracy": val["accuracy"], "epoch": epoch, "state": {k: v.clone() for k, v in model.state_dict().items()}}
+                if out_path:
+                    save_model(model, out_path, {"epoch": epoch, "validation_accuracy": val["accuracy"]})
+            order = None
+            why = early_stop(epoch, epochs, elapsed, max_minutes, stop_after)
+            if why:
+                log(why)
+                break
+            if checkpoint and epoch < epochs:
+                save(epoch + 1, 0, None, [])
+                last_save = time.perf_counter()
+            if stop.requested:
+                if not checkpoint:
+                    raise KeyboardInterrupt
+                if epoch < epochs:
+                    raise stopped(epoch + 1, 0)
     if "state" in best:
         model.load_state_dict(best["state"])
+    model = model.to(memory_format=torch.contiguous_format)  # as load_model gives it: the same scores
     model.eval()
     return model, {"history": history, "best_epoch": best.get("epoch"), "best_val_accuracy": best["accuracy"],
-                   "config": asdict(config), "train_images": len(train_set), "val_images": len(val_set)}
+                   "config": asdict(config), "train_images": len(train_set), "val_images": len(val_set),
+                   **({"resumed": resumed} if resumed else {})}
 
 
 # ---- the training run behind `drake-grasp train grconvnet` / `eval grconvnet` -------------------
@@ -218,10 +323,12 @@ def continue_rounds(extra: dict, init_json: Path) -> None:
 
 def train_and_save(data, out, config: GRConvNetConfig, *, epochs: int, batch_size: int, lr: float, seed: int,
                    val_fraction: float, max_minutes: float | None, bf16: bool, init_path=None, extra_data=(),
-                   command: str = "", log=print, stop_after: int | None = None) -> dict:
+                   command: str = "", log=print, stop_after: int | None = None, resume: bool = False) -> dict:
     """The whole run: splits, a validation slice of the training images for model selection (never
     the held-out test set), training, held-out scores, the weights and their model card. Returns the
-    metadata saved beside the weights (with `card`)."""
+    metadata saved beside the weights (with `card`). While it trains, its checkpoint is
+    checkpoint_path(out); resume: go on from it (checked against this run before any image is
+    read); the finished run removes it."""
     check_stop_after(stop_after, epochs)  # before the data is read
     train_s, test_s, unseen = grconvnet_sets(data, seed, val_fraction)
     init = None
@@ -234,6 +341,14 @@ def train_and_save(data, out, config: GRConvNetConfig, *, epochs: int, batch_siz
         added = extra_training_data(extra_data, data, train_s)
     except ValueError as e:
         raise ValueError(f"--extra-data: {e}") from None
+    folders = {"data": data_command(data) or str(data), "extra_data": [a["command"] or a["path"] for a in added]}
+    ckpt = checkpoint_path(out)
+    if resume:  # a checkpoint of another run, or none, is one line before the images are read
+        from drake_grasp.core.training import load_checkpoint
+
+        load_checkpoint(ckpt, training_run(config, epochs=epochs, batch_size=batch_size, lr=lr, seed=seed,
+                                           bf16=bf16, train_names=[s.name for s in train_s],
+                                           val_names=[s.name for s in val_s], init=init, data=folders))
     note = slow_bf16_note(bf16)  # after the checks: a bad flag or folder is one line alone
     if note:
         print(note, file=sys.stderr, flush=True)
@@ -242,7 +357,8 @@ def train_and_save(data, out, config: GRConvNetConfig, *, epochs: int, batch_siz
     val_p = [prepare(s) for s in val_s]
     test_p = [prepare(s) for s in test_s]
     model, info = train(train_p, val_p, config, epochs=epochs, batch_size=batch_size, lr=lr, seed=seed,
-                        max_minutes=max_minutes, out_path=out, bf16=bf16, init=init, stop_after=stop_after)
+                        max_minutes=max_minutes, out_path=out, bf16=bf16, init=init, stop_after=stop_after,
+                        checkpoint=ckpt, resume=resume, data=folders)
     res_img = evaluate(model, test_p)
     res_obj = evaluate(model, [prepare(s) for s in unseen]) if unseen else {"accuracy": None, "images": 0}
     extra = {
@@ -259,12 +375,15 @@ def train_and_save(data, out, config: GRConvNetConfig, *, epochs: int, batch_siz
         "epochs_run": len(info["history"]),
         **({"stop_after": stop_after} if stop_after is not None else {}),
         "history": info["history"],
+        **({"resumed": info["resumed"]} if info.get("resumed") else {}),
         "command": command,
     }
     if init is not None:
         continue_rounds(extra, Path(init_path).with_suffix(".json"))
     save_model(model, out, extra)
-    return {**extra, "card": str(write_grconvnet_card(out))}
+    card = write_grconvnet_card(out)
+    ckpt.unlink(missing_ok=True)  # the run is whole in `out`
+    return {**extra, "card": str(card)}
 
 
 def evaluate_weights(weights, data, *, all_test: bool, seed: int, val_fraction: float,
