@@ -346,3 +346,17 @@ def test_the_array_versions_of_the_rectangle_steps_equal_the_per_rectangle_ones(
         assert got.dtype == want.dtype and np.array_equal(got, want) and want[0].any()
     assert transform_rects([], crop_transform((10, 10))) == []
     assert np.array_equal(grasp_targets([], cfg), np.zeros((4, 224, 224), np.float32))
+
+
+def test_the_card_says_each_rounds_precision_and_where_the_last_round_was_resumed(tmp_path):
+    from drake_grasp.niryo.card import write_grconvnet_card
+
+    rounds = [{"command": "drake-grasp train grconvnet --data a"}, {"command": "drake-grasp train grconvnet --data a --fp32"}]
+    p = save_model(GRConvNet(GRConvNetConfig(channels=4)), tmp_path / "w.pt",
+                   {"training_rounds": rounds, "resumed": [{"epoch": 2, "image": 304, "minutes": 80.0}]})
+    card = write_grconvnet_card(p).read_text()
+    assert ("batch 8, bfloat16 autocast (round 1), float32 (round 2) on the CPU" in card
+            and "trained in 2 sittings, resumed from its checkpoint at epoch 2, image 304" in card)
+    q = save_model(GRConvNet(GRConvNetConfig(channels=4)), tmp_path / "q.pt", {"command": "drake-grasp train grconvnet --fp32"})
+    card = write_grconvnet_card(q).read_text()
+    assert "batch 8, float32 on the CPU" in card and "sittings" not in card

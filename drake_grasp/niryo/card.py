@@ -54,6 +54,15 @@ def write_grconvnet_card(weights, data_command: str = DATA_COMMAND) -> Path:
     extra_lines = {e["path"]: f"    {e.get('command') or e['path']}   # training only: its {e['images']} seen-shape images"
                    for e in extras if e["path"] not in mains}  # a later record of a folder replaces an earlier
     data_commands = "\n".join([*mains.values(), *extra_lines.values()])
+    # bfloat16 autocast unless the round's command says --fp32; rounds differing are named
+    commands = [r["command"] for r in rounds] if rounds else [meta.get("command", "")]
+    kinds = ["float32" if "--fp32" in c.split() else "bfloat16 autocast" for c in commands]
+    precision = kinds[0] if len(set(kinds)) == 1 else ", ".join(
+        f"{k} (round {', '.join(str(i) for i, x in enumerate(kinds, 1) if x == k)})" for k in dict.fromkeys(kinds))
+    resumed = meta.get("resumed") or []
+    resumed = (f" the last round trained in {len(resumed) + 1} sittings, resumed from its checkpoint at "
+               + "; ".join(f"epoch {r['epoch']}, image {r['image']}" for r in resumed)
+               + " (the same weights as one sitting);") if resumed else ""
     notes = "".join(f"- {n}\n" for n in meta.get("notes", []))
     notes = f"\n## Status and caveats\n{notes}" if notes else ""
     text = f"""# {weights.name}: GR-ConvNet, C = {cfg['channels']}, {cfg['modality'].upper()}
@@ -73,7 +82,7 @@ camera 0.32-0.45 m away, tilted 0-40 degrees, RealSense-like depth noise; ground
 ## Training
 {training}
 
-Adam with cosine decay, batch 8, bfloat16 autocast on the CPU, random rotation and 0.7-1.0 zoom;
+Adam with cosine decay, batch 8, {precision} on the CPU, random rotation and 0.7-1.0 zoom;{resumed}
 best epoch {meta.get('best_epoch')} of {meta.get('epochs_run')}, chosen by
 {meta.get('selection', 'accuracy on the held-out image-wise set itself (so that figure is slightly optimistic)')}.
 Input: 224x224 crop around the workspace-centre pixel; depth clip((d - median) / {cfg['depth_scale']}, -1, 1),
