@@ -5,6 +5,7 @@
 #   2. the test set test4, made only once round 9 is trained;
 #   3. round 5 (the shipped weights) and round 9 on test4, once each, both metrics;
 #   4. the full Niryo protocol with round 9 (seed 0, 315 trials) into runs/niryo_round9.
+# Then `python benchmarks/grconvnet_round9_judge.py` applies the declared rule to what it wrote.
 # Run from the repository root: bash benchmarks/grconvnet_round9.sh. Ctrl-C or SIGTERM stops the
 # step in flight, keeping what it finished; the next call goes on. Outputs: runs/grc9/*.log, each
 # command's printout, whose last line is its --json summary.
