@@ -247,24 +247,27 @@ def test_bfloat16_training_on_a_cpu_without_avx512_gets_one_line_saying_fp32_is_
 
 
 def test_a_run_stopped_by_signals_and_resumed_ends_as_one_never_stopped(tmp_path, monkeypatch, capsys, request):
-    """SIGTERM mid-epoch, then SIGINT on an epoch's last step: each stop writes the checkpoint and
-    says where; each --resume goes on from it, and the weights, losses and best epoch equal an
-    uninterrupted run's to the bit. A checkpoint of another run, or none, is one line."""
+    """SIGTERM mid-epoch, then SIGINT on an epoch's last step, then SIGINT in the last epoch's
+    validation: each stop writes the checkpoint and says where; each resume goes on from it, and
+    the last weights, losses and history equal an uninterrupted run's to the bit (same machine,
+    torch and threads). A checkpoint of another run, or none, is one line."""
     import os
     import signal
 
-    from drake_grasp.cli.app import main
     from drake_grasp.core.store import Interrupted
     from drake_grasp.niryo import train as T
 
     write_tiny_cornell(tmp_path / "d", with_meta=False)
     p = [T.prepare(s) for s in find_samples(tmp_path / "d")]
+    # validation images without ground truth: no best epoch, so the last epoch's weights come back
+    val = [T.Prepared(x.rgb, x.depth, [], x.name) for x in p[4:]]
     cfg, quiet = GRConvNetConfig(channels=4), (lambda m: None)
     kw = dict(epochs=3, batch_size=1, lr=1e-2, seed=3, log=quiet, bf16=False)
     threads = torch.get_num_threads()
     request.addfinalizer(lambda: torch.set_num_threads(threads))
     torch.set_num_threads(1)  # the runs compared to the bit
-    whole, iwhole = T.train(p[:4], p[4:], cfg, **kw)
+    whole, iwhole = T.train(p[:4], val, cfg, **kw)
+    assert iwhole["best_epoch"] is None and len(iwhole["history"]) == 3
 
     ckpt = tmp_path / "w.pt.resume"
     real_example, calls = T.example, []
@@ -277,42 +280,93 @@ def test_a_run_stopped_by_signals_and_resumed_ends_as_one_never_stopped(tmp_path
             return real_example(*a, **k)
         return example
 
-    monkeypatch.setattr(T, "example", signalling(8, signal.SIGTERM))  # epoch 2, its second image (validation calls it too)
+    # epoch 2, its second image (validation calls example too: 4 + 2 a epoch); a save every step
+    monkeypatch.setattr(T, "example", signalling(8, signal.SIGTERM))
     with pytest.raises(Interrupted, match=r"interrupted \(SIGTERM\): epoch 2 of 3, 2 of 4 images done, saved in .*w\.pt\.resume; "
                                           r"the same command with --resume goes on from there"):
-        T.train(p[:4], p[4:], cfg, checkpoint=ckpt, **kw)
-    calls.clear()
-    monkeypatch.setattr(T, "example", signalling(2, signal.SIGINT))  # the last image of epoch 2
-    with pytest.raises(Interrupted, match=r"\(SIGINT\): epoch 3 of 3, 0 of 4 images done"):
-        T.train(p[:4], p[4:], cfg, checkpoint=ckpt, resume=True, **kw)
+        T.train(p[:4], val, cfg, checkpoint=ckpt, checkpoint_minutes=0.0, **kw)
+    assert "SIGTERM: stopping after this step, writing the checkpoint" in capsys.readouterr().err
+    with pytest.raises(ValueError, match=r"--stop-after 1: the checkpoint .*w\.pt\.resume is past it \(epoch 2, 2 images done\)"):
+        T.train(p[:4], val, cfg, checkpoint=ckpt, resume=True, stop_after=1, **kw)
+    for at, sig, where in ((2, signal.SIGINT, r"epoch 3 of 3, 0 of 4 images done"),  # the last image of epoch 2
+                           (6, signal.SIGINT, r"the training is finished and saved in .*; the same command with "
+                                              r"--resume goes on to the held-out evaluation")):  # epoch 3's validation
+        calls.clear()
+        monkeypatch.setattr(T, "example", signalling(at, sig))
+        with pytest.raises(Interrupted, match=r"\(SIGINT\): " + where):
+            T.train(p[:4], val, cfg, checkpoint=ckpt, resume=True, **kw)
     monkeypatch.setattr(T, "example", real_example)
-    resumed, iresumed = T.train(p[:4], p[4:], cfg, checkpoint=ckpt, resume=True, **kw)
+    resumed, iresumed = T.train(p[:4], val, cfg, checkpoint=ckpt, resume=True, **kw)
     assert all(torch.equal(a, b) for a, b in zip(whole.state_dict().values(), resumed.state_dict().values()))
-    assert [h["loss"] for h in iresumed["history"]] == [h["loss"] for h in iwhole["history"]]
-    assert iresumed["best_epoch"] == iwhole["best_epoch"]
-    assert [(r["epoch"], r["image"]) for r in iresumed["resumed"]] == [(2, 2), (3, 0)]
+    assert [(h["epoch"], h["loss"]) for h in iresumed["history"]] == [(h["epoch"], h["loss"]) for h in iwhole["history"]]
+    assert [(r["epoch"], r["image"]) for r in iresumed["resumed"]] == [(2, 2), (3, 0), (4, 0)]
+    assert iresumed["resumed"][0]["environment"] == iresumed["environment"] == {
+        "threads": 1, "torch": torch.__version__, "cpu_capability": torch.backends.cpu.get_cpu_capability()}
     assert all(v.is_contiguous() for v in resumed.state_dict().values())  # as load_model gives weights
 
     # another run's checkpoint (another learning rate) is refused, naming what differs
-    with pytest.raises(ValueError, match=r"w\.pt\.resume is another run's checkpoint \(lr: 0\.01 -> 0\.02\)"):
-        T.train(p[:4], p[4:], cfg, checkpoint=ckpt, resume=True, **dict(kw, lr=2e-2))
-    # the command line: a leftover checkpoint is neither resumed nor replaced without a flag
-    args = ["train", "grconvnet", "--data", str(tmp_path / "d"), "--channels", "4", "--epochs", "1",
-            "--out", str(tmp_path / "w.pt"), "--fp32"]
+    with pytest.raises(ValueError, match=r"w\.pt\.resume is another run's checkpoint \(checkpoint -> this command: "
+                                         r"lr: 0\.01 -> 0\.02\); give its command, or start again with --force"):
+        T.train(p[:4], val, cfg, checkpoint=ckpt, resume=True, **dict(kw, lr=2e-2))
+    # another thread count goes on, saying so
+    lines = []
+    torch.set_num_threads(2)
+    T.train(p[:4], val, cfg, checkpoint=ckpt, resume=True, **dict(kw, log=lines.append))
+    assert any("this one on {'threads': 2" in m and "up to rounding, not to the bit" in m for m in lines)
+
+
+def test_train_grconvnet_stops_and_resumes_through_the_command_line(tmp_path, monkeypatch, capsys, request):
+    """The command: SIGINT mid-run is exit 130 and one line; a leftover checkpoint is neither
+    resumed nor replaced without a flag; --resume of another run, of none, or past --stop-after
+    is one line; the resumed run writes the weights an unstopped one writes and removes the
+    checkpoint."""
+    import os
+    import signal
+
+    from drake_grasp.cli.app import main
+    from drake_grasp.niryo import train as T
+
+    write_tiny_cornell(tmp_path / "d", with_meta=False)
+    threads = torch.get_num_threads()
+    request.addfinalizer(lambda: torch.set_num_threads(threads))
+    out, ckpt = tmp_path / "w.pt", tmp_path / "w.pt.resume"
+    args = ["train", "grconvnet", "--data", str(tmp_path / "d"), "--channels", "4", "--epochs", "2",
+            "--batch-size", "2", "--threads", "1", "--fp32"]
+    assert main(args + ["--out", str(tmp_path / "whole.pt")]) == 0
+    real_example, calls = T.example, []
+
+    def example(*a, **k):
+        calls.append(1)
+        if len(calls) == 2:
+            os.kill(os.getpid(), signal.SIGINT)
+        return real_example(*a, **k)
+
+    monkeypatch.setattr(T, "example", example)
     capsys.readouterr()
-    assert main(args) == 2
+    assert main(args + ["--out", str(out)]) == 130
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("interrupted (SIGINT): epoch 1 of 2, 2 of ") and ckpt.exists()
+    monkeypatch.setattr(T, "example", real_example)
+    assert main(args + ["--out", str(out)]) == 2
     assert capsys.readouterr().err.strip().splitlines() == [
-        f"error: --out {tmp_path / 'w.pt'}: {ckpt} holds an interrupted run of it; --resume goes on from there, "
+        f"error: --out {out}: {ckpt} holds an interrupted run of it; --resume goes on from there, "
         "--force starts again and replaces it"]
-    assert main(args + ["--resume"]) == 2  # the checkpoint is of a 3-epoch run with another split
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "is another run's checkpoint (batch_size: 1 -> 8; " in err[0]
-    assert ckpt.exists()
-    ckpt.unlink()
-    assert main(args + ["--resume"]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert err == [f"error: --resume: {ckpt}: no such checkpoint (it is written while a run trains and removed when it finishes)"]
-    assert main(args) == 0 and not ckpt.exists() and (tmp_path / "w.pt").exists()
+    for extra, want in ((["--lr", "0.5"], "is another run's checkpoint (checkpoint -> this command: lr: 0.001 -> 0.5)"),
+                        (["--resume", "--force"], "--resume goes on from the checkpoint that --force would discard")):
+        assert main(args + ["--out", str(out), "--resume", *extra]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and want in err[0], err
+    assert main(args + ["--out", str(out), "--resume"]) == 0
+    assert not ckpt.exists() and out.exists()
+    assert all(torch.equal(a, b) for a, b in zip(torch.load(out).values(), torch.load(tmp_path / "whole.pt").values()))
+    meta = json.loads(out.with_suffix(".json").read_text())
+    assert "--resume" not in meta["command"] and meta["precision"] == "float32" and meta["resumed"][0]["epoch"] == 1
+    capsys.readouterr()
+    assert main(args + ["--out", str(out), "--resume"]) == 2
+    assert capsys.readouterr().err.strip().splitlines() == [
+        f"error: --resume: {ckpt}: no such checkpoint (it is written while a run trains and removed when it finishes)"]
+    assert main(args + ["--out", str(out), "--init", str(out), "--force"]) == 2
+    assert "is --out too" in capsys.readouterr().err
 
 
 def _targets_rectangle_by_rectangle(rects, config):

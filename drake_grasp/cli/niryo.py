@@ -447,6 +447,9 @@ def cmd_train(args) -> int:
     from drake_grasp.niryo.train import checkpoint_path, train_and_save
 
     ckpt = checkpoint_path(args.out)
+    if args.init and Path(args.init).resolve() == Path(args.out).resolve():
+        raise UsageError(f"--init {args.init} is --out too: the run would write over the weights it starts "
+                         "from (and the rounds they record); name another --out")
     if args.resume and args.force:
         raise UsageError("--resume goes on from the checkpoint that --force would discard: give one of them")
     if not args.resume:

@@ -26,21 +26,32 @@ def early_stop(epoch: int, epochs: int, minutes: float, max_minutes: float | Non
 # ---- resumable runs: a checkpoint of everything the next step depends on ----------------------
 class StopRequest:
     """SIGINT / SIGTERM during training, answered at the next step boundary: the first signal sets
-    `requested` (the trainer saves its checkpoint and stops), a second one raises
-    KeyboardInterrupt at once. Outside the main thread (no signal handlers) it never fires."""
+    `requested` and says so in one line (the trainer saves its checkpoint and stops); a second one
+    raises KeyboardInterrupt at once, unless a checkpoint is being written (`with
+    stop.saving():`), which then finishes first. Outside the main thread (no signal handlers) it
+    never fires."""
 
-    def __init__(self):
+    def __init__(self, checkpoint=None):
         self.requested = None  # the signal's name once one came
+        self.checkpoint = checkpoint
+        self._saving = False
 
     def __enter__(self):
         import signal
+        import sys
 
         self._old = {}
 
         def handler(signum, frame):
             if self.requested:
+                if self._saving:
+                    return  # the stop is under way: let the checkpoint be written whole
                 raise KeyboardInterrupt
             self.requested = signal.Signals(signum).name
+            where = f"writing the checkpoint {self.checkpoint}" if self.checkpoint else "without a checkpoint"
+            sys.stderr.write(f"\n{self.requested}: stopping after this step, {where}; "
+                             "again to stop at once\n")
+            sys.stderr.flush()
 
         for sig in (signal.SIGINT, signal.SIGTERM):
             try:
@@ -53,8 +64,32 @@ class StopRequest:
         import signal
 
         for sig, old in self._old.items():
-            signal.signal(sig, old)
+            if old is not None:  # None: a handler not set from Python, which cannot be put back
+                signal.signal(sig, old)
         return False
+
+    def saving(self):
+        import contextlib
+
+        @contextlib.contextmanager
+        def guard():
+            self._saving = True
+            try:
+                yield
+            finally:
+                self._saving = False
+
+        return guard()
+
+
+def environment() -> dict:
+    """What else changes a training step's rounding: the thread count, torch's build, the CPU's
+    vector kernels. Recorded with each sitting; a resume under another one goes on (the same
+    run up to rounding) and says so."""
+    import torch
+
+    return {"threads": torch.get_num_threads(), "torch": str(torch.__version__),  # a str subclass otherwise
+            "cpu_capability": torch.backends.cpu.get_cpu_capability()}
 
 
 def rng_state(np_rng) -> dict:
@@ -71,6 +106,9 @@ def set_rng_state(state: dict, np_rng) -> None:
     np_rng.bit_generator.state = state["numpy"]
 
 
+CHECKPOINT_FORMAT = 1
+
+
 def save_checkpoint(path, state: dict) -> None:
     """torch.save through a temporary file and a rename: the file on disk is always whole (a crash
     while writing keeps the previous checkpoint)."""
@@ -81,13 +119,14 @@ def save_checkpoint(path, state: dict) -> None:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp")
-    torch.save(state, tmp)
+    torch.save({"format": CHECKPOINT_FORMAT, **state}, tmp)
     tmp.replace(path)
 
 
-def load_checkpoint(path, run: dict) -> dict:
+def load_checkpoint(path, run: dict, keys=()) -> dict:
     """A checkpoint written by save_checkpoint for the same run: ValueError naming the file when it
-    is unreadable or another run's (`run`: what decides the outcome, compared key by key)."""
+    is unreadable, of another format, lacks one of `keys`, or is another run's (`run`: what
+    decides the outcome, compared key by key)."""
     import json
 
     import torch
@@ -102,8 +141,15 @@ def load_checkpoint(path, run: dict) -> dict:
                          "removed when it finishes)") from None
     except Exception as e:  # noqa: BLE001 (torch raises many kinds for a damaged file)
         raise ValueError(f"--resume: {path}: not a readable checkpoint ({type(e).__name__})") from None
+    fmt = state.get("format", 1)  # the first checkpoints did not say
+    missing = [k for k in keys if k not in state]
+    if fmt != CHECKPOINT_FORMAT or missing:
+        raise ValueError(f"--resume: {path}: a checkpoint of format {fmt}"
+                         f"{' without ' + ', '.join(missing) if missing else ''}, which this version "
+                         f"(format {CHECKPOINT_FORMAT}) cannot go on from")
     diff = config_differences(saved, json.loads(json.dumps(run, sort_keys=True)))
     if diff:
-        raise ValueError(f"--resume: {path} is another run's checkpoint ({'; '.join(diff[:3])}); "
-                         "resume with its command, or remove the file to start again")
+        raise ValueError(f"--resume: {path} is another run's checkpoint (checkpoint -> this command: "
+                         f"{'; '.join(diff[:3])}{'; ...' if len(diff) > 3 else ''}); give its command, "
+                         "or start again with --force")
     return state

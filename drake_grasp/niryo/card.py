@@ -54,9 +54,12 @@ def write_grconvnet_card(weights, data_command: str = DATA_COMMAND) -> Path:
     extra_lines = {e["path"]: f"    {e.get('command') or e['path']}   # training only: its {e['images']} seen-shape images"
                    for e in extras if e["path"] not in mains}  # a later record of a folder replaces an earlier
     data_commands = "\n".join([*mains.values(), *extra_lines.values()])
-    # bfloat16 autocast unless the round's command says --fp32; rounds differing are named
-    commands = [r["command"] for r in rounds] if rounds else [meta.get("command", "")]
-    kinds = ["float32" if "--fp32" in c.split() else "bfloat16 autocast" for c in commands]
+    # as recorded; before weights recorded it: bfloat16 autocast unless the command says --fp32.
+    # Rounds that differ are named
+    def precision_of(r):
+        return r.get("precision") or ("float32" if "--fp32" in r.get("command", "").split() else "bfloat16 autocast")
+
+    kinds = [precision_of(r) for r in rounds] if rounds else [precision_of(meta)]
     precision = kinds[0] if len(set(kinds)) == 1 else ", ".join(
         f"{k} (round {', '.join(str(i) for i, x in enumerate(kinds, 1) if x == k)})" for k in dict.fromkeys(kinds))
     resumed = meta.get("resumed") or []

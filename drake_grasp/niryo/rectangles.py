@@ -58,13 +58,10 @@ class GraspRectangle:
 
     @classmethod
     def from_corners(cls, pts, quality: float = 1.0) -> "GraspRectangle":
-        p = np.asarray(pts, dtype=float).reshape(4, 2)
-        c = p.mean(axis=0)
-        d = p[1] - p[0]
-        width = float(np.linalg.norm(d))
-        jaw = float(np.linalg.norm(p[2] - p[1]))
-        angle = float(wrap_angle(math.atan2(-d[1], d[0])))
-        return cls(float(c[0]), float(c[1]), angle, width, jaw, quality)
+        """The rectangle of four corners in the Cornell order (one arithmetic with a file's many:
+        rectangles_from_corners)."""
+        r = rectangles_from_corners(np.asarray(pts, dtype=float).reshape(1, 4, 2))[0]
+        return r if quality == 1.0 else cls(r.x, r.y, r.angle, r.width, r.jaw, quality)
 
     def scaled(self, k: float) -> "GraspRectangle":
         return GraspRectangle(self.x, self.y, self.angle, self.width * k, self.jaw * k, self.quality)
@@ -151,15 +148,16 @@ def write_cornell(path, rects: list[GraspRectangle]) -> None:
 
 
 def rectangles_from_corners(corners) -> list[GraspRectangle]:
-    """GraspRectangle.from_corners for an (N, 4, 2) array at once (the same arithmetic, element by
-    element: the same rectangles on this machine for 59,219 of 59,219 tested)."""
+    """The rectangles of an (N, 4, 2) array of corners (Cornell order) at once. Before it, one
+    rectangle at a time with np.linalg.norm: the same rectangles on this machine for 59,219 of
+    59,219 tested; the angle is math.atan2's, as it was."""
     a = np.asarray(corners, dtype=float).reshape(-1, 4, 2)
     c = a.mean(axis=1)
     d = a[:, 1] - a[:, 0]
     e = a[:, 2] - a[:, 1]
     width = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1])
     jaw = np.sqrt(e[:, 0] * e[:, 0] + e[:, 1] * e[:, 1])
-    angle = wrap_angle(np.arctan2(-d[:, 1], d[:, 0]))
+    angle = wrap_angle(np.array([math.atan2(-v, u) for u, v in d.tolist()]))
     return [GraspRectangle(x, y, t, w, j) for x, y, t, w, j in
             zip(c[:, 0].tolist(), c[:, 1].tolist(), angle.tolist(), width.tolist(), jaw.tolist())]
 

@@ -160,10 +160,14 @@ def train(
     epoch's order and position, history, best epoch) is written every `checkpoint_minutes`, after
     each epoch, and when SIGINT or SIGTERM stops the run at the next step (core.store.Interrupted
     then says where it is); resume: go on from that file. A run stopped and resumed any number of
-    times ends with the weights and history of one never stopped. data: what else identifies the
-    run (its folders), recorded in the checkpoint."""
+    times on the same machine, torch and thread count ends with the weights and history of one never
+    stopped (elsewhere: the same run up to rounding; each sitting's core.training.environment is
+    recorded, and a change is said in one line). The finished training is saved too, so a stop
+    during the held-out evaluation that follows loses no epoch. data: what else identifies the run
+    (its folders), recorded in the checkpoint."""
     from drake_grasp.core.store import Interrupted
-    from drake_grasp.core.training import StopRequest, load_checkpoint, rng_state, save_checkpoint, set_rng_state
+    from drake_grasp.core.training import (StopRequest, environment, load_checkpoint, rng_state, save_checkpoint,
+                                           set_rng_state)
 
     check_stop_after(stop_after, epochs)
     run = training_run(config, epochs=epochs, batch_size=batch_size, lr=lr, seed=seed, bf16=bf16,
@@ -179,11 +183,13 @@ def train(
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, max(epochs, 1))
     best = {"accuracy": -1.0}
     history = []
-    first_epoch, first_image, order, losses, spent, resumed = 1, 0, None, [], 0.0, []
+    first_epoch, first_image, order, losses, spent, resumed, finished = 1, 0, None, [], 0.0, [], False
+    env = environment()
     log(f"GR-ConvNet C={config.channels} {config.modality}: {count_parameters(model):,} parameters; "
         f"{len(train_set)} training images, {len(val_set)} validation")
     if resume:
-        st = load_checkpoint(checkpoint, run)
+        st = load_checkpoint(checkpoint, run, keys=("model", "optimizer", "scheduler", "rng", "epoch", "image",
+                                                    "order", "losses", "history", "best", "resumed", "minutes"))
         model.load_state_dict(st["model"])
         opt.load_state_dict(st["optimizer"])
         sched.load_state_dict(st["scheduler"])
@@ -191,17 +197,32 @@ def train(
         first_epoch, first_image, spent = st["epoch"], st["image"], st["minutes"]
         order = None if st["order"] is None else st["order"].numpy()
         losses, history, best = list(st["losses"]), st["history"], st["best"]
-        resumed = st["resumed"] + [{"epoch": first_epoch, "image": first_image, "minutes": spent}]
-        log(f"resuming from {checkpoint}: epoch {first_epoch}, {first_image} of {len(train_set)} images done, "
-            f"{spent:.1f} min trained before")
+        finished = bool(st.get("finished"))
+        before = st["resumed"][-1]["environment"] if st["resumed"] else st.get("environment")
+        resumed = st["resumed"] + [{"epoch": first_epoch, "image": first_image, "minutes": spent, "environment": env}]
+        env = st.get("environment")  # the first sitting's
+        log(f"resuming from {checkpoint}: " + ("training finished, " if finished else
+            f"epoch {first_epoch}, {first_image} of {len(train_set)} images done, ") + f"{spent:.1f} min trained before")
+        if before != resumed[-1]["environment"]:
+            now = resumed[-1]["environment"]
+            log("note: " + (f"the last sitting ran on {before}, this one on {now}" if before else
+                            f"the checkpoint does not say what the last sitting ran on; this one: {now}")
+                + ": the weights equal an unstopped run's up to rounding, not to the bit")
+        if stop_after is not None and not finished and stop_after < first_epoch:
+            if stop_after == first_epoch - 1 and first_image == 0:  # what --stop-after would have ended
+                finished = True
+                log(f"stopping after epoch {stop_after} of the {epochs}-epoch schedule (--stop-after)")
+            else:
+                raise ValueError(f"--stop-after {stop_after}: the checkpoint {checkpoint} is past it (epoch "
+                                 f"{first_epoch}, {first_image} images done)")
 
     def save(epoch, image, order, losses):
         save_checkpoint(checkpoint, {
             "run": json.loads(json.dumps(run, sort_keys=True)), "model": model.state_dict(),
             "optimizer": opt.state_dict(), "scheduler": sched.state_dict(), "rng": rng_state(rng),
             "epoch": epoch, "image": image, "order": None if order is None else torch.from_numpy(order),
-            "losses": list(losses), "history": history, "best": best, "resumed": resumed,
-            "minutes": spent + (time.perf_counter() - t_start) / 60})
+            "losses": list(losses), "history": history, "best": best, "resumed": resumed, "environment": env,
+            "finished": finished, "minutes": spent + (time.perf_counter() - t_start) / 60})
 
     def stopped(epoch, image):
         sys.stderr.write("\n")
@@ -210,8 +231,8 @@ def train(
 
     t_start = time.perf_counter()
     last_save = t_start
-    with StopRequest() as stop:
-        for epoch in range(first_epoch, epochs + 1):
+    with StopRequest(checkpoint) as stop:
+        for epoch in range(first_epoch, epochs + 1 if not finished else first_epoch):
             model.train()
             if order is None:
                 order, losses = rng.permutation(len(train_set)), []
@@ -238,7 +259,8 @@ def train(
                 done = b + len(xs)
                 if checkpoint and done < len(order) and (
                         stop.requested or time.perf_counter() - last_save > checkpoint_minutes * 60):
-                    save(epoch, done, order, losses)
+                    with stop.saving():
+                        save(epoch, done, order, losses)
                     last_save = time.perf_counter()
                     if stop.requested:
                         raise stopped(epoch, done)
@@ -248,7 +270,8 @@ def train(
             elapsed = spent + (time.perf_counter() - t_start) / 60
             history.append({"epoch": epoch, "loss": float(np.mean(losses)), "val_accuracy": val["accuracy"], "minutes": elapsed})
             sys.stderr.write("\n")
-            log(f"epoch {epoch}: loss {np.mean(losses):.4f}, validation accuracy {val['accuracy']:.3f} "
+            acc = "n/a" if val["accuracy"] is None else f"{val['accuracy']:.3f}"
+            log(f"epoch {epoch}: loss {np.mean(losses):.4f}, validation accuracy {acc} "
                 f"({val['images']} images), {elapsed:.1f} min")
             if val["accuracy"] is not None and val["accuracy"] > best["accuracy"]:
                 best = {"accuracy": val["accuracy"], "epoch": epoch, "state": {k: v.clone() for k, v in model.state_dict().items()}}
@@ -260,20 +283,31 @@ def train(
                 log(why)
                 break
             if checkpoint and epoch < epochs:
-                save(epoch + 1, 0, None, [])
+                with stop.saving():
+                    save(epoch + 1, 0, None, [])
                 last_save = time.perf_counter()
             if stop.requested:
                 if not checkpoint:
                     raise KeyboardInterrupt
                 if epoch < epochs:
                     raise stopped(epoch + 1, 0)
+        if checkpoint and not finished:  # the training is done: a stop in the evaluation after it keeps it
+            finished = True
+            with stop.saving():
+                save(len(history) + 1, 0, None, [])
+        if stop.requested:
+            if not checkpoint:
+                raise KeyboardInterrupt
+            sys.stderr.write("\n")
+            raise Interrupted(f"interrupted ({stop.requested}): the training is finished and saved in {checkpoint}; "
+                              "the same command with --resume goes on to the held-out evaluation")
     if "state" in best:
         model.load_state_dict(best["state"])
     model = model.to(memory_format=torch.contiguous_format)  # as load_model gives it: the same scores
     model.eval()
     return model, {"history": history, "best_epoch": best.get("epoch"), "best_val_accuracy": best["accuracy"],
                    "config": asdict(config), "train_images": len(train_set), "val_images": len(val_set),
-                   **({"resumed": resumed} if resumed else {})}
+                   "environment": env, **({"resumed": resumed} if resumed else {})}
 
 
 # ---- the training run behind `drake-grasp train grconvnet` / `eval grconvnet` -------------------
@@ -317,6 +351,7 @@ def continue_rounds(extra: dict, init_json: Path) -> None:
     extra["best_epoch"] = f"{r}.{extra['best_epoch']}"
     extra["epochs_run"] = len(extra["history"])
     extra["training_rounds"] = rounds + [{"command": extra["command"], "labels": f"labels: {GROUND_TRUTH}",
+                                          **({"precision": extra["precision"]} if "precision" in extra else {}),
                                           "data_command": extra.get("data_command"),
                                           "extra_data": extra.get("extra_data", [])}]
 
@@ -375,6 +410,8 @@ def train_and_save(data, out, config: GRConvNetConfig, *, epochs: int, batch_siz
         "epochs_run": len(info["history"]),
         **({"stop_after": stop_after} if stop_after is not None else {}),
         "history": info["history"],
+        "precision": "bfloat16 autocast" if bf16 else "float32",
+        "environment": info.get("environment"),  # the first sitting's threads, torch, CPU kernels
         **({"resumed": info["resumed"]} if info.get("resumed") else {}),
         "command": command,
     }
