@@ -414,3 +414,19 @@ def test_the_card_says_each_rounds_precision_and_where_the_last_round_was_resume
     q = save_model(GRConvNet(GRConvNetConfig(channels=4)), tmp_path / "q.pt", {"command": "drake-grasp train grconvnet --fp32"})
     card = write_grconvnet_card(q).read_text()
     assert "batch 8, float32 on the CPU" in card and "sittings" not in card
+
+
+def test_eval_grconvnet_scores_both_metrics_with_progress_and_json(tmp_path, capsys):
+    from drake_grasp.cli.app import main
+
+    write_tiny_cornell(tmp_path / "d", with_meta=True)
+    torch.manual_seed(0)
+    w = save_model(GRConvNet(GRConvNetConfig(channels=4)), tmp_path / "w.pt")
+    assert main(["eval", "grconvnet", "--data", str(tmp_path / "d"), "--weights", str(w), "--all",
+                 "--metric", "both", "--json", "--threads", "1"]) == 0
+    cap = capsys.readouterr()
+    out = json.loads(cap.out.strip().splitlines()[-1])
+    assert out["images"] == 5 and out["object_wise_images"] == 1 and out["reference"]["images"] == 5
+    for label, n in (("image-wise, exact metric", 5), ("object-wise, exact metric", 1),
+                     ("image-wise, reference metric", 5), ("object-wise, reference metric", 1)):
+        assert f"{label}: {n}/{n} images\n" in cap.err

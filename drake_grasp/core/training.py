@@ -1,6 +1,17 @@
-"""What both trainers share (niryo.train, visuomotor.costtogo): when a run ends before its last epoch."""
+"""What both trainers share (niryo.train, visuomotor.costtogo): when a run ends before its last
+epoch, resumable runs, progress lines."""
 
 from __future__ import annotations
+
+import sys
+
+
+def progress_line(label: str | None, done: int, total: int, every: int = 50) -> None:
+    """`label: done/total images` on stderr, rewritten in place every `every` images and at the
+    end (then a newline); nothing without a label."""
+    if label and (done % every == 0 or done == total):
+        sys.stderr.write(f"\r{label}: {done}/{total} images" + ("\n" if done == total else ""))
+        sys.stderr.flush()
 
 
 def check_stop_after(stop_after: int | None, epochs: int) -> None:

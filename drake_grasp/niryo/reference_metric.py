@@ -27,6 +27,7 @@ from skimage.draw import polygon
 from skimage.feature import peak_local_max
 from skimage.filters import gaussian
 
+from drake_grasp.core.training import progress_line
 from drake_grasp.niryo.grconvnet import GRConvNet, GRConvNetConfig
 from drake_grasp.niryo.preprocess import crop_transform, network_input
 
@@ -104,13 +105,16 @@ def sample_case(sample, config: GRConvNetConfig):
     return x, truths
 
 
-def evaluate_reference(model: GRConvNet, samples, config: GRConvNetConfig | None = None) -> dict:
-    """Accuracy of the reference metric over every sample (a crop without ground truth is a miss)."""
+def evaluate_reference(model: GRConvNet, samples, config: GRConvNetConfig | None = None,
+                       progress: str | None = None) -> dict:
+    """Accuracy of the reference metric over every sample (a crop without ground truth is a miss).
+    progress: a label for a progress line on stderr."""
     config = config or model.config
     model.eval()
     correct = no_truth = no_peak = 0
     with torch.no_grad():
-        for s in samples:
+        for k, s in enumerate(samples):
+            progress_line(progress, k, len(samples))
             x, truths = sample_case(s, config)
             top = decode_top(model(torch.from_numpy(x)[None]), config)
             if not truths:
@@ -121,5 +125,6 @@ def evaluate_reference(model: GRConvNet, samples, config: GRConvNetConfig | None
             (r, c), ang, length, jaw = top
             correct += matches(grasp_points((r, c), ang, length, jaw), ang, truths)
     n = len(samples)
+    progress_line(progress, n, n)
     return {"metric": "reference", "accuracy": correct / n if n else None, "images": n, "correct": correct,
             "images_without_ground_truth": no_truth, "images_without_peak": no_peak}

@@ -19,7 +19,7 @@ import cv2
 import numpy as np
 import torch
 
-from drake_grasp.core.training import check_stop_after, early_stop
+from drake_grasp.core.training import check_stop_after, early_stop, progress_line
 from drake_grasp.niryo.card import GROUND_TRUTH, write_grconvnet_card
 from drake_grasp.niryo.dataset import data_command, find_samples, image_wise_split, object_wise_split
 from drake_grasp.niryo.grconvnet import GRConvNet, GRConvNetConfig, count_parameters, load_model, save_model
@@ -75,13 +75,18 @@ def slow_bf16_note(bf16: bool, capability: str | None = None) -> str | None:
             "with float32 numerics")
 
 
-def evaluate(model: GRConvNet, prepared: list[Prepared], config: GRConvNetConfig | None = None) -> dict:
+def evaluate(model: GRConvNet, prepared, config: GRConvNetConfig | None = None,
+             progress: tuple[str, int] | None = None) -> dict:
+    """The exact Cornell metric over `prepared` (Prepared samples: a list or any iterable, e.g.
+    prepared as they are read). progress: (label, count) for a progress line on stderr."""
     config = config or model.config
     model.eval()
     correct = images = skipped = 0
     times = []
     with torch.no_grad():
-        for p in prepared:
+        for k, p in enumerate(prepared, 1):
+            if progress:
+                progress_line(progress[0], k - 1, progress[1])
             x, _, rects = example(p, config)
             if not rects:
                 skipped += 1
@@ -441,10 +446,16 @@ def evaluate_weights(weights, data, *, all_test: bool, seed: int, val_fraction: 
         _, test_s, unseen = grconvnet_sets(data, seed, val_fraction)
     none = {"accuracy": None, "images": 0}
     if metric == "reference":
-        return (evaluate_reference(model, test_s), evaluate_reference(model, unseen) if unseen else none)
-    img = evaluate(model, [prepare(s) for s in test_s])
-    obj = evaluate(model, [prepare(s) for s in unseen]) if unseen else dict(none)
+        return (evaluate_reference(model, test_s, progress="image-wise, reference metric"),
+                evaluate_reference(model, unseen, progress="object-wise, reference metric") if unseen else none)
+    def exact(samples, label):  # each image prepared as it is scored: no set held in memory
+        r = evaluate(model, (prepare(s) for s in samples), progress=(label, len(samples)))
+        progress_line(label, len(samples), len(samples))
+        return r
+
+    img = exact(test_s, "image-wise, exact metric")
+    obj = exact(unseen, "object-wise, exact metric") if unseen else dict(none)
     if metric == "both":
-        img["reference"] = evaluate_reference(model, test_s)
-        obj["reference"] = evaluate_reference(model, unseen) if unseen else none
+        img["reference"] = evaluate_reference(model, test_s, progress="image-wise, reference metric")
+        obj["reference"] = evaluate_reference(model, unseen, progress="object-wise, reference metric") if unseen else none
     return img, obj
