@@ -288,19 +288,25 @@ def test_a_run_stopped_by_signals_and_resumed_ends_as_one_never_stopped(tmp_path
     assert "SIGTERM: stopping after this step, writing the checkpoint" in capsys.readouterr().err
     with pytest.raises(ValueError, match=r"--stop-after 1: the checkpoint .*w\.pt\.resume is past it \(epoch 2, 2 images done\)"):
         T.train(p[:4], val, cfg, checkpoint=ckpt, resume=True, stop_after=1, **kw)
+    # the first checkpoints (round 9's first sitting) had no format, environment or finished keys
+    first = torch.load(ckpt, weights_only=True)
+    torch.save({k: v for k, v in first.items() if k not in ("format", "environment", "finished")}, ckpt)
+    lines = []
     for at, sig, where in ((2, signal.SIGINT, r"epoch 3 of 3, 0 of 4 images done"),  # the last image of epoch 2
                            (6, signal.SIGINT, r"the training is finished and saved in .*; the same command with "
                                               r"--resume goes on to the held-out evaluation")):  # epoch 3's validation
         calls.clear()
         monkeypatch.setattr(T, "example", signalling(at, sig))
         with pytest.raises(Interrupted, match=r"\(SIGINT\): " + where):
-            T.train(p[:4], val, cfg, checkpoint=ckpt, resume=True, **kw)
+            T.train(p[:4], val, cfg, checkpoint=ckpt, resume=True, **dict(kw, log=lines.append))
+    assert sum("the checkpoint does not say what the last sitting ran on" in m for m in lines) == 1
     monkeypatch.setattr(T, "example", real_example)
     resumed, iresumed = T.train(p[:4], val, cfg, checkpoint=ckpt, resume=True, **kw)
     assert all(torch.equal(a, b) for a, b in zip(whole.state_dict().values(), resumed.state_dict().values()))
     assert [(h["epoch"], h["loss"]) for h in iresumed["history"]] == [(h["epoch"], h["loss"]) for h in iwhole["history"]]
     assert [(r["epoch"], r["image"]) for r in iresumed["resumed"]] == [(2, 2), (3, 0), (4, 0)]
-    assert iresumed["resumed"][0]["environment"] == iresumed["environment"] == {
+    assert iresumed["environment"] is None  # the first sitting's: its checkpoint did not record it
+    assert iresumed["resumed"][0]["environment"] == iresumed["resumed"][-1]["environment"] == {
         "threads": 1, "torch": torch.__version__, "cpu_capability": torch.backends.cpu.get_cpu_capability()}
     assert all(v.is_contiguous() for v in resumed.state_dict().values())  # as load_model gives weights
 
