@@ -156,7 +156,7 @@ def train(
 ) -> tuple[GRConvNet, dict]:
     """bf16: autocast the forward pass to bfloat16 (about 3x faster on CPUs with AVX-512, 24x
     slower on those without: slow_bf16_note); weights, optimiser and evaluation stay float32. The
-    network trains in channels-last layout (about 1.25x faster in float32 on an AVX2 CPU:
+    network trains in channels-last layout (0.82x the step time in float32 on an AVX2 CPU:
     docs/studies/timings.md) and is returned in the default one. init: continue from these weights
     (same config). stop_after: end after that epoch of the `epochs`-long schedule
     (core.training.check_stop_after).
