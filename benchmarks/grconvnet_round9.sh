@@ -11,6 +11,23 @@
 # command's printout, whose last line is its --json summary.
 set -euo pipefail
 DG=${DG:-.venv/bin/drake-grasp}
+
+# Each step runs as a child that SIGTERM/SIGINT to this script is passed on to (as SIGTERM), so
+# `kill -TERM <script pid>` stops the step in flight the way it stops the command alone (bash
+# would otherwise wait for the child, and a nohup'd job ignores SIGINT).
+child=
+trap '[ -n "$child" ] && kill -TERM "$child" 2>/dev/null' TERM INT
+run() {
+    "$@" &
+    child=$!
+    local rc
+    while :; do
+        wait "$child" && rc=0 || rc=$?
+        kill -0 "$child" 2>/dev/null || break  # still running: the wait was cut by the trap
+    done
+    child=
+    return "$rc"
+}
 mkdir -p runs/grc9
 W9=runs/grc9/round9.pt
 
@@ -18,14 +35,14 @@ train=("$DG" train grconvnet --data data/grconvnet_h --extra-data data/grconvnet
        --extra-data data/grconvnet_h_s4 --extra-data data/grconvnet_h_fresh
        --init models/grconvnet_c16_rgbd.pt --out "$W9" --epochs 5 --lr 5e-4 --fp32 --json)
 if [ -e "$W9.resume" ]; then
-    "${train[@]}" --resume >> runs/grc9/train.log
+    run "${train[@]}" --resume >> runs/grc9/train.log
 elif ! grep -q '"image_wise_accuracy"' "${W9%.pt}.json" 2>/dev/null; then
-    "${train[@]}" >> runs/grc9/train.log
+    run "${train[@]}" >> runs/grc9/train.log
 fi
 echo "round 9 trained: $W9"
 
 if [ "$(find data/grconvnet_test4 -name 'pcd*r.png' 2>/dev/null | wc -l)" -lt 3000 ]; then
-    "$DG" dataset grconvnet --out data/grconvnet_test4 --scenes 3000 --seed 13 --holds results/holds --workers 2
+    run "$DG" dataset grconvnet --out data/grconvnet_test4 --scenes 3000 --seed 13 --holds results/holds --workers 2
 fi
 echo "test4 complete"
 
@@ -33,12 +50,12 @@ for r in 5 9; do
     w=models/grconvnet_c16_rgbd.pt; [ $r = 9 ] && w=$W9
     out=runs/grc9/eval_round${r}_test4.log
     if [ ! -s "$out" ]; then
-        "$DG" eval grconvnet --data data/grconvnet_test4 --all --metric both --weights "$w" --json > "$out.tmp"
+        run "$DG" eval grconvnet --data data/grconvnet_test4 --all --metric both --weights "$w" --json > "$out.tmp"
         mv "$out.tmp" "$out"
     fi
     echo "round $r on test4: $out"
 done
 
 if [ -e runs/niryo_round9/results.sqlite ]; then resume=--resume; else resume=; fi
-"$DG" experiment niryo --workers 2 --weights "$W9" --out runs/niryo_round9 $resume --json >> runs/grc9/niryo_round9.log
+run "$DG" experiment niryo --workers 2 --weights "$W9" --out runs/niryo_round9 $resume --json >> runs/grc9/niryo_round9.log
 echo "the Niryo protocol with round 9: runs/niryo_round9"
