@@ -3,6 +3,7 @@ epoch, resumable runs, progress lines."""
 
 from __future__ import annotations
 
+import contextlib
 import sys
 
 
@@ -49,7 +50,6 @@ class StopRequest:
 
     def __enter__(self):
         import signal
-        import sys
 
         self._old = {}
 
@@ -79,18 +79,13 @@ class StopRequest:
                 signal.signal(sig, old)
         return False
 
+    @contextlib.contextmanager
     def saving(self):
-        import contextlib
-
-        @contextlib.contextmanager
-        def guard():
-            self._saving = True
-            try:
-                yield
-            finally:
-                self._saving = False
-
-        return guard()
+        self._saving = True
+        try:
+            yield
+        finally:
+            self._saving = False
 
 
 def environment() -> dict:

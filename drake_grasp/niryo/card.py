@@ -63,9 +63,13 @@ def write_grconvnet_card(weights, data_command: str = DATA_COMMAND) -> Path:
     precision = kinds[0] if len(set(kinds)) == 1 else ", ".join(
         f"{k} (round {', '.join(str(i) for i, x in enumerate(kinds, 1) if x == k)})" for k in dict.fromkeys(kinds))
     resumed = meta.get("resumed") or []
+    envs = [meta.get("environment")] + [r.get("environment") for r in resumed]
+    same = envs[0] is not None and all(e == envs[0] for e in envs)
     resumed = (f" the last round trained in {len(resumed) + 1} sittings, resumed from its checkpoint at "
                + "; ".join(f"epoch {r['epoch']}, image {r['image']}" for r in resumed)
-               + " (the same weights as one sitting);") if resumed else ""
+               + (" (all on the same threads, torch and CPU kernels: one sitting's weights);" if same else
+                  " (not all on the same recorded threads, torch and CPU kernels: one sitting's weights up to "
+                  "rounding);")) if resumed else ""
     notes = "".join(f"- {n}\n" for n in meta.get("notes", []))
     notes = f"\n## Status and caveats\n{notes}" if notes else ""
     text = f"""# {weights.name}: GR-ConvNet, C = {cfg['channels']}, {cfg['modality'].upper()}

@@ -148,9 +148,8 @@ def write_cornell(path, rects: list[GraspRectangle]) -> None:
 
 
 def rectangles_from_corners(corners) -> list[GraspRectangle]:
-    """The rectangles of an (N, 4, 2) array of corners (Cornell order) at once. Before it, one
-    rectangle at a time with np.linalg.norm: the same rectangles on this machine for 59,219 of
-    59,219 tested; the angle is math.atan2's, as it was."""
+    """The rectangles of an (N, 4, 2) array of corners (Cornell order) at once; the angle is
+    math.atan2's, as it was when each rectangle was read alone."""
     a = np.asarray(corners, dtype=float).reshape(-1, 4, 2)
     c = a.mean(axis=1)
     d = a[:, 1] - a[:, 0]

@@ -97,6 +97,8 @@ def evaluate(model: GRConvNet, prepared, config: GRConvNetConfig | None = None,
             pred, _ = decode(out, config, n=1)
             images += 1
             correct += bool(pred) and cornell_correct(pred[0], rects)
+    if progress:
+        progress_line(progress[0], progress[1], progress[1])
     return {"accuracy": correct / images if images else None, "images": images, "correct": correct,
             "skipped_no_ground_truth": skipped, "mean_inference_ms": float(np.mean(times)) if times else None}
 
@@ -444,18 +446,18 @@ def evaluate_weights(weights, data, *, all_test: bool, seed: int, val_fraction: 
         unseen = [s for s in samples if s.meta.get("split") == "unseen"]
     else:
         _, test_s, unseen = grconvnet_sets(data, seed, val_fraction)
+    def exact(samples, split):  # each image prepared as it is scored: no set held in memory
+        return evaluate(model, (prepare(s) for s in samples), progress=(f"{split}, exact metric", len(samples)))
+
+    def reference(samples, split):
+        return evaluate_reference(model, samples, progress=f"{split}, reference metric")
+
     none = {"accuracy": None, "images": 0}
     if metric == "reference":
-        return (evaluate_reference(model, test_s, progress="image-wise, reference metric"),
-                evaluate_reference(model, unseen, progress="object-wise, reference metric") if unseen else none)
-    def exact(samples, label):  # each image prepared as it is scored: no set held in memory
-        r = evaluate(model, (prepare(s) for s in samples), progress=(label, len(samples)))
-        progress_line(label, len(samples), len(samples))
-        return r
-
-    img = exact(test_s, "image-wise, exact metric")
-    obj = exact(unseen, "object-wise, exact metric") if unseen else dict(none)
+        return reference(test_s, "image-wise"), reference(unseen, "object-wise") if unseen else none
+    img = exact(test_s, "image-wise")
+    obj = exact(unseen, "object-wise") if unseen else dict(none)
     if metric == "both":
-        img["reference"] = evaluate_reference(model, test_s, progress="image-wise, reference metric")
-        obj["reference"] = evaluate_reference(model, unseen, progress="object-wise, reference metric") if unseen else none
+        img["reference"] = reference(test_s, "image-wise")
+        obj["reference"] = reference(unseen, "object-wise") if unseen else none
     return img, obj
