@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
 # Round 9 of GR-ConvNet (docs/studies/grconvnet_training.md, "Round 9" and its amendment), every
 # step in the pre-declared order, each going on from where an earlier call stopped:
+#   0. the four training folders (data/ is local: a fresh machine starts them again; each command
+#      is deterministic in its seed, so a rerun makes the same scenes);
 #   1. the training (float32, resumed from runs/grc9/round9.pt.resume while one is there);
 #   2. the test set test4, made only once round 9 is trained;
 #   3. round 5 (the shipped weights) and round 9 on test4, once each, both metrics;
@@ -30,6 +32,16 @@ run() {
 }
 mkdir -p runs/grc9
 W9=runs/grc9/round9.pt
+
+# a folder is complete when every scene has its camera.json (written last, so it marks a whole sample)
+for spec in grconvnet_h:3500:0 grconvnet_h_s3:2000:3 grconvnet_h_s4:1500:4 grconvnet_h_fresh:300:1; do
+    IFS=: read -r name scenes seed <<< "$spec"
+    if [ "$(find "data/$name" -name 'pcd*camera.json' 2>/dev/null | wc -l)" -lt "$scenes" ]; then
+        run "$DG" dataset grconvnet --out "data/$name" --scenes "$scenes" --seed "$seed" --holds results/holds \
+            --workers 2 --json >> runs/grc9/data.log
+    fi
+done
+echo "round 9's data complete"
 
 train=("$DG" train grconvnet --data data/grconvnet_h --extra-data data/grconvnet_h_s3
        --extra-data data/grconvnet_h_s4 --extra-data data/grconvnet_h_fresh
