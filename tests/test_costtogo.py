@@ -3,6 +3,7 @@
 import math
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -570,3 +571,96 @@ def test_stop_after_repeats_a_run_that_a_minutes_budget_stopped(tmp_path, monkey
     assert capsys.readouterr().err.strip().splitlines() == [
         "error: --stop-after 4: must be an epoch of the schedule, 1 to --epochs 3"]
     assert not (tmp_path / "x.pt").exists()
+
+
+def test_a_cost_network_run_stopped_by_signals_and_resumed_ends_as_one_never_stopped(tmp_path, monkeypatch, capsys,
+                                                                                      request):
+    """As GR-ConvNet's trainer: SIGTERM mid-epoch, SIGINT on an epoch's last step, SIGINT in the
+    last epoch's validation; each stop writes the checkpoint and says where, each resume goes on,
+    and the last weights and history equal an uninterrupted run's to the bit (same machine, torch
+    and threads). The command refuses a lost, foreign or clashing checkpoint in one line."""
+    import os
+    import signal
+
+    from drake_grasp.cli.app import main
+    from drake_grasp.core.store import Interrupted
+    from drake_grasp.visuomotor import costtogo as C
+    from drake_grasp.visuomotor.dataset import generate, load
+
+    generate(tmp_path / "d", 128, seed=2, workers=1, progress=False)
+    data = load(tmp_path / "d")
+    n_train = len(C.training_sets(data)[0])
+    bs = 16
+    batches = -(-n_train // bs)
+    assert batches >= 4
+    kw = dict(epochs=3, batch_size=bs, lr=1e-3, seed=1, log=lambda m: None,
+              config=CostToGoConfig(conv1=4, conv2=4, hidden=16))
+    threads = torch.get_num_threads()
+    request.addfinalizer(lambda: torch.set_num_threads(threads))
+    torch.set_num_threads(1)  # the runs compared to the bit
+    real_forward, calls = C.CostToGoNet.forward, []
+
+    def counting(at=None, sig=None):
+        def forward(self, *a, **k):
+            calls.append(1)
+            if len(calls) == at:
+                os.kill(os.getpid(), sig)  # arrives inside the step: the step finishes, then the run stops
+            return real_forward(self, *a, **k)
+        return forward
+
+    monkeypatch.setattr(C.CostToGoNet, "forward", counting())
+    whole, iwhole = C.train(data, **kw)
+    per_epoch = len(calls) // 3  # the training batches and the validation's
+    assert len(calls) == 3 * per_epoch and per_epoch > batches and len(iwhole["history"]) == 3
+
+    ckpt = tmp_path / "w.pt.resume"
+    calls.clear()
+    monkeypatch.setattr(C.CostToGoNet, "forward", counting(per_epoch + 2, signal.SIGTERM))  # epoch 2, step 2
+    with pytest.raises(Interrupted, match=rf"interrupted \(SIGTERM\): epoch 2 of 3, {2 * bs} of {n_train} images "
+                                          r"done, saved in .*w\.pt\.resume; the same command with --resume goes on"):
+        C.train(data, checkpoint=ckpt, checkpoint_minutes=0.0, **kw)
+    assert "SIGTERM: stopping after this step, writing the checkpoint" in capsys.readouterr().err
+    with pytest.raises(ValueError, match=rf"--stop-after 1: the checkpoint .*w\.pt\.resume is past it \(epoch 2, "
+                                         rf"{2 * bs} images done\)"):
+        C.train(data, checkpoint=ckpt, resume=True, stop_after=1, **kw)
+    with pytest.raises(ValueError, match=r"is another run's checkpoint \(checkpoint -> this command: lr: 0.001 -> 0.01"):
+        C.train(data, checkpoint=ckpt, resume=True, **dict(kw, lr=1e-2))
+    lines = []
+    for at, where in ((batches - 2, rf"epoch 3 of 3, 0 of {n_train} images done"),  # epoch 2's last step
+                      (batches + 1, r"the training is finished and saved in .*; the same command with --resume "
+                                    r"goes on to the held-out evaluation")):  # epoch 3's validation
+        calls.clear()
+        monkeypatch.setattr(C.CostToGoNet, "forward", counting(at, signal.SIGINT))
+        with pytest.raises(Interrupted, match=r"\(SIGINT\): " + where):
+            C.train(data, checkpoint=ckpt, resume=True, **dict(kw, log=lines.append))
+    assert any(m.startswith(f"resuming from {ckpt}: epoch 2, {2 * bs} of {n_train} images done") for m in lines)
+    monkeypatch.setattr(C.CostToGoNet, "forward", real_forward)
+    resumed, iresumed = C.train(data, checkpoint=ckpt, resume=True, **kw)
+    assert all(torch.equal(a, b) for a, b in zip(whole.state_dict().values(), resumed.state_dict().values()))
+    strip = lambda info: [{k: v for k, v in h.items() if k != "minutes"} for h in info["history"]]  # noqa: E731
+    assert strip(iresumed) == strip(iwhole) and iresumed["best_epoch"] == iwhole["best_epoch"]
+    assert [(r["epoch"], r["image"]) for r in iresumed["resumed"]] == [(2, 2 * bs), (3, 0), (4, 0)]
+    assert iresumed["environment"] == iresumed["resumed"][-1]["environment"]
+    assert iresumed["environment"]["threads"] == 1
+
+    # the command: --resume without a checkpoint, a checkpoint without --resume, both flags
+    w, d = tmp_path / "cli.pt", str(tmp_path / "d")
+    base = ["train", "visuomotor", "--data", d, "--epochs", "2", "--conv1", "4", "--conv2", "4", "--hidden", "16",
+            "--batch-size", str(bs), "--out", str(w), "--threads", "1"]
+    capsys.readouterr()
+    assert main(base + ["--resume"]) == 2
+    assert capsys.readouterr().err.strip().splitlines() == [
+        f"error: --resume: {w}.resume: no such checkpoint (it is written while a run trains and removed when it finishes)"]
+    ckpt.rename(f"{w}.resume")  # another run's (3 epochs, other sizes): refused in one line
+    assert main(base + ["--resume"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"error: --resume: {w}.resume is another run's checkpoint")
+    assert main(base) == 2
+    assert capsys.readouterr().err.strip().splitlines() == [
+        f"error: --out {w}: {w}.resume holds an interrupted run of it; --resume goes on from there, --force starts "
+        "again and replaces it"]
+    assert main(base + ["--resume", "--force"]) == 2
+    assert "give one of them" in capsys.readouterr().err
+    assert main(base + ["--force"]) == 0  # starts again; the finished run removes its checkpoint
+    assert w.exists() and not Path(f"{w}.resume").exists()
+    assert json.loads(w.with_suffix(".json").read_text())["environment"]["threads"] == 1

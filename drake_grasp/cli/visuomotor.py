@@ -128,10 +128,23 @@ def cmd_train(args) -> int:
     import torch
 
     from drake_grasp.core.errors import WeightsError
+    from drake_grasp.core.training import checkpoint_path
     from drake_grasp.visuomotor.costtogo import CostToGoConfig
     from drake_grasp.visuomotor.training import train_and_save
 
-    new_file(args.out, "--out", args.force)  # the shipped weights are the default --out: never replaced silently
+    ckpt = checkpoint_path(args.out)
+    if args.init and Path(args.init).resolve() == Path(args.out).resolve():
+        raise UsageError(f"--init {args.init} is --out too: the run would write over the weights it starts "
+                         "from; name another --out")
+    if args.resume and args.force:
+        raise UsageError("--resume goes on from the checkpoint that --force would discard: give one of them")
+    if not args.resume:
+        if ckpt.exists() and not args.force:
+            raise UsageError(f"--out {args.out}: {ckpt} holds an interrupted run of it; --resume goes on from "
+                             "there, --force starts again and replaces it")
+        new_file(args.out, "--out", args.force)  # the shipped weights are the default --out: never replaced silently
+        if args.force:
+            ckpt.unlink(missing_ok=True)
     torch.set_num_threads(args.threads)
     if args.offset_frequencies < 0:
         print(f"error: --offset-frequencies must be >= 0, got {args.offset_frequencies}", file=sys.stderr)
@@ -142,7 +155,8 @@ def cmd_train(args) -> int:
         meta = train_and_save(args.data, args.out, cfg, extra_data=args.extra_data, init_path=args.init,
                               epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
                               max_minutes=args.max_minutes, device=args.device, stop_after=args.stop_after,
-                              command="drake-grasp " + " ".join(sys.argv[1:]))
+                              resume=args.resume, log=lambda m: print(m, flush=True),
+                              command="drake-grasp " + " ".join(a for a in sys.argv[1:] if a != "--resume"))
     except WeightsError as e:
         print(f"error: --init: {e}", file=sys.stderr)
         return 2
@@ -324,6 +338,10 @@ def add_train(sub) -> None:
                     "the result is the same network on the CPU")
     tr.add_argument("--init", help="continue training from these weights (their config is kept)")
     tr.add_argument("--force", action="store_true", help="replace the weights file --out if it exists")
+    tr.add_argument("--resume", action="store_true",
+                    help="go on from the checkpoint OUT.resume that an interrupted run of the same command left "
+                    "(written every 10 min, after each epoch and on Ctrl-C/SIGTERM); the result equals an "
+                    "uninterrupted run's")
     tr.add_argument("--extra-data", action="append", default=[], metavar="DIR",
                     help="a `dataset visuomotor --on-policy` folder added to the training images (repeatable; "
                     "5 %% of its training images join the validation slice, its held-out trials are reported)")

@@ -112,6 +112,14 @@ def set_rng_state(state: dict, np_rng) -> None:
     np_rng.bit_generator.state = state["numpy"]
 
 
+def checkpoint_path(out):
+    """Where a run writing the weights `out` keeps its checkpoint while it trains (removed when it
+    finishes): `<out>.resume`."""
+    from pathlib import Path
+
+    return Path(f"{out}.resume")
+
+
 CHECKPOINT_FORMAT = 1
 
 

@@ -19,7 +19,7 @@ import cv2
 import numpy as np
 import torch
 
-from drake_grasp.core.training import check_stop_after, early_stop, progress_line
+from drake_grasp.core.training import check_stop_after, checkpoint_path, early_stop, progress_line
 from drake_grasp.niryo.card import GROUND_TRUTH, write_grconvnet_card
 from drake_grasp.niryo.dataset import data_command, find_samples, image_wise_split, object_wise_split
 from drake_grasp.niryo.grconvnet import GRConvNet, GRConvNetConfig, count_parameters, load_model, save_model
@@ -101,12 +101,6 @@ def evaluate(model: GRConvNet, prepared, config: GRConvNetConfig | None = None,
         progress_line(progress[0], progress[1], progress[1])
     return {"accuracy": correct / images if images else None, "images": images, "correct": correct,
             "skipped_no_ground_truth": skipped, "mean_inference_ms": float(np.mean(times)) if times else None}
-
-
-def checkpoint_path(out) -> Path:
-    """Where a run writing the weights `out` keeps its checkpoint while it trains (removed when it
-    finishes): `<out>.resume`."""
-    return Path(f"{out}.resume")
 
 
 def _digest(names) -> str:

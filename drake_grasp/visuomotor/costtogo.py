@@ -264,37 +264,105 @@ def training_device(name: str):
     return dev
 
 
-def train(data, epochs: int = 10, batch_size: int = 256, lr: float = 3e-4, seed: int = 0, max_minutes=None,
-          log=print, config: CostToGoConfig | None = None, extra=(), init: "CostToGoNet | None" = None,
-          device: str = "cpu", stop_after: int | None = None):
-    """L1 regression on (image, offset) -> cost. data: datasets.visuomotor.CostToGoData; `extra`:
-    more of them (on-policy data) whose training images are added; `init`: a model to continue
-    from (its config is kept); `device`: where the network trains (a torch device name; the
-    images stay in host memory, a batch at a time goes over). Returns (model, info), the model on
-    the CPU: validation is the last 5 % (by scene) of the training images of `data` and of each
-    of `extra`; held-out images (test, unseen) are never used. `stop_after`: end after that epoch
-    of the `epochs`-long schedule (what a max_minutes budget did, repeated on any machine)."""
-    check_stop_after(stop_after, epochs)
-    torch.manual_seed(seed)
-    rng = np.random.default_rng(seed)
+def _arrays_digest(d: CostToGoData) -> str:
+    """`N images, sha256 ...` of a training or validation set's images, offsets and labels: what a
+    checkpoint is checked against (the folders' commands alone would not see a relabelled one)."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for a in (d.depth, d.offsets, d.cost):
+        h.update(str(a.dtype).encode() + str(a.shape).encode())
+        h.update(np.ascontiguousarray(a).tobytes())
+    return f"{len(d)} images, sha256 " + h.hexdigest()[:16]
+
+
+def _weights_digest(model: "CostToGoNet | None") -> str | None:
+    if model is None:
+        return None
+    import hashlib
+
+    h = hashlib.sha256()
+    for k, v in model.state_dict().items():
+        h.update(k.encode())
+        h.update(v.detach().cpu().contiguous().numpy().tobytes())
+    return h.hexdigest()[:16]
+
+
+def training_run(config: CostToGoConfig, *, epochs: int, batch_size: int, lr: float, seed: int, device: str,
+                 train_set: CostToGoData, val_set: CostToGoData, init: "CostToGoNet | None" = None,
+                 data: dict | None = None) -> dict:
+    """What decides a cost-to-go training run's weights, as its checkpoint records it: a --resume
+    whose run differs in any of it is refused (core.training.load_checkpoint)."""
+    return {"config": asdict(config), "epochs": epochs, "batch_size": batch_size, "lr": lr, "seed": seed,
+            "device": str(torch.device(device)), "train_images": _arrays_digest(train_set),
+            "val_images": _arrays_digest(val_set), "init_weights": _weights_digest(init), "data": data or {}}
+
+
+def training_sets(data, extra=()) -> tuple[CostToGoData, CostToGoData]:
+    """(training, validation): validation is the last 5 % (by scene) of the training images of
+    `data` and of each of `extra`; held-out images (test, unseen) are in neither."""
     trains, vals = [], []
     for d in [data, *extra]:
         t = d.subset(~d.test & ~d.unseen)
         n_val = max(1, len(t) // 20)
         vals.append(t.subset(np.arange(len(t)) >= len(t) - n_val))
         trains.append(t.subset(np.arange(len(t)) < len(t) - n_val))
-    train_set, val = CostToGoData.concat(trains), CostToGoData.concat(vals)
+    return CostToGoData.concat(trains), CostToGoData.concat(vals)
+
+
+def _initial_model(config: CostToGoConfig | None, init: "CostToGoNet | None") -> "CostToGoNet":
     if init is not None and config is not None and config.offset_gate and not init.config.offset_gate:
         # a plain network continued with the gate added (zero at the start: the same predictions)
         model = CostToGoNet(replace(init.config, offset_gate=True))
         missing, unexpected = model.load_state_dict(init.state_dict(), strict=False)
         if unexpected or any(not k.startswith("fc1_gate.") for k in missing):
             raise ValueError(f"init does not match the gated network: missing {missing}, unexpected {unexpected}")
-    else:
-        model = CostToGoNet(init.config if init is not None else config)
-        if init is not None:
-            model.load_state_dict(init.state_dict())
+        return model
+    model = CostToGoNet(init.config if init is not None else config)
+    if init is not None:
+        model.load_state_dict(init.state_dict())
+    return model
+
+
+def train(data, epochs: int = 10, batch_size: int = 256, lr: float = 3e-4, seed: int = 0, max_minutes=None,
+          log=print, config: CostToGoConfig | None = None, extra=(), init: "CostToGoNet | None" = None,
+          device: str = "cpu", stop_after: int | None = None, checkpoint=None, resume: bool = False,
+          checkpoint_minutes: float = 10.0, folders: dict | None = None):
+    """L1 regression on (image, offset) -> cost. data: datasets.visuomotor.CostToGoData; `extra`:
+    more of them (on-policy data) whose training images are added; `init`: a model to continue
+    from (its config is kept); `device`: where the network trains (a torch device name; the
+    images stay in host memory, a batch at a time goes over). Returns (model, info), the model on
+    the CPU: validation is the last 5 % (by scene) of the training images of `data` and of each
+    of `extra` (training_sets); held-out images (test, unseen) are never used. `stop_after`: end
+    after that epoch of the `epochs`-long schedule (what a max_minutes budget did, repeated on any
+    machine).
+
+    checkpoint: a file where the run's whole state (weights, optimiser, schedule, random state, the
+    epoch's order and position, losses, history, best epoch) is written every `checkpoint_minutes`,
+    after each epoch, and when SIGINT or SIGTERM stops the run at the next step (core.store.Interrupted
+    then says where it is); resume: go on from that file (ValueError where it is missing, damaged or
+    another run's). A run stopped and resumed on the same machine, torch and thread count ends with
+    the weights and history of one never stopped (elsewhere: the same run up to rounding; each
+    sitting's core.training.environment is recorded, and a change is said in one line). `folders`:
+    what else identifies the run (how its data folders were made), recorded in the checkpoint."""
+    from drake_grasp.core.store import Interrupted
+    from drake_grasp.core.training import (StopRequest, environment, load_checkpoint, rng_state, save_checkpoint,
+                                           set_rng_state)
+
+    check_stop_after(stop_after, epochs)
+    train_set, val = training_sets(data, extra)
+    if resume and not checkpoint:
+        raise ValueError("resume=True needs the checkpoint to go on from")
+    torch.manual_seed(seed)
+    rng = np.random.default_rng(seed)
+    model = _initial_model(config, init)
     dev = training_device(device)
+    run = training_run(model.config, epochs=epochs, batch_size=batch_size, lr=lr, seed=seed, device=device,
+                       train_set=train_set, val_set=val, init=init, data=folders) if checkpoint else None
+    # a checkpoint of another run, or none, is one line before the images are encoded
+    st = load_checkpoint(checkpoint, run, keys=("model", "optimizer", "scheduler", "rng", "epoch", "position",
+                                                "order", "losses", "history", "best", "resumed", "minutes",
+                                                "environment", "finished")) if resume else None
     model.to(dev)
     opt = torch.optim.Adam(model.parameters(), lr=lr)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, max(epochs, 1))
@@ -303,42 +371,116 @@ def train(data, epochs: int = 10, batch_size: int = 256, lr: float = 3e-4, seed:
     Y = torch.from_numpy(train_set.cost.astype(np.float32))
     log(f"CostToGoNet: {count_parameters(model):,} parameters; {len(train_set)} training images "
         f"({Y.numel()} pairs), {len(val)} validation")
-    best, history, t0 = (float("inf"), None), [], time.perf_counter()
-    for epoch in range(1, epochs + 1):
-        model.train()
-        order = torch.from_numpy(rng.permutation(len(Y)))
-        losses = []
-        for b in range(0, len(order), batch_size):
-            i = order[b : b + batch_size]
-            x = X[i].to(dev)
-            o = O[i].to(dev)
-            if rng.random() < 0.5:  # a mirror image with mirrored offsets has the same costs
-                x = torch.flip(x, dims=[3])
-                o[..., 0] = -o[..., 0]  # image u is the hand's x
-                o[..., 2] = -o[..., 2]  # θ -> -θ
-            loss = (model(x, o) - Y[i].to(dev)).abs().mean()
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
-            losses.append(loss.item())
-            if (b // batch_size) % 20 == 0:
-                sys.stderr.write(f"\repoch {epoch}: {b}/{len(order)} L1 {np.mean(losses[-20:]) * 100:.2f} cm   ")
-        sched.step()
-        v = evaluate(model, val)
-        el = (time.perf_counter() - t0) / 60
-        history.append({"epoch": epoch, "train_l1_m": float(np.mean(losses)), "val_l1_m": v["l1_m"], "minutes": el})
+    best, history = {"l1_m": float("inf"), "state": None, "epoch": None}, []
+    first_epoch, first_batch, order, losses, spent, resumed, finished = 1, 0, None, [], 0.0, [], False
+    env = environment()
+    if st is not None:
+        model.load_state_dict(st["model"])
+        opt.load_state_dict(st["optimizer"])
+        sched.load_state_dict(st["scheduler"])
+        set_rng_state(st["rng"], rng)
+        first_epoch, first_batch, spent = st["epoch"], st["position"], st["minutes"]
+        order = st["order"]
+        losses, history, best, finished = list(st["losses"]), st["history"], st["best"], bool(st["finished"])
+        before = st["resumed"][-1]["environment"] if st["resumed"] else st["environment"]
+        resumed = st["resumed"] + [{"epoch": first_epoch, "image": first_batch, "minutes": spent, "environment": env}]
+        env = st["environment"]  # the first sitting's
+        log(f"resuming from {checkpoint}: " + ("training finished, " if finished else
+            f"epoch {first_epoch}, {first_batch} of {len(Y)} images done, ") + f"{spent:.1f} min trained before")
+        if before != resumed[-1]["environment"]:
+            log(f"note: the last sitting ran on {before}, this one on {resumed[-1]['environment']}: the weights "
+                "equal an unstopped run's up to rounding, not to the bit")
+        if stop_after is not None and not finished and stop_after < first_epoch:
+            if stop_after == first_epoch - 1 and first_batch == 0:  # what --stop-after would have ended
+                finished = True
+                log(f"stopping after epoch {stop_after} of the {epochs}-epoch schedule (--stop-after)")
+            else:
+                raise ValueError(f"--stop-after {stop_after}: the checkpoint {checkpoint} is past it (epoch "
+                                 f"{first_epoch}, {first_batch} images done)")
+
+    def save(epoch, position, order, losses):
+        save_checkpoint(checkpoint, {
+            "run": json.loads(json.dumps(run, sort_keys=True)), "model": model.state_dict(),
+            "optimizer": opt.state_dict(), "scheduler": sched.state_dict(), "rng": rng_state(rng),
+            "epoch": epoch, "position": position, "order": order, "losses": list(losses), "history": history,
+            "best": best, "resumed": resumed, "environment": env, "finished": finished,
+            "minutes": spent + (time.perf_counter() - t0) / 60})
+
+    def stopped(epoch, position):
         sys.stderr.write("\n")
-        log(f"epoch {epoch}: train L1 {np.mean(losses) * 100:.2f} cm, validation L1 {v['l1_m'] * 100:.2f} cm, {el:.1f} min")
-        if v["l1_m"] < best[0]:
-            best = (v["l1_m"], {k: t.clone() for k, t in model.state_dict().items()}, epoch)
-        why = early_stop(epoch, epochs, el, max_minutes, stop_after)
-        if why:
-            log(why)
-            break
-    model.load_state_dict(best[1])
+        return Interrupted(f"interrupted ({stop.requested}): epoch {epoch} of {epochs}, {position} of {len(Y)} "
+                           f"images done, saved in {checkpoint}; the same command with --resume goes on from there")
+
+    t0 = time.perf_counter()
+    last_save = t0
+    with StopRequest(checkpoint) as stop:
+        for epoch in range(first_epoch, epochs + 1 if not finished else first_epoch):
+            model.train()
+            if order is None:
+                order, losses = torch.from_numpy(rng.permutation(len(Y))), []
+            for b in range(first_batch, len(order), batch_size):
+                i = order[b : b + batch_size]
+                x = X[i].to(dev)
+                o = O[i].to(dev)
+                if rng.random() < 0.5:  # a mirror image with mirrored offsets has the same costs
+                    x = torch.flip(x, dims=[3])
+                    o[..., 0] = -o[..., 0]  # image u is the hand's x
+                    o[..., 2] = -o[..., 2]  # θ -> -θ
+                loss = (model(x, o) - Y[i].to(dev)).abs().mean()
+                opt.zero_grad()
+                loss.backward()
+                opt.step()
+                losses.append(loss.item())
+                if (b // batch_size) % 20 == 0:
+                    sys.stderr.write(f"\repoch {epoch}: {b}/{len(order)} L1 {np.mean(losses[-20:]) * 100:.2f} cm   ")
+                if stop.requested and not checkpoint:
+                    raise KeyboardInterrupt
+                done = b + len(i)
+                if checkpoint and done < len(order) and (
+                        stop.requested or time.perf_counter() - last_save > checkpoint_minutes * 60):
+                    with stop.saving():
+                        save(epoch, done, order, losses)
+                    last_save = time.perf_counter()
+                    if stop.requested:
+                        raise stopped(epoch, done)
+            first_batch = 0
+            sched.step()
+            v = evaluate(model, val)
+            el = spent + (time.perf_counter() - t0) / 60
+            history.append({"epoch": epoch, "train_l1_m": float(np.mean(losses)), "val_l1_m": v["l1_m"], "minutes": el})
+            sys.stderr.write("\n")
+            log(f"epoch {epoch}: train L1 {np.mean(losses) * 100:.2f} cm, validation L1 {v['l1_m'] * 100:.2f} cm, {el:.1f} min")
+            if v["l1_m"] < best["l1_m"]:
+                best = {"l1_m": v["l1_m"], "state": {k: t.clone() for k, t in model.state_dict().items()}, "epoch": epoch}
+            order = None
+            why = early_stop(epoch, epochs, el, max_minutes, stop_after)
+            if why:
+                log(why)
+                break
+            if checkpoint and epoch < epochs:
+                with stop.saving():
+                    save(epoch + 1, 0, None, [])
+                last_save = time.perf_counter()
+            if stop.requested:
+                if not checkpoint:
+                    raise KeyboardInterrupt
+                if epoch < epochs:
+                    raise stopped(epoch + 1, 0)
+        if checkpoint and not finished:  # the training is done: a stop in what follows keeps it
+            finished = True
+            with stop.saving():
+                save(len(history) + 1, 0, None, [])
+        if stop.requested:
+            if not checkpoint:
+                raise KeyboardInterrupt
+            sys.stderr.write("\n")
+            raise Interrupted(f"interrupted ({stop.requested}): the training is finished and saved in {checkpoint}; "
+                              "the same command with --resume goes on to the held-out evaluation")
+    model.load_state_dict(best["state"])
     model.to("cpu")
     model.eval()
-    return model, {"history": history, "best_epoch": best[2], "best_val_l1_m": best[0], "device": str(dev)}
+    return model, {"history": history, "best_epoch": best["epoch"], "best_val_l1_m": best["l1_m"], "device": str(dev),
+                   "environment": env, **({"resumed": resumed} if resumed else {})}
 
 
 @torch.no_grad()
