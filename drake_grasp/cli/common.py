@@ -137,3 +137,26 @@ def new_file(path, flag: str, force: bool) -> Path:
     if p.exists() and not force:
         raise UsageError(f"{flag} {p}: exists; pass --force to replace it (or name another file)")
     return p
+
+
+def training_out(args) -> Path:
+    """Before a `train` command reads any data: its --out, --init, --resume and --force agree, and
+    an interrupted run's checkpoint (core.training.checkpoint_path) is neither lost nor taken for
+    another's (UsageError naming the flags). Without --resume: --out must be new (or --force, which
+    also discards the checkpoint). Returns the checkpoint's path."""
+    from drake_grasp.core.training import checkpoint_path
+
+    ckpt = checkpoint_path(args.out)
+    if args.init and Path(args.init).resolve() == Path(args.out).resolve():
+        raise UsageError(f"--init {args.init} is --out too: the run would write over the weights it starts "
+                         "from (and the rounds they record); name another --out")
+    if args.resume and args.force:
+        raise UsageError("--resume goes on from the checkpoint that --force would discard: give one of them")
+    if not args.resume:
+        if ckpt.exists() and not args.force:
+            raise UsageError(f"--out {args.out}: {ckpt} holds an interrupted run of it; --resume goes on from "
+                             "there, --force starts again and replaces it")
+        new_file(args.out, "--out", args.force)  # the shipped weights are the default --out: never replaced silently
+        if args.force:
+            ckpt.unlink(missing_ok=True)
+    return ckpt

@@ -20,7 +20,7 @@ import sys
 import time
 from pathlib import Path
 
-from drake_grasp.cli.common import (UsageError, _emit, add_executor_args, checked_workers, count, executor_choice,
+from drake_grasp.cli.common import (_emit, add_executor_args, checked_workers, count, executor_choice,
                                     output_folder)
 
 

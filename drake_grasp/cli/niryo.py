@@ -20,12 +20,11 @@ from drake_grasp.cli.common import (
     executor_choice,
     count,
     fraction,
-    nonnegative,
     output_folder,
-    new_file,
     positive,
     seed,
     time_step,
+    training_out,
     writable_file,
 )
 from drake_grasp.cli.common import fmt as _fmt
@@ -150,8 +149,6 @@ def _replace_demo_folder(out: Path, force: bool) -> None:
 
 def cmd_demo(args) -> int:
     """The main job: one trial of the whole GR-ConvNet pipeline per object from the perpendicular GDP."""
-    import shutil
-
     import dataclasses
 
     from drake_grasp.niryo.protocol import CAMPAIGN, niryo_specs, run_campaign
@@ -444,21 +441,9 @@ def cmd_train(args) -> int:
 
     from drake_grasp.core.errors import WeightsError
     from drake_grasp.niryo.grconvnet import GRConvNetConfig
-    from drake_grasp.niryo.train import checkpoint_path, train_and_save
+    from drake_grasp.niryo.train import train_and_save
 
-    ckpt = checkpoint_path(args.out)
-    if args.init and Path(args.init).resolve() == Path(args.out).resolve():
-        raise UsageError(f"--init {args.init} is --out too: the run would write over the weights it starts "
-                         "from (and the rounds they record); name another --out")
-    if args.resume and args.force:
-        raise UsageError("--resume goes on from the checkpoint that --force would discard: give one of them")
-    if not args.resume:
-        if ckpt.exists() and not args.force:
-            raise UsageError(f"--out {args.out}: {ckpt} holds an interrupted run of it; --resume goes on from "
-                             "there, --force starts again and replaces it")
-        new_file(args.out, "--out", args.force)  # the shipped weights are the default --out: never replaced silently
-        if args.force:
-            ckpt.unlink(missing_ok=True)
+    training_out(args)
     torch.set_num_threads(args.threads)
     try:
         extra = train_and_save(args.data, args.out, GRConvNetConfig(channels=args.channels, modality=args.modality),

@@ -7,7 +7,6 @@ to import, and `--help` or an unrelated command should not pay for them."""
 from __future__ import annotations
 
 import sys
-from pathlib import Path
 
 
 from drake_grasp.cli.common import (
@@ -18,14 +17,11 @@ from drake_grasp.cli.common import (
     checked_workers,
     executor_choice,
     count,
-    fraction,
     nonnegative,
     output_folder,
-    new_file,
     positive,
     seed,
-    time_step,
-    writable_file,
+    training_out,
 )
 from drake_grasp.core.paths import DEFAULT_COSTTOGO, DEFAULT_PAIR_TEXT, DEFAULT_VISUOMOTOR_NETWORKS, ROOT
 
@@ -128,23 +124,10 @@ def cmd_train(args) -> int:
     import torch
 
     from drake_grasp.core.errors import WeightsError
-    from drake_grasp.core.training import checkpoint_path
     from drake_grasp.visuomotor.costtogo import CostToGoConfig
     from drake_grasp.visuomotor.training import train_and_save
 
-    ckpt = checkpoint_path(args.out)
-    if args.init and Path(args.init).resolve() == Path(args.out).resolve():
-        raise UsageError(f"--init {args.init} is --out too: the run would write over the weights it starts "
-                         "from; name another --out")
-    if args.resume and args.force:
-        raise UsageError("--resume goes on from the checkpoint that --force would discard: give one of them")
-    if not args.resume:
-        if ckpt.exists() and not args.force:
-            raise UsageError(f"--out {args.out}: {ckpt} holds an interrupted run of it; --resume goes on from "
-                             "there, --force starts again and replaces it")
-        new_file(args.out, "--out", args.force)  # the shipped weights are the default --out: never replaced silently
-        if args.force:
-            ckpt.unlink(missing_ok=True)
+    training_out(args)
     torch.set_num_threads(args.threads)
     if args.offset_frequencies < 0:
         print(f"error: --offset-frequencies must be >= 0, got {args.offset_frequencies}", file=sys.stderr)
