@@ -664,3 +664,19 @@ def test_a_cost_network_run_stopped_by_signals_and_resumed_ends_as_one_never_sto
     assert main(base + ["--force"]) == 0  # starts again; the finished run removes its checkpoint
     assert w.exists() and not Path(f"{w}.resume").exists()
     assert json.loads(w.with_suffix(".json").read_text())["environment"]["threads"] == 1
+
+
+def test_cards_say_how_many_sittings_a_resumed_run_took():
+    """core.training.sittings, as both model cards quote it: nothing for a run never stopped; the
+    sittings and where each resumed, and whether all ran on the same threads, torch and kernels."""
+    from drake_grasp.core.training import sittings
+
+    env = {"threads": 2, "torch": "2.13.0+cpu", "cpu_capability": "AVX2"}
+    assert sittings({"environment": env}) is None
+    same = {"environment": env, "resumed": [{"epoch": 2, "image": 32, "environment": env}]}
+    assert sittings(same) == ("trained in 2 sittings, resumed from its checkpoint at epoch 2, image 32 (all on the "
+                              "same threads, torch and CPU kernels: one sitting's weights)")
+    other = {"environment": env, "resumed": [{"epoch": 2, "image": 32, "environment": env},
+                                             {"epoch": 4, "image": 0, "environment": dict(env, cpu_capability="AVX512")}]}
+    assert sittings(other).startswith("trained in 3 sittings, resumed from its checkpoint at epoch 2, image 32; "
+                                      "epoch 4, image 0 (not all on the same recorded threads")

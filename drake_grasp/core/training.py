@@ -120,6 +120,22 @@ def checkpoint_path(out):
     return Path(f"{out}.resume")
 
 
+def sittings(meta: dict) -> str | None:
+    """What a model card says of a run resumed from its checkpoint (the weights' JSON `resumed` and
+    `environment`): "trained in N sittings, resumed ... at epoch E, image I; ... (whether every
+    sitting ran on the same threads, torch and CPU kernels)"; None for a run never stopped."""
+    resumed = meta.get("resumed") or []
+    if not resumed:
+        return None
+    envs = [meta.get("environment")] + [r.get("environment") for r in resumed]
+    same = envs[0] is not None and all(e == envs[0] for e in envs)
+    return (f"trained in {len(resumed) + 1} sittings, resumed from its checkpoint at "
+            + "; ".join(f"epoch {r['epoch']}, image {r['image']}" for r in resumed)
+            + (" (all on the same threads, torch and CPU kernels: one sitting's weights)" if same else
+               " (not all on the same recorded threads, torch and CPU kernels: one sitting's weights up to "
+               "rounding)"))
+
+
 CHECKPOINT_FORMAT = 1
 
 

@@ -6,6 +6,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from drake_grasp.core.training import sittings
+
 DATA_COMMAND = "drake-grasp dataset grconvnet --out data/grconvnet --scenes 3500 --seed 0"
 
 
@@ -62,14 +64,8 @@ def write_grconvnet_card(weights, data_command: str = DATA_COMMAND) -> Path:
     kinds = [precision_of(r) for r in rounds] if rounds else [precision_of(meta)]
     precision = kinds[0] if len(set(kinds)) == 1 else ", ".join(
         f"{k} (round {', '.join(str(i) for i, x in enumerate(kinds, 1) if x == k)})" for k in dict.fromkeys(kinds))
-    resumed = meta.get("resumed") or []
-    envs = [meta.get("environment")] + [r.get("environment") for r in resumed]
-    same = envs[0] is not None and all(e == envs[0] for e in envs)
-    resumed = (f" the last round trained in {len(resumed) + 1} sittings, resumed from its checkpoint at "
-               + "; ".join(f"epoch {r['epoch']}, image {r['image']}" for r in resumed)
-               + (" (all on the same threads, torch and CPU kernels: one sitting's weights);" if same else
-                  " (not all on the same recorded threads, torch and CPU kernels: one sitting's weights up to "
-                  "rounding);")) if resumed else ""
+    resumed = sittings(meta)
+    resumed = f" the last round {resumed};" if resumed else ""
     notes = "".join(f"- {n}\n" for n in meta.get("notes", []))
     notes = f"\n## Status and caveats\n{notes}" if notes else ""
     text = f"""# {weights.name}: GR-ConvNet, C = {cfg['channels']}, {cfg['modality'].upper()}

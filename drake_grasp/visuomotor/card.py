@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from drake_grasp.core.training import sittings
 from drake_grasp.visuomotor.cost import METRIC_VERSION
 from drake_grasp.visuomotor.dataset import OFFLINE_KIND, read_collection
 
@@ -95,6 +96,8 @@ sha256 {_words(c.get('weights_sha256', '?'))}{_hard(c)}, labelled from the actua
     old_labels = ("" if meta.get("metric_version", 1) == METRIC_VERSION else
                   f"\nIts labels are of cost metric version {meta.get('metric_version', 1)}; the command above now writes "
                   f"version {METRIC_VERSION} (metric 1 is the code of commit 88dd695 and before).\n")
+    resumed = sittings(meta)
+    resumed = f" It {resumed}." if resumed else ""
     text = f"""# {weights.name}: CostToGoNet (visuomotor cost-to-go)
 
 Two convolutional ({cfg['conv1']} and {cfg['conv2']} 5x5 filters, ReLU, 2x2 max-pooling) and two fully
@@ -117,7 +120,7 @@ procedural shapes in eight categories), camera 12-42 cm above an object; labels 
 
 {init}L1 loss, Adam (lr {meta.get('lr')}, batch {meta.get('batch_size')} images x 10 offsets) with cosine decay
 over {meta.get('epochs')} epochs, mirror augmentation (image and offsets mirrored together); best
-epoch {meta.get('best_epoch')} by L1 on a validation slice (5 %) of the training images.
+epoch {meta.get('best_epoch')} by L1 on a validation slice (5 %) of the training images.{resumed}
 
 | epoch | train L1 (cm) | validation L1 (cm) | minutes |
 |---|---|---|---|
