@@ -127,11 +127,11 @@ def cmd_train(args) -> int:
     from drake_grasp.visuomotor.costtogo import CostToGoConfig
     from drake_grasp.visuomotor.training import train_and_save
 
-    training_out(args)
-    torch.set_num_threads(args.threads)
     if args.offset_frequencies < 0:
         print(f"error: --offset-frequencies must be >= 0, got {args.offset_frequencies}", file=sys.stderr)
         return 2
+    training_out(args)  # after the flags' own checks: --force discards a checkpoint only for a run that starts
+    torch.set_num_threads(args.threads)
     cfg = CostToGoConfig(conv1=args.conv1, conv2=args.conv2, hidden=args.hidden, pool2=args.pool2,
                          offset_frequencies=args.offset_frequencies, offset_gate=args.offset_gate)
     try:

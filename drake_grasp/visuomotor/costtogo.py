@@ -272,7 +272,7 @@ def _arrays_digest(d: CostToGoData) -> str:
     h = hashlib.sha256()
     for a in (d.depth, d.offsets, d.cost):
         h.update(str(a.dtype).encode() + str(a.shape).encode())
-        h.update(np.ascontiguousarray(a).tobytes())
+        h.update(np.ascontiguousarray(a).reshape(-1).view(np.uint8))  # the bytes, with no copy of a contiguous array
     return f"{len(d)} images, sha256 " + h.hexdigest()[:16]
 
 
@@ -449,8 +449,9 @@ def train(data, epochs: int = 10, batch_size: int = 256, lr: float = 3e-4, seed:
             el = spent + (time.perf_counter() - t0) / 60
             history.append({"epoch": epoch, "train_l1_m": float(np.mean(losses)), "val_l1_m": v["l1_m"], "minutes": el})
             sys.stderr.write("\n")
-            log(f"epoch {epoch}: train L1 {np.mean(losses) * 100:.2f} cm, validation L1 {v['l1_m'] * 100:.2f} cm, {el:.1f} min")
-            if v["l1_m"] < best["l1_m"]:
+            shown = "n/a" if v["l1_m"] is None else f"{v['l1_m'] * 100:.2f} cm"
+            log(f"epoch {epoch}: train L1 {np.mean(losses) * 100:.2f} cm, validation L1 {shown}, {el:.1f} min")
+            if v["l1_m"] is not None and v["l1_m"] < best["l1_m"]:  # NaN never is: no best epoch
                 best = {"l1_m": v["l1_m"], "state": {k: t.clone() for k, t in model.state_dict().items()}, "epoch": epoch}
             order = None
             why = early_stop(epoch, epochs, el, max_minutes, stop_after)
@@ -476,7 +477,8 @@ def train(data, epochs: int = 10, batch_size: int = 256, lr: float = 3e-4, seed:
             sys.stderr.write("\n")
             raise Interrupted(f"interrupted ({stop.requested}): the training is finished and saved in {checkpoint}; "
                               "the same command with --resume goes on to the held-out evaluation")
-    model.load_state_dict(best["state"])
+    if best["state"] is not None:  # else (no validation L1 to rank by) the last epoch's weights
+        model.load_state_dict(best["state"])
     model.to("cpu")
     model.eval()
     return model, {"history": history, "best_epoch": best["epoch"], "best_val_l1_m": best["l1_m"], "device": str(dev),
