@@ -53,10 +53,14 @@ elif ! grep -q '"image_wise_accuracy"' "${W9%.pt}.json" 2>/dev/null; then
 fi
 echo "round 9 trained: $W9"
 
-if [ "$(find data/grconvnet_test4 -name 'pcd*r.png' 2>/dev/null | wc -l)" -lt 3000 ]; then
-    run "$DG" dataset grconvnet --out data/grconvnet_test4 --scenes 3000 --seed 13 --holds results/holds --workers 2
+# test4 is needed only while an evaluation on it is missing (a later session that has both logs,
+# kept on main, goes straight to the protocol)
+if [ ! -s runs/grc9/eval_round5_test4.log ] || [ ! -s runs/grc9/eval_round9_test4.log ]; then
+    if [ "$(find data/grconvnet_test4 -name 'pcd*camera.json' 2>/dev/null | wc -l)" -lt 3000 ]; then
+        run "$DG" dataset grconvnet --out data/grconvnet_test4 --scenes 3000 --seed 13 --holds results/holds --workers 2
+    fi
+    echo "test4 complete"
 fi
-echo "test4 complete"
 
 for r in 5 9; do
     w=models/grconvnet_c16_rgbd.pt; [ $r = 9 ] && w=$W9
