@@ -144,3 +144,14 @@ def test_experiment_niryo_runs_other_weights_and_records_them(tmp_path, capsys):
     # a resume with the shipped weights is another campaign: refused, naming the key
     assert main(argv + ["--resume"]) == 2
     assert "grconvnet_sha256" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("system", ["grconvnet", "visuomotor"])
+def test_a_resumed_training_records_its_command_without_resume_or_an_abbreviation_of_it(system):
+    from drake_grasp.cli.common import training_command
+
+    base = ["train", system, "--data", "d", "--out", "w.pt", "--epochs", "2"]
+    for flag in ("--resume", "--resu", "--res"):
+        assert build_parser().parse_args(base + [flag]).resume  # argparse takes the abbreviation for --resume
+        assert training_command(base + [flag]) == "drake-grasp " + " ".join(base)
+    assert training_command(base + ["--seed", "3"]) == "drake-grasp " + " ".join(base + ["--seed", "3"])

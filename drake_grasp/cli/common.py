@@ -160,3 +160,11 @@ def training_out(args) -> Path:
         if args.force:
             ckpt.unlink(missing_ok=True)
     return ckpt
+
+
+def training_command(argv: list[str] | None = None) -> str:
+    """The command line a `train` command's weights record. A resumed run records the run's own
+    command, so --resume is dropped, and so is any abbreviation of it argparse took for it
+    (`--res`, `--resu`, ...): the weights of a run stopped and resumed read as one never stopped."""
+    argv = sys.argv[1:] if argv is None else argv
+    return "drake-grasp " + " ".join(a for a in argv if not (len(a) > 3 and "--resume".startswith(a)))

@@ -24,6 +24,7 @@ from drake_grasp.cli.common import (
     positive,
     seed,
     time_step,
+    training_command,
     training_out,
     writable_file,
 )
@@ -450,7 +451,7 @@ def cmd_train(args) -> int:
                                epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
                                val_fraction=args.val_fraction, max_minutes=args.max_minutes, bf16=not args.fp32,
                                init_path=args.init, extra_data=args.extra_data, stop_after=args.stop_after,
-                               resume=args.resume, command=_train_command(),
+                               resume=args.resume, command=training_command(),
                                log=lambda m: print(m, flush=True))
     except WeightsError as e:
         print(f"error: --init: {e}", file=sys.stderr)
@@ -462,11 +463,6 @@ def cmd_train(args) -> int:
           f"object-wise {extra['object_wise_accuracy']}")
     _emit(args, {k: v for k, v in extra.items() if k != "history"})
     return 0
-
-
-def _train_command() -> str:
-    """The command line the weights record: a resumed run records the run's command (no --resume)."""
-    return "drake-grasp " + " ".join(a for a in sys.argv[1:] if a != "--resume")
 
 
 def cmd_eval(args) -> int:

@@ -21,6 +21,7 @@ from drake_grasp.cli.common import (
     output_folder,
     positive,
     seed,
+    training_command,
     training_out,
 )
 from drake_grasp.core.paths import DEFAULT_COSTTOGO, DEFAULT_PAIR_TEXT, DEFAULT_VISUOMOTOR_NETWORKS, ROOT
@@ -139,7 +140,7 @@ def cmd_train(args) -> int:
                               epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
                               max_minutes=args.max_minutes, device=args.device, stop_after=args.stop_after,
                               resume=args.resume, log=lambda m: print(m, flush=True),
-                              command="drake-grasp " + " ".join(a for a in sys.argv[1:] if a != "--resume"))
+                              command=training_command())
     except WeightsError as e:
         print(f"error: --init: {e}", file=sys.stderr)
         return 2
