@@ -164,7 +164,9 @@ def load_checkpoint(path, run: dict, keys=()) -> dict:
     from drake_grasp.core.store import config_differences
 
     try:
-        state = torch.load(path, weights_only=True)
+        # onto the CPU: a checkpoint written on a GPU then opens anywhere, and the run check says
+        # when its device differs (load_state_dict puts weights and Adam's moments back on the model's)
+        state = torch.load(path, map_location="cpu", weights_only=True)
         saved = state["run"]
     except FileNotFoundError:
         raise ValueError(f"--resume: {path}: no such checkpoint (it is written while a run trains and "
