@@ -542,6 +542,7 @@ def test_stop_after_repeats_a_run_that_a_minutes_budget_stopped(tmp_path, monkey
     import types
 
     from drake_grasp.cli.app import main
+    from drake_grasp.core import training as core_training
     from drake_grasp.visuomotor import costtogo as C
     from drake_grasp.visuomotor.dataset import generate, load
 
@@ -553,7 +554,7 @@ def test_stop_after_repeats_a_run_that_a_minutes_budget_stopped(tmp_path, monkey
     request.addfinalizer(lambda: torch.set_num_threads(threads))
     torch.set_num_threads(1)
     clock = itertools.count(0.0, 60.0)  # a minute an epoch: a 2.5 min budget stops after epoch 2 of 4
-    monkeypatch.setattr(C, "time", types.SimpleNamespace(perf_counter=lambda: next(clock)))
+    monkeypatch.setattr(core_training, "time", types.SimpleNamespace(perf_counter=lambda: next(clock)))
     budget, ib = C.train(data, epochs=4, max_minutes=2.5, **kw)
     monkeypatch.undo()
     stopped, istop = C.train(data, epochs=4, stop_after=2, **kw)

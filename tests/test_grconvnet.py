@@ -205,6 +205,7 @@ def test_stop_after_repeats_a_run_that_a_minutes_budget_stopped(tmp_path, monkey
     import types
 
     from drake_grasp.cli.app import main
+    from drake_grasp.core import training as core_training
     from drake_grasp.niryo import train as T
 
     write_tiny_cornell(tmp_path / "d", with_meta=False)
@@ -215,7 +216,9 @@ def test_stop_after_repeats_a_run_that_a_minutes_budget_stopped(tmp_path, monkey
     request.addfinalizer(lambda: torch.set_num_threads(threads))
     torch.set_num_threads(1)  # the runs compared to the bit
     clock = itertools.count(0.0, 60.0)  # every reading a minute later: a machine too slow for the budget
-    monkeypatch.setattr(T, "time", types.SimpleNamespace(perf_counter=lambda: next(clock)))
+    fake = types.SimpleNamespace(perf_counter=lambda: next(clock))
+    monkeypatch.setattr(T, "time", fake)  # the validation's inference times
+    monkeypatch.setattr(core_training, "time", fake)  # the epochs' (core.training.EpochLoop)
     budget, ib = T.train(p[:4], p[4:], cfg, epochs=3, max_minutes=12.0, **kw)
     monkeypatch.undo()
     k = len(ib["history"])

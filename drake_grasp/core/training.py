@@ -1,10 +1,11 @@
 """What both trainers share (niryo.train, visuomotor.costtogo): when a run ends before its last
-epoch, resumable runs, progress lines."""
+epoch, resumable runs (EpochLoop), progress lines."""
 
 from __future__ import annotations
 
 import contextlib
 import sys
+import time
 
 
 def progress_line(label: str | None, done: int, total: int, every: int = 50) -> None:
@@ -185,3 +186,166 @@ def load_checkpoint(path, run: dict, keys=()) -> dict:
                          f"{'; '.join(diff[:3])}{'; ...' if len(diff) > 3 else ''}); give its command, "
                          "or start again with --force")
     return state
+
+
+class EpochLoop:
+    """The loop both trainers run (niryo.train.train, visuomotor.costtogo.train) and what makes it
+    resumable: epochs of `examples` in a seeded random order, `batch_size` at a time; a checkpoint
+    of the whole run (weights, optimiser, schedule, random state, the epoch's order and position,
+    losses, history, best) written every `checkpoint_minutes`, after each epoch and when SIGINT or
+    SIGTERM stops the run at the next step (core.store.Interrupted then says where it is); and a
+    resume from that file that ends with the weights and history of a run never stopped.
+
+    The trainer builds its model, optimiser and schedule (its seeded draws in its own order), reads
+    a checkpoint with `EpochLoop.load` when it goes on, makes the loop, hands it the checkpoint's
+    state (`resume`), then calls `run(step, evaluate, record)`: step(epoch, indices) trains one batch
+    (the indices: a tensor of the order's next ones) and returns its loss; evaluate() validates
+    after each epoch; record(epoch, losses, evaluation, minutes) appends to `history`, logs, and
+    replaces `best` when the epoch is better. `history` and `best` are saved with the run;
+    `position_key` names the checkpoint's position in the epoch ("image" in GR-ConvNet's, whose
+    checkpoints span sessions and must stay readable)."""
+
+    KEYS = ("model", "optimizer", "scheduler", "rng", "epoch", "order", "losses", "history", "best", "resumed",
+            "minutes")
+
+    def __init__(self, *, model, optimizer, scheduler, rng, run: dict | None, checkpoint, epochs: int,
+                 examples: int, batch_size: int, best: dict, log, stop_after: int | None = None,
+                 max_minutes: float | None = None, checkpoint_minutes: float = 10.0, position_key: str = "position",
+                 progress_every: int = 25, progress=lambda losses: ""):
+        self.model, self.optimizer, self.scheduler, self.rng = model, optimizer, scheduler, rng
+        self.run_record, self.checkpoint, self.epochs, self.examples = run, checkpoint, epochs, examples
+        self.batch_size, self.best, self.log, self.stop_after = batch_size, best, log, stop_after
+        self.max_minutes, self.checkpoint_minutes, self.position_key = max_minutes, checkpoint_minutes, position_key
+        self.progress_every, self.progress = progress_every, progress
+        self.history: list = []
+        self.first_epoch, self.first_position, self.order, self.losses = 1, 0, None, []
+        self.spent, self.resumed, self.finished = 0.0, [], False
+        self.environment = environment()  # the first sitting's, once a resume has set it
+        self._t0 = time.perf_counter()
+
+    @classmethod
+    def load(cls, checkpoint, run: dict, position_key: str = "position") -> dict:
+        """load_checkpoint with the keys a loop's checkpoint has (ValueError naming the file where it
+        is missing, damaged or another run's)."""
+        if not checkpoint:
+            raise ValueError("resume=True needs the checkpoint to go on from")
+        return load_checkpoint(checkpoint, run, keys=cls.KEYS + (position_key,))
+
+    def resume(self, st: dict) -> None:
+        """Go on from a checkpoint's state: weights, optimiser, schedule, random state, where the
+        epoch was; logs where, and in one line when this sitting's threads, torch or CPU kernels
+        differ from the last one's (the weights then equal an unstopped run's up to rounding)."""
+        self.model.load_state_dict(st["model"])
+        self.optimizer.load_state_dict(st["optimizer"])
+        self.scheduler.load_state_dict(st["scheduler"])
+        set_rng_state(st["rng"], self.rng)
+        self.first_epoch, self.first_position, self.spent = st["epoch"], st[self.position_key], st["minutes"]
+        self.order = st["order"]
+        self.losses, self.history, self.best = list(st["losses"]), st["history"], st["best"]
+        self.finished = bool(st.get("finished"))  # the first checkpoints did not say
+        before = st["resumed"][-1]["environment"] if st["resumed"] else st.get("environment")
+        now = self.environment
+        self.resumed = st["resumed"] + [{"epoch": self.first_epoch, "image": self.first_position,
+                                         "minutes": self.spent, "environment": now}]
+        self.environment = st.get("environment")  # the first sitting's
+        self.log(f"resuming from {self.checkpoint}: " + (
+            "training finished, " if self.finished else
+            f"epoch {self.first_epoch}, {self.first_position} of {self.examples} images done, ")
+            + f"{self.spent:.1f} min trained before")
+        if before != now:
+            self.log("note: " + (f"the last sitting ran on {before}, this one on {now}" if before else
+                                 f"the checkpoint does not say what the last sitting ran on; this one: {now}")
+                     + ": the weights equal an unstopped run's up to rounding, not to the bit")
+        if self.stop_after is not None and not self.finished and self.stop_after < self.first_epoch:
+            if self.stop_after == self.first_epoch - 1 and self.first_position == 0:  # what --stop-after ended
+                self.finished = True
+                self.log(f"stopping after epoch {self.stop_after} of the {self.epochs}-epoch schedule (--stop-after)")
+            else:
+                raise ValueError(f"--stop-after {self.stop_after}: the checkpoint {self.checkpoint} is past it "
+                                 f"(epoch {self.first_epoch}, {self.first_position} images done)")
+
+    def minutes(self) -> float:
+        """Minutes trained, over every sitting."""
+        return self.spent + (time.perf_counter() - self._t0) / 60
+
+    def _save(self, epoch: int, position: int) -> None:
+        import json
+
+        save_checkpoint(self.checkpoint, {
+            "run": json.loads(json.dumps(self.run_record, sort_keys=True)), "model": self.model.state_dict(),
+            "optimizer": self.optimizer.state_dict(), "scheduler": self.scheduler.state_dict(),
+            "rng": rng_state(self.rng), "epoch": epoch, self.position_key: position, "order": self.order,
+            "losses": list(self.losses), "history": self.history, "best": self.best, "resumed": self.resumed,
+            "environment": self.environment, "finished": self.finished, "minutes": self.minutes()})
+
+    def _stopped(self, stop, epoch: int, position: int):
+        from drake_grasp.core.store import Interrupted
+
+        sys.stderr.write("\n")
+        return Interrupted(f"interrupted ({stop.requested}): epoch {epoch} of {self.epochs}, {position} of "
+                           f"{self.examples} images done, saved in {self.checkpoint}; the same command with --resume "
+                           "goes on from there")
+
+    def run(self, step, evaluate, record) -> None:
+        """The epochs left (none once the checkpoint says the training finished). KeyboardInterrupt
+        on a stop without a checkpoint; Interrupted, after saving, on one with."""
+        import torch
+
+        from drake_grasp.core.store import Interrupted
+
+        ckpt, bs = self.checkpoint, self.batch_size
+        self._t0 = last_save = time.perf_counter()
+        with StopRequest(ckpt) as stop:
+            for epoch in range(self.first_epoch, self.epochs + 1 if not self.finished else self.first_epoch):
+                self.model.train()
+                if self.order is None:
+                    self.order, self.losses = torch.from_numpy(self.rng.permutation(self.examples)), []
+                for b in range(self.first_position, len(self.order), bs):
+                    indices = self.order[b : b + bs]
+                    self.losses.append(step(epoch, indices))
+                    done = b + len(indices)
+                    if b // bs % self.progress_every == 0:
+                        sys.stderr.write(f"\repoch {epoch}: {done}/{len(self.order)} "
+                                         f"{self.progress(self.losses[-self.progress_every:])}   ")
+                        sys.stderr.flush()
+                    if stop.requested and not ckpt:
+                        raise KeyboardInterrupt
+                    if ckpt and done < len(self.order) and (
+                            stop.requested or time.perf_counter() - last_save > self.checkpoint_minutes * 60):
+                        with stop.saving():
+                            self._save(epoch, done)
+                        last_save = time.perf_counter()
+                        if stop.requested:
+                            raise self._stopped(stop, epoch, done)
+                self.first_position = 0
+                self.scheduler.step()
+                evaluation = evaluate()
+                minutes = self.minutes()
+                sys.stderr.write("\n")
+                record(epoch, self.losses, evaluation, minutes)
+                self.order = None
+                why = early_stop(epoch, self.epochs, minutes, self.max_minutes, self.stop_after)
+                if why:
+                    self.log(why)
+                    break
+                if ckpt and epoch < self.epochs:
+                    self.losses = []
+                    with stop.saving():
+                        self._save(epoch + 1, 0)
+                    last_save = time.perf_counter()
+                if stop.requested:
+                    if not ckpt:
+                        raise KeyboardInterrupt
+                    if epoch < self.epochs:
+                        raise self._stopped(stop, epoch + 1, 0)
+            if ckpt and not self.finished:  # the training is done: a stop in what follows keeps it
+                self.finished = True
+                self.order, self.losses = None, []
+                with stop.saving():
+                    self._save(len(self.history) + 1, 0)
+            if stop.requested:
+                if not ckpt:
+                    raise KeyboardInterrupt
+                sys.stderr.write("\n")
+                raise Interrupted(f"interrupted ({stop.requested}): the training is finished and saved in {ckpt}; "
+                                  "the same command with --resume goes on to the held-out evaluation")

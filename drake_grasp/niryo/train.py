@@ -19,7 +19,7 @@ import cv2
 import numpy as np
 import torch
 
-from drake_grasp.core.training import check_stop_after, checkpoint_path, early_stop, progress_line
+from drake_grasp.core.training import check_stop_after, checkpoint_path, progress_line
 from drake_grasp.niryo.card import GROUND_TRUTH, write_grconvnet_card
 from drake_grasp.niryo.dataset import data_command, find_samples, image_wise_split, object_wise_split
 from drake_grasp.niryo.grconvnet import GRConvNet, GRConvNetConfig, count_parameters, load_model, save_model
@@ -157,7 +157,7 @@ def train(
     (same config). stop_after: end after that epoch of the `epochs`-long schedule
     (core.training.check_stop_after).
 
-    checkpoint: a file where the run's whole state (weights, optimiser, schedule, random state, the
+    checkpoint (core.training.EpochLoop, the loop both trainers run): a file where the run's whole state (weights, optimiser, schedule, random state, the
     epoch's order and position, history, best epoch) is written every `checkpoint_minutes`, after
     each epoch, and when SIGINT or SIGTERM stops the run at the next step (core.store.Interrupted
     then says where it is); resume: go on from that file. A run stopped and resumed any number of
@@ -166,9 +166,7 @@ def train(
     recorded, and a change is said in one line). The finished training is saved too, so a stop
     during the held-out evaluation that follows loses no epoch. data: what else identifies the run
     (its folders), recorded in the checkpoint."""
-    from drake_grasp.core.store import Interrupted
-    from drake_grasp.core.training import (StopRequest, environment, load_checkpoint, rng_state, save_checkpoint,
-                                           set_rng_state)
+    from drake_grasp.core.training import EpochLoop
 
     check_stop_after(stop_after, epochs)
     run = training_run(config, epochs=epochs, batch_size=batch_size, lr=lr, seed=seed, bf16=bf16,
@@ -182,126 +180,45 @@ def train(
     model = model.to(memory_format=torch.channels_last)
     opt = torch.optim.Adam(model.parameters(), lr=lr)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, max(epochs, 1))
-    best = {"accuracy": -1.0}
-    history = []
-    first_epoch, first_image, order, losses, spent, resumed, finished = 1, 0, None, [], 0.0, [], False
-    env = environment()
+    loop = EpochLoop(model=model, optimizer=opt, scheduler=sched, rng=rng, run=run, checkpoint=checkpoint,
+                     epochs=epochs, examples=len(train_set), batch_size=batch_size, best={"accuracy": -1.0}, log=log,
+                     stop_after=stop_after, max_minutes=max_minutes, checkpoint_minutes=checkpoint_minutes,
+                     position_key="image", progress=lambda losses: f"loss {np.mean(losses):.4f}")
     log(f"GR-ConvNet C={config.channels} {config.modality}: {count_parameters(model):,} parameters; "
         f"{len(train_set)} training images, {len(val_set)} validation")
     if resume:
-        st = load_checkpoint(checkpoint, run, keys=("model", "optimizer", "scheduler", "rng", "epoch", "image",
-                                                    "order", "losses", "history", "best", "resumed", "minutes"))
-        model.load_state_dict(st["model"])
-        opt.load_state_dict(st["optimizer"])
-        sched.load_state_dict(st["scheduler"])
-        set_rng_state(st["rng"], rng)
-        first_epoch, first_image, spent = st["epoch"], st["image"], st["minutes"]
-        order = None if st["order"] is None else st["order"].numpy()
-        losses, history, best = list(st["losses"]), st["history"], st["best"]
-        finished = bool(st.get("finished"))
-        before = st["resumed"][-1]["environment"] if st["resumed"] else st.get("environment")
-        resumed = st["resumed"] + [{"epoch": first_epoch, "image": first_image, "minutes": spent, "environment": env}]
-        env = st.get("environment")  # the first sitting's
-        log(f"resuming from {checkpoint}: " + ("training finished, " if finished else
-            f"epoch {first_epoch}, {first_image} of {len(train_set)} images done, ") + f"{spent:.1f} min trained before")
-        if before != resumed[-1]["environment"]:
-            now = resumed[-1]["environment"]
-            log("note: " + (f"the last sitting ran on {before}, this one on {now}" if before else
-                            f"the checkpoint does not say what the last sitting ran on; this one: {now}")
-                + ": the weights equal an unstopped run's up to rounding, not to the bit")
-        if stop_after is not None and not finished and stop_after < first_epoch:
-            if stop_after == first_epoch - 1 and first_image == 0:  # what --stop-after would have ended
-                finished = True
-                log(f"stopping after epoch {stop_after} of the {epochs}-epoch schedule (--stop-after)")
-            else:
-                raise ValueError(f"--stop-after {stop_after}: the checkpoint {checkpoint} is past it (epoch "
-                                 f"{first_epoch}, {first_image} images done)")
+        loop.resume(EpochLoop.load(checkpoint, run, position_key="image"))
 
-    def save(epoch, image, order, losses):
-        save_checkpoint(checkpoint, {
-            "run": json.loads(json.dumps(run, sort_keys=True)), "model": model.state_dict(),
-            "optimizer": opt.state_dict(), "scheduler": sched.state_dict(), "rng": rng_state(rng),
-            "epoch": epoch, "image": image, "order": None if order is None else torch.from_numpy(order),
-            "losses": list(losses), "history": history, "best": best, "resumed": resumed, "environment": env,
-            "finished": finished, "minutes": spent + (time.perf_counter() - t_start) / 60})
+    def step(epoch, indices):
+        xs, ts = [], []
+        for i in indices.tolist():
+            x, t, _ = example(train_set[i], config, rotation=float(rng.uniform(-math.pi, math.pi)),
+                              zoom=float(rng.uniform(0.7, 1.0)))
+            xs.append(x)
+            ts.append(t)
+        x = torch.from_numpy(np.stack(xs)).contiguous(memory_format=torch.channels_last)
+        t = torch.from_numpy(np.stack(ts))
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+            loss = model.loss(x, [t[:, k : k + 1] for k in range(4)])
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        return loss.item()  # float(loss) warns about requires_grad; the same value
 
-    def stopped(epoch, image):
-        sys.stderr.write("\n")
-        return Interrupted(f"interrupted ({stop.requested}): epoch {epoch} of {epochs}, {image} of {len(train_set)} "
-                           f"images done, saved in {checkpoint}; the same command with --resume goes on from there")
+    def record(epoch, losses, val, minutes):
+        loop.history.append({"epoch": epoch, "loss": float(np.mean(losses)), "val_accuracy": val["accuracy"],
+                             "minutes": minutes})
+        acc = "n/a" if val["accuracy"] is None else f"{val['accuracy']:.3f}"
+        log(f"epoch {epoch}: loss {np.mean(losses):.4f}, validation accuracy {acc} ({val['images']} images), "
+            f"{minutes:.1f} min")
+        if val["accuracy"] is not None and val["accuracy"] > loop.best["accuracy"]:
+            loop.best = {"accuracy": val["accuracy"], "epoch": epoch,
+                         "state": {k: v.clone() for k, v in model.state_dict().items()}}
+            if out_path:
+                save_model(model, out_path, {"epoch": epoch, "validation_accuracy": val["accuracy"]})
 
-    t_start = time.perf_counter()
-    last_save = t_start
-    with StopRequest(checkpoint) as stop:
-        for epoch in range(first_epoch, epochs + 1 if not finished else first_epoch):
-            model.train()
-            if order is None:
-                order, losses = rng.permutation(len(train_set)), []
-            for b in range(first_image, len(order), batch_size):
-                xs, ts = [], []
-                for i in order[b : b + batch_size]:
-                    x, t, _ = example(train_set[i], config, rotation=float(rng.uniform(-math.pi, math.pi)),
-                                      zoom=float(rng.uniform(0.7, 1.0)))
-                    xs.append(x)
-                    ts.append(t)
-                x = torch.from_numpy(np.stack(xs)).contiguous(memory_format=torch.channels_last)
-                t = torch.from_numpy(np.stack(ts))
-                with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
-                    loss = model.loss(x, [t[:, k : k + 1] for k in range(4)])
-                opt.zero_grad()
-                loss.backward()
-                opt.step()
-                losses.append(loss.item())  # float(loss) warns about requires_grad; the same value
-                if b // batch_size % 25 == 0:
-                    sys.stderr.write(f"\repoch {epoch}: {b + len(xs)}/{len(order)} loss {np.mean(losses[-25:]):.4f}   ")
-                    sys.stderr.flush()
-                if stop.requested and not checkpoint:
-                    raise KeyboardInterrupt
-                done = b + len(xs)
-                if checkpoint and done < len(order) and (
-                        stop.requested or time.perf_counter() - last_save > checkpoint_minutes * 60):
-                    with stop.saving():
-                        save(epoch, done, order, losses)
-                    last_save = time.perf_counter()
-                    if stop.requested:
-                        raise stopped(epoch, done)
-            first_image = 0
-            sched.step()
-            val = evaluate(model, val_set, config)
-            elapsed = spent + (time.perf_counter() - t_start) / 60
-            history.append({"epoch": epoch, "loss": float(np.mean(losses)), "val_accuracy": val["accuracy"], "minutes": elapsed})
-            sys.stderr.write("\n")
-            acc = "n/a" if val["accuracy"] is None else f"{val['accuracy']:.3f}"
-            log(f"epoch {epoch}: loss {np.mean(losses):.4f}, validation accuracy {acc} "
-                f"({val['images']} images), {elapsed:.1f} min")
-            if val["accuracy"] is not None and val["accuracy"] > best["accuracy"]:
-                best = {"accuracy": val["accuracy"], "epoch": epoch, "state": {k: v.clone() for k, v in model.state_dict().items()}}
-                if out_path:
-                    save_model(model, out_path, {"epoch": epoch, "validation_accuracy": val["accuracy"]})
-            order = None
-            why = early_stop(epoch, epochs, elapsed, max_minutes, stop_after)
-            if why:
-                log(why)
-                break
-            if checkpoint and epoch < epochs:
-                with stop.saving():
-                    save(epoch + 1, 0, None, [])
-                last_save = time.perf_counter()
-            if stop.requested:
-                if not checkpoint:
-                    raise KeyboardInterrupt
-                if epoch < epochs:
-                    raise stopped(epoch + 1, 0)
-        if checkpoint and not finished:  # the training is done: a stop in the evaluation after it keeps it
-            finished = True
-            with stop.saving():
-                save(len(history) + 1, 0, None, [])
-        if stop.requested:
-            if not checkpoint:
-                raise KeyboardInterrupt
-            sys.stderr.write("\n")
-            raise Interrupted(f"interrupted ({stop.requested}): the training is finished and saved in {checkpoint}; "
-                              "the same command with --resume goes on to the held-out evaluation")
+    loop.run(step, lambda: evaluate(model, val_set, config), record)
+    best, history, env, resumed = loop.best, loop.history, loop.environment, loop.resumed
     if "state" in best:
         model.load_state_dict(best["state"])
     model = model.to(memory_format=torch.contiguous_format)  # as load_model gives it: the same scores

@@ -22,8 +22,6 @@ the shipped networks use F = 0. Depth encoding: missing pixels (0) become FAR;
 from __future__ import annotations
 
 import json
-import sys
-import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
@@ -32,7 +30,7 @@ import torch
 from torch import nn
 
 from drake_grasp.core.errors import WeightsError
-from drake_grasp.core.training import check_stop_after, early_stop
+from drake_grasp.core.training import check_stop_after
 from drake_grasp.core.weights import check_pairing, pairing
 from drake_grasp.visuomotor.dataset import CostToGoData
 
@@ -337,7 +335,7 @@ def train(data, epochs: int = 10, batch_size: int = 256, lr: float = 3e-4, seed:
     after that epoch of the `epochs`-long schedule (what a max_minutes budget did, repeated on any
     machine).
 
-    checkpoint: a file where the run's whole state (weights, optimiser, schedule, random state, the
+    checkpoint (core.training.EpochLoop, the loop both trainers run): a file where the run's whole state (weights, optimiser, schedule, random state, the
     epoch's order and position, losses, history, best epoch) is written every `checkpoint_minutes`,
     after each epoch, and when SIGINT or SIGTERM stops the run at the next step (core.store.Interrupted
     then says where it is); resume: go on from that file (ValueError where it is missing, damaged or
@@ -345,9 +343,7 @@ def train(data, epochs: int = 10, batch_size: int = 256, lr: float = 3e-4, seed:
     the weights and history of one never stopped (elsewhere: the same run up to rounding; each
     sitting's core.training.environment is recorded, and a change is said in one line). `folders`:
     what else identifies the run (how its data folders were made), recorded in the checkpoint."""
-    from drake_grasp.core.store import Interrupted
-    from drake_grasp.core.training import (StopRequest, environment, load_checkpoint, rng_state, save_checkpoint,
-                                           set_rng_state)
+    from drake_grasp.core.training import EpochLoop
 
     check_stop_after(stop_after, epochs)
     train_set, val = training_sets(data, extra)
@@ -360,9 +356,7 @@ def train(data, epochs: int = 10, batch_size: int = 256, lr: float = 3e-4, seed:
     run = training_run(model.config, epochs=epochs, batch_size=batch_size, lr=lr, seed=seed, device=device,
                        train_set=train_set, val_set=val, init=init, data=folders) if checkpoint else None
     # a checkpoint of another run, or none, is one line before the images are encoded
-    st = load_checkpoint(checkpoint, run, keys=("model", "optimizer", "scheduler", "rng", "epoch", "position",
-                                                "order", "losses", "history", "best", "resumed", "minutes",
-                                                "environment", "finished")) if resume else None
+    st = EpochLoop.load(checkpoint, run) if resume else None
     model.to(dev)
     opt = torch.optim.Adam(model.parameters(), lr=lr)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, max(epochs, 1))
@@ -371,112 +365,38 @@ def train(data, epochs: int = 10, batch_size: int = 256, lr: float = 3e-4, seed:
     Y = torch.from_numpy(train_set.cost.astype(np.float32))
     log(f"CostToGoNet: {count_parameters(model):,} parameters; {len(train_set)} training images "
         f"({Y.numel()} pairs), {len(val)} validation")
-    best, history = {"l1_m": float("inf"), "state": None, "epoch": None}, []
-    first_epoch, first_batch, order, losses, spent, resumed, finished = 1, 0, None, [], 0.0, [], False
-    env = environment()
+    loop = EpochLoop(model=model, optimizer=opt, scheduler=sched, rng=rng, run=run, checkpoint=checkpoint,
+                     epochs=epochs, examples=len(Y), batch_size=batch_size,
+                     best={"l1_m": float("inf"), "state": None, "epoch": None}, log=log, stop_after=stop_after,
+                     max_minutes=max_minutes, checkpoint_minutes=checkpoint_minutes, progress_every=20,
+                     progress=lambda losses: f"L1 {np.mean(losses) * 100:.2f} cm")
     if st is not None:
-        model.load_state_dict(st["model"])
-        opt.load_state_dict(st["optimizer"])
-        sched.load_state_dict(st["scheduler"])
-        set_rng_state(st["rng"], rng)
-        first_epoch, first_batch, spent = st["epoch"], st["position"], st["minutes"]
-        order = st["order"]
-        losses, history, best, finished = list(st["losses"]), st["history"], st["best"], bool(st["finished"])
-        before = st["resumed"][-1]["environment"] if st["resumed"] else st["environment"]
-        resumed = st["resumed"] + [{"epoch": first_epoch, "image": first_batch, "minutes": spent, "environment": env}]
-        env = st["environment"]  # the first sitting's
-        log(f"resuming from {checkpoint}: " + ("training finished, " if finished else
-            f"epoch {first_epoch}, {first_batch} of {len(Y)} images done, ") + f"{spent:.1f} min trained before")
-        if before != resumed[-1]["environment"]:
-            log(f"note: the last sitting ran on {before}, this one on {resumed[-1]['environment']}: the weights "
-                "equal an unstopped run's up to rounding, not to the bit")
-        if stop_after is not None and not finished and stop_after < first_epoch:
-            if stop_after == first_epoch - 1 and first_batch == 0:  # what --stop-after would have ended
-                finished = True
-                log(f"stopping after epoch {stop_after} of the {epochs}-epoch schedule (--stop-after)")
-            else:
-                raise ValueError(f"--stop-after {stop_after}: the checkpoint {checkpoint} is past it (epoch "
-                                 f"{first_epoch}, {first_batch} images done)")
+        loop.resume(st)
 
-    def save(epoch, position, order, losses):
-        save_checkpoint(checkpoint, {
-            "run": json.loads(json.dumps(run, sort_keys=True)), "model": model.state_dict(),
-            "optimizer": opt.state_dict(), "scheduler": sched.state_dict(), "rng": rng_state(rng),
-            "epoch": epoch, "position": position, "order": order, "losses": list(losses), "history": history,
-            "best": best, "resumed": resumed, "environment": env, "finished": finished,
-            "minutes": spent + (time.perf_counter() - t0) / 60})
+    def step(epoch, i):
+        x = X[i].to(dev)
+        o = O[i].to(dev)
+        if rng.random() < 0.5:  # a mirror image with mirrored offsets has the same costs
+            x = torch.flip(x, dims=[3])
+            o[..., 0] = -o[..., 0]  # image u is the hand's x
+            o[..., 2] = -o[..., 2]  # θ -> -θ
+        loss = (model(x, o) - Y[i].to(dev)).abs().mean()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        return loss.item()
 
-    def stopped(epoch, position):
-        sys.stderr.write("\n")
-        return Interrupted(f"interrupted ({stop.requested}): epoch {epoch} of {epochs}, {position} of {len(Y)} "
-                           f"images done, saved in {checkpoint}; the same command with --resume goes on from there")
+    def record(epoch, losses, v, minutes):
+        loop.history.append({"epoch": epoch, "train_l1_m": float(np.mean(losses)), "val_l1_m": v["l1_m"],
+                             "minutes": minutes})
+        shown = "n/a" if v["l1_m"] is None else f"{v['l1_m'] * 100:.2f} cm"
+        log(f"epoch {epoch}: train L1 {np.mean(losses) * 100:.2f} cm, validation L1 {shown}, {minutes:.1f} min")
+        if v["l1_m"] is not None and v["l1_m"] < loop.best["l1_m"]:  # NaN never is: no best epoch
+            loop.best = {"l1_m": v["l1_m"], "state": {k: t.clone() for k, t in model.state_dict().items()},
+                         "epoch": epoch}
 
-    t0 = time.perf_counter()
-    last_save = t0
-    with StopRequest(checkpoint) as stop:
-        for epoch in range(first_epoch, epochs + 1 if not finished else first_epoch):
-            model.train()
-            if order is None:
-                order, losses = torch.from_numpy(rng.permutation(len(Y))), []
-            for b in range(first_batch, len(order), batch_size):
-                i = order[b : b + batch_size]
-                x = X[i].to(dev)
-                o = O[i].to(dev)
-                if rng.random() < 0.5:  # a mirror image with mirrored offsets has the same costs
-                    x = torch.flip(x, dims=[3])
-                    o[..., 0] = -o[..., 0]  # image u is the hand's x
-                    o[..., 2] = -o[..., 2]  # θ -> -θ
-                loss = (model(x, o) - Y[i].to(dev)).abs().mean()
-                opt.zero_grad()
-                loss.backward()
-                opt.step()
-                losses.append(loss.item())
-                if (b // batch_size) % 20 == 0:
-                    sys.stderr.write(f"\repoch {epoch}: {b}/{len(order)} L1 {np.mean(losses[-20:]) * 100:.2f} cm   ")
-                if stop.requested and not checkpoint:
-                    raise KeyboardInterrupt
-                done = b + len(i)
-                if checkpoint and done < len(order) and (
-                        stop.requested or time.perf_counter() - last_save > checkpoint_minutes * 60):
-                    with stop.saving():
-                        save(epoch, done, order, losses)
-                    last_save = time.perf_counter()
-                    if stop.requested:
-                        raise stopped(epoch, done)
-            first_batch = 0
-            sched.step()
-            v = evaluate(model, val)
-            el = spent + (time.perf_counter() - t0) / 60
-            history.append({"epoch": epoch, "train_l1_m": float(np.mean(losses)), "val_l1_m": v["l1_m"], "minutes": el})
-            sys.stderr.write("\n")
-            shown = "n/a" if v["l1_m"] is None else f"{v['l1_m'] * 100:.2f} cm"
-            log(f"epoch {epoch}: train L1 {np.mean(losses) * 100:.2f} cm, validation L1 {shown}, {el:.1f} min")
-            if v["l1_m"] is not None and v["l1_m"] < best["l1_m"]:  # NaN never is: no best epoch
-                best = {"l1_m": v["l1_m"], "state": {k: t.clone() for k, t in model.state_dict().items()}, "epoch": epoch}
-            order = None
-            why = early_stop(epoch, epochs, el, max_minutes, stop_after)
-            if why:
-                log(why)
-                break
-            if checkpoint and epoch < epochs:
-                with stop.saving():
-                    save(epoch + 1, 0, None, [])
-                last_save = time.perf_counter()
-            if stop.requested:
-                if not checkpoint:
-                    raise KeyboardInterrupt
-                if epoch < epochs:
-                    raise stopped(epoch + 1, 0)
-        if checkpoint and not finished:  # the training is done: a stop in what follows keeps it
-            finished = True
-            with stop.saving():
-                save(len(history) + 1, 0, None, [])
-        if stop.requested:
-            if not checkpoint:
-                raise KeyboardInterrupt
-            sys.stderr.write("\n")
-            raise Interrupted(f"interrupted ({stop.requested}): the training is finished and saved in {checkpoint}; "
-                              "the same command with --resume goes on to the held-out evaluation")
+    loop.run(step, lambda: evaluate(model, val), record)
+    best, history, env, resumed = loop.best, loop.history, loop.environment, loop.resumed
     if best["state"] is not None:  # else (no validation L1 to rank by) the last epoch's weights
         model.load_state_dict(best["state"])
     model.to("cpu")
