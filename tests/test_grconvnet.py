@@ -439,3 +439,23 @@ def test_eval_grconvnet_scores_both_metrics_with_progress_and_json(tmp_path, cap
     for label, n in (("image-wise, exact metric", 5), ("object-wise, exact metric", 1),
                      ("image-wise, reference metric", 5), ("object-wise, reference metric", 1)):
         assert f"{label}: {n}/{n} images\n" in cap.err
+
+
+def test_the_card_of_hold_labelled_training_says_its_labels_held():
+    """A --holds folder's labels are the grasps that held, and the card and the round's line say
+    so, naming the tables; a folder without hold tables keeps the clearance-only sentence."""
+    from drake_grasp.niryo.card import GROUND_TRUTH, ground_truth_of
+
+    holds = {"dir": "results/holds", "tables": 278, "sha256": "e1c8b8fea4965"}
+    text = ground_truth_of({"seed": 0, "scenes": 3500, "holds": holds})
+    assert text.startswith(GROUND_TRUTH) and "did not hold" in text and "results/holds, 278 tables, SHA-256 e1c8b8fe" in text
+    assert ground_truth_of({"seed": 0, "scenes": 3500}) == ground_truth_of(None) == GROUND_TRUTH
+
+
+def test_a_continued_round_records_the_labels_of_its_own_data(tmp_path):
+    from drake_grasp.niryo.train import continue_rounds
+
+    (tmp_path / "init.json").write_text(json.dumps({"training_rounds": [{"command": "first", "labels": "labels: old"}]}))
+    extra = {"command": "second", "history": [{"epoch": 1}], "best_epoch": 1, "ground_truth": "grasps that held"}
+    continue_rounds(extra, tmp_path / "init.json")
+    assert [r["labels"] for r in extra["training_rounds"]] == ["labels: old", "labels: grasps that held"]

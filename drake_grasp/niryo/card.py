@@ -16,6 +16,19 @@ GROUND_TRUTH = ("every antipodal grasp on the complete geometry (3000 surface sa
                 "fingers clear of the table and the other objects")
 
 
+def ground_truth_of(info: dict | None) -> str:
+    """The labels a GR-ConvNet folder was written with, from its dataset.json (`info`; None for a
+    folder without one), as the card says them: GROUND_TRUTH, and for `--holds` data that only the
+    grasps that held in the gripper-only test are kept (niryo.holds.HoldDrops), naming the tables."""
+    holds = (info or {}).get("holds")
+    if not holds:
+        return GROUND_TRUTH
+    return (f"{GROUND_TRUTH}, less every downward candidate that did not hold in its hold table (close, "
+            f"lift and the stability sweep in a gripper-only physics scene; {holds.get('dir')}, "
+            f"{holds.get('tables')} tables, SHA-256 {str(holds.get('sha256', ''))[:8]}...); a rectangle "
+            "executable along the viewing ray only is kept unchecked")
+
+
 def _out_of(command: str) -> str:
     """The --out folder a dataset command writes (the key a folder's lines are merged by)."""
     parts = command.split()

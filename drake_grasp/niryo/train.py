@@ -20,8 +20,8 @@ import numpy as np
 import torch
 
 from drake_grasp.core.training import check_stop_after, checkpoint_path, progress_line
-from drake_grasp.niryo.card import GROUND_TRUTH, write_grconvnet_card
-from drake_grasp.niryo.dataset import data_command, find_samples, image_wise_split, object_wise_split
+from drake_grasp.niryo.card import GROUND_TRUTH, ground_truth_of, write_grconvnet_card
+from drake_grasp.niryo.dataset import data_command, dataset_info, find_samples, image_wise_split, object_wise_split
 from drake_grasp.niryo.grconvnet import GRConvNet, GRConvNetConfig, count_parameters, load_model, save_model
 from drake_grasp.niryo.rectangles import cornell_correct
 from drake_grasp.niryo.reference_metric import evaluate_reference
@@ -268,7 +268,8 @@ def continue_rounds(extra: dict, init_json: Path) -> None:
     extra["history"] = prev.get("history", []) + hist
     extra["best_epoch"] = f"{r}.{extra['best_epoch']}"
     extra["epochs_run"] = len(extra["history"])
-    extra["training_rounds"] = rounds + [{"command": extra["command"], "labels": f"labels: {GROUND_TRUTH}",
+    extra["training_rounds"] = rounds + [{"command": extra["command"],
+                                          "labels": f"labels: {extra.get('ground_truth', GROUND_TRUTH)}",
                                           **({"precision": extra["precision"]} if "precision" in extra else {}),
                                           "data_command": extra.get("data_command"),
                                           "extra_data": extra.get("extra_data", [])}]
@@ -317,6 +318,7 @@ def train_and_save(data, out, config: GRConvNetConfig, *, epochs: int, batch_siz
     extra = {
         "data": str(data),
         "data_command": data_command(data),  # how --data was generated (None: not recorded there)
+        "ground_truth": ground_truth_of(dataset_info(data)),  # its labels (from grasps that held, with --holds)
         "extra_data": added,
         "seed": seed,
         "image_wise_accuracy": res_img["accuracy"],
