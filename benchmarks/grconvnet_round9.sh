@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # Round 9 of GR-ConvNet (docs/studies/grconvnet_training.md, "Round 9" and its amendment), every
 # step in the pre-declared order, each going on from where an earlier call stopped:
-#   0. the four training folders (data/ is local: a fresh machine starts them again; each command
-#      is deterministic in its seed, so a rerun makes the same scenes);
+#   0. the four training folders, while the training is not finished (data/ is local: a fresh
+#      machine starts them again; each command is deterministic in its seed, so a rerun makes the
+#      same scenes);
 #   1. the training (float32, resumed from runs/grc9/round9.pt.resume while one is there);
 #   2. the test set test4, made only once round 9 is trained;
 #   3. round 5 (the shipped weights) and round 9 on test4, once each, both metrics;
@@ -33,22 +34,27 @@ run() {
 mkdir -p runs/grc9
 W9=runs/grc9/round9.pt
 
-# a folder is complete when every scene has its camera.json (written last, so it marks a whole sample)
-for spec in grconvnet_h:3500:0 grconvnet_h_s3:2000:3 grconvnet_h_s4:1500:4 grconvnet_h_fresh:300:1; do
-    IFS=: read -r name scenes seed <<< "$spec"
-    if [ "$(find "data/$name" -name 'pcd*camera.json' 2>/dev/null | wc -l)" -lt "$scenes" ]; then
-        run "$DG" dataset grconvnet --out "data/$name" --scenes "$scenes" --seed "$seed" --holds results/holds \
-            --workers 2 --json >> runs/grc9/data.log
-    fi
-done
-echo "round 9's data complete"
+# the data only while the training is not finished (its weights' JSON, kept on main, has the held-out
+# figures once it is); a folder is complete when every scene has its camera.json (written last, so it
+# marks a whole sample)
+trained() { [ ! -e "$W9.resume" ] && grep -q '"image_wise_accuracy"' "${W9%.pt}.json" 2>/dev/null; }
+if ! trained; then
+    for spec in grconvnet_h:3500:0 grconvnet_h_s3:2000:3 grconvnet_h_s4:1500:4 grconvnet_h_fresh:300:1; do
+        IFS=: read -r name scenes seed <<< "$spec"
+        if [ "$(find "data/$name" -name 'pcd*camera.json' 2>/dev/null | wc -l)" -lt "$scenes" ]; then
+            run "$DG" dataset grconvnet --out "data/$name" --scenes "$scenes" --seed "$seed" --holds results/holds \
+                --workers 2 --json >> runs/grc9/data.log
+        fi
+    done
+    echo "round 9's data complete"
+fi
 
 train=("$DG" train grconvnet --data data/grconvnet_h --extra-data data/grconvnet_h_s3
        --extra-data data/grconvnet_h_s4 --extra-data data/grconvnet_h_fresh
        --init models/grconvnet_c16_rgbd.pt --out "$W9" --epochs 5 --lr 5e-4 --fp32 --json)
 if [ -e "$W9.resume" ]; then
     run "${train[@]}" --resume >> runs/grc9/train.log
-elif ! grep -q '"image_wise_accuracy"' "${W9%.pt}.json" 2>/dev/null; then
+elif ! trained; then
     run "${train[@]}" >> runs/grc9/train.log
 fi
 echo "round 9 trained: $W9"
