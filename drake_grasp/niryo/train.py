@@ -157,15 +157,12 @@ def train(
     (same config). stop_after: end after that epoch of the `epochs`-long schedule
     (core.training.check_stop_after).
 
-    checkpoint (core.training.EpochLoop, the loop both trainers run): a file where the run's whole state (weights, optimiser, schedule, random state, the
-    epoch's order and position, history, best epoch) is written every `checkpoint_minutes`, after
-    each epoch, and when SIGINT or SIGTERM stops the run at the next step (core.store.Interrupted
-    then says where it is); resume: go on from that file. A run stopped and resumed any number of
-    times on the same machine, torch and thread count ends with the weights and history of one never
-    stopped (elsewhere: the same run up to rounding; each sitting's core.training.environment is
-    recorded, and a change is said in one line). The finished training is saved too, so a stop
-    during the held-out evaluation that follows loses no epoch. data: what else identifies the run
-    (its folders), recorded in the checkpoint."""
+    checkpoint, resume, checkpoint_minutes: the run's checkpoint file, written every
+    `checkpoint_minutes`, after each epoch and on SIGINT/SIGTERM, and whether to go on from it
+    (core.training.EpochLoop, the loop both trainers run: a resumed run ends with an unstopped
+    one's weights and history). The finished training is saved too, so a stop during the held-out
+    evaluation that follows loses no epoch. data: what else identifies the run (its folders),
+    recorded in the checkpoint."""
     from drake_grasp.core.training import EpochLoop
 
     check_stop_after(stop_after, epochs)

@@ -335,20 +335,16 @@ def train(data, epochs: int = 10, batch_size: int = 256, lr: float = 3e-4, seed:
     after that epoch of the `epochs`-long schedule (what a max_minutes budget did, repeated on any
     machine).
 
-    checkpoint (core.training.EpochLoop, the loop both trainers run): a file where the run's whole state (weights, optimiser, schedule, random state, the
-    epoch's order and position, losses, history, best epoch) is written every `checkpoint_minutes`,
-    after each epoch, and when SIGINT or SIGTERM stops the run at the next step (core.store.Interrupted
-    then says where it is); resume: go on from that file (ValueError where it is missing, damaged or
-    another run's). A run stopped and resumed on the same machine, torch and thread count ends with
-    the weights and history of one never stopped (elsewhere: the same run up to rounding; each
-    sitting's core.training.environment is recorded, and a change is said in one line). `folders`:
-    what else identifies the run (how its data folders were made), recorded in the checkpoint."""
+    checkpoint, resume, checkpoint_minutes: the run's checkpoint file, written every
+    `checkpoint_minutes`, after each epoch and on SIGINT/SIGTERM, and whether to go on from it
+    (core.training.EpochLoop, the loop both trainers run: a resumed run ends with an unstopped
+    one's weights and history; ValueError where the file is missing, damaged or another run's).
+    `folders`: what else identifies the run (how its data folders were made), recorded in the
+    checkpoint."""
     from drake_grasp.core.training import EpochLoop
 
     check_stop_after(stop_after, epochs)
     train_set, val = training_sets(data, extra)
-    if resume and not checkpoint:
-        raise ValueError("resume=True needs the checkpoint to go on from")
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
     model = _initial_model(config, init)
