@@ -15,22 +15,8 @@
 set -euo pipefail
 DG=${DG:-.venv/bin/drake-grasp}
 
-# Each step runs as a child that SIGTERM/SIGINT to this script is passed on to (as SIGTERM), so
-# `kill -TERM <script pid>` stops the step in flight the way it stops the command alone (bash
-# would otherwise wait for the child, and a nohup'd job ignores SIGINT).
-child=
-trap '[ -n "$child" ] && kill -TERM "$child" 2>/dev/null' TERM INT
-run() {
-    "$@" &
-    child=$!
-    local rc
-    while :; do
-        wait "$child" && rc=0 || rc=$?
-        kill -0 "$child" 2>/dev/null || break  # still running: the wait was cut by the trap
-    done
-    child=
-    return "$rc"
-}
+# run CMD...: one step, stopped with the script (steps.sh)
+source "$(dirname "$0")/steps.sh"
 mkdir -p runs/grc9
 W9=runs/grc9/round9.pt
 

@@ -15,20 +15,8 @@ set -euo pipefail
 DG=${DG:-.venv/bin/drake-grasp}
 PY=${PY:-.venv/bin/python}
 
-# each step a child that SIGTERM/SIGINT to this script is passed on to (as in grconvnet_round9.sh)
-child=
-trap '[ -n "$child" ] && kill -TERM "$child" 2>/dev/null' TERM INT
-run() {
-    "$@" &
-    child=$!
-    local rc
-    while :; do
-        wait "$child" && rc=0 || rc=$?
-        kill -0 "$child" 2>/dev/null || break
-    done
-    child=
-    return "$rc"
-}
+# run CMD...: one step, stopped with the script (steps.sh)
+source "$(dirname "$0")/steps.sh"
 mkdir -p runs/vm4
 W=runs/vm4/costtogo_m2h3.pt
 PAIR=(models/costtogo_holds.pt "$W")
