@@ -28,7 +28,7 @@ from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
 from drake_grasp.core import assets
 from drake_grasp.core.camera import CameraModel, polygon_window, valid_depth
 from drake_grasp.core.station import marker_pose
-from drake_grasp.core.triggers import run_once_when_triggered
+from drake_grasp.core.triggers import declare_result_state
 
 MIN_PLANE_PIXELS = 60
 
@@ -232,14 +232,8 @@ class ArucoCalibrator(LeafSystem):
         self._depth = self.DeclareAbstractInputPort(
             "depth_image", AbstractValue.Make(ImageDepth32F(camera.width, camera.height))
         )
-        self._state = self.DeclareAbstractState(
-            AbstractValue.Make(CalibrationResult(False, "not calibrated yet", ran=False)))
-        if period:
-            self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._update)
-        self._trigger = None
-        if triggered:
-            self._trigger = self.DeclareVectorInputPort("trigger", 1)
-            self.DeclarePeriodicUnrestrictedUpdateEvent(trigger_period, 0.0, self._triggered_update)
+        self._state, _ = declare_result_state(self, CalibrationResult(False, "not calibrated yet", ran=False),
+                                              self._compute, period, triggered, trigger_period)
         st = {self.all_state_ticket()}
         self.DeclareVectorOutputPort("state", 1, self._calc_state, prerequisites_of_calc=st)
         self.DeclareAbstractOutputPort("X_WC", lambda: AbstractValue.Make(RigidTransform()), self._calc_X,
@@ -255,12 +249,6 @@ class ArucoCalibrator(LeafSystem):
         if not result.found and self._stored is not None:
             return stored_result(self._stored, self._camera, self._p_ws, result.reason)
         return result
-
-    def _update(self, context, state):
-        state.get_mutable_abstract_state(int(self._state)).set_value(self._compute(context))
-
-    def _triggered_update(self, context, state):
-        run_once_when_triggered(context, state, int(self._state), self._trigger, self._compute)
 
     def _calc_state(self, context, output):
         r = self._result(context)

@@ -37,7 +37,7 @@ from drake_grasp.niryo.preprocess import crop_transform, decode, invert_affine, 
 from drake_grasp.niryo.runtime import InferenceConfig, runtime_model
 from drake_grasp.niryo.view import DEFAULT_VIEW, ViewConfig, fit_view
 from drake_grasp.core.camera import CameraModel, polygon_window, valid_depth
-from drake_grasp.core.triggers import run_once_when_triggered
+from drake_grasp.core.triggers import declare_result_state
 
 from drake_grasp.core.paths import DEFAULT_GRCONVNET as DEFAULT_WEIGHTS
 GRASP_DEPTH = 0.015  # how far past the nearest surface the TCP goes (m)
@@ -250,13 +250,7 @@ class DetectionStage(LeafSystem):
         self._rgb = self.DeclareAbstractInputPort("rgb_image", AbstractValue.Make(ImageRgba8U(camera.width, camera.height)))
         self._depth = self.DeclareAbstractInputPort("depth_image", AbstractValue.Make(ImageDepth32F(camera.width, camera.height)))
         self._center = self.DeclareVectorInputPort("workspace_center_px", 2)
-        self._state = self.DeclareAbstractState(AbstractValue.Make(Detection()))
-        if period:
-            self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._update)
-        self._trigger = None
-        if triggered:
-            self._trigger = self.DeclareVectorInputPort("trigger", 1)
-            self.DeclarePeriodicUnrestrictedUpdateEvent(trigger_period, 0.0, self._triggered_update)
+        self._state, _ = declare_result_state(self, Detection(), self._compute, period, triggered, trigger_period)
         st = {self.all_state_ticket()}
         self.DeclareVectorOutputPort("state", 1, self._calc_state, prerequisites_of_calc=st)
         self.DeclareAbstractOutputPort("grasps", lambda: AbstractValue.Make([]), self._calc_grasps,
@@ -265,12 +259,6 @@ class DetectionStage(LeafSystem):
 
     def _compute(self, context) -> Detection:
         raise NotImplementedError
-
-    def _update(self, context, state):
-        state.get_mutable_abstract_state(int(self._state)).set_value(self._compute(context))
-
-    def _triggered_update(self, context, state):
-        run_once_when_triggered(context, state, int(self._state), self._trigger, self._compute)
 
     def _calc_state(self, context, output):
         d = context.get_abstract_state(int(self._state)).get_value()
