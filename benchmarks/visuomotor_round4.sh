@@ -50,12 +50,20 @@ for name in m2h2 m2h3; do
     fi
 done
 
+# the store is kept on main as a snapshot after each row (runs/vm4/rows.sqlite, sqlite's backup:
+# whole transactions only); a fresh machine starts from it
+STORE=runs/visuomotor_m2h3/results.sqlite
+snapshot() { "$PY" -c "import sqlite3, sys; s = sqlite3.connect(sys.argv[1]); d = sqlite3.connect(sys.argv[2]); s.backup(d); d.close()" "$STORE" runs/vm4/rows.sqlite.tmp && mv runs/vm4/rows.sqlite.tmp runs/vm4/rows.sqlite; }
+if [ ! -e "$STORE" ] && [ -e runs/vm4/rows.sqlite ]; then
+    mkdir -p runs/visuomotor_m2h3 && cp runs/vm4/rows.sqlite "$STORE"
+fi
 i=0
 for row in clutter:on clutter:off clutter-moving:on clutter-moving:off single:on single:off; do
     IFS=: read -r scenario noise <<< "$row"
     run "$PY" -m drake_grasp.visuomotor.protocol --trials 400 --methods ctr --scenarios "$scenario" --noise "$noise" \
         --weights "${PAIR[@]}" --workers 2 --out runs/visuomotor_m2h3 >> runs/vm4/rows.log
-    echo "row done: $scenario, noise $noise"
+    snapshot
+    echo "row done: $scenario, noise $noise (snapshot runs/vm4/rows.sqlite)"
     i=$((i + 1))
     if [ $i = 3 ] && ! "$PY" benchmarks/visuomotor_round4_judge.py --futility; then
         echo "futility stop: the round has failed (docs/studies/dagger.md, Round 4)"

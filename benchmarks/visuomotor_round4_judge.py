@@ -44,14 +44,14 @@ def outcomes(db: Path) -> dict[str, dict[int, bool]]:
 
 
 def judge(new: dict, ref: dict) -> dict:
-    rows = []
+    rows = []  # "default": the default pair's successes on the trials the new pair has run
     for row in ROWS:
         x, y = ref.get(row, {}), new.get(row, {})
         done = len(y) == TRIALS and set(y) == set(x)
         both = sorted(set(x) & set(y))
         won = sum(y[t] and not x[t] for t in both)
         lost = sum(x[t] and not y[t] for t in both)
-        rows.append({"row": row, "trials": len(y), "complete": done, "default": sum(x.values()),
+        rows.append({"row": row, "trials": len(y), "complete": done, "default": sum(x[t] for t in both),
                      "new": sum(y.values()), "won": won, "lost": lost, "p": round(sign_test(won, lost), 3),
                      "target_met": done and sum(y.values()) >= TARGET})
     first3 = rows[:3]
