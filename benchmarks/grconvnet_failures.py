@@ -72,7 +72,16 @@ def dihedral_outputs(model, x: np.ndarray, views: int, angle_from_input: bool = 
     return maps
 
 
-def analyse(model, samples, label: str, views: int = 1, angle_from_input: bool = False) -> dict:
+def coherence_ranked(outputs):
+    """The maps with quality multiplied by the length of the angle vector (cos 2θ, sin 2θ), which
+    shrinks where the network's angle is torn between two: peaks ranked by quality and angle
+    certainty together. An inference-time experiment, not the library's decoder."""
+    q, c, s_, w = [o.numpy() if torch.is_tensor(o) else o for o in outputs]
+    return [q * np.sqrt(c * c + s_ * s_), c, s_, w]
+
+
+def analyse(model, samples, label: str, views: int = 1, angle_from_input: bool = False,
+            coherence: bool = False) -> dict:
     model.eval()
     top1 = top5 = n = 0
     kinds: Counter = Counter()
@@ -85,6 +94,8 @@ def analyse(model, samples, label: str, views: int = 1, angle_from_input: bool =
             if not rects:
                 continue
             outputs = model(torch.from_numpy(x)[None]) if views == 1 else dihedral_outputs(model, x, views, angle_from_input)
+            if coherence:
+                outputs = coherence_ranked(outputs)
             preds, _ = decode(outputs, model.config, n=5)
             n += 1
             obj = (s.meta.get("objects") or ["?"])[0].split("@")[0]
@@ -122,6 +133,8 @@ def main(argv=None) -> int:
                     help="average the maps over this many quarter turns (8: and mirror images) of the input")
     ap.add_argument("--angle-from-input", action="store_true",
                     help="with --views: average quality and width only, the angle from the input as it is")
+    ap.add_argument("--coherence", action="store_true",
+                    help="rank peaks by quality x the length of the angle vector (coherence_ranked)")
     ap.add_argument("--json")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
@@ -134,8 +147,9 @@ def main(argv=None) -> int:
         _, seen, unseen = grconvnet_sets(args.data, args.seed, args.val_fraction)
     out = {"weights": args.weights, "data": args.data, "all": args.all, "views": args.views,
            "angle_from_input": args.angle_from_input,
-           "image_wise": analyse(model, seen, "image-wise", args.views, args.angle_from_input),
-           "object_wise": analyse(model, unseen, "object-wise", args.views, args.angle_from_input)}
+           "coherence": args.coherence,
+           "image_wise": analyse(model, seen, "image-wise", args.views, args.angle_from_input, args.coherence),
+           "object_wise": analyse(model, unseen, "object-wise", args.views, args.angle_from_input, args.coherence)}
     for split in ("image_wise", "object_wise"):
         r = out[split]
         if r["images"]:
