@@ -12,7 +12,8 @@ Counts by object (a scene's first object, scale dropped). It measures, decides n
     python benchmarks/grconvnet_failures.py --data data/grconvnet_h [--weights W] [--all] [--views 4] [--json F]
 
 --views 4 / 8: the maps averaged over quarter turns (and mirror images) of the input first (an
-inference-time experiment, dihedral_outputs).
+inference-time experiment, dihedral_outputs); --rotation-check N: the sign rules it assumes,
+checked on the network's own maps of N images.
 """
 
 from __future__ import annotations
@@ -27,11 +28,11 @@ import numpy as np
 import torch
 
 from drake_grasp.core.paths import DEFAULT_GRCONVNET
-from drake_grasp.niryo.dataset import find_samples
+from drake_grasp.core.training import progress_line
 from drake_grasp.niryo.grconvnet import load_model
 from drake_grasp.niryo.preprocess import decode
 from drake_grasp.niryo.rectangles import ANGLE_THRESHOLD, angle_difference, cornell_correct
-from drake_grasp.niryo.train import example, grconvnet_sets, prepare
+from drake_grasp.niryo.train import evaluation_sets, example, prepare
 
 NEAR_PX = 10.0
 
@@ -70,6 +71,31 @@ def dihedral_outputs(model, x: np.ndarray, views: int, angle_from_input: bool = 
     if angle_from_input:  # the angle (cos, sin) of the input as it is; quality and width averaged
         maps[1:3] = [o.numpy() for o in model(torch.from_numpy(x)[None])[1:3]]
     return maps
+
+
+def rotation_check(model, samples, images: int) -> list[dict]:
+    """What dihedral_outputs assumes, on the network itself: for each of the first `images`
+    samples, the correlation over the pixels where quality > 0.3 between the input's cos 2θ and
+    sin 2θ maps and those of the input turned a quarter (turned back), and of its mirror image
+    (mirrored back). A quarter turn should negate both (negative correlations), a mirror image sin
+    only."""
+    rows = []
+    with torch.no_grad():
+        for s in samples[:images]:
+            x, _, _ = example(prepare(s), model.config)
+
+            def maps(xi):
+                return [o.numpy()[0, 0] for o in model(torch.from_numpy(np.ascontiguousarray(xi))[None])]
+
+            q, c, s_, _ = maps(x)
+            _, cr, sr, _ = maps(np.rot90(x, 1, axes=(1, 2)))
+            _, cf, sf, _ = maps(x[:, :, ::-1])
+            m = q > 0.3
+            corr = lambda a, b: round(float(np.corrcoef(a[m], b[m])[0, 1]), 2)  # noqa: E731
+            rows.append({"image": s.name, "pixels": int(m.sum()),
+                         "quarter_turn": {"cos": corr(c, np.rot90(cr, -1)), "sin": corr(s_, np.rot90(sr, -1))},
+                         "mirror": {"cos": corr(c, cf[:, ::-1]), "sin": corr(s_, sf[:, ::-1])}})
+    return rows
 
 
 def coherence_ranked(outputs):
@@ -113,8 +139,7 @@ def analyse(model, samples, label: str, views: int = 1, angle_from_input: bool =
                     if off is not None:
                         angle_off.append(off)
                     distances.append(min(math.hypot(g.x - preds[0].x, g.y - preds[0].y) for g in rects))
-            if k % 50 == 0:
-                print(f"{label}: {k}/{len(samples)}", file=sys.stderr, flush=True)
+            progress_line(label, k, len(samples))
     return {"images": n, "top1": top1, "top5": top5, "misses": dict(kinds),
             "miss_centre_distance_px_median": float(np.median(distances)) if distances else None,
             "angle_miss_degrees": sorted(round(a, 1) for a in angle_off),
@@ -135,16 +160,17 @@ def main(argv=None) -> int:
                     help="with --views: average quality and width only, the angle from the input as it is")
     ap.add_argument("--coherence", action="store_true",
                     help="rank peaks by quality x the length of the angle vector (coherence_ranked)")
+    ap.add_argument("--rotation-check", type=int, metavar="N",
+                    help="only print rotation_check on the first N image-wise test images")
     ap.add_argument("--json")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
     model = load_model(args.weights)
-    if args.all:
-        samples = find_samples(args.data)
-        seen = [s for s in samples if s.meta.get("split", "seen") == "seen"]
-        unseen = [s for s in samples if s.meta.get("split") == "unseen"]
-    else:
-        _, seen, unseen = grconvnet_sets(args.data, args.seed, args.val_fraction)
+    seen, unseen = evaluation_sets(args.data, all_test=args.all, seed=args.seed, val_fraction=args.val_fraction)
+    if args.rotation_check:
+        for row in rotation_check(model, seen, args.rotation_check):
+            print(json.dumps(row))
+        return 0
     out = {"weights": args.weights, "data": args.data, "all": args.all, "views": args.views,
            "angle_from_input": args.angle_from_input,
            "coherence": args.coherence,

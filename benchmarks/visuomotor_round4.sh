@@ -65,9 +65,13 @@ for row in clutter:on clutter:off clutter-moving:on clutter-moving:off single:on
     snapshot
     echo "row done: $scenario, noise $noise (snapshot runs/vm4/rows.sqlite)"
     i=$((i + 1))
-    if [ $i = 3 ] && ! "$PY" benchmarks/visuomotor_round4_judge.py --futility; then
-        echo "futility stop: the round has failed (docs/studies/dagger.md, Round 4)"
-        exit 0
+    if [ $i = 3 ]; then  # the judge exits 3 where the futility stop applies, 2 on an error
+        rc=0; "$PY" benchmarks/visuomotor_round4_judge.py --futility || rc=$?
+        if [ $rc = 3 ]; then
+            echo "futility stop: the round has failed (docs/studies/dagger.md, Round 4)"
+            exit 0
+        fi
+        [ $rc = 0 ] || exit "$rc"
     fi
 done
 "$PY" benchmarks/visuomotor_round4_judge.py --json runs/vm4/judgement.json

@@ -4,8 +4,9 @@ becomes the default if, over the six CTR rows (400 trials each, seed 0), it succ
 than the default pair's store (results/visuomotor_holds) and no row is lower by more than 4 trials.
 Futility stop: once the first three rows (clutter with noise, clutter, clutter-moving with noise)
 are run, a total there below the default pair's ends the round. Prints every row run so far beside
-the default pair's, scene by scene (won / lost, exact sign test), the issue's target (388 a row)
-and the verdict; --json writes them as one object.
+the default pair's, scene by scene (won / lost, exact sign test), the issue's target (388 a row),
+each row's failures (kinds, their median final distance, the share of trials within 1 cm of a
+true grasp) and the verdict; --json writes them as one object.
 
     python benchmarks/visuomotor_round4_judge.py [--json runs/vm4/judgement.json]
     python benchmarks/visuomotor_round4_judge.py --futility   # exit 3 once the round has failed
@@ -16,7 +17,10 @@ Exit status with --futility: 0 go on, 3 the futility stop applies (the script st
 import argparse
 import json
 import sys
+from collections import Counter
 from pathlib import Path
+
+import numpy as np
 
 from drake_grasp.core.stats import sign_test
 from drake_grasp.core.store import ResultsStore
@@ -28,19 +32,31 @@ TARGET = 388  # issue 33: 97 % of 400
 MAX_ROW_DROP = 4
 
 
-def outcomes(db: Path) -> dict[str, dict[int, bool]]:
-    """Every finished CTR row's outcomes by trial (error records are not outcomes)."""
+def stored_rows(db: Path) -> dict[str, list[dict]]:
+    """Every stored CTR row's trial records (error records are not outcomes)."""
     if not db.exists():
         return {}
     store = ResultsStore(db, readonly=True)
-    out = {}
-    for row in ROWS:
-        campaign = f"visuomotor/{row}"
-        if campaign in set(store.campaigns(with_trials=True)):
-            out[row] = {int(r["trial"]): bool(r["success"]) for r in store.records(campaign)
-                        if not str(r.get("failure", "")).startswith("error")}
+    stored = set(store.campaigns(with_trials=True))
+    out = {row: [r for r in store.records(f"visuomotor/{row}") if not str(r.get("failure", "")).startswith("error")]
+           for row in ROWS if f"visuomotor/{row}" in stored}
     store.close()
     return out
+
+
+def outcomes(rows: dict[str, list[dict]]) -> dict[str, dict[int, bool]]:
+    return {row: {int(r["trial"]): bool(r["success"]) for r in records} for row, records in rows.items()}
+
+
+def failures(records: list[dict]) -> dict:
+    """A row's failures by kind, their median final distance to the closest true grasp, and the
+    share of all its trials that ended within 1 cm of one."""
+    failed = [r for r in records if not r["success"]]
+    dist = [r["final_distance_m"] for r in failed if r.get("final_distance_m") is not None]
+    every = [r["final_distance_m"] for r in records if r.get("final_distance_m") is not None]
+    return {"kinds": dict(Counter(r.get("failure") for r in failed)),
+            "median_final_distance_m": float(np.median(dist)) if dist else None,
+            "within_1cm": float(np.mean(np.asarray(every) < 0.01)) if every else None}
 
 
 def judge(new: dict, ref: dict) -> dict:
@@ -76,17 +92,29 @@ def main(argv=None) -> int:
     ap.add_argument("--futility", action="store_true", help="exit 3 if the futility stop applies")
     ap.add_argument("--json", help="write the figures and the verdict here")
     args = ap.parse_args(argv)
-    ref = outcomes(Path(args.default_store))
-    if len(ref) != len(ROWS):
+    ref_rows, new_rows = stored_rows(Path(args.default_store)), stored_rows(Path(args.store))
+    if len(ref_rows) != len(ROWS):
         print(f"error: {args.default_store}: lacks some of the six CTR rows", file=sys.stderr)
         return 2
-    j = judge(outcomes(Path(args.store)), ref)
+    j = judge(outcomes(new_rows), outcomes(ref_rows))
+    for r in j["rows"]:
+        if r["trials"]:
+            r["failures_default"], r["failures_new"] = failures(ref_rows[r["row"]]), failures(new_rows[r["row"]])
     print("| row (CTR) | trials | default pair | with m2h3 | won / lost (p) | >= 388 |")
     print("|---|---|---|---|---|---|")
     for r in j["rows"]:
         if r["trials"]:
             print(f"| {r['row']} | {r['trials']} | {r['default']} | {r['new']} | {r['won']} / {r['lost']} "
                   f"({r['p']:.2f}) | {'yes' if r['target_met'] else 'no'} |")
+    print("\n| row | failures (default / m2h3) | their median final distance | trials within 1 cm |")
+    print("|---|---|---|---|")
+    cm = lambda v: "n/a" if v is None else f"{100 * v:.2f} cm"  # noqa: E731
+    pct = lambda v: "n/a" if v is None else f"{100 * v:.1f} %"  # noqa: E731
+    for r in j["rows"]:
+        if r["trials"]:
+            a, b = r["failures_default"], r["failures_new"]
+            print(f"| {r['row']} | {a['kinds']} / {b['kinds']} | {cm(a['median_final_distance_m'])} / "
+                  f"{cm(b['median_final_distance_m'])} | {pct(a['within_1cm'])} / {pct(b['within_1cm'])} |")
     print(f"\ntotal {j['total_new']} against {j['total_default']} over the rows run; verdict: {j['verdict']}")
     if args.json:
         Path(args.json).write_text(json.dumps(j, indent=2) + "\n")

@@ -20,21 +20,20 @@ def run_once_when_triggered(context, state, state_index: int, trigger_port, comp
 
 
 def declare_result_state(system, initial, compute, period: float | None = None, triggered: bool = False,
-                         trigger_period: float = 0.01):
+                         trigger_period: float = 0.01) -> int:
     """In a LeafSystem's constructor: declares the abstract state that holds the system's one result
     (`initial` until it runs) and the events that store compute(context) there: every `period` s
     where period is set, and, where `triggered`, once, on the first tick of `trigger_period` where a
-    new vector input port "trigger" exceeds 0.5 (run_once_when_triggered). Returns (the state's
-    index, the trigger port or None)."""
+    new vector input port "trigger" exceeds 0.5 (run_once_when_triggered). Returns the state's
+    index."""
     index = int(system.DeclareAbstractState(AbstractValue.Make(initial)))
     if period:
         def update(context, state):
             state.get_mutable_abstract_state(index).set_value(compute(context))
 
         system.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, update)
-    trigger = None
     if triggered:
         trigger = system.DeclareVectorInputPort("trigger", 1)
         system.DeclarePeriodicUnrestrictedUpdateEvent(
             trigger_period, 0.0, lambda context, state: run_once_when_triggered(context, state, index, trigger, compute))
-    return index, trigger
+    return index

@@ -232,8 +232,8 @@ class ArucoCalibrator(LeafSystem):
         self._depth = self.DeclareAbstractInputPort(
             "depth_image", AbstractValue.Make(ImageDepth32F(camera.width, camera.height))
         )
-        self._state, _ = declare_result_state(self, CalibrationResult(False, "not calibrated yet", ran=False),
-                                              self._compute, period, triggered, trigger_period)
+        self._state = declare_result_state(self, CalibrationResult(False, "not calibrated yet", ran=False),
+                                           self._compute, period, triggered, trigger_period)
         st = {self.all_state_ticket()}
         self.DeclareVectorOutputPort("state", 1, self._calc_state, prerequisites_of_calc=st)
         self.DeclareAbstractOutputPort("X_WC", lambda: AbstractValue.Make(RigidTransform()), self._calc_X,

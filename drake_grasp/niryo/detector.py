@@ -250,7 +250,7 @@ class DetectionStage(LeafSystem):
         self._rgb = self.DeclareAbstractInputPort("rgb_image", AbstractValue.Make(ImageRgba8U(camera.width, camera.height)))
         self._depth = self.DeclareAbstractInputPort("depth_image", AbstractValue.Make(ImageDepth32F(camera.width, camera.height)))
         self._center = self.DeclareVectorInputPort("workspace_center_px", 2)
-        self._state, _ = declare_result_state(self, Detection(), self._compute, period, triggered, trigger_period)
+        self._state = declare_result_state(self, Detection(), self._compute, period, triggered, trigger_period)
         st = {self.all_state_ticket()}
         self.DeclareVectorOutputPort("state", 1, self._calc_state, prerequisites_of_calc=st)
         self.DeclareAbstractOutputPort("grasps", lambda: AbstractValue.Make([]), self._calc_grasps,

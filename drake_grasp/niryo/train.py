@@ -340,6 +340,18 @@ def train_and_save(data, out, config: GRConvNetConfig, *, epochs: int, batch_siz
     return {**extra, "card": str(card)}
 
 
+def evaluation_sets(data, *, all_test: bool, seed: int, val_fraction: float) -> tuple[list, list]:
+    """(image-wise, object-wise) test samples of a Cornell-format folder: its held-out split
+    (grconvnet_sets), or with `all_test` every seen-shape and every unseen-shape scene (a folder
+    generated only for testing)."""
+    if not all_test:
+        _, test_s, unseen = grconvnet_sets(data, seed, val_fraction)
+        return test_s, unseen
+    samples = find_samples(data)
+    return ([s for s in samples if s.meta.get("split", "seen") == "seen"],
+            [s for s in samples if s.meta.get("split") == "unseen"])
+
+
 def evaluate_weights(weights, data, *, all_test: bool, seed: int, val_fraction: float,
                      metric: str = "exact", inference: InferenceConfig | None = None) -> tuple[dict, dict]:
     """(image-wise, object-wise) Cornell scores of `weights` on `data`: its held-out split, or with
@@ -350,12 +362,7 @@ def evaluate_weights(weights, data, *, all_test: bool, seed: int, val_fraction: 
     if metric not in ("exact", "reference", "both"):
         raise ValueError(f"--metric {metric!r}: choose exact, reference or both")
     model = runtime_model(load_model(weights), inference or InferenceConfig(runtime="torch"))
-    if all_test:
-        samples = find_samples(data)
-        test_s = [s for s in samples if s.meta.get("split", "seen") == "seen"]
-        unseen = [s for s in samples if s.meta.get("split") == "unseen"]
-    else:
-        _, test_s, unseen = grconvnet_sets(data, seed, val_fraction)
+    test_s, unseen = evaluation_sets(data, all_test=all_test, seed=seed, val_fraction=val_fraction)
     def exact(samples, split):  # each image prepared as it is scored: no set held in memory
         return evaluate(model, (prepare(s) for s in samples), progress=(f"{split}, exact metric", len(samples)))
 
