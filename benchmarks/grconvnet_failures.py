@@ -5,11 +5,11 @@ the top 5 does, and for a miss what is wrong with it, judged against the ground 
 - position: no ground-truth rectangle has its centre within 10 px of the prediction's;
 - angle: one does, but none of those is within the metric's 30 degrees;
 - overlap: one is within 10 px and 30 degrees, and its IoU is at most 0.25 (width, jaw);
-- no peak: no local maximum of quality above the decoder's threshold.
+- no peak: no local maximum of the ranking score above the decoder's threshold.
 
 Counts by object (a scene's first object, scale dropped). It measures, decides nothing.
 
-    python benchmarks/grconvnet_failures.py --data data/grconvnet_h [--weights W] [--all] [--views 4] [--json F]
+    python benchmarks/grconvnet_failures.py --data data/grconvnet_h [--weights W] [--all] [--views 4] [--ranking R] [--json F]
 
 --views 4 / 8: the maps averaged over quarter turns (and mirror images) of the input first (an
 inference-time experiment, dihedral_outputs); --rotation-check N: the sign rules it assumes,
@@ -30,7 +30,7 @@ import torch
 from drake_grasp.core.paths import DEFAULT_GRCONVNET
 from drake_grasp.core.training import progress_line
 from drake_grasp.niryo.grconvnet import load_model
-from drake_grasp.niryo.preprocess import decode
+from drake_grasp.niryo.preprocess import DEFAULT_RANKING, RANKINGS, decode
 from drake_grasp.niryo.rectangles import ANGLE_THRESHOLD, angle_difference, cornell_correct
 from drake_grasp.niryo.train import evaluation_sets, example, prepare
 
@@ -98,16 +98,8 @@ def rotation_check(model, samples, images: int) -> list[dict]:
     return rows
 
 
-def coherence_ranked(outputs):
-    """The maps with quality multiplied by the length of the angle vector (cos 2θ, sin 2θ), which
-    shrinks where the network's angle is torn between two: peaks ranked by quality and angle
-    certainty together. An inference-time experiment, not the library's decoder."""
-    q, c, s_, w = [o.numpy() if torch.is_tensor(o) else o for o in outputs]
-    return [q * np.sqrt(c * c + s_ * s_), c, s_, w]
-
-
 def analyse(model, samples, label: str, views: int = 1, angle_from_input: bool = False,
-            coherence: bool = False) -> dict:
+            ranking: str = DEFAULT_RANKING) -> dict:
     model.eval()
     top1 = top5 = n = 0
     kinds: Counter = Counter()
@@ -120,9 +112,7 @@ def analyse(model, samples, label: str, views: int = 1, angle_from_input: bool =
             if not rects:
                 continue
             outputs = model(torch.from_numpy(x)[None]) if views == 1 else dihedral_outputs(model, x, views, angle_from_input)
-            if coherence:
-                outputs = coherence_ranked(outputs)
-            preds, _ = decode(outputs, model.config, n=5)
+            preds, _ = decode(outputs, model.config, n=5, ranking=ranking)
             n += 1
             obj = (s.meta.get("objects") or ["?"])[0].split("@")[0]
             by_object[obj][0] += 1
@@ -158,8 +148,10 @@ def main(argv=None) -> int:
                     help="average the maps over this many quarter turns (8: and mirror images) of the input")
     ap.add_argument("--angle-from-input", action="store_true",
                     help="with --views: average quality and width only, the angle from the input as it is")
-    ap.add_argument("--coherence", action="store_true",
-                    help="rank peaks by quality x the length of the angle vector (coherence_ranked)")
+    ap.add_argument("--ranking", choices=RANKINGS, default=DEFAULT_RANKING,
+                    help=f"the decoder's peak ranking (niryo.preprocess.RANKINGS; default {DEFAULT_RANKING}; "
+                         "before 2026-12-25 the library ranked by quality, and --coherence was this flag's "
+                         "quality_x_angle_certainty)")
     ap.add_argument("--rotation-check", type=int, metavar="N",
                     help="only print rotation_check on the first N image-wise test images")
     ap.add_argument("--json")
@@ -173,9 +165,9 @@ def main(argv=None) -> int:
         return 0
     out = {"weights": args.weights, "data": args.data, "all": args.all, "views": args.views,
            "angle_from_input": args.angle_from_input,
-           "coherence": args.coherence,
-           "image_wise": analyse(model, seen, "image-wise", args.views, args.angle_from_input, args.coherence),
-           "object_wise": analyse(model, unseen, "object-wise", args.views, args.angle_from_input, args.coherence)}
+           "ranking": args.ranking,
+           "image_wise": analyse(model, seen, "image-wise", args.views, args.angle_from_input, args.ranking),
+           "object_wise": analyse(model, unseen, "object-wise", args.views, args.angle_from_input, args.ranking)}
     for split in ("image_wise", "object_wise"):
         r = out[split]
         if r["images"]:

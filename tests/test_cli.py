@@ -136,7 +136,8 @@ def test_experiment_niryo_runs_other_weights_and_records_them(tmp_path, capsys):
     capsys.readouterr()
     for extra, words in ((["--weights", str(tmp_path / "missing.pt")], "--weights: "),
                          (["--weights", str(other), "--detector", "geometric"], "but --detector is geometric"),
-                         (["--view", "fit", "--detector", "geometric"], "--view fit: GR-ConvNet's crop")):
+                         (["--view", "fit", "--detector", "geometric"], "--view fit: GR-ConvNet's crop"),
+                         (["--ranking", "quality", "--detector", "geometric"], "--ranking quality: GR-ConvNet's decoder")):
         assert main(argv[:-1] + [str(tmp_path / "bad")] + extra) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and err[0].startswith("error: ") and words in err[0], err
@@ -144,6 +145,20 @@ def test_experiment_niryo_runs_other_weights_and_records_them(tmp_path, capsys):
     # a resume with the shipped weights is another campaign: refused, naming the key
     assert main(argv + ["--resume"]) == 2
     assert "grconvnet_sha256" in capsys.readouterr().err
+    # so is one with the other decoder ranking (the campaign records it under "trial")
+    assert st_ranking(out) == "quality_x_angle_certainty"
+    assert main(argv + ["--weights", str(other), "--ranking", "quality", "--resume"]) == 2
+    assert "trial" in capsys.readouterr().err
+
+
+def st_ranking(out):
+    from drake_grasp.core.store import ResultsStore
+
+    st = ResultsStore(out / "results.sqlite", readonly=True)
+    try:
+        return st.config("niryo")["trial"]["ranking"]
+    finally:
+        st.close()
 
 
 @pytest.mark.parametrize("system", ["grconvnet", "visuomotor"])

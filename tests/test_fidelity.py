@@ -53,7 +53,9 @@ def test_arm_repeatability_moves_the_camera_within_its_bound(gdp):
 def test_trial_config_is_recorded_in_the_campaign_config():
     d = TrialConfig().as_config()
     assert d == {"variation": {"placement_m": 0.01, "placement_deg": 10.0, "arm_repeatability_m": 0.0005},
-                 "stored_calibration": True}
+                 "stored_calibration": True, "ranking": "quality_x_angle_certainty"}
+    with pytest.raises(ValueError, match="ranking must be one of"):
+        TrialConfig(ranking="q")
 
 
 def test_hidden_markers_fall_back_to_the_stored_calibration():

@@ -36,6 +36,26 @@ def test_targets_decode_back_to_the_rectangle():
     assert rects[0].width == pytest.approx(60, rel=0.05)
 
 
+def test_the_default_ranking_prefers_a_peak_whose_angle_is_certain():
+    """Two peaks: the higher quality where the angle vector is short (the network torn between two
+    angles), the lower where it is long. Ranked by quality the first wins; by quality x angle
+    certainty (the default) the second, and its score is its quality x the vector's length."""
+    cfg = GRConvNetConfig()
+    q, c, s, w = (np.zeros((224, 224), np.float32) for _ in range(4))
+    w[:] = 40 / cfg.width_norm
+    q[61:70, 61:70], c[61:70, 61:70] = 0.9, 0.3  # torn: |(cos, sin)| = 0.3
+    q[151:160, 151:160], s[151:160, 151:160] = 0.7, 1.0  # certain: 45 degrees
+    by_quality, _ = decode([q, c, s, w], cfg, n=2, ranking="quality")
+    default, _ = decode([q, c, s, w], cfg, n=2)
+    assert [(r.x, r.y) for r in by_quality] == [(65, 65), (155, 155)]
+    assert [(r.x, r.y) for r in default] == [(155, 155), (65, 65)]
+    assert default[0].angle == pytest.approx(math.radians(45), abs=1e-3)
+    assert default[0].quality == pytest.approx(by_quality[1].quality, rel=1e-6)
+    assert default[1].quality == pytest.approx(0.3 * by_quality[0].quality, rel=1e-6)
+    with pytest.raises(ValueError, match="ranking must be one of"):
+        decode([q, c, s, w], cfg, ranking="best")
+
+
 def test_crop_transform_moves_rectangles_with_the_content():
     M = crop_transform((300, 200), 224, rotation=math.radians(30), zoom=0.5)
     r = transform_rect(GraspRectangle(300, 200, 0.1, 20, 10), M)

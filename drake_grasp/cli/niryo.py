@@ -31,6 +31,7 @@ from drake_grasp.cli.common import (
 from drake_grasp.cli.common import fmt as _fmt
 from drake_grasp.core.objects import CATALOGUE
 from drake_grasp.core.paths import DEFAULT_GRCONVNET
+from drake_grasp.niryo.rectangles import DEFAULT_RANKING, RANKINGS
 
 PICK_JITTER_M = 0.003
 PICK_JITTER_DEG = 3.0
@@ -208,9 +209,8 @@ def _trial_config(args):
     from drake_grasp.niryo.trial import DEFAULT_TRIAL
     from drake_grasp.niryo.view import FIT_VIEW
 
-    if args.view == "fit":
-        return dataclasses.replace(DEFAULT_TRIAL, view=FIT_VIEW)
-    return DEFAULT_TRIAL
+    return dataclasses.replace(DEFAULT_TRIAL, view=FIT_VIEW if args.view == "fit" else DEFAULT_TRIAL.view,
+                               ranking=args.ranking)
 
 
 def cmd_experiment(args) -> int:
@@ -235,6 +235,8 @@ def cmd_experiment(args) -> int:
 
     if args.view != "source" and args.detector != DEFAULT_DETECTOR:
         raise UsageError(f"--view {args.view}: GR-ConvNet's crop, but --detector is {args.detector}")
+    if args.ranking != DEFAULT_RANKING and args.detector != DEFAULT_DETECTOR:
+        raise UsageError(f"--ranking {args.ranking}: GR-ConvNet's decoder, but --detector is {args.detector}")
     if args.weights:  # absolute: a worker (or a Ray node) may run in another folder
         args.weights = str(Path(args.weights).resolve())
     weights = args.weights or str(DEFAULT_WEIGHTS)
@@ -476,7 +478,7 @@ def cmd_eval(args) -> int:
     try:
         img, obj = evaluate_weights(args.weights, args.data, all_test=args.all, seed=args.seed,
                                     val_fraction=args.val_fraction, metric=args.metric,
-                                    inference=InferenceConfig(runtime=args.runtime))
+                                    inference=InferenceConfig(runtime=args.runtime), ranking=args.ranking)
     except (WeightsError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -494,6 +496,8 @@ def cmd_eval(args) -> int:
                   f"{line('object-wise (unseen shapes)', obj['reference'])}")
     out = {"metric": args.metric, "image_wise_accuracy": img["accuracy"], "object_wise_accuracy": obj["accuracy"],
            "images": img["images"], "object_wise_images": obj["images"], "weights": str(args.weights)}
+    if args.metric != "reference":
+        out["ranking"] = args.ranking
     if args.metric != "reference":
         out["mean_inference_ms"] = img["mean_inference_ms"]
     if args.metric == "both":
@@ -625,6 +629,9 @@ def add_experiment(sub) -> None:
     e.add_argument("--view", choices=["source", "fit"], default="source",
                    help="GR-ConvNet's crop: source (default) always 224 pixels at the workspace centre; "
                         "fit zooms out onto an object too large for it (niryo.view, docs/objects.md)")
+    e.add_argument("--ranking", choices=RANKINGS, default=DEFAULT_RANKING,
+                   help=f"GR-ConvNet's decoder: rank peaks by quality (the reference code's) or by quality x angle "
+                        f"certainty (default {DEFAULT_RANKING}; docs/studies/grconvnet_training.md)")
     e.add_argument("--workers", type=count, default=2)
     add_executor_args(e)
     e.add_argument("--seed", type=seed, default=0)
@@ -697,6 +704,9 @@ def add_eval(sub) -> None:
                     help="exact: the project's Cornell metric (crops with ground truth, rectangles in the crop); "
                     "reference: as the GR-ConvNet reference code scores it (border-excluded peaks, pixel-counted IoU, "
                     "rounded corners, every image and all its ground truth); both")
+    ev.add_argument("--ranking", choices=RANKINGS, default=DEFAULT_RANKING,
+                    help=f"the exact metric's decoder: rank peaks by quality or by quality x angle certainty "
+                         f"(default {DEFAULT_RANKING}, niryo.preprocess); the reference metric ranks by quality")
     ev.add_argument("--runtime", choices=["torch", "onnx", "auto"], default="torch", help="how GR-ConvNet runs: torch (default, the reference), onnx (ONNX Runtime on a rewritten graph: "
                     "maps within ~1e-6 of torch, 1 thread ~2x faster, docs/performance.md), auto (onnx when installed)")
     ev.add_argument("--threads", type=count, default=2)

@@ -33,7 +33,7 @@ from drake_grasp.niryo.planner import Grasp
 from drake_grasp.core.antipodal import FINGERTIP_BEYOND_TCP
 from drake_grasp.niryo.rectangles import GraspRectangle
 from drake_grasp.niryo.grconvnet import GRConvNet, load_model
-from drake_grasp.niryo.preprocess import crop_transform, decode, invert_affine, network_input, transform_rect
+from drake_grasp.niryo.preprocess import DEFAULT_RANKING, check_ranking, crop_transform, decode, invert_affine, network_input, transform_rect
 from drake_grasp.niryo.runtime import InferenceConfig, runtime_model
 from drake_grasp.niryo.view import DEFAULT_VIEW, ViewConfig, fit_view
 from drake_grasp.core.camera import CameraModel, polygon_window, valid_depth
@@ -119,9 +119,10 @@ def surface_points(rect: GraspRectangle, depth: np.ndarray, camera: CameraModel,
 
 
 def detect(model: GRConvNet, rgb, depth, center_px, n: int = 5, camera: CameraModel | None = None,
-           view: ViewConfig = DEFAULT_VIEW) -> Detection:
+           view: ViewConfig = DEFAULT_VIEW, ranking: str = DEFAULT_RANKING) -> Detection:
     """model: the torch GRConvNet or a runtime model of it (drake_grasp.niryo.runtime); view: where
-    the crop goes (niryo.view.fit_view: the source's crop unless the object does not fit in it)."""
+    the crop goes (niryo.view.fit_view: the source's crop unless the object does not fit in it);
+    ranking: how the decoder ranks its peaks (niryo.preprocess.RANKINGS)."""
     t0 = time.perf_counter()
     cfg = model.config
     crop_center, zoom = fit_view(depth, center_px, cfg.size, view)
@@ -131,7 +132,7 @@ def detect(model: GRConvNet, rgb, depth, center_px, n: int = 5, camera: CameraMo
     with torch.no_grad():
         out = model(x)
     t2 = time.perf_counter()
-    rects, _ = decode(out, cfg, n=n)
+    rects, _ = decode(out, cfg, n=n, ranking=ranking)
     Minv = invert_affine(M)
     d = np.asarray(depth, dtype=np.float32)
     grasps = []
@@ -282,9 +283,11 @@ class GraspDetector(DetectionStage):
 
     def __init__(self, camera: CameraModel, model: GRConvNet | None = None, weights=None, n_grasps: int = 5,
                  period: float | None = None, triggered: bool = False, trigger_period: float = 0.01,
-                 inference: InferenceConfig | None = None, view: ViewConfig = DEFAULT_VIEW):
+                 inference: InferenceConfig | None = None, view: ViewConfig = DEFAULT_VIEW,
+                 ranking: str = DEFAULT_RANKING):
         super().__init__(camera, period, triggered, trigger_period)
         self._view = view
+        self._ranking = check_ranking(ranking)
         torch.set_num_threads(max(1, min(2, torch.get_num_threads())))
         if model is None:
             model = load_model(weights or DEFAULT_WEIGHTS)
@@ -299,7 +302,7 @@ class GraspDetector(DetectionStage):
             return Detection([], None, None, True)  # no calibrated workspace centre: nothing to crop
         rgb = self._rgb.Eval(context).data[:, :, :3]
         depth = self._depth.Eval(context).data[:, :, 0]
-        return detect(self._model, rgb, depth, c, self._n, self._camera, self._view)
+        return detect(self._model, rgb, depth, c, self._n, self._camera, self._view, self._ranking)
 
 
 class GraspPoseEstimator(LeafSystem):

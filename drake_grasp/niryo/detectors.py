@@ -70,12 +70,14 @@ class GRConvNetDetector:
 
     name = "grconvnet"
 
-    def __init__(self, model=None, weights=None, n_grasps: int = 5, view=None):
+    def __init__(self, model=None, weights=None, n_grasps: int = 5, view=None, ranking=None):
         from drake_grasp.niryo.detector import DEFAULT_WEIGHTS
         from drake_grasp.niryo.grconvnet import load_model
+        from drake_grasp.niryo.rectangles import DEFAULT_RANKING, check_ranking
         from drake_grasp.niryo.view import DEFAULT_VIEW
 
         self._view = view or DEFAULT_VIEW
+        self._ranking = check_ranking(ranking or DEFAULT_RANKING)
         self._weights = weights or DEFAULT_WEIGHTS
         self._model = model if model is not None else load_model(self._weights)
         self._n = n_grasps
@@ -83,13 +85,14 @@ class GRConvNetDetector:
     def identity(self) -> dict:
         from drake_grasp.core.weights import weights_sha256
 
-        return {"name": self.name, "weights_sha256": weights_sha256(self._weights), "view": self._view.as_config()}
+        return {"name": self.name, "weights_sha256": weights_sha256(self._weights), "view": self._view.as_config(),
+                "ranking": self._ranking}
 
     def detect(self, rgb, depth, camera, center_px):
         from drake_grasp.niryo.detector import detect
 
         # with the camera: the grasps carry their surface points, as in the pipeline's own stage
-        return detect(self._model, rgb, depth, center_px, self._n, camera, self._view).grasps
+        return detect(self._model, rgb, depth, center_px, self._n, camera, self._view, self._ranking).grasps
 
 
 # ---- the geometric baseline --------------------------------------------------------------------------

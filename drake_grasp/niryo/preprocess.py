@@ -17,7 +17,7 @@ import cv2
 import numpy as np
 import torch
 
-from drake_grasp.niryo.rectangles import GraspRectangle, wrap_angle
+from drake_grasp.niryo.rectangles import DEFAULT_RANKING, RANKINGS, GraspRectangle, check_ranking, wrap_angle  # noqa: F401 (RANKINGS re-exported)
 from drake_grasp.niryo.grconvnet import GRConvNetConfig
 from drake_grasp.core.camera import valid_depth
 
@@ -120,11 +120,17 @@ def grasp_targets(rects: list[GraspRectangle], config: GRConvNetConfig) -> np.nd
     return values[:, label]
 
 
-def decode(outputs, config: GRConvNetConfig, n: int = 5, threshold: float = Q_THRESHOLD):
+def decode(outputs, config: GRConvNetConfig, n: int = 5, threshold: float = Q_THRESHOLD,
+           ranking: str = DEFAULT_RANKING):
     """Network outputs (tensors (1, 1, s, s) or arrays) -> ranked GraspRectangles in input pixels,
-    and the filtered maps. Gaussian blur (sigma 2 on q and angle, 1 on width), local maxima of q
-    at least 20 px apart above the threshold."""
+    and the filtered maps. The ranking score (RANKINGS: the quality map, or quality x the angle
+    vector's length, taken per pixel before filtering) and the angle maps are Gaussian-blurred with
+    sigma 2, width with sigma 1; peaks are local maxima of the score at least 20 px apart above the
+    threshold, ranked by it; a rectangle's quality is its score."""
+    check_ranking(ranking)
     q, c, s_, w = [o.detach().cpu().numpy().squeeze() if torch.is_tensor(o) else np.asarray(o).squeeze() for o in outputs]
+    if ranking == "quality_x_angle_certainty":
+        q = q * np.sqrt(c * c + s_ * s_)
     q = cv2.GaussianBlur(q.astype(np.float32), (0, 0), 2.0)
     c = cv2.GaussianBlur(c.astype(np.float32), (0, 0), 2.0)
     s_ = cv2.GaussianBlur(s_.astype(np.float32), (0, 0), 2.0)

@@ -18,6 +18,21 @@ from dataclasses import dataclass
 
 import numpy as np
 
+# How the decoder ranks (and thresholds) its peaks. "quality": the quality map, as the GR-ConvNet
+# reference does. "quality_x_angle_certainty" (the default since 2026-12-25): quality times the
+# length of the angle vector sqrt(cos^2 2θ + sin^2 2θ), which shrinks where the network's angle is
+# torn between two; it passed a test declared before its data existed
+# (docs/studies/grconvnet_training.md, "Peaks ranked by angle certainty").
+RANKINGS = ("quality", "quality_x_angle_certainty")
+DEFAULT_RANKING = "quality_x_angle_certainty"
+
+
+def check_ranking(ranking: str) -> str:
+    if ranking not in RANKINGS:
+        raise ValueError(f"ranking must be one of {RANKINGS}, not {ranking!r}")
+    return ranking
+
+
 IOU_THRESHOLD = 0.25
 ANGLE_THRESHOLD = math.radians(30.0)
 

@@ -26,7 +26,7 @@ from drake_grasp.niryo.grconvnet import GRConvNet, GRConvNetConfig, count_parame
 from drake_grasp.niryo.rectangles import cornell_correct
 from drake_grasp.niryo.reference_metric import evaluate_reference
 from drake_grasp.niryo.runtime import InferenceConfig, runtime_model
-from drake_grasp.niryo.preprocess import crop_transform, decode, grasp_targets, network_input, transform_rects
+from drake_grasp.niryo.preprocess import DEFAULT_RANKING, crop_transform, decode, grasp_targets, network_input, transform_rects
 
 REGION = 336  # pixels kept around each crop centre, enough for rotation and zoom-out
 
@@ -76,9 +76,10 @@ def slow_bf16_note(bf16: bool, capability: str | None = None) -> str | None:
 
 
 def evaluate(model: GRConvNet, prepared, config: GRConvNetConfig | None = None,
-             progress: tuple[str, int] | None = None) -> dict:
+             progress: tuple[str, int] | None = None, ranking: str = DEFAULT_RANKING) -> dict:
     """The exact Cornell metric over `prepared` (Prepared samples: a list or any iterable, e.g.
-    prepared as they are read). progress: (label, count) for a progress line on stderr."""
+    prepared as they are read) with the decoder's `ranking` (niryo.preprocess.RANKINGS).
+    progress: (label, count) for a progress line on stderr."""
     config = config or model.config
     model.eval()
     correct = images = skipped = 0
@@ -94,7 +95,7 @@ def evaluate(model: GRConvNet, prepared, config: GRConvNetConfig | None = None,
             t0 = time.perf_counter()
             out = model(torch.from_numpy(x)[None])
             times.append((time.perf_counter() - t0) * 1000)
-            pred, _ = decode(out, config, n=1)
+            pred, _ = decode(out, config, n=1, ranking=ranking)
             images += 1
             correct += bool(pred) and cornell_correct(pred[0], rects)
     if progress:
@@ -353,18 +354,22 @@ def evaluation_sets(data, *, all_test: bool, seed: int, val_fraction: float) -> 
 
 
 def evaluate_weights(weights, data, *, all_test: bool, seed: int, val_fraction: float,
-                     metric: str = "exact", inference: InferenceConfig | None = None) -> tuple[dict, dict]:
+                     metric: str = "exact", inference: InferenceConfig | None = None,
+                     ranking: str = DEFAULT_RANKING) -> tuple[dict, dict]:
     """(image-wise, object-wise) Cornell scores of `weights` on `data`: its held-out split, or with
     `all_test` every seen-shape scene (a folder generated only for testing). metric "exact": the
     project's (niryo/train.py evaluate); "reference": as the GR-ConvNet reference code scores
     (niryo/reference_metric.py); "both": each score carries the other under "reference".
-    inference: how the network runs (niryo/runtime.py; default torch, the reference)."""
+    inference: how the network runs (niryo/runtime.py; default torch, the reference). ranking: the
+    exact metric's decoder ranking (niryo.preprocess.RANKINGS; the reference metric decodes as the
+    reference code, by quality)."""
     if metric not in ("exact", "reference", "both"):
         raise ValueError(f"--metric {metric!r}: choose exact, reference or both")
     model = runtime_model(load_model(weights), inference or InferenceConfig(runtime="torch"))
     test_s, unseen = evaluation_sets(data, all_test=all_test, seed=seed, val_fraction=val_fraction)
     def exact(samples, split):  # each image prepared as it is scored: no set held in memory
-        return evaluate(model, (prepare(s) for s in samples), progress=(f"{split}, exact metric", len(samples)))
+        return evaluate(model, (prepare(s) for s in samples), progress=(f"{split}, exact metric", len(samples)),
+                        ranking=ranking)
 
     def reference(samples, split):
         return evaluate_reference(model, samples, progress=f"{split}, reference metric")

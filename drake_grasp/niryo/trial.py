@@ -33,6 +33,7 @@ from drake_grasp.niryo.gdp import gdp_positions, perturbed_gdp, stored_calibrati
 from drake_grasp.niryo.grconvnet import load_model
 from drake_grasp.niryo.pick import add_motion_and_judge, initialize_context
 from drake_grasp.niryo.planner import PickPhase, PickPlanner
+from drake_grasp.niryo.preprocess import DEFAULT_RANKING, check_ranking
 from drake_grasp.niryo.runtime import InferenceConfig, resolve_threads, runtime_model, warm_up
 from drake_grasp.niryo.selection import GraspSelector
 from drake_grasp.niryo.view import DEFAULT_VIEW, ViewConfig
@@ -60,11 +61,17 @@ class TrialConfig:
     """What a protocol trial does beyond its spec; recorded in the campaign config.
     stored_calibration: when every marker is hidden, use the GDP's empty-workspace calibration.
     view: where GR-ConvNet's crop goes (niryo.view; the default, DEFAULT_VIEW, is the source's crop
-    always, and is left out of as_config so that campaigns stored before the field resume)."""
+    always, and is left out of as_config so that campaigns stored before the field resume).
+    ranking: how GR-ConvNet's decoder ranks its peaks (niryo.preprocess.RANKINGS). Always recorded:
+    campaigns stored before the field ranked by "quality" and are another campaign."""
 
     variation: TrialVariation = TrialVariation()
     stored_calibration: bool = True
     view: ViewConfig = DEFAULT_VIEW
+    ranking: str = DEFAULT_RANKING
+
+    def __post_init__(self):
+        check_ranking(self.ranking)
 
     def as_config(self) -> dict:
         d = asdict(self)
@@ -155,11 +162,12 @@ def trial_gdp(spec: TrialSpec, config: TrialConfig | None = None) -> np.ndarray:
 
 def build_niryo_diagram(scenario: Scenario, gdp: str, model, approach: str = "camera", meshcat=None,
                         detector: str | None = None, gdp_q=None, stored_calibration=None,
-                        view: ViewConfig = DEFAULT_VIEW) -> NiryoSystem:
+                        view: ViewConfig = DEFAULT_VIEW, ranking: str = DEFAULT_RANKING) -> NiryoSystem:
     """detector: None = GR-ConvNet (`model`) in niryo.detector.GraspDetector; else a niryo.detectors
     reference (registered name or package.module:factory) run behind the same ports. gdp_q: the joint
     positions the arm goes to (default: the GDP's); stored_calibration: the calibrator's fallback
-    (ArucoCalibrator `stored`); view: GR-ConvNet's crop (niryo.view)."""
+    (ArucoCalibrator `stored`); view: GR-ConvNet's crop (niryo.view); ranking: its decoder's peak
+    ranking (niryo.preprocess.RANKINGS)."""
     station = make_station(scenario, meshcat=meshcat)
     sd = station.diagram
     camera = CameraModel.from_sensor(station.camera)
@@ -173,7 +181,7 @@ def build_niryo_diagram(scenario: Scenario, gdp: str, model, approach: str = "ca
     cal = b.AddSystem(ArucoCalibrator(camera, marker_specs(scenario), ws, triggered=True, stored=stored_calibration))
     cal.set_name("aruco_calibrator")
     if detector is None or detector == "grconvnet":
-        det = b.AddSystem(GraspDetector(camera, model=model, triggered=True, view=view))
+        det = b.AddSystem(GraspDetector(camera, model=model, triggered=True, view=view, ranking=ranking))
     else:  # another detector behind the interface (hook for niryo.detectors)
         from drake_grasp.niryo.detectors import detector_system
 
@@ -261,7 +269,7 @@ def run_niryo_trial(spec: TrialSpec, model=None, image_out=None, record_html=Non
         meshcat = Meshcat(MeshcatParams(host="localhost"))
     sys_ = build_niryo_diagram(scenario, spec.gdp, model, spec.approach, meshcat,
                                detector=None if grconvnet else spec.detector, gdp_q=trial_gdp(spec, config),
-                               stored_calibration=stored, view=config.view)
+                               stored_calibration=stored, view=config.view, ranking=config.ranking)
     diagram = sys_.diagram
     ctx = diagram.CreateDefaultContext()
     initialize_context(sys_.station, sys_.diff_ik, ctx)
