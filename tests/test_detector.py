@@ -86,14 +86,18 @@ def test_cli_detect_on_a_capture_bundle(tmp_path):
     assert bad.returncode == 2 and "no such weights" in bad.stderr
 
 
-def test_a_protocol_detector_runs_behind_the_same_detection_stage():
-    # DetectionStage serves GR-ConvNet and any niryo.detectors detector: same ports, state, outputs
-    from drake_grasp.niryo.protocol import niryo_specs
-    from drake_grasp.niryo.trial import run_niryo_trial
+def test_a_protocol_detector_runs_behind_the_same_detection_stage(tmp_path):
+    # DetectionStage serves GR-ConvNet and any niryo.detectors detector: same ports, state, outputs;
+    # its campaign does not record GR-ConvNet's decoder ranking (a change of it is not its change)
+    from drake_grasp.core.store import ResultsStore
+    from drake_grasp.niryo.protocol import niryo_specs, run_campaign
 
-    spec = niryo_specs(["cube"], 1, ["perpendicular"], 1, 0, detector="geometric")[0]
-    rec = run_niryo_trial(spec)
-    assert rec.grasps_detected > 0 and rec.success and rec.completed
+    specs = niryo_specs(["cube"], 1, ["perpendicular"], 1, 0, detector="geometric")
+    rec = run_campaign(specs, tmp_path, workers=0, campaign="niryo/geometric", progress=False)[0]
+    assert rec["grasps_detected"] > 0 and rec["success"] and rec["completed"]
+    st = ResultsStore(tmp_path / "results.sqlite", readonly=True)
+    assert "ranking" not in st.config("niryo/geometric")["trial"]
+    st.close()
 
 
 def test_grconvnet_behind_the_detector_interface_gives_the_stages_grasps(model):

@@ -72,12 +72,16 @@ def run_campaign(specs: list[TrialSpec], out_dir, workers: int = 2, resume: bool
                  campaign: str = CAMPAIGN, trial: TrialConfig | None = None, executor: str = "local",
                  address: str | None = None, weights=None) -> list[dict]:
     """workers >= 1: worker processes (one for a serial run; recycled, so memory stays flat);
-    0: in this process (tests, debugging). trial: the trials' variation and calibration fallback
-    (DEFAULT_TRIAL), recorded in the campaign config under "trial". executor "ray": Ray tasks on
+    0: in this process (tests, debugging). trial: the trials' variation, calibration fallback, crop
+    and decoder ranking (DEFAULT_TRIAL), recorded in the campaign config under "trial" (without the
+    ranking when no spec runs GR-ConvNet). executor "ray": Ray tasks on
     the cluster at `address` (run_stored_campaign); each node first checks GR-ConvNet's weights
     against the config's grconvnet_sha256."""
     trial = trial or DEFAULT_TRIAL
-    config = {**(config or {}), "trial": trial.as_config()}
+    recorded = trial.as_config()
+    if specs and all(s.detector != "grconvnet" for s in specs):
+        del recorded["ranking"]  # GR-ConvNet's decoder: another detector's campaign does not depend on it
+    config = {**(config or {}), "trial": recorded}
     images_dir = str(Path(out_dir) / "images") if images else None
     weights = str(weights) if weights else None
     fn = run_spec if workers <= 0 else functools.partial(_run_with_images, images_dir, trial, weights)
