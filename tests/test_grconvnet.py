@@ -56,6 +56,30 @@ def test_the_default_ranking_prefers_a_peak_whose_angle_is_certain():
         decode([q, c, s, w], cfg, ranking="best")
 
 
+def test_the_angle_correct_quality_target_keeps_only_pixels_whose_predicted_angle_is_within_30_degrees():
+    from drake_grasp.niryo.grconvnet import angle_correct_quality
+
+    target = math.radians(10)
+    tq = torch.ones(5)
+    tc, ts = torch.full((5,), math.cos(2 * target)), torch.full((5,), math.sin(2 * target))
+    pred = torch.tensor([10.0, 38.0, 42.0, -19.0, 100.0]).deg2rad()  # off by 0, 28, 32, 29, 90 degrees
+    # the network's vector need not be unit length: only its direction counts
+    c, s = 0.4 * torch.cos(2 * pred), 0.4 * torch.sin(2 * pred)
+    assert angle_correct_quality(tq, tc, ts, c, s).tolist() == [1.0, 1.0, 0.0, 1.0, 0.0]
+    assert angle_correct_quality(torch.zeros(5), tc, ts, c, s).tolist() == [0.0] * 5  # no grasp stays none
+    net = GRConvNet(GRConvNetConfig(channels=4)).eval()
+    x = torch.zeros(1, 4, 224, 224)
+    with torch.no_grad():
+        _, c, s, _ = net(x)
+    # the target angle 90 degrees from the network's everywhere: the whole quality target drops to 0
+    t = [torch.ones_like(c), -c, -s, torch.zeros_like(c)]
+    zero = [torch.zeros_like(c), -c, -s, torch.zeros_like(c)]
+    assert net.loss(x, t, quality_target="angle_correct").item() == pytest.approx(net.loss(x, zero).item(), rel=1e-6)
+    assert net.loss(x, t).item() != pytest.approx(net.loss(x, zero).item(), rel=1e-6)  # the published target differs
+    with pytest.raises(ValueError, match="quality_target must be one of"):
+        net.loss(x, t, quality_target="best")
+
+
 def test_crop_transform_moves_rectangles_with_the_content():
     M = crop_transform((300, 200), 224, rotation=math.radians(30), zoom=0.5)
     r = transform_rect(GraspRectangle(300, 200, 0.1, 20, 10), M)

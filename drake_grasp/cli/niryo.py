@@ -453,7 +453,7 @@ def cmd_train(args) -> int:
                                epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
                                val_fraction=args.val_fraction, max_minutes=args.max_minutes, bf16=not args.fp32,
                                init_path=args.init, extra_data=args.extra_data, stop_after=args.stop_after,
-                               resume=args.resume, command=training_command(),
+                               resume=args.resume, command=training_command(), quality_target=args.quality_target,
                                log=lambda m: print(m, flush=True))
     except WeightsError as e:
         print(f"error: --init: {e}", file=sys.stderr)
@@ -688,6 +688,9 @@ def add_train(sub) -> None:
     tr.add_argument("--extra-data", action="append", default=[], metavar="DIR",
                     help="another Cornell-format folder whose seen-shape scenes are added to the training images "
                     "only (repeatable; validation and held-out images stay those of --data)")
+    tr.add_argument("--quality-target", choices=["grasp", "angle_correct"], default="grasp",
+                    help="the quality map's target: grasp (default, the published one: 1 on each rectangle's core) or "
+                         "angle_correct (kept only where the network's own angle is within 30 deg of the target's)")
     tr.add_argument("--seed", type=seed, default=0)
     tr.add_argument("--json", action="store_true")
     tr.set_defaults(func=cmd_train)

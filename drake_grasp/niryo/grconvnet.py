@@ -39,6 +39,20 @@ class GRConvNetConfig:
         return 4 if self.modality == "rgbd" else 1
 
 
+QUALITY_TARGETS = ("grasp", "angle_correct")
+
+
+def angle_correct_quality(tq, tc, ts, c, s):
+    """The quality target of quality_target "angle_correct": the grasp target (1 on a rectangle's
+    core) kept only where the network's own angle there (c, s: its cos 2θ, sin 2θ, not
+    differentiated) is within the Cornell metric's 30 degrees of the target angle, i.e. the angle
+    between the two (cos 2θ, sin 2θ) vectors is under 60 degrees; 0 elsewhere. The quality map then
+    learns where the grasp it would report is right, not only where a grasp is."""
+    dot = c * tc + s * ts
+    norm = torch.sqrt((c * c + s * s) * (tc * tc + ts * ts)).clamp(min=1e-6)
+    return tq * (dot > 0.5 * norm).to(tq.dtype)
+
+
 class ResidualBlock(nn.Module):
     def __init__(self, c: int):
         super().__init__()
@@ -85,15 +99,20 @@ class GRConvNet(nn.Module):
         x = self.dropout(self.conv6(x))
         return self.q(x), self.cos(x), self.sin(x), self.width(x)
 
-    def loss(self, x, targets, masked: bool = True):
+    def loss(self, x, targets, masked: bool = True, quality_target: str = "grasp"):
         """Sum of the four smooth-L1 terms; targets = (q, cos, sin, width) tensors like the outputs.
 
         masked: the angle and width terms count only where a grasp is (q target > 0), averaged
         over those pixels. Unmasked (the published loss), the zero background of those maps
         dominates and on this data the angle heads stayed at zero after three epochs (every
-        prediction near 0 degrees); the decoder reads angle and width only at q peaks anyway."""
+        prediction near 0 degrees); the decoder reads angle and width only at q peaks anyway.
+        quality_target: QUALITY_TARGETS (angle_correct_quality)."""
         q, c, s, w = self(x)
         tq, tc, ts, tw = targets
+        if quality_target == "angle_correct":
+            tq = angle_correct_quality(tq, tc, ts, c.detach().float(), s.detach().float())
+        elif quality_target != "grasp":
+            raise ValueError(f"quality_target must be one of {QUALITY_TARGETS}, not {quality_target!r}")
         loss = F.smooth_l1_loss(q, tq)
         if not masked:
             return loss + F.smooth_l1_loss(c, tc) + F.smooth_l1_loss(s, ts) + F.smooth_l1_loss(w, tw)

@@ -22,7 +22,7 @@ import torch
 from drake_grasp.core.training import check_stop_after, checkpoint_path, progress_line
 from drake_grasp.niryo.card import GROUND_TRUTH, ground_truth_of, write_grconvnet_card
 from drake_grasp.niryo.dataset import data_command, dataset_info, find_samples, image_wise_split, object_wise_split
-from drake_grasp.niryo.grconvnet import GRConvNet, GRConvNetConfig, count_parameters, load_model, save_model
+from drake_grasp.niryo.grconvnet import QUALITY_TARGETS, GRConvNet, GRConvNetConfig, count_parameters, load_model, save_model
 from drake_grasp.niryo.rectangles import cornell_correct
 from drake_grasp.niryo.reference_metric import evaluate_reference
 from drake_grasp.niryo.runtime import InferenceConfig, runtime_model
@@ -54,6 +54,11 @@ def example(p: Prepared, config: GRConvNetConfig, rotation: float = 0.0, zoom: f
     s = config.size
     rects = [r for r in transform_rects(p.rects, M) if 0 <= r.x < s and 0 <= r.y < s]
     return x, grasp_targets(rects, config), rects
+
+
+def check_quality_target(quality_target: str) -> None:
+    if quality_target not in QUALITY_TARGETS:
+        raise ValueError(f"--quality-target {quality_target!r}: choose one of {', '.join(QUALITY_TARGETS)}")
 
 
 def slow_bf16_note(bf16: bool, capability: str | None = None) -> str | None:
@@ -124,12 +129,17 @@ def _weights_digest(model: GRConvNet | None) -> str | None:
 
 
 def training_run(config: GRConvNetConfig, *, epochs: int, batch_size: int, lr: float, seed: int, bf16: bool,
-                 train_names, val_names, init: GRConvNet | None = None, data: dict | None = None) -> dict:
+                 train_names, val_names, init: GRConvNet | None = None, data: dict | None = None,
+                 quality_target: str = "grasp") -> dict:
     """What decides a training run's weights, as its checkpoint records it: a --resume whose run
-    differs in any of it is refused (core.training.load_checkpoint)."""
-    return {"config": asdict(config), "epochs": epochs, "batch_size": batch_size, "lr": lr, "seed": seed,
-            "bf16": bf16, "memory_format": "channels_last", "train_images": _digest(train_names),
-            "val_images": _digest(val_names), "init_weights": _weights_digest(init), "data": data or {}}
+    differs in any of it is refused (core.training.load_checkpoint). quality_target is recorded
+    only when it is not the default (checkpoints written before it still resume)."""
+    run = {"config": asdict(config), "epochs": epochs, "batch_size": batch_size, "lr": lr, "seed": seed,
+           "bf16": bf16, "memory_format": "channels_last", "train_images": _digest(train_names),
+           "val_images": _digest(val_names), "init_weights": _weights_digest(init), "data": data or {}}
+    if quality_target != "grasp":
+        run["quality_target"] = quality_target
+    return run
 
 
 def train(
@@ -150,6 +160,7 @@ def train(
     resume: bool = False,
     checkpoint_minutes: float = 10.0,
     data: dict | None = None,
+    quality_target: str = "grasp",
 ) -> tuple[GRConvNet, dict]:
     """bf16: autocast the forward pass to bfloat16 (about 3x faster on CPUs with AVX-512, 24x
     slower on those without: slow_bf16_note); weights, optimiser and evaluation stay float32. The
@@ -163,13 +174,15 @@ def train(
     (core.training.EpochLoop, the loop both trainers run: a resumed run ends with an unstopped
     one's weights and history). The finished training is saved too, so a stop during the held-out
     evaluation that follows loses no epoch. data: what else identifies the run (its folders),
-    recorded in the checkpoint."""
+    recorded in the checkpoint. quality_target: the quality map's target (niryo.grconvnet
+    QUALITY_TARGETS: "grasp", the published one, or "angle_correct")."""
     from drake_grasp.core.training import EpochLoop
 
     check_stop_after(stop_after, epochs)
+    check_quality_target(quality_target)
     run = training_run(config, epochs=epochs, batch_size=batch_size, lr=lr, seed=seed, bf16=bf16,
                        train_names=[p.name for p in train_set], val_names=[p.name for p in val_set], init=init,
-                       data=data)
+                       data=data, quality_target=quality_target)
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
     model = GRConvNet(config)
@@ -197,7 +210,7 @@ def train(
         x = torch.from_numpy(np.stack(xs)).contiguous(memory_format=torch.channels_last)
         t = torch.from_numpy(np.stack(ts))
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
-            loss = model.loss(x, [t[:, k : k + 1] for k in range(4)])
+            loss = model.loss(x, [t[:, k : k + 1] for k in range(4)], quality_target=quality_target)
         opt.zero_grad()
         loss.backward()
         opt.step()
@@ -275,13 +288,15 @@ def continue_rounds(extra: dict, init_json: Path) -> None:
 
 def train_and_save(data, out, config: GRConvNetConfig, *, epochs: int, batch_size: int, lr: float, seed: int,
                    val_fraction: float, max_minutes: float | None, bf16: bool, init_path=None, extra_data=(),
-                   command: str = "", log=print, stop_after: int | None = None, resume: bool = False) -> dict:
+                   command: str = "", log=print, stop_after: int | None = None, resume: bool = False,
+                   quality_target: str = "grasp") -> dict:
     """The whole run: splits, a validation slice of the training images for model selection (never
     the held-out test set), training, held-out scores, the weights and their model card. Returns the
     metadata saved beside the weights (with `card`). While it trains, its checkpoint is
     checkpoint_path(out); resume: go on from it (checked against this run before any image is
     read); the finished run removes it."""
     check_stop_after(stop_after, epochs)  # before the data is read
+    check_quality_target(quality_target)
     train_s, test_s, unseen = grconvnet_sets(data, seed, val_fraction)
     init = None
     if init_path:
@@ -300,7 +315,8 @@ def train_and_save(data, out, config: GRConvNetConfig, *, epochs: int, batch_siz
 
         load_checkpoint(ckpt, training_run(config, epochs=epochs, batch_size=batch_size, lr=lr, seed=seed,
                                            bf16=bf16, train_names=[s.name for s in train_s],
-                                           val_names=[s.name for s in val_s], init=init, data=folders))
+                                           val_names=[s.name for s in val_s], init=init, data=folders,
+                                           quality_target=quality_target))
     note = slow_bf16_note(bf16)  # after the checks: a bad flag or folder is one line alone
     if note:
         print(note, file=sys.stderr, flush=True)
@@ -310,7 +326,7 @@ def train_and_save(data, out, config: GRConvNetConfig, *, epochs: int, batch_siz
     test_p = [prepare(s) for s in test_s]
     model, info = train(train_p, val_p, config, epochs=epochs, batch_size=batch_size, lr=lr, seed=seed,
                         max_minutes=max_minutes, out_path=out, bf16=bf16, init=init, stop_after=stop_after,
-                        checkpoint=ckpt, resume=resume, data=folders)
+                        checkpoint=ckpt, resume=resume, data=folders, quality_target=quality_target)
     res_img = evaluate(model, test_p)
     res_obj = evaluate(model, [prepare(s) for s in unseen]) if unseen else {"accuracy": None, "images": 0}
     extra = {
@@ -325,6 +341,7 @@ def train_and_save(data, out, config: GRConvNetConfig, *, epochs: int, batch_siz
         "object_wise_images": res_obj["images"],
         "best_epoch": info["best_epoch"],
         "selection": "best epoch by accuracy on a validation slice (10 %) of the training images",
+        **({"quality_target": quality_target} if quality_target != "grasp" else {}),
         "epochs_run": len(info["history"]),
         **({"stop_after": stop_after} if stop_after is not None else {}),
         "history": info["history"],
