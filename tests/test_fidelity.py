@@ -1,6 +1,7 @@
 """Issue 33: trials that vary (object re-placement, arm repeatability), calibration that survives
 hidden markers (the GDP's stored calibration), and the vertical approach from a tilted view."""
 
+import json
 import math
 
 import numpy as np
@@ -56,6 +57,22 @@ def test_trial_config_is_recorded_in_the_campaign_config():
                  "stored_calibration": True, "ranking": "quality_x_angle_certainty"}
     with pytest.raises(ValueError, match="ranking must be one of"):
         TrialConfig(ranking="q")
+
+
+def test_a_stored_trial_config_reads_back_and_one_stored_before_the_ranking_ranked_by_quality():
+    import dataclasses
+
+    from drake_grasp.niryo.report_page import _command
+    from drake_grasp.niryo.view import FIT_VIEW
+
+    for t in (DEFAULT_TRIAL, dataclasses.replace(DEFAULT_TRIAL, view=FIT_VIEW, ranking="quality", stored_calibration=False),
+              TrialConfig(TrialVariation(0.0, 5.0, 0.0))):
+        assert TrialConfig.from_config(json.loads(json.dumps(t.as_config()))) == t
+    old = {"variation": {"placement_m": 0.01, "placement_deg": 10.0, "arm_repeatability_m": 0.0005},
+           "stored_calibration": True}  # results/niryo's config before 2026-12-25
+    assert TrialConfig.from_config(old) == dataclasses.replace(DEFAULT_TRIAL, ranking="quality")
+    assert _command({"seed": 0, "trial": old}, "runs/x").endswith("--seed 0 --ranking quality --out runs/x")
+    assert "--ranking" not in _command({"seed": 0, "trial": DEFAULT_TRIAL.as_config()}, "runs/x")
 
 
 def test_hidden_markers_fall_back_to_the_stored_calibration():

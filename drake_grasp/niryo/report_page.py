@@ -36,12 +36,14 @@ def _outcome_text(o: tuple) -> str:
     return ("success" if o[0] else "failed") + (", completed" if o[1] else "") + (f", {o[2]}" if o[2] else "")
 
 
-def resimulate(spec: dict, image_out=None, record_html=None) -> dict:
-    """A stored trial run again from its spec and seed (the record; the image and the replay
-    written where asked)."""
-    from drake_grasp.niryo.trial import TrialSpec, run_niryo_trial
+def resimulate(spec: dict, image_out=None, record_html=None, trial: dict | None = None) -> dict:
+    """A stored trial run again from its spec and seed with its campaign's trial config (`trial`:
+    the config's "trial", TrialConfig.from_config; the record; the image and the replay written
+    where asked)."""
+    from drake_grasp.niryo.trial import TrialConfig, TrialSpec, run_niryo_trial
 
-    return run_niryo_trial(TrialSpec(**spec), image_out=image_out, record_html=record_html).to_dict()
+    return run_niryo_trial(TrialSpec(**spec), image_out=image_out, record_html=record_html,
+                           config=TrialConfig.from_config(trial)).to_dict()
 
 
 def outcomes(store) -> dict[str, dict[str, bool]]:
@@ -57,6 +59,14 @@ def _command(config: dict, run_dir) -> str:
         if key in config:
             v = config[key]
             parts.append(f"{flag} {' '.join(map(str, v)) if isinstance(v, list) else v}")
+    from drake_grasp.niryo.rectangles import DEFAULT_RANKING
+    from drake_grasp.niryo.trial import TrialConfig
+
+    trial = TrialConfig.from_config(config.get("trial"))
+    if trial.view.fit_object:
+        parts.append("--view fit")
+    if trial.ranking != DEFAULT_RANKING:  # a campaign stored before the ranking existed: by quality
+        parts.append(f"--ranking {trial.ranking}")
     return " ".join(parts + [f"--out {run_dir}"])
 
 
@@ -182,7 +192,7 @@ def build(run_dir, out, replays: int = 3, gallery: int = 24, compare=None, log=N
                     folder.mkdir(exist_ok=True)
                 log(f"report: re-simulating {key} ({'replay' if want_replay else 'image'}) [{n + 1}/{len(work)}]")
                 t1 = time.perf_counter()
-                again = resimulate(specs[key], image_out=image_out, record_html=html_out)
+                again = resimulate(specs[key], image_out=image_out, record_html=html_out, trial=config.get("trial"))
                 same = _outcome(again) == _outcome(r)
                 resims.append({"key": key, "same_outcome": same, "replay": str(html_out) if html_out else None,
                                "seconds": round(time.perf_counter() - t1, 1)})

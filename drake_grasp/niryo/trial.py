@@ -79,6 +79,17 @@ class TrialConfig:
             del d["view"]
         return d
 
+    @classmethod
+    def from_config(cls, d: dict | None) -> "TrialConfig":
+        """The TrialConfig a campaign config's "trial" records (as_config's inverse). A campaign
+        stored before a field ran with what that field now names: no "view", the source's crop; no
+        "ranking", peaks ranked by quality (the decoder before the field)."""
+        d = d or {}
+        return cls(variation=TrialVariation(**d["variation"]) if "variation" in d else TrialVariation(),
+                   stored_calibration=bool(d.get("stored_calibration", True)),
+                   view=ViewConfig(**d["view"]) if "view" in d else DEFAULT_VIEW,
+                   ranking=d.get("ranking", "quality"))
+
 
 DEFAULT_TRIAL = TrialConfig()
 
