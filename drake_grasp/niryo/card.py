@@ -108,13 +108,13 @@ RGB in [0, 1] minus its mean; width map = width_px / {cfg['width_norm']:g}.
 |---|---|---|---|
 {rows}
 
-## Held-out metrics (Cornell metric: top-1, IoU > 0.25, angle within 30 degrees; never augmented)
+## Held-out metrics (Cornell metric: top-1, IoU > 0.25, angle within 30 degrees; never augmented; peaks ranked by {meta.get('ranking', 'quality')})
 | split | accuracy | images |
 |---|---|---|
 | image-wise (held-out scenes of seen shapes) | {pct(meta.get('image_wise_accuracy'))} | {meta.get('image_wise_images')} |
 | object-wise (scenes of shapes never seen in training) | {pct(meta.get('object_wise_accuracy'))} | {meta.get('object_wise_images')} |
 
-Re-measure: `drake-grasp eval grconvnet --data data/grconvnet --weights {weights} --json`
+Re-measure: `drake-grasp eval grconvnet --data {meta.get('data') or 'data/grconvnet'} --weights {weights} --json`
 (scenes whose crop holds no ground-truth rectangle are not counted).
 {earlier}{notes}"""
     card = weights.with_suffix(".md")

@@ -341,6 +341,7 @@ def train_and_save(data, out, config: GRConvNetConfig, *, epochs: int, batch_siz
         "object_wise_images": res_obj["images"],
         "best_epoch": info["best_epoch"],
         "selection": "best epoch by accuracy on a validation slice (10 %) of the training images",
+        "ranking": DEFAULT_RANKING,  # the decoder of the validation and held-out figures
         **({"quality_target": quality_target} if quality_target != "grasp" else {}),
         "epochs_run": len(info["history"]),
         **({"stop_after": stop_after} if stop_after is not None else {}),
