@@ -30,8 +30,8 @@ import torch
 from drake_grasp.core.paths import DEFAULT_GRCONVNET
 from drake_grasp.core.training import progress_line
 from drake_grasp.niryo.grconvnet import load_model
-from drake_grasp.niryo.preprocess import DEFAULT_RANKING, RANKINGS, decode
-from drake_grasp.niryo.rectangles import ANGLE_THRESHOLD, angle_difference, cornell_correct
+from drake_grasp.niryo.preprocess import decode
+from drake_grasp.niryo.rectangles import ANGLE_THRESHOLD, DEFAULT_RANKING, RANKINGS, angle_difference, cornell_correct
 from drake_grasp.niryo.train import evaluation_sets, example, prepare
 
 NEAR_PX = 10.0
@@ -149,7 +149,7 @@ def main(argv=None) -> int:
     ap.add_argument("--angle-from-input", action="store_true",
                     help="with --views: average quality and width only, the angle from the input as it is")
     ap.add_argument("--ranking", choices=RANKINGS, default=DEFAULT_RANKING,
-                    help=f"the decoder's peak ranking (niryo.preprocess.RANKINGS; default {DEFAULT_RANKING}; "
+                    help=f"the decoder's peak ranking (niryo.rectangles.RANKINGS; default {DEFAULT_RANKING}; "
                          "before 2026-12-25 the library ranked by quality, and --coherence was this flag's "
                          "quality_x_angle_certainty)")
     ap.add_argument("--rotation-check", type=int, metavar="N",

@@ -498,7 +498,6 @@ def cmd_eval(args) -> int:
            "images": img["images"], "object_wise_images": obj["images"], "weights": str(args.weights)}
     if args.metric != "reference":
         out["ranking"] = args.ranking
-    if args.metric != "reference":
         out["mean_inference_ms"] = img["mean_inference_ms"]
     if args.metric == "both":
         out["reference"] = {"image_wise_accuracy": img["reference"]["accuracy"], "images": img["reference"]["images"],

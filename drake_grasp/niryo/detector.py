@@ -31,9 +31,9 @@ from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
 
 from drake_grasp.niryo.planner import Grasp
 from drake_grasp.core.antipodal import FINGERTIP_BEYOND_TCP
-from drake_grasp.niryo.rectangles import GraspRectangle
+from drake_grasp.niryo.rectangles import DEFAULT_RANKING, GraspRectangle, check_ranking
 from drake_grasp.niryo.grconvnet import GRConvNet, load_model
-from drake_grasp.niryo.preprocess import DEFAULT_RANKING, check_ranking, crop_transform, decode, invert_affine, network_input, transform_rect
+from drake_grasp.niryo.preprocess import crop_transform, decode, invert_affine, network_input, transform_rect
 from drake_grasp.niryo.runtime import InferenceConfig, runtime_model
 from drake_grasp.niryo.view import DEFAULT_VIEW, ViewConfig, fit_view
 from drake_grasp.core.camera import CameraModel, polygon_window, valid_depth
@@ -122,7 +122,7 @@ def detect(model: GRConvNet, rgb, depth, center_px, n: int = 5, camera: CameraMo
            view: ViewConfig = DEFAULT_VIEW, ranking: str = DEFAULT_RANKING) -> Detection:
     """model: the torch GRConvNet or a runtime model of it (drake_grasp.niryo.runtime); view: where
     the crop goes (niryo.view.fit_view: the source's crop unless the object does not fit in it);
-    ranking: how the decoder ranks its peaks (niryo.preprocess.RANKINGS)."""
+    ranking: how the decoder ranks its peaks (niryo.rectangles.RANKINGS)."""
     t0 = time.perf_counter()
     cfg = model.config
     crop_center, zoom = fit_view(depth, center_px, cfg.size, view)

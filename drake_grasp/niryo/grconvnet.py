@@ -42,6 +42,12 @@ class GRConvNetConfig:
 QUALITY_TARGETS = ("grasp", "angle_correct")
 
 
+def check_quality_target(quality_target: str) -> str:
+    if quality_target not in QUALITY_TARGETS:
+        raise ValueError(f"quality_target must be one of {QUALITY_TARGETS}, not {quality_target!r}")
+    return quality_target
+
+
 def angle_correct_quality(tq, tc, ts, c, s):
     """The quality target of quality_target "angle_correct": the grasp target (1 on a rectangle's
     core) kept only where the network's own angle there (c, s: its cos 2θ, sin 2θ, not
@@ -109,10 +115,8 @@ class GRConvNet(nn.Module):
         quality_target: QUALITY_TARGETS (angle_correct_quality)."""
         q, c, s, w = self(x)
         tq, tc, ts, tw = targets
-        if quality_target == "angle_correct":
+        if check_quality_target(quality_target) == "angle_correct":
             tq = angle_correct_quality(tq, tc, ts, c.detach().float(), s.detach().float())
-        elif quality_target != "grasp":
-            raise ValueError(f"quality_target must be one of {QUALITY_TARGETS}, not {quality_target!r}")
         loss = F.smooth_l1_loss(q, tq)
         if not masked:
             return loss + F.smooth_l1_loss(c, tc) + F.smooth_l1_loss(s, ts) + F.smooth_l1_loss(w, tw)

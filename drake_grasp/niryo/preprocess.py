@@ -17,7 +17,7 @@ import cv2
 import numpy as np
 import torch
 
-from drake_grasp.niryo.rectangles import DEFAULT_RANKING, RANKINGS, GraspRectangle, check_ranking, wrap_angle  # noqa: F401 (RANKINGS re-exported)
+from drake_grasp.niryo.rectangles import DEFAULT_RANKING, GraspRectangle, check_ranking, wrap_angle
 from drake_grasp.niryo.grconvnet import GRConvNetConfig
 from drake_grasp.core.camera import valid_depth
 

@@ -78,10 +78,8 @@ def run_campaign(specs: list[TrialSpec], out_dir, workers: int = 2, resume: bool
     the cluster at `address` (run_stored_campaign); each node first checks GR-ConvNet's weights
     against the config's grconvnet_sha256."""
     trial = trial or DEFAULT_TRIAL
-    recorded = trial.as_config()
-    if specs and all(s.detector != "grconvnet" for s in specs):
-        del recorded["ranking"]  # GR-ConvNet's decoder: another detector's campaign does not depend on it
-    config = {**(config or {}), "trial": recorded}
+    grconvnet = not specs or any(s.detector == "grconvnet" for s in specs)
+    config = {**(config or {}), "trial": trial.as_config(grconvnet)}
     images_dir = str(Path(out_dir) / "images") if images else None
     weights = str(weights) if weights else None
     fn = run_spec if workers <= 0 else functools.partial(_run_with_images, images_dir, trial, weights)

@@ -22,11 +22,11 @@ import torch
 from drake_grasp.core.training import check_stop_after, checkpoint_path, progress_line
 from drake_grasp.niryo.card import GROUND_TRUTH, ground_truth_of, write_grconvnet_card
 from drake_grasp.niryo.dataset import data_command, dataset_info, find_samples, image_wise_split, object_wise_split
-from drake_grasp.niryo.grconvnet import QUALITY_TARGETS, GRConvNet, GRConvNetConfig, count_parameters, load_model, save_model
-from drake_grasp.niryo.rectangles import cornell_correct
+from drake_grasp.niryo.grconvnet import GRConvNet, GRConvNetConfig, check_quality_target, count_parameters, load_model, save_model
+from drake_grasp.niryo.rectangles import DEFAULT_RANKING, cornell_correct
 from drake_grasp.niryo.reference_metric import evaluate_reference
 from drake_grasp.niryo.runtime import InferenceConfig, runtime_model
-from drake_grasp.niryo.preprocess import DEFAULT_RANKING, crop_transform, decode, grasp_targets, network_input, transform_rects
+from drake_grasp.niryo.preprocess import crop_transform, decode, grasp_targets, network_input, transform_rects
 
 REGION = 336  # pixels kept around each crop centre, enough for rotation and zoom-out
 
@@ -56,11 +56,6 @@ def example(p: Prepared, config: GRConvNetConfig, rotation: float = 0.0, zoom: f
     return x, grasp_targets(rects, config), rects
 
 
-def check_quality_target(quality_target: str) -> None:
-    if quality_target not in QUALITY_TARGETS:
-        raise ValueError(f"--quality-target {quality_target!r}: choose one of {', '.join(QUALITY_TARGETS)}")
-
-
 def slow_bf16_note(bf16: bool, capability: str | None = None) -> str | None:
     """One line for a trainer about to use bfloat16 autocast on an x86 CPU without AVX-512, where
     torch runs GR-ConvNet's transposed convolutions in bfloat16 on its slow generic path (measured
@@ -83,7 +78,7 @@ def slow_bf16_note(bf16: bool, capability: str | None = None) -> str | None:
 def evaluate(model: GRConvNet, prepared, config: GRConvNetConfig | None = None,
              progress: tuple[str, int] | None = None, ranking: str = DEFAULT_RANKING) -> dict:
     """The exact Cornell metric over `prepared` (Prepared samples: a list or any iterable, e.g.
-    prepared as they are read) with the decoder's `ranking` (niryo.preprocess.RANKINGS).
+    prepared as they are read) with the decoder's `ranking` (niryo.rectangles.RANKINGS).
     progress: (label, count) for a progress line on stderr."""
     config = config or model.config
     model.eval()
@@ -379,7 +374,7 @@ def evaluate_weights(weights, data, *, all_test: bool, seed: int, val_fraction: 
     project's (niryo/train.py evaluate); "reference": as the GR-ConvNet reference code scores
     (niryo/reference_metric.py); "both": each score carries the other under "reference".
     inference: how the network runs (niryo/runtime.py; default torch, the reference). ranking: the
-    exact metric's decoder ranking (niryo.preprocess.RANKINGS; the reference metric decodes as the
+    exact metric's decoder ranking (niryo.rectangles.RANKINGS; the reference metric decodes as the
     reference code, by quality)."""
     if metric not in ("exact", "reference", "both"):
         raise ValueError(f"--metric {metric!r}: choose exact, reference or both")

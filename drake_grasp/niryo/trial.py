@@ -33,8 +33,8 @@ from drake_grasp.niryo.gdp import gdp_positions, perturbed_gdp, stored_calibrati
 from drake_grasp.niryo.grconvnet import load_model
 from drake_grasp.niryo.pick import add_motion_and_judge, initialize_context
 from drake_grasp.niryo.planner import PickPhase, PickPlanner
-from drake_grasp.niryo.preprocess import DEFAULT_RANKING, check_ranking
 from drake_grasp.niryo.runtime import InferenceConfig, resolve_threads, runtime_model, warm_up
+from drake_grasp.niryo.rectangles import DEFAULT_RANKING, check_ranking
 from drake_grasp.niryo.selection import GraspSelector
 from drake_grasp.niryo.view import DEFAULT_VIEW, ViewConfig
 
@@ -62,8 +62,9 @@ class TrialConfig:
     stored_calibration: when every marker is hidden, use the GDP's empty-workspace calibration.
     view: where GR-ConvNet's crop goes (niryo.view; the default, DEFAULT_VIEW, is the source's crop
     always, and is left out of as_config so that campaigns stored before the field resume).
-    ranking: how GR-ConvNet's decoder ranks its peaks (niryo.preprocess.RANKINGS). Always recorded:
-    campaigns stored before the field ranked by "quality" and are another campaign."""
+    ranking: how GR-ConvNet's decoder ranks its peaks (niryo.rectangles.RANKINGS). Recorded for
+    every campaign that runs GR-ConvNet (as_config): campaigns stored before the field ranked by
+    "quality" and are another campaign."""
 
     variation: TrialVariation = TrialVariation()
     stored_calibration: bool = True
@@ -73,10 +74,14 @@ class TrialConfig:
     def __post_init__(self):
         check_ranking(self.ranking)
 
-    def as_config(self) -> dict:
+    def as_config(self, grconvnet: bool = True) -> dict:
+        """What the campaign config records under "trial"; grconvnet False (no trial runs GR-ConvNet):
+        without the ranking, which such a campaign does not depend on."""
         d = asdict(self)
         if self.view == DEFAULT_VIEW:
             del d["view"]
+        if not grconvnet:
+            del d["ranking"]
         return d
 
     @classmethod
@@ -178,7 +183,7 @@ def build_niryo_diagram(scenario: Scenario, gdp: str, model, approach: str = "ca
     reference (registered name or package.module:factory) run behind the same ports. gdp_q: the joint
     positions the arm goes to (default: the GDP's); stored_calibration: the calibrator's fallback
     (ArucoCalibrator `stored`); view: GR-ConvNet's crop (niryo.view); ranking: its decoder's peak
-    ranking (niryo.preprocess.RANKINGS)."""
+    ranking (niryo.rectangles.RANKINGS)."""
     station = make_station(scenario, meshcat=meshcat)
     sd = station.diagram
     camera = CameraModel.from_sensor(station.camera)
