@@ -137,7 +137,8 @@ def test_experiment_niryo_runs_other_weights_and_records_them(tmp_path, capsys):
     for extra, words in ((["--weights", str(tmp_path / "missing.pt")], "--weights: "),
                          (["--weights", str(other), "--detector", "geometric"], "but --detector is geometric"),
                          (["--view", "fit", "--detector", "geometric"], "--view fit: GR-ConvNet's crop"),
-                         (["--ranking", "quality", "--detector", "geometric"], "--ranking quality: GR-ConvNet's decoder")):
+                         (["--ranking", "quality", "--detector", "geometric"], "--ranking quality: GR-ConvNet's decoder"),
+                         (["--grasp-height", "top", "--detector", "geometric"], "--grasp-height top: GR-ConvNet's grasps")):
         assert main(argv[:-1] + [str(tmp_path / "bad")] + extra) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and err[0].startswith("error: ") and words in err[0], err

@@ -54,25 +54,31 @@ def test_arm_repeatability_moves_the_camera_within_its_bound(gdp):
 def test_trial_config_is_recorded_in_the_campaign_config():
     d = TrialConfig().as_config()
     assert d == {"variation": {"placement_m": 0.01, "placement_deg": 10.0, "arm_repeatability_m": 0.0005},
-                 "stored_calibration": True, "ranking": "quality_x_angle_certainty"}
+                 "stored_calibration": True, "ranking": "quality_x_angle_certainty", "grasp_height": "widest"}
     with pytest.raises(ValueError, match="ranking must be one of"):
         TrialConfig(ranking="q")
+    with pytest.raises(ValueError, match="grasp_height must be one of"):
+        TrialConfig(grasp_height="deep")
+    assert "grasp_height" not in TrialConfig().as_config(grconvnet=False)
 
 
-def test_a_stored_trial_config_reads_back_and_one_stored_before_the_ranking_ranked_by_quality():
+def test_a_stored_trial_config_reads_back_and_one_stored_before_the_ranking_ranked_by_quality_from_the_top():
     import dataclasses
 
     from drake_grasp.niryo.report_page import _command
     from drake_grasp.niryo.view import FIT_VIEW
 
-    for t in (DEFAULT_TRIAL, dataclasses.replace(DEFAULT_TRIAL, view=FIT_VIEW, ranking="quality", stored_calibration=False),
+    for t in (DEFAULT_TRIAL, dataclasses.replace(DEFAULT_TRIAL, view=FIT_VIEW, ranking="quality", stored_calibration=False,
+                                                 grasp_height="top"),
               TrialConfig(TrialVariation(0.0, 5.0, 0.0))):
         assert TrialConfig.from_config(json.loads(json.dumps(t.as_config()))) == t
     old = {"variation": {"placement_m": 0.01, "placement_deg": 10.0, "arm_repeatability_m": 0.0005},
            "stored_calibration": True}  # results/niryo's config before 2026-12-25
-    assert TrialConfig.from_config(old) == dataclasses.replace(DEFAULT_TRIAL, ranking="quality")
-    assert _command({"seed": 0, "trial": old}, "runs/x").endswith("--seed 0 --ranking quality --out runs/x")
-    assert "--ranking" not in _command({"seed": 0, "trial": DEFAULT_TRIAL.as_config()}, "runs/x")
+    assert TrialConfig.from_config(old) == dataclasses.replace(DEFAULT_TRIAL, ranking="quality", grasp_height="top")
+    assert _command({"seed": 0, "trial": old}, "runs/x").endswith(
+        "--seed 0 --ranking quality --grasp-height top --out runs/x")
+    cmd = _command({"seed": 0, "trial": DEFAULT_TRIAL.as_config()}, "runs/x")
+    assert "--ranking" not in cmd and "--grasp-height" not in cmd
 
 
 def test_hidden_markers_fall_back_to_the_stored_calibration():

@@ -31,6 +31,7 @@ from drake_grasp.cli.common import (
 from drake_grasp.cli.common import fmt as _fmt
 from drake_grasp.core.objects import CATALOGUE
 from drake_grasp.core.paths import DEFAULT_GRCONVNET
+from drake_grasp.niryo.heights import DEFAULT_GRASP_HEIGHT, GRASP_HEIGHTS
 from drake_grasp.niryo.rectangles import DEFAULT_RANKING, RANKINGS
 
 PICK_JITTER_M = 0.003
@@ -210,7 +211,7 @@ def _trial_config(args):
     from drake_grasp.niryo.view import FIT_VIEW
 
     return dataclasses.replace(DEFAULT_TRIAL, view=FIT_VIEW if args.view == "fit" else DEFAULT_TRIAL.view,
-                               ranking=args.ranking)
+                               ranking=args.ranking, grasp_height=args.grasp_height)
 
 
 def cmd_experiment(args) -> int:
@@ -237,6 +238,9 @@ def cmd_experiment(args) -> int:
         raise UsageError(f"--view {args.view}: GR-ConvNet's crop, but --detector is {args.detector}")
     if args.ranking != DEFAULT_RANKING and args.detector != DEFAULT_DETECTOR:
         raise UsageError(f"--ranking {args.ranking}: GR-ConvNet's decoder, but --detector is {args.detector}")
+    if args.grasp_height != DEFAULT_GRASP_HEIGHT and args.detector != DEFAULT_DETECTOR:
+        raise UsageError(f"--grasp-height {args.grasp_height}: GR-ConvNet's grasps (the only ones with surface points), "
+                         f"but --detector is {args.detector}")
     if args.weights:  # absolute: a worker (or a Ray node) may run in another folder
         args.weights = str(Path(args.weights).resolve())
     weights = args.weights or str(DEFAULT_WEIGHTS)
@@ -631,6 +635,10 @@ def add_experiment(sub) -> None:
     e.add_argument("--ranking", choices=RANKINGS, default=DEFAULT_RANKING,
                    help=f"GR-ConvNet's decoder: rank peaks by quality (the reference code's) or by quality x angle "
                         f"certainty (default {DEFAULT_RANKING}; docs/studies/grconvnet_training.md)")
+    e.add_argument("--grasp-height", choices=GRASP_HEIGHTS, default=DEFAULT_GRASP_HEIGHT,
+                   help=f"how low a vertical GR-ConvNet grasp goes: top (1.5 cm below the top between the jaws, the rule "
+                        f"before 2026-12-25) or widest (default {DEFAULT_GRASP_HEIGHT}: no higher than where the object is "
+                        f"widest; niryo.heights, docs/studies/grasp_height.md)")
     e.add_argument("--workers", type=count, default=2)
     add_executor_args(e)
     e.add_argument("--seed", type=seed, default=0)

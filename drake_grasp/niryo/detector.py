@@ -29,10 +29,11 @@ from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.framework import LeafSystem
 from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
 
-from drake_grasp.niryo.planner import Grasp
+from drake_grasp.niryo.planner import GRIPPER_OPEN, Grasp
 from drake_grasp.core.antipodal import FINGERTIP_BEYOND_TCP
 from drake_grasp.niryo.rectangles import DEFAULT_RANKING, GraspRectangle, check_ranking
 from drake_grasp.niryo.grconvnet import GRConvNet, load_model
+from drake_grasp.niryo.heights import DEFAULT_GRASP_HEIGHT, check_grasp_height, tcp_height
 from drake_grasp.niryo.preprocess import crop_transform, decode, invert_affine, network_input, transform_rect
 from drake_grasp.niryo.runtime import InferenceConfig, runtime_model
 from drake_grasp.niryo.view import DEFAULT_VIEW, ViewConfig, fit_view
@@ -149,15 +150,18 @@ def detect(model: GRConvNet, rgb, depth, center_px, n: int = 5, camera: CameraMo
 APPROACHES = ("camera", "vertical")
 
 
-def grasp_pose(g: DetectedGrasp, camera: CameraModel, X_WC: RigidTransform, approach: str = "camera") -> Grasp:
+def grasp_pose(g: DetectedGrasp, camera: CameraModel, X_WC: RigidTransform, approach: str = "camera",
+               grasp_height: str = DEFAULT_GRASP_HEIGHT) -> Grasp:
     """Equation 1 for one grasp: image -> camera -> world.
 
     approach "camera": along the optical axis (the view the rectangle was predicted in; the
     training labels are executable that way). "vertical": straight down through the same point,
-    the closing axis laid flat, the TCP height from the nearest surface and the table around it.
+    the closing axis laid flat, the TCP height from the surface points around the rectangle
+    (`grasp_height`: niryo.heights' rule) and the table around it.
     """
     if approach not in APPROACHES:
         raise ValueError(f"approach must be one of {APPROACHES}, not {approach!r}")
+    check_grasp_height(grasp_height)
     z = min(g.depth_near + GRASP_DEPTH, g.depth_far - FINGERTIP_BEYOND_TCP - TABLE_CLEARANCE)
     z = max(z, g.depth_near)  # never stop short of the nearest surface
     uv = [g.rect.x, g.rect.y]
@@ -173,7 +177,8 @@ def grasp_pose(g: DetectedGrasp, camera: CameraModel, X_WC: RigidTransform, appr
     a_W = R_WC @ a
     a_W[2] = 0.0
     a_W /= np.linalg.norm(a_W)
-    p_W = vertical_grasp_point(g, X_WC, a_W, opening) if g.points_C is not None else None
+    half_gap = min(GRIPPER_OPEN, width / 2 + 0.02)  # the planner opens each finger this far
+    p_W = vertical_grasp_point(g, X_WC, a_W, opening, half_gap, grasp_height) if g.points_C is not None else None
     if p_W is None:  # no surface points: the centre ray (exact only for a view straight down)
         top = X_WC @ camera.deproject(uv, g.depth_near)
         floor = X_WC @ camera.deproject(uv, g.depth_far)
@@ -184,7 +189,8 @@ def grasp_pose(g: DetectedGrasp, camera: CameraModel, X_WC: RigidTransform, appr
     return Grasp(RigidTransform(R_WG, p_W), width, g.rect.quality)
 
 
-def vertical_grasp_point(g: DetectedGrasp, X_WC: RigidTransform, a_W: np.ndarray, opening: float) -> np.ndarray | None:
+def vertical_grasp_point(g: DetectedGrasp, X_WC: RigidTransform, a_W: np.ndarray, opening: float,
+                         half_gap: float = GRIPPER_OPEN, grasp_height: str = DEFAULT_GRASP_HEIGHT) -> np.ndarray | None:
     """The TCP position for a vertical approach, from the surface points in world coordinates.
 
     From a tilted view the centre ray at the nearest depth is not the object's top (the nearest
@@ -196,8 +202,10 @@ def vertical_grasp_point(g: DetectedGrasp, X_WC: RigidTransform, a_W: np.ndarray
     JAW_MEASURE JAW_HALF_WINDOW, on the middle of an object whose both ends it sees, or far enough
     from a longer one's visible end that JAW_HALF_WINDOW of it lies either side), until it
     settles; the TCP goes GRASP_DEPTH below the highest object point between
-    the jaws, its fingertips no lower than TABLE_CLEARANCE above the floor. None without object
-    points (the caller falls back to the centre ray)."""
+    the jaws, or lower where `grasp_height` is "widest" and the object is widest lower down
+    (niryo.heights; half_gap: how far each opened finger is from the centre), its fingertips no
+    lower than TABLE_CLEARANCE above the floor. None without object points (the caller falls back
+    to the centre ray)."""
     P = (X_WC.rotation().matrix() @ np.asarray(g.points_C, dtype=float).T).T + X_WC.translation()
     if len(P) < MIN_OBJECT_POINTS:
         return None
@@ -231,8 +239,10 @@ def vertical_grasp_point(g: DetectedGrasp, X_WC: RigidTransform, a_W: np.ndarray
         return None
     d = obj[:, :2] - c
     keep = (np.abs(d @ a2) <= opening / 2 + 0.01) & (np.abs(d @ b2) <= JAW_HALF_WINDOW)
-    top = float(np.percentile(obj[keep if keep.sum() >= MIN_OBJECT_POINTS else inside, 2], 98))
-    z = max(top - GRASP_DEPTH, floor + FINGERTIP_BEYOND_TCP + TABLE_CLEARANCE)
+    sel = keep if keep.sum() >= MIN_OBJECT_POINTS else inside
+    top = float(np.percentile(obj[sel, 2], 98))
+    z = tcp_height(top, GRASP_DEPTH, d[sel] @ a2, obj[sel, 2], half_gap, grasp_height)
+    z = max(z, floor + FINGERTIP_BEYOND_TCP + TABLE_CLEARANCE)
     return np.array([c[0], c[1], z])
 
 
@@ -308,19 +318,21 @@ class GraspDetector(DetectionStage):
 class GraspPoseEstimator(LeafSystem):
     """grasps (DetectedGrasp list), X_WC -> grasp_poses (Grasp list, rank order kept)."""
 
-    def __init__(self, camera: CameraModel, approach: str = "camera"):
+    def __init__(self, camera: CameraModel, approach: str = "camera", grasp_height: str = DEFAULT_GRASP_HEIGHT):
         super().__init__()
         if approach not in APPROACHES:
             raise ValueError(f"approach must be one of {APPROACHES}, not {approach!r}")
         self._camera = camera
         self._approach = approach
+        self._grasp_height = check_grasp_height(grasp_height)
         self._grasps = self.DeclareAbstractInputPort("grasps", AbstractValue.Make([]))
         self._X = self.DeclareAbstractInputPort("X_WC", AbstractValue.Make(RigidTransform()))
         self.DeclareAbstractOutputPort("grasp_poses", lambda: AbstractValue.Make([]), self._calc)
 
     def _calc(self, context, output):
         X_WC = self._X.Eval(context)
-        output.set_value([grasp_pose(g, self._camera, X_WC, self._approach) for g in self._grasps.Eval(context)])
+        output.set_value([grasp_pose(g, self._camera, X_WC, self._approach, self._grasp_height)
+                          for g in self._grasps.Eval(context)])
 
 
 def draw_grasps(rgb, grasps, best_colour=(0, 0, 255)) -> np.ndarray:

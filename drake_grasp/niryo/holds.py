@@ -11,7 +11,10 @@ the grasp's own (x, y) and closing axis laid flat; the TCP GRASP_DEPTH below the
 point between the jaws (a window along the closing axis over the opening + 1 cm either side, and
 JAW_HALF_WINDOW across it), its fingertips no lower than TABLE_CLEARANCE above the table; each
 finger opened to half the width + 2 cm. Not modelled: the pipeline's re-centring of the grasp on
-the object's extent between the jaws, and the depth image's noise.
+the object's extent between the jaws, and the depth image's noise. The TCP height is the "top"
+rule of niryo.heights; the pipeline's default since 2026-12-25, "widest", goes lower on a round body
+lying on its side (where the "top" rule holds fewer grasps), so those tables' labels are
+conservative there (docs/studies/grasp_height.md).
 """
 
 from __future__ import annotations

@@ -59,6 +59,7 @@ def _command(config: dict, run_dir) -> str:
         if key in config:
             v = config[key]
             parts.append(f"{flag} {' '.join(map(str, v)) if isinstance(v, list) else v}")
+    from drake_grasp.niryo.heights import DEFAULT_GRASP_HEIGHT
     from drake_grasp.niryo.rectangles import DEFAULT_RANKING
     from drake_grasp.niryo.trial import TrialConfig
 
@@ -67,6 +68,8 @@ def _command(config: dict, run_dir) -> str:
         parts.append("--view fit")
     if trial.ranking != DEFAULT_RANKING:  # a campaign stored before the ranking existed: by quality
         parts.append(f"--ranking {trial.ranking}")
+    if trial.grasp_height != DEFAULT_GRASP_HEIGHT:  # one stored before the grasp height: "top"
+        parts.append(f"--grasp-height {trial.grasp_height}")
     return " ".join(parts + [f"--out {run_dir}"])
 
 

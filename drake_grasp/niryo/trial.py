@@ -34,6 +34,7 @@ from drake_grasp.niryo.grconvnet import load_model
 from drake_grasp.niryo.pick import add_motion_and_judge, initialize_context
 from drake_grasp.niryo.planner import PickPhase, PickPlanner
 from drake_grasp.niryo.runtime import InferenceConfig, resolve_threads, runtime_model, warm_up
+from drake_grasp.niryo.heights import DEFAULT_GRASP_HEIGHT, check_grasp_height
 from drake_grasp.niryo.rectangles import DEFAULT_RANKING, check_ranking
 from drake_grasp.niryo.selection import GraspSelector
 from drake_grasp.niryo.view import DEFAULT_VIEW, ViewConfig
@@ -64,36 +65,42 @@ class TrialConfig:
     always, and is left out of as_config so that campaigns stored before the field resume).
     ranking: how GR-ConvNet's decoder ranks its peaks (niryo.rectangles.RANKINGS). Recorded for
     every campaign that runs GR-ConvNet (as_config): campaigns stored before the field ranked by
-    "quality" and are another campaign."""
+    "quality" and are another campaign.
+    grasp_height: how low the TCP goes on a vertical grasp from GR-ConvNet's surface points
+    (niryo.heights.GRASP_HEIGHTS), recorded as the ranking is; campaigns stored before the field
+    went GRASP_DEPTH below the top ("top")."""
 
     variation: TrialVariation = TrialVariation()
     stored_calibration: bool = True
     view: ViewConfig = DEFAULT_VIEW
     ranking: str = DEFAULT_RANKING
+    grasp_height: str = DEFAULT_GRASP_HEIGHT
 
     def __post_init__(self):
         check_ranking(self.ranking)
+        check_grasp_height(self.grasp_height)
 
     def as_config(self, grconvnet: bool = True) -> dict:
         """What the campaign config records under "trial"; grconvnet False (no trial runs GR-ConvNet):
-        without the ranking, which such a campaign does not depend on."""
+        without the ranking and the grasp height, which such a campaign does not depend on (the
+        other detectors' grasps carry no surface points: niryo.detectors)."""
         d = asdict(self)
         if self.view == DEFAULT_VIEW:
             del d["view"]
         if not grconvnet:
-            del d["ranking"]
+            del d["ranking"], d["grasp_height"]
         return d
 
     @classmethod
     def from_config(cls, d: dict | None) -> "TrialConfig":
         """The TrialConfig a campaign config's "trial" records (as_config's inverse). A campaign
         stored before a field ran with what that field now names: no "view", the source's crop; no
-        "ranking", peaks ranked by quality (the decoder before the field)."""
+        "ranking", peaks ranked by quality (the decoder before the field); no "grasp_height", "top"."""
         d = d or {}
         return cls(variation=TrialVariation(**d["variation"]) if "variation" in d else TrialVariation(),
                    stored_calibration=bool(d.get("stored_calibration", True)),
                    view=ViewConfig(**d["view"]) if "view" in d else DEFAULT_VIEW,
-                   ranking=d.get("ranking", "quality"))
+                   ranking=d.get("ranking", "quality"), grasp_height=d.get("grasp_height", "top"))
 
 
 DEFAULT_TRIAL = TrialConfig()
@@ -178,12 +185,14 @@ def trial_gdp(spec: TrialSpec, config: TrialConfig | None = None) -> np.ndarray:
 
 def build_niryo_diagram(scenario: Scenario, gdp: str, model, approach: str = "camera", meshcat=None,
                         detector: str | None = None, gdp_q=None, stored_calibration=None,
-                        view: ViewConfig = DEFAULT_VIEW, ranking: str = DEFAULT_RANKING) -> NiryoSystem:
+                        view: ViewConfig = DEFAULT_VIEW, ranking: str = DEFAULT_RANKING,
+                        grasp_height: str = DEFAULT_GRASP_HEIGHT) -> NiryoSystem:
     """detector: None = GR-ConvNet (`model`) in niryo.detector.GraspDetector; else a niryo.detectors
     reference (registered name or package.module:factory) run behind the same ports. gdp_q: the joint
     positions the arm goes to (default: the GDP's); stored_calibration: the calibrator's fallback
     (ArucoCalibrator `stored`); view: GR-ConvNet's crop (niryo.view); ranking: its decoder's peak
-    ranking (niryo.rectangles.RANKINGS)."""
+    ranking (niryo.rectangles.RANKINGS); grasp_height: the vertical approach's TCP height rule
+    (niryo.heights)."""
     station = make_station(scenario, meshcat=meshcat)
     sd = station.diagram
     camera = CameraModel.from_sensor(station.camera)
@@ -203,7 +212,7 @@ def build_niryo_diagram(scenario: Scenario, gdp: str, model, approach: str = "ca
 
         det = b.AddSystem(detector_system(detector, camera))
     det.set_name("grasp_detector")
-    est = b.AddSystem(GraspPoseEstimator(camera, approach))
+    est = b.AddSystem(GraspPoseEstimator(camera, approach, grasp_height))
     est.set_name("grasp_pose_estimator")
     gsel = b.AddSystem(GraspSelector(scenario))
     gsel.set_name("grasp_selector")
@@ -285,7 +294,8 @@ def run_niryo_trial(spec: TrialSpec, model=None, image_out=None, record_html=Non
         meshcat = Meshcat(MeshcatParams(host="localhost"))
     sys_ = build_niryo_diagram(scenario, spec.gdp, model, spec.approach, meshcat,
                                detector=None if grconvnet else spec.detector, gdp_q=trial_gdp(spec, config),
-                               stored_calibration=stored, view=config.view, ranking=config.ranking)
+                               stored_calibration=stored, view=config.view, ranking=config.ranking,
+                               grasp_height=config.grasp_height)
     diagram = sys_.diagram
     ctx = diagram.CreateDefaultContext()
     initialize_context(sys_.station, sys_.diff_ik, ctx)
@@ -348,7 +358,7 @@ def run_niryo_trial(spec: TrialSpec, model=None, image_out=None, record_html=Non
     pose_ms = None
     if cal.wall_s and detection.wall_s:
         t0 = time.perf_counter()
-        [grasp_pose(g, sys_.camera, cal.X_WC, spec.approach) for g in detection.grasps]
+        [grasp_pose(g, sys_.camera, cal.X_WC, spec.approach, config.grasp_height) for g in detection.grasps]
         est_ms = (time.perf_counter() - t0) * 1000
         frame = sub(sys_.grabber).get_abstract_state(0).get_value()
         pose_ms = ((frame.capture_ms or 0.0) + (cal.wall_s[1] - cal.wall_s[0]) * 1000
