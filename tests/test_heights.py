@@ -43,13 +43,24 @@ def test_a_box_is_grasped_as_before_from_above_and_with_its_near_wall_seen():
 def test_no_descent_where_the_widest_part_would_not_pass_the_opened_fingers_or_a_side_is_unseen():
     s, h = lying_cylinder()
     top = h.max()
-    assert widest_height(s, h, half_gap=R + 0.002) == float("inf")  # within GAP_MARGIN of the finger
+    assert widest_height(s, h, reach=R + 0.002) == float("inf")  # within GAP_MARGIN of the reach
     assert tcp_height(top, DEPTH, s, h, R + 0.002, "widest") == pytest.approx(top - DEPTH)
     # one side seen, the other by 4 points (fewer than MIN_SIDE_POINTS): its widest height is unknown
     few = np.r_[s[s > 0], -0.01, -0.011, -0.012, -0.013]
     few_h = np.r_[h[s > 0], 0.06, 0.06, 0.06, 0.06]
     assert widest_height(few, few_h, 0.045) == float("inf")
     assert widest_height(np.r_[few, -0.014], np.r_[few_h, 0.06], 0.045) < float("inf")
+
+
+def test_no_descent_onto_a_shoulder_that_goes_on_beyond_the_window():
+    # a standing bottle seen from above, a rectangle across its 2.6 cm neck: within the window
+    # (here 2.75 cm either side) the shoulder falls away from the lip and reaches the window's edge
+    s = np.linspace(-0.0275, 0.0275, 551)
+    h = np.where(np.abs(s) <= 0.013, 0.16, 0.14 - (np.abs(s) - 0.013) / 0.019 * 0.02)
+    assert widest_height(s, h, reach=0.0275) == float("inf")
+    assert tcp_height(0.16, DEPTH, s, h, 0.0275, "widest") == pytest.approx(0.16 - DEPTH)
+    # the same points in a wider window end inside it, and are taken as the object's widest
+    assert widest_height(s, h, reach=0.04) < 0.14
 
 
 def test_never_deeper_than_max_grasp_depth_below_the_top():

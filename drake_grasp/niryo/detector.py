@@ -241,7 +241,8 @@ def vertical_grasp_point(g: DetectedGrasp, X_WC: RigidTransform, a_W: np.ndarray
     keep = (np.abs(d @ a2) <= opening / 2 + 0.01) & (np.abs(d @ b2) <= JAW_HALF_WINDOW)
     sel = keep if keep.sum() >= MIN_OBJECT_POINTS else inside
     top = float(np.percentile(obj[sel, 2], 98))
-    z = tcp_height(top, GRASP_DEPTH, d[sel] @ a2, obj[sel, 2], half_gap, grasp_height)
+    reach = min(opening / 2 + 0.01, half_gap)  # the window's edge along the closing axis, or the finger
+    z = tcp_height(top, GRASP_DEPTH, d[sel] @ a2, obj[sel, 2], reach, grasp_height)
     z = max(z, floor + FINGERTIP_BEYOND_TCP + TABLE_CLEARANCE)
     return np.array([c[0], c[1], z])
 

@@ -18,8 +18,11 @@ Each side of the grasp centre along the closing axis gives its widest height: th
 of the points within WIDEST_BAND of that side's outermost extent. The shallower side decides, so
 that a side the view sees only down to its occlusion (the far side from a tilted view) never sends
 the fingers below what is seen. No descent where a side has fewer than MIN_SIDE_POINTS points, or
-where a side's widest extent reaches within GAP_MARGIN of the opened finger (the part below would
-not pass between the fingers), and never more than MAX_GRASP_DEPTH below the top.
+where a side's outermost point comes within GAP_MARGIN of the reach: the edge of the window the
+points were taken from (the object goes on beyond it, so its widest part is not seen: a standing
+bottle's shoulder beside a rectangle across its neck) or the opened finger (the part below would
+not pass between the fingers), whichever is nearer; and never more than MAX_GRASP_DEPTH below the
+top.
 
 numpy only (the CLI imports the names without torch).
 """
@@ -32,7 +35,7 @@ GRASP_HEIGHTS = ("top", "widest")
 DEFAULT_GRASP_HEIGHT = "widest"
 WIDEST_BAND = 0.001  # m: points this close to a side's outermost extent mark its widest height
 MIN_SIDE_POINTS = 5
-GAP_MARGIN = 0.003  # m between a side's widest extent and the opened finger
+GAP_MARGIN = 0.003  # m between a side's widest extent and the reach (window edge or opened finger)
 MAX_GRASP_DEPTH = 0.04  # m: the TCP never goes further below the top than this
 
 
@@ -42,10 +45,11 @@ def check_grasp_height(rule: str) -> str:
     return rule
 
 
-def widest_height(s: np.ndarray, h: np.ndarray, half_gap: float) -> float:
+def widest_height(s: np.ndarray, h: np.ndarray, reach: float) -> float:
     """The height (m, world z) at which the object between the jaws is widest, or inf where no
     descent is justified. s: the points' signed offsets along the closing axis from the grasp
-    centre; h: their heights; half_gap: how far each opened finger is from the centre."""
+    centre; h: their heights; reach: how far from the centre they can tell (the nearer of the
+    points' window edge and the opened finger)."""
     s, h = np.asarray(s, float), np.asarray(h, float)
     heights = []
     for side in (s > 0, s < 0):
@@ -53,16 +57,16 @@ def widest_height(s: np.ndarray, h: np.ndarray, half_gap: float) -> float:
         if len(a) < MIN_SIDE_POINTS:
             return float("inf")
         m = float(a.max())
-        if m > half_gap - GAP_MARGIN:
+        if m > reach - GAP_MARGIN:
             return float("inf")
         heights.append(float(np.median(z[a >= m - WIDEST_BAND])))
     return max(heights)
 
 
-def tcp_height(top: float, grasp_depth: float, s, h, half_gap: float, rule: str) -> float:
+def tcp_height(top: float, grasp_depth: float, s, h, reach: float, rule: str) -> float:
     """The TCP's height before the table's bound: `grasp_depth` below `top` ("top"), or lower, down
     to the widest height and at most MAX_GRASP_DEPTH below `top` ("widest")."""
     z = top - grasp_depth
     if check_grasp_height(rule) == "widest":
-        z = min(z, max(widest_height(s, h, half_gap), top - MAX_GRASP_DEPTH))
+        z = min(z, max(widest_height(s, h, reach), top - MAX_GRASP_DEPTH))
     return z
