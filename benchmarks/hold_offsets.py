@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from drake_grasp.core.antipodal import sample_antipodal
+from drake_grasp.core.antipodal import object_mesh, sample_antipodal
 from drake_grasp.core.holds import hold_labels
 from drake_grasp.core.objects import get_object
 from hold_fraction import top_down_candidates
@@ -79,9 +79,9 @@ def main(argv=None) -> dict:
     d_O, ok, pick = top_down_candidates(m, g, a.pose, a.n, seed=0)
     t0 = time.time()
     lab = hold_labels(m, g.center[pick], g.axis[pick], d_O, g.width[pick], workers=a.workers)
-    vertices = np.asarray(m.vertices)
+    vertices = np.asarray(object_mesh(m)[0])  # a catalogue object's primitives too
     axis = int(np.argmax(vertices.max(0) - vertices.min(0)))
-    com = np.asarray(m.com_O)
+    com = np.asarray(getattr(m, "com_O", (0.0, 0.0, 0.0)))  # a catalogue object: its frame's origin
     bins = _bins((g.center[pick][:, axis] - com[axis]) * 100, lab["held"])
     for b in bins:
         print(f"offset along the longest axis [{b['offset_cm'][0]:+d}, {b['offset_cm'][1]:+d}) cm: held {b['held']}/{b['tested']}")
