@@ -25,6 +25,7 @@ from drake_grasp.core.antipodal import object_mesh, sample_antipodal
 from drake_grasp.core.holds import hold_labels
 from drake_grasp.core.objects import get_object
 from hold_fraction import top_down_candidates
+from hold_offsets import centre_of_mass
 
 
 def main(argv=None) -> dict:
@@ -42,7 +43,7 @@ def main(argv=None) -> dict:
     V = np.asarray(object_mesh(m)[0])
     top = float((V @ R.T)[:, 2].max())
     axis = int(np.argmax(V.max(0) - V.min(0)))
-    com = np.asarray(getattr(m, "com_O", (0.0, 0.0, 0.0)))  # a catalogue object: its frame's origin
+    com = centre_of_mass(m)
     off = g.center[pick][:, axis] - com[axis]
     sel = pick[np.abs(off) < 0.03][:a.n]
     out = {"object": a.object, "pose": m.rest_poses[a.pose].name, "tested": int(len(sel)), "rows": []}

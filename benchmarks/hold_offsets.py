@@ -39,6 +39,15 @@ def _bins(offset_cm, ok) -> list[dict]:
     return out
 
 
+def centre_of_mass(m) -> np.ndarray:
+    """An imported object's recorded centre of mass; a catalogue object's, from its primitives'
+    volumes (overlaps counted twice: close enough to bin offsets by centimetres)."""
+    if hasattr(m, "com_O"):
+        return np.asarray(m.com_O, float)
+    v = np.array([p.volume() for p in m.primitives])
+    return (v[:, None] * np.array([p.xyz for p in m.primitives], float)).sum(axis=0) / v.sum()
+
+
 def executed_offsets(store_dir, name: str, pose: int, axis: int, com) -> tuple[np.ndarray, np.ndarray]:
     """(offsets in cm along `axis` from `com`, grasped) of the grasps the campaign's trials of
     `name` in `pose` executed."""
@@ -81,7 +90,7 @@ def main(argv=None) -> dict:
     lab = hold_labels(m, g.center[pick], g.axis[pick], d_O, g.width[pick], workers=a.workers)
     vertices = np.asarray(object_mesh(m)[0])  # a catalogue object's primitives too
     axis = int(np.argmax(vertices.max(0) - vertices.min(0)))
-    com = np.asarray(getattr(m, "com_O", (0.0, 0.0, 0.0)))  # a catalogue object: its frame's origin
+    com = centre_of_mass(m)
     bins = _bins((g.center[pick][:, axis] - com[axis]) * 100, lab["held"])
     for b in bins:
         print(f"offset along the longest axis [{b['offset_cm'][0]:+d}, {b['offset_cm'][1]:+d}) cm: held {b['held']}/{b['tested']}")
