@@ -7,10 +7,11 @@ Two rules (TrialConfig.grasp_height, recorded in every campaign that runs GR-Con
   (niryo.holds).
 - "widest" (the default): no higher than "top", and no higher than the height where the object
   between the jaws is widest along the closing axis, as the surface points show it. A box's
-  outermost points are its top edges, so the rule changes nothing there; on a round body lying on
-  its side (a bottle, a mug, a torus' tube) "top" puts the pads' lower edge a few millimetres above
-  the equator, where the contact normal tilts toward the closing fingers' squeeze and the body is
-  pressed out of the grasp; "widest" puts the pads across the equator. In the gripper-only test
+  outermost points are its top edges, so the rule changes nothing there. On a round body lying on
+  its side with a radius near 3 cm or more (the imported bottle's 3.2 cm), "top" puts the pads'
+  lower edge at or above the equator, where the contact normal tilts toward the closing fingers'
+  squeeze and the body is pressed out of the grasp; "widest" puts the pads across the equator.
+  A thinner body's equator is already within the pads. In the gripper-only test
   (core.holds) the imported bottle lying down held 17 of 24 candidates near its centre of mass at
   "top" (1.5 cm below its top), 23 at 2.2 cm and 24 at 3.0 cm below (docs/studies/grasp_height.md).
 
@@ -19,8 +20,8 @@ of the points within WIDEST_BAND of that side's outermost extent. The shallower 
 that a side the view sees only down to its occlusion (the far side from a tilted view) never sends
 the fingers below what is seen. No descent where a side has fewer than MIN_SIDE_POINTS points, or
 where a side's outermost point comes within GAP_MARGIN of the reach: the edge of the window the
-points were taken from (the object goes on beyond it, so its widest part is not seen: a standing
-bottle's shoulder beside a rectangle across its neck) or the opened finger (the part below would
+points were taken from (the object goes on beyond it, so its widest part is not seen: e.g. a
+shoulder falling away beside a narrow rectangle across a neck) or the opened finger (the part below would
 not pass between the fingers), whichever is nearer; and never more than MAX_GRASP_DEPTH below the
 top.
 
