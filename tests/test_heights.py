@@ -33,11 +33,20 @@ def test_a_lying_cylinder_is_grasped_near_its_equator_and_the_top_rule_is_unchan
 def test_a_box_is_grasped_as_before_from_above_and_with_its_near_wall_seen():
     s, h = box_top()
     assert tcp_height(0.06, DEPTH, s, h, 0.045, "widest") == pytest.approx(0.06 - DEPTH)
-    # a tilted view also sees the near wall, at the same outermost offset, down to the table: the
-    # far side's widest points are its top edge, and the shallower side decides
+    # a tilted view also sees the near wall, at the same outermost offset, down to 1 cm above the
+    # table: the deeper side decides, so the pads go to the seen wall's middle (its faces are
+    # vertical: as good a grasp as higher up)
     s2 = np.r_[s, np.full(100, 0.025)]
     h2 = np.r_[h, np.linspace(0.01, 0.06, 100)]
-    assert tcp_height(0.06, DEPTH, s2, h2, 0.045, "widest") == pytest.approx(0.06 - DEPTH)
+    assert tcp_height(0.06, DEPTH, s2, h2, 0.045, "widest") == pytest.approx(0.035, abs=0.002)
+
+
+def test_the_deeper_side_decides_so_an_occluded_far_side_does_not_hold_the_grasp_up():
+    s, h = lying_cylinder()
+    # a tilted view sees the far side (s < 0) only down to 1.5 cm above the axis
+    seen = (s > 0) | (h > R + 0.015)
+    z = tcp_height(h.max(), DEPTH, s[seen], h[seen], 0.045, "widest")
+    assert R <= z <= R + 0.006
 
 
 def test_no_descent_where_the_widest_part_would_not_pass_the_opened_fingers_or_a_side_is_unseen():

@@ -16,9 +16,13 @@ Two rules (TrialConfig.grasp_height, recorded in every campaign that runs GR-Con
   "top" (1.5 cm below its top), 23 at 2.2 cm and 24 at 3.0 cm below (docs/studies/grasp_height.md).
 
 Each side of the grasp centre along the closing axis gives its widest height: the median height
-of the points within WIDEST_BAND of that side's outermost extent. The shallower side decides, so
-that a side the view sees only down to its occlusion (the far side from a tilted view) never sends
-the fingers below what is seen. No descent where a side has fewer than MIN_SIDE_POINTS points, or
+of the points within WIDEST_BAND of that side's outermost extent. The deeper side decides: a side
+the view sees only down to its occlusion (the far side of a round body from a tilted view) shows
+its lowest seen points as its widest, which is too high, while the near side shows its true
+widest height. A box's near wall seen from a tilted view takes the grasp to the wall's middle,
+which its vertical faces hold as well as the top. (The shallower side deciding was tried first:
+on the lying bottle it went less deep from the lateral views, 9/21 against 12/21;
+docs/studies/grasp_height.md.) No descent where a side has fewer than MIN_SIDE_POINTS points, or
 where a side's outermost point comes within GAP_MARGIN of the reach: the edge of the window the
 points were taken from (the object goes on beyond it, so its widest part is not seen: e.g. a
 shoulder falling away beside a narrow rectangle across a neck) or the opened finger (the part below would
@@ -61,7 +65,7 @@ def widest_height(s: np.ndarray, h: np.ndarray, reach: float) -> float:
         if m > reach - GAP_MARGIN:
             return float("inf")
         heights.append(float(np.median(z[a >= m - WIDEST_BAND])))
-    return max(heights)
+    return min(heights)
 
 
 def tcp_height(top: float, grasp_depth: float, s, h, reach: float, rule: str) -> float:
