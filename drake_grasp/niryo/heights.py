@@ -6,8 +6,9 @@ Two rules (TrialConfig.grasp_height, recorded in every campaign that runs GR-Con
   The rule of every campaign stored before the field, and of the hold tables' labels
   (niryo.holds).
 - "widest" (the default): no higher than "top", and no higher than the height where the object
-  between the jaws is widest along the closing axis, as the surface points show it. A box's
-  outermost points are its top edges, so the rule changes nothing there. On a round body lying on
+  between the jaws is widest along the closing axis, as the surface points show it. Seen from
+  above, a box's outermost points are its top edges, so the rule changes nothing there (from a
+  lateral view, see below). On a round body lying on
   its side with a radius near 3 cm or more (the imported bottle's 3.2 cm), "top" puts the pads'
   lower edge at or above the equator, where the contact normal tilts toward the closing fingers'
   squeeze and the body is pressed out of the grasp; "widest" puts the pads across the equator.
