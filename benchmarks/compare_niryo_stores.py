@@ -1,6 +1,6 @@
 """Two Niryo stores' runs of one campaign, trial for trial: outcomes and grasp heights.
 
-    python benchmarks/compare_niryo_stores.py BEFORE.sqlite AFTER.sqlite [--campaign niryo]
+    python benchmarks/compare_niryo_stores.py BEFORE.sqlite AFTER.sqlite [--campaign niryo] [--show PREFIX]
 
 e.g. the store at an earlier commit against today's:
 
@@ -8,23 +8,28 @@ e.g. the store at an earlier commit against today's:
     python benchmarks/compare_niryo_stores.py /tmp/before.sqlite results/niryo/results.sqlite
 
 Prints each trial whose outcome (success, completed, failure) differs, how many trials' grasps
-went more than 1 mm lower or higher, per object, and the range of the change.
+went more than 1 mm lower or higher, per object, and the range of the change. --show PREFIX (e.g.
+bottle/0/): every trial whose key starts with it, with its grasp height before and after.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
-import sqlite3
 from collections import defaultdict
+
+from drake_grasp.core.store import ResultsStore
 
 
 def records(path, campaign: str) -> dict:
-    con = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
+    store = ResultsStore(path, readonly=True)
     try:
-        return {k: json.loads(r) for k, r in con.execute("select key, record from trials where campaign = ?", (campaign,))}
+        return {r["key"]: r for r in store.records(campaign)}
     finally:
-        con.close()
+        store.close()
+
+
+def _z(r) -> str:
+    return f"{r['grasp_xyz'][2] * 100:.2f} cm" if r.get("grasp_xyz") else "-"
 
 
 def main(argv=None) -> dict:
@@ -32,6 +37,7 @@ def main(argv=None) -> dict:
     p.add_argument("before")
     p.add_argument("after")
     p.add_argument("--campaign", default="niryo")
+    p.add_argument("--show", metavar="PREFIX", help="list the trials whose key starts with PREFIX")
     a = p.parse_args(argv)
     old, new = records(a.before, a.campaign), records(a.after, a.campaign)
     common = sorted(set(old) & set(new))
@@ -45,6 +51,8 @@ def main(argv=None) -> dict:
             dz = (n["grasp_xyz"][2] - o["grasp_xyz"][2]) * 1000
             if abs(dz) > 1.0:
                 moved["lower" if dz < 0 else "higher"][k.split("/")[0]].append(abs(dz))
+        if a.show and k.startswith(a.show):
+            print(f"  {k}: {_z(o)} {o['failure'] or 'ok'} -> {_z(n)} {n['failure'] or 'ok'}")
     print(f"{len(common)} trials in both ({len(old)} before, {len(new)} after); outcome changed: {len(changed)}")
     for way, per in moved.items():
         for obj, v in sorted(per.items()):

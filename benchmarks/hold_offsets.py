@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from drake_grasp.core.antipodal import object_mesh, sample_antipodal
+from drake_grasp.core.assets import spatial_inertia
 from drake_grasp.core.holds import hold_labels
 from drake_grasp.core.objects import get_object
 from hold_fraction import top_down_candidates
@@ -40,12 +41,11 @@ def _bins(offset_cm, ok) -> list[dict]:
 
 
 def centre_of_mass(m) -> np.ndarray:
-    """An imported object's recorded centre of mass; a catalogue object's, from its primitives'
-    volumes (overlaps counted twice: close enough to bin offsets by centimetres)."""
+    """An imported object's recorded centre of mass; a catalogue object's as its model's inertial
+    has it (core.assets.spatial_inertia of its primitives)."""
     if hasattr(m, "com_O"):
         return np.asarray(m.com_O, float)
-    v = np.array([p.volume() for p in m.primitives])
-    return (v[:, None] * np.array([p.xyz for p in m.primitives], float)).sum(axis=0) / v.sum()
+    return np.asarray(spatial_inertia(m.primitives, m.mass()).get_com(), float)
 
 
 def executed_offsets(store_dir, name: str, pose: int, axis: int, com) -> tuple[np.ndarray, np.ndarray]:

@@ -29,7 +29,7 @@ from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.framework import LeafSystem
 from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
 
-from drake_grasp.niryo.planner import GRIPPER_OPEN, Grasp
+from drake_grasp.niryo.planner import GRIPPER_OPEN, Grasp, finger_open_q
 from drake_grasp.core.antipodal import FINGERTIP_BEYOND_TCP
 from drake_grasp.niryo.rectangles import DEFAULT_RANKING, GraspRectangle, check_ranking
 from drake_grasp.niryo.grconvnet import GRConvNet, load_model
@@ -177,8 +177,8 @@ def grasp_pose(g: DetectedGrasp, camera: CameraModel, X_WC: RigidTransform, appr
     a_W = R_WC @ a
     a_W[2] = 0.0
     a_W /= np.linalg.norm(a_W)
-    half_gap = min(GRIPPER_OPEN, width / 2 + 0.02)  # the planner opens each finger this far
-    p_W = vertical_grasp_point(g, X_WC, a_W, opening, half_gap, grasp_height) if g.points_C is not None else None
+    p_W = (vertical_grasp_point(g, X_WC, a_W, opening, finger_open_q(width), grasp_height)
+           if g.points_C is not None else None)
     if p_W is None:  # no surface points: the centre ray (exact only for a view straight down)
         top = X_WC @ camera.deproject(uv, g.depth_near)
         floor = X_WC @ camera.deproject(uv, g.depth_far)

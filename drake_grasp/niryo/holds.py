@@ -12,9 +12,10 @@ point between the jaws (a window along the closing axis over the opening + 1 cm 
 JAW_HALF_WINDOW across it), its fingertips no lower than TABLE_CLEARANCE above the table; each
 finger opened to half the width + 2 cm. Not modelled: the pipeline's re-centring of the grasp on
 the object's extent between the jaws, and the depth image's noise. The TCP height is the "top"
-rule of niryo.heights; the pipeline's default since 2026-12-25, "widest", goes lower on a round body
-lying on its side (where the "top" rule holds fewer grasps), so those tables' labels are
-conservative there (docs/studies/grasp_height.md).
+rule of niryo.heights. The pipeline's default since 2026-12-25, "widest", goes lower where the
+object is widest below that height (a round body lying on its side, where "top" holds fewer
+grasps, so those tables' labels are conservative there) and down a box's wall seen from a lateral
+view (docs/studies/grasp_height.md).
 """
 
 from __future__ import annotations

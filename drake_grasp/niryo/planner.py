@@ -87,6 +87,12 @@ class PlannerTiming:
     min_segment_s: float = 0.3
 
 
+def finger_open_q(width: float) -> float:
+    """How far each finger opens before closing on a grasp of `width` (m): 2 cm beyond half of it,
+    at most the gripper's full stroke."""
+    return min(GRIPPER_OPEN, width / 2 + 0.02)
+
+
 def pregrasp_pose(X_WG: RigidTransform, distance: float = PREGRASP_DISTANCE) -> RigidTransform:
     """The pre-grasp: the grasp pose moved `distance` back along its approach axis (G z)."""
     return X_WG @ RigidTransform([0.0, 0.0, -distance])
@@ -253,7 +259,7 @@ class PickPlanner(LeafSystem):
         tm = self._timing
         seg, g = ps.segment, ps.grasp
         X_prev = ps.last_pose
-        open_q = GRIPPER_OPEN if g is None else min(GRIPPER_OPEN, g.width / 2 + 0.02)
+        open_q = GRIPPER_OPEN if g is None else finger_open_q(g.width)
         P = PickPhase
         if seg.phase == P.MOVE_TO_GDP:
             X = self._tcp_port.Eval(context)  # where the joint move really left the TCP
