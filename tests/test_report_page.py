@@ -204,6 +204,34 @@ def test_page_renders_in_chromium_and_the_filter_works(pages, browser, system, t
     assert not [e for e in browser.get_log("browser") if e["level"] == "SEVERE"]
 
 
+# ---- the weights a Niryo page re-simulates with ----------------------------------------------------
+def test_niryo_page_finds_the_campaigns_weights_or_re_simulates_nothing(pages, tmp_path, monkeypatch):
+    from drake_grasp.core.weights import weights_sha256
+    from drake_grasp.niryo import report_page, trial
+    from drake_grasp.niryo.detector import DEFAULT_WEIGHTS
+
+    # the fixture's SHA-256 is no file's: nothing re-simulated, and the page says so
+    text = pages["niryo"][0].read_text()
+    assert "no file in" in text and "0123456789abcdef" in text and "no trial was re-simulated" in text
+    # the shipped file's SHA-256 finds it in models/; another file's needs --weights, checked by content
+    assert report_page.campaign_weights({"grconvnet_sha256": weights_sha256(DEFAULT_WEIGHTS)})[0] == str(DEFAULT_WEIGHTS)
+    other = tmp_path / "mine.pt"
+    other.write_bytes(b"not the shipped weights")
+    config = {"grconvnet_sha256": weights_sha256(other)}
+    assert report_page.campaign_weights(config)[0] is None
+    assert report_page.campaign_weights(config, other)[0] == str(other)
+    assert f"--weights {other}" in report_page._command(config, "runs/x", str(other))
+    assert "--weights" not in report_page._command(config, "runs/x", str(DEFAULT_WEIGHTS))
+    # a re-simulation runs the model of the file it is given, not the shipped one
+    seen = {}
+    monkeypatch.setattr(trial, "default_model", lambda weights=None, **_: seen.setdefault("weights", weights))
+    monkeypatch.setattr(trial, "run_niryo_trial", lambda spec, model=None, **_: seen.update(model=model) or
+                        type("R", (), {"to_dict": lambda self: {}})())
+    report_page.resimulate({"object": "cube", "pose": 0, "gdp": "perpendicular", "trial": 0, "seed": 1,
+                            "approach": "vertical"}, weights=str(other))
+    assert seen == {"weights": str(other), "model": str(other)}
+
+
 # ---- errors: one `error:` line, exit 2 -----------------------------------------------------------
 def test_errors_are_one_line(tmp_path, capsys, pages):
     (tmp_path / "empty").mkdir()
@@ -218,6 +246,9 @@ def test_errors_are_one_line(tmp_path, capsys, pages):
         (["report", str(niryo_dir), "--out", str(tmp_path / "no" / "such" / "page.html")], "does not exist"),
         (["report", str(niryo_dir), "--out", str(tmp_path)], "is a folder"),
         (["report", str(niryo_dir), "--compare", str(vm_dir)], "same system"),
+        (["report", str(niryo_dir), "--weights", str(tmp_path / "none.pt")], "no such file"),
+        (["report", str(niryo_dir), "--weights", str(tmp_path / "junk" / "results.sqlite")], "0123456789abcdef"),
+        (["report", str(vm_dir), "--weights", str(tmp_path / "junk" / "results.sqlite")], "visuomotor store"),
     ]
     for argv, words in cases:
         assert main(argv) == 2, argv

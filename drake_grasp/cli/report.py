@@ -28,12 +28,19 @@ def cmd_report(args) -> int:
         if other_system != system:
             raise rp.ReportError(f"--compare {args.compare}: a {other_system or 'empty'} store, and {args.run_dir} is a "
                                  f"{system} one; compare two runs of the same system")
+    extra = {}
     if system == "niryo":
         from drake_grasp.niryo.report_page import build
+
+        extra["weights"] = args.weights
     else:
+        if args.weights is not None:
+            raise rp.ReportError(f"--weights {args.weights}: GR-ConvNet's weights for a Niryo campaign, and "
+                                 f"{args.run_dir} is a visuomotor store (its networks are found by the SHA-256s "
+                                 f"it stores)")
         from drake_grasp.visuomotor.report_page import build
     info = build(args.run_dir, out, replays=args.replays, gallery=args.gallery, compare=args.compare,
-                 log=(lambda m: None) if args.json else (lambda m: print(m, file=sys.stderr, flush=True)))
+                 log=(lambda m: None) if args.json else (lambda m: print(m, file=sys.stderr, flush=True)), **extra)
     differ = [r["key"] for r in info["resimulated"] if not r["same_outcome"]]
     print(f"wrote {info['out']} ({info['bytes'] / 1e6:.2f} MB, {info['seconds']:.0f} s; "
           f"{len(info['resimulated'])} trials re-simulated, {len(info['replays'])} replays"
@@ -58,5 +65,9 @@ def add_command(sub) -> None:
     r.add_argument("--gallery", type=nonnegative, default=24,
                    help="at most this many trials re-simulated for gallery images the store lacks (default 24; 0: "
                         "none, the gallery then lists the trials and shows only stored images)")
+    r.add_argument("--weights", metavar="FILE", default=None,
+                   help="a Niryo campaign's GR-ConvNet weights, for its re-simulations, when no file in models/ has "
+                        "the SHA-256 the campaign stored (checked against it); without one such a page re-simulates "
+                        "nothing and says so")
     r.add_argument("--json", action="store_true")
     r.set_defaults(func=cmd_report)

@@ -7,6 +7,10 @@ Images come from RUN_DIR/images/ (a campaign run with --images); a trial without
 re-simulated from its stored spec and seed (`run_niryo_trial(spec, image_out=...)`), at most
 `gallery` of them. A replay is such a re-simulation with a Meshcat recording; every re-simulation's
 outcome is set beside the stored one on its card.
+
+Re-simulations run the GR-ConvNet weights the campaign ran with, found by the SHA-256 its config
+stores (`campaign_weights`: the file given with --weights, else a file in models/ with that
+SHA-256); where none has it, nothing is re-simulated and the page says why.
 """
 
 from __future__ import annotations
@@ -36,14 +40,45 @@ def _outcome_text(o: tuple) -> str:
     return ("success" if o[0] else "failed") + (", completed" if o[1] else "") + (f", {o[2]}" if o[2] else "")
 
 
-def resimulate(spec: dict, image_out=None, record_html=None, trial: dict | None = None) -> dict:
+def resimulate(spec: dict, image_out=None, record_html=None, trial: dict | None = None, weights=None) -> dict:
     """A stored trial run again from its spec and seed with its campaign's trial config (`trial`:
-    the config's "trial", TrialConfig.from_config; the record; the image and the replay written
-    where asked)."""
-    from drake_grasp.niryo.trial import TrialConfig, TrialSpec, run_niryo_trial
+    the config's "trial", TrialConfig.from_config) and GR-ConvNet `weights` (default: the shipped
+    ones); the record; the image and the replay written where asked."""
+    from drake_grasp.niryo.trial import TrialConfig, TrialSpec, default_model, run_niryo_trial
 
-    return run_niryo_trial(TrialSpec(**spec), image_out=image_out, record_html=record_html,
+    spec = TrialSpec(**spec)
+    model = default_model(weights=weights) if spec.detector == "grconvnet" else None
+    return run_niryo_trial(spec, model=model, image_out=image_out, record_html=record_html,
                            config=TrialConfig.from_config(trial)).to_dict()
+
+
+def campaign_weights(config: dict, weights=None) -> tuple[str | None, str]:
+    """The GR-ConvNet weights file a campaign ran with, and a line saying how it was found.
+    `weights` (the report's --weights) must have the SHA-256 the config stores (ReportError naming
+    both otherwise); without it, the shipped file, then every models/*.pt, is looked up by that
+    SHA-256. (None, why) when no file has it; a config that stores none (a store written before the
+    hash was kept) gets `weights` or the shipped file, said so."""
+    from drake_grasp.core.paths import MODELS_DIR
+    from drake_grasp.core.weights import weights_sha256
+    from drake_grasp.niryo.detector import DEFAULT_WEIGHTS
+
+    stored = config.get("grconvnet_sha256")
+    if weights is not None:
+        path = Path(weights)
+        if not path.is_file():
+            raise rp.ReportError(f"--weights {weights}: no such file")
+        sha = weights_sha256(path)
+        if stored is not None and sha != stored:
+            raise rp.ReportError(f"--weights {weights}: SHA-256 {sha}, but the campaign ran with weights of SHA-256 "
+                                 f"{stored}")
+        return str(path), f"{path} (--weights" + (", its SHA-256 the stored one)" if stored else "; no SHA-256 stored)")
+    if stored is None:
+        return str(DEFAULT_WEIGHTS), f"{DEFAULT_WEIGHTS} (the shipped file: the store keeps no SHA-256 to check)"
+    for path in [Path(DEFAULT_WEIGHTS), *sorted(Path(MODELS_DIR).glob("*.pt"))]:
+        if path.is_file() and weights_sha256(path) == stored:
+            return str(path), f"{path} (found in models/ by the stored SHA-256)"
+    return None, (f"none: no file in {MODELS_DIR} has the stored SHA-256 {stored}, so no trial was re-simulated "
+                  f"(pass the campaign's weights with --weights FILE)")
 
 
 def outcomes(store) -> dict[str, dict[str, bool]]:
@@ -52,7 +87,9 @@ def outcomes(store) -> dict[str, dict[str, bool]]:
                 if not str(r.get("failure") or "").startswith("error")} for c in store.campaigns()}
 
 
-def _command(config: dict, run_dir) -> str:
+def _command(config: dict, run_dir, weights=None) -> str:
+    """The `experiment niryo` command of a stored config (`weights`: the campaign's file where it
+    is not the shipped one)."""
     parts = ["drake-grasp experiment niryo"]
     for flag, key in (("--objects", "objects"), ("--poses", "poses"), ("--gdps", "gdps"), ("--trials", "trials"),
                       ("--approach", "approach"), ("--seed", "seed")):
@@ -70,12 +107,18 @@ def _command(config: dict, run_dir) -> str:
         parts.append(f"--ranking {trial.ranking}")
     if trial.grasp_height != DEFAULT_GRASP_HEIGHT:  # one stored before the grasp height: "top"
         parts.append(f"--grasp-height {trial.grasp_height}")
+    from drake_grasp.niryo.detector import DEFAULT_WEIGHTS
+
+    if weights is not None and Path(weights).resolve() != Path(DEFAULT_WEIGHTS).resolve():
+        parts.append(f"--weights {weights}")
     return " ".join(parts + [f"--out {run_dir}"])
 
 
-def build(run_dir, out, replays: int = 3, gallery: int = 24, compare=None, log=None) -> dict:
+def build(run_dir, out, replays: int = 3, gallery: int = 24, compare=None, log=None, weights=None) -> dict:
     """Writes the page `out` (and its replays into `rp.replay_folder(out)`); returns what was
-    written: bytes, seconds, re-simulations and whether each matched the stored outcome."""
+    written: bytes, seconds, re-simulations and whether each matched the stored outcome. `weights`:
+    the GR-ConvNet file the campaign ran with, when models/ has none of its SHA-256
+    (campaign_weights); checked before any work."""
     t0 = time.perf_counter()
     log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
     run_dir, out = Path(run_dir), Path(out)
@@ -90,6 +133,9 @@ def build(run_dir, out, replays: int = 3, gallery: int = 24, compare=None, log=N
         store.close()
     if not rows:
         raise rp.ReportError(f"{run_dir}: the Niryo campaign has no finished trials yet")
+    resim_weights, weights_note = campaign_weights(config, weights)
+    if resim_weights is None:  # nothing to re-simulate with: stored images only, the page says why
+        replays, gallery = 0, 0
     other = None
     if compare is not None:
         other = rp.outcomes_to_compare(compare, run_dir, "niryo", "Niryo campaign folder", outcomes)
@@ -129,11 +175,11 @@ def build(run_dir, out, replays: int = 3, gallery: int = 24, compare=None, log=N
     stored_sha = config.get("grconvnet_sha256")
     prov = {"campaign": CAMPAIGN, "store": str(run_dir / "results.sqlite"), "registered": rp.created(created),
             "trials finished": f"{rp.created(first)} to {rp.created(last)}",
-            "command (rebuilt from the stored config; the store keeps no command line)": _command(config, run_dir),
+            "command (rebuilt from the stored config; the store keeps no command line)": _command(config, run_dir, resim_weights),
             "GR-ConvNet weights SHA-256 (stored)": stored_sha or "not stored",
-            f"GR-ConvNet weights SHA-256 now ({Path(DEFAULT_WEIGHTS).name})":
-                now_sha + ("" if stored_sha is None or now_sha == stored_sha else
-                           "  <- differs from the stored one: re-simulations below use the current weights"),
+            f"GR-ConvNet weights SHA-256 of the shipped file ({Path(DEFAULT_WEIGHTS).name})":
+                now_sha + ("" if stored_sha is None or now_sha == stored_sha else "  (not the campaign's)"),
+            "weights the re-simulations below ran": weights_note,
             "code versions": "not stored by the Niryo campaign (the generator's are below)"}
     page.add("tables", "Tables 1-3 beside the source",
              '<p class="muted">As <code>drake-grasp plot</code> writes them to tables/report.md (Wilson 95 % intervals).</p>'
@@ -195,7 +241,8 @@ def build(run_dir, out, replays: int = 3, gallery: int = 24, compare=None, log=N
                     folder.mkdir(exist_ok=True)
                 log(f"report: re-simulating {key} ({'replay' if want_replay else 'image'}) [{n + 1}/{len(work)}]")
                 t1 = time.perf_counter()
-                again = resimulate(specs[key], image_out=image_out, record_html=html_out, trial=config.get("trial"))
+                again = resimulate(specs[key], image_out=image_out, record_html=html_out, trial=config.get("trial"),
+                                   weights=resim_weights)
                 same = _outcome(again) == _outcome(r)
                 resims.append({"key": key, "same_outcome": same, "replay": str(html_out) if html_out else None,
                                "seconds": round(time.perf_counter() - t1, 1)})
@@ -219,6 +266,8 @@ def build(run_dir, out, replays: int = 3, gallery: int = 24, compare=None, log=N
             f"grasp drawn (its rectangle: jaw edges green, opening edges red). Images from <code>{images_dir}</code> where the campaign "
             f"saved them (--images), else re-simulated from the stored spec and seed (at most --gallery {gallery}). "
             f"Click a key to find the trial in the table.</p>")
+    if resim_weights is None:
+        note += f"<p class='muted'>Re-simulations: {rp.esc(weights_note)}.</p>"
     page.add("gallery", "Failure gallery", note + rp.gallery(groups, more))
     if replay_keys:
         items = "".join(f"<li><a href='{folder.name}/{_file_key(k)}.html'>{rp.esc(k)}</a>: stored "
