@@ -98,6 +98,22 @@ def test_a_protocol_detector_runs_behind_the_same_detection_stage(tmp_path):
     st = ResultsStore(tmp_path / "results.sqlite", readonly=True)
     assert "ranking" not in st.config("niryo/geometric")["trial"]
     st.close()
+    # a store written when such a campaign still recorded GR-ConvNet's SHA-256 (which it never
+    # runs) resumes whatever the shipped weights are now, and drops the key
+    import json
+    import sqlite3
+
+    db = sqlite3.connect(tmp_path / "results.sqlite")
+    with db:
+        config = json.loads(db.execute("SELECT config FROM campaigns WHERE campaign = 'niryo/geometric'").fetchone()[0])
+        db.execute("UPDATE campaigns SET config = ? WHERE campaign = 'niryo/geometric'",
+                   (json.dumps({**config, "grconvnet_sha256": "0123456789abcdef"}),))
+    db.close()
+    again = run_campaign(specs, tmp_path, workers=0, resume=True, campaign="niryo/geometric", progress=False)[0]
+    assert again == rec  # nothing re-run
+    st = ResultsStore(tmp_path / "results.sqlite", readonly=True)
+    assert "grconvnet_sha256" not in st.config("niryo/geometric")
+    st.close()
 
 
 def test_grconvnet_behind_the_detector_interface_gives_the_stages_grasps(model):

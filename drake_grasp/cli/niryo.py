@@ -251,10 +251,13 @@ def cmd_experiment(args) -> int:
             load_model(weights)  # before any trial: a missing, corrupt or mismatched file is one line
         except WeightsError as e:
             raise UsageError(f"--weights: {e}") from None
-    # what decides the outcomes beyond the specs: the detector's weights (by content: other
-    # weights are another campaign, and a resume with them is refused naming grconvnet_sha256)
+    # what decides the outcomes beyond the specs: GR-ConvNet's weights (by content: other weights
+    # are another campaign, and a resume with them is refused naming grconvnet_sha256); another
+    # detector's campaign does not run them, so does not record them
     config = {"objects": args.objects, "poses": args.poses, "gdps": args.gdps, "trials": args.trials, "seed": args.seed,
-              "approach": args.approach, "grconvnet_sha256": weights_sha256(weights)}
+              "approach": args.approach}
+    if args.detector == DEFAULT_DETECTOR:
+        config["grconvnet_sha256"] = weights_sha256(weights)
     # imported objects' content hashes and a non-default detector join the identity (the defaults'
     # config is unchanged, so stored GR-ConvNet campaigns of catalogue objects still resume)
     hashes = object_hashes(args.objects)

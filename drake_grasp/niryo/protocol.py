@@ -84,9 +84,13 @@ def run_campaign(specs: list[TrialSpec], out_dir, workers: int = 2, resume: bool
     weights = str(weights) if weights else None
     fn = run_spec if workers <= 0 else functools.partial(_run_with_images, images_dir, trial, weights)
     sha = config.get("grconvnet_sha256")
+    # a campaign of another detector never runs GR-ConvNet: stores written before its config left
+    # the network's SHA-256 out recorded one, which must not keep them from resuming (the stored
+    # value is dropped when they do)
+    growable = ("trials",) if grconvnet else ("trials", "grconvnet_sha256")
     return run_stored_campaign(out_dir, campaign, config, specs, fn, workers, resume, progress,
                                serial_init=lambda: _init_worker(images_dir, trial, weights), retry_errors=retry_errors,
-                               executor=executor, address=address,
+                               executor=executor, address=address, growable=growable,
                                expected_weights=[(weights or str(DEFAULT_GRCONVNET), sha)] if sha else ())
 
 
