@@ -212,7 +212,7 @@ def test_niryo_page_finds_the_campaigns_weights_or_re_simulates_nothing(pages, t
 
     # the fixture's SHA-256 is no file's: nothing re-simulated, and the page says so
     text = pages["niryo"][0].read_text()
-    assert "no file in" in text and "0123456789abcdef" in text and "no trial was re-simulated" in text
+    assert "no file in models/" in text and "0123456789abcdef" in text and "no trial was re-simulated" in text
     # the shipped file's SHA-256 finds it in models/; another file's needs --weights, checked by content
     assert report_page.campaign_weights({"grconvnet_sha256": weights_sha256(DEFAULT_WEIGHTS)})[0] == str(DEFAULT_WEIGHTS)
     other = tmp_path / "mine.pt"

@@ -76,8 +76,8 @@ def campaign_weights(config: dict, weights=None) -> tuple[str | None, str]:
         return str(DEFAULT_WEIGHTS), f"{DEFAULT_WEIGHTS} (the shipped file: the store keeps no SHA-256 to check)"
     for path in [Path(DEFAULT_WEIGHTS), *sorted(Path(MODELS_DIR).glob("*.pt"))]:
         if path.is_file() and weights_sha256(path) == stored:
-            return str(path), f"{path} (found in models/ by the stored SHA-256)"
-    return None, (f"none: no file in {MODELS_DIR} has the stored SHA-256 {stored}, so no trial was re-simulated "
+            return str(path), f"models/{path.name} (found by the stored SHA-256)"
+    return None, (f"none: no file in models/ has the stored SHA-256 {stored}, so no trial was re-simulated "
                   f"(pass the campaign's weights with --weights FILE)")
 
 
