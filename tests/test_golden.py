@@ -34,6 +34,10 @@ def test_niryo_golden(case):
             assert rec[k] == pytest.approx(v, rel=1e-6, abs=1e-6), k
         else:
             assert rec[k] == v, k
+    # the executed grasp is recorded whole: its closing axis (a unit vector) and its jaw width
+    if rec["grasp_xyz"]:
+        assert abs(sum(c * c for c in rec["grasp_axis"]) - 1.0) < 1e-3
+        assert 0.0 < rec["grasp_width_m"] < 0.1
 
 
 @pytest.mark.parametrize("case", GOLDEN["visuomotor"], ids=lambda c: c["key"])

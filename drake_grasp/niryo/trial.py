@@ -146,6 +146,10 @@ class NiryoTrialRecord:
     lift_height_m: float | None = None
     slip_mm: float | None = None
     grasp_xyz: list = field(default_factory=list)
+    # the executed grasp beside its TCP position: the jaws' closing axis (the TCP frame's y, world
+    # frame) and the jaw width (m) it was planned with; empty / None where no grasp was chosen
+    grasp_axis: list = field(default_factory=list)
+    grasp_width_m: float | None = None
     image: str | None = None
     crop_zoom: float | None = None  # GR-ConvNet's crop (niryo.view): 1.0 the source's, above 1 zoomed out
 
@@ -382,5 +386,7 @@ def run_niryo_trial(spec: TrialSpec, model=None, image_out=None, record_html=Non
         sim_time_s=round(ctx.get_time(), 3), wall_time_s=round(time.perf_counter() - wall0, 3),
         lift_height_m=outcome.lift_height, slip_mm=outcome.slip_mm,
         grasp_xyz=[] if sel.grasp is None else [round(float(v), 4) for v in sel.grasp.X_WG.translation()],
+        grasp_axis=[] if sel.grasp is None else [round(float(v), 4) for v in sel.grasp.X_WG.rotation().matrix()[:, 1]],
+        grasp_width_m=None if sel.grasp is None else round(float(sel.grasp.width), 4),
         image=image, crop_zoom=None if detection.crop_zoom is None else round(float(detection.crop_zoom), 3),
     )
