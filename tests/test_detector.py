@@ -86,11 +86,18 @@ def test_cli_detect_on_a_capture_bundle(tmp_path):
     assert bad.returncode == 2 and "no such weights" in bad.stderr
 
 
-def test_a_protocol_detector_runs_behind_the_same_detection_stage(tmp_path):
+def test_a_protocol_detector_runs_behind_the_same_detection_stage(tmp_path, monkeypatch):
     # DetectionStage serves GR-ConvNet and any niryo.detectors detector: same ports, state, outputs;
     # its campaign does not record GR-ConvNet's decoder ranking (a change of it is not its change)
+    # and never loads GR-ConvNet
     from drake_grasp.core.store import ResultsStore
+    from drake_grasp.niryo import protocol
     from drake_grasp.niryo.protocol import niryo_specs, run_campaign
+
+    def no_grconvnet(*_, **__):
+        raise AssertionError("a geometric campaign loaded GR-ConvNet")
+
+    monkeypatch.setattr(protocol, "default_model", no_grconvnet)
 
     specs = niryo_specs(["cube"], 1, ["perpendicular"], 1, 0, detector="geometric")
     rec = run_campaign(specs, tmp_path, workers=0, campaign="niryo/geometric", progress=False)[0]

@@ -39,17 +39,19 @@ def niryo_specs(objects, poses: int, gdps, trials: int, seed: int, approach: str
 _IMAGES = {}  # this worker's settings: the images folder and the TrialConfig of its campaign
 
 
-def _init_worker(images_dir=None, trial: TrialConfig | None = None, weights=None):
-    """Per worker process (and before each pooled trial: idempotent): one torch thread, and the
-    model (the shipped weights, or the campaign's `weights`) loaded and warmed up here so that no
-    trial pays the first call's cost."""
+def _init_worker(images_dir=None, trial: TrialConfig | None = None, weights=None, grconvnet: bool = True):
+    """Per worker process (and before each pooled trial: idempotent): one torch thread, and, for
+    trials that run GR-ConvNet (`grconvnet`), the model (the shipped weights, or the campaign's
+    `weights`) loaded and warmed up here so that no trial pays the first call's cost; another
+    detector's trials never load it."""
     import torch
 
     torch.set_num_threads(1)
     _IMAGES["dir"] = images_dir
     _IMAGES["trial"] = trial or DEFAULT_TRIAL
     _IMAGES["weights"] = weights
-    default_model(weights=weights)
+    if grconvnet:
+        default_model(weights=weights)
 
 
 def run_spec(spec: TrialSpec) -> tuple[dict, dict]:
@@ -89,11 +91,11 @@ def run_campaign(specs: list[TrialSpec], out_dir, workers: int = 2, resume: bool
     # value is dropped when they do)
     growable = ("trials",) if grconvnet else ("trials", "grconvnet_sha256")
     return run_stored_campaign(out_dir, campaign, config, specs, fn, workers, resume, progress,
-                               serial_init=lambda: _init_worker(images_dir, trial, weights), retry_errors=retry_errors,
+                               serial_init=lambda: _init_worker(images_dir, trial, weights, grconvnet), retry_errors=retry_errors,
                                executor=executor, address=address, growable=growable,
                                expected_weights=[(weights or str(DEFAULT_GRCONVNET), sha)] if sha else ())
 
 
 def _run_with_images(images_dir, trial, weights, spec):
-    _init_worker(images_dir, trial, weights)
+    _init_worker(images_dir, trial, weights, spec.detector == "grconvnet")
     return run_spec(spec)
