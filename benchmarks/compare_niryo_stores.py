@@ -9,7 +9,7 @@ e.g. the store at an earlier commit against today's:
 
 Prints each trial whose outcome (success, completed, failure) differs, how many trials' grasps
 went more than 1 mm lower or higher, per object, and the range of the change. --show PREFIX (e.g.
-bottle/0/): every trial whose key starts with it, with its grasp height before and after.
+bottle/0/): every trial whose key starts with it, with its grasp's TCP height (and x, y) before and after.
 """
 
 from __future__ import annotations
@@ -29,7 +29,11 @@ def records(path, campaign: str) -> dict:
 
 
 def _z(r) -> str:
-    return f"{r['grasp_xyz'][2] * 100:.2f} cm" if r.get("grasp_xyz") else "-"
+    """The grasp's TCP position, its height first (cm)."""
+    if not r.get("grasp_xyz"):
+        return "-"
+    x, y, z = (v * 100 for v in r["grasp_xyz"])
+    return f"{z:.2f} cm (x {x:.1f}, y {y:.1f})"
 
 
 def main(argv=None) -> dict:

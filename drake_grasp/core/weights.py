@@ -14,6 +14,18 @@ def weights_sha256(path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
 
 
+def models_by_sha256(folder=None) -> dict:
+    """{SHA-256 (weights_sha256): path} of the weights files (*.pt) in `folder` (default models/):
+    how a stored campaign's SHA-256 finds the file that drove it. Files of the same content map to
+    the first by name."""
+    from drake_grasp.core.paths import MODELS_DIR
+
+    by_sha = {}
+    for f in sorted(Path(folder or MODELS_DIR).glob("*.pt")):
+        by_sha.setdefault(weights_sha256(f), f)
+    return by_sha
+
+
 def _config_digest(config: dict) -> str:
     return hashlib.sha256(json.dumps(config, sort_keys=True).encode()).hexdigest()[:16]
 

@@ -55,11 +55,11 @@ def resimulate(spec: dict, image_out=None, record_html=None, trial: dict | None 
 def campaign_weights(config: dict, weights=None) -> tuple[str | None, str]:
     """The GR-ConvNet weights file a campaign ran with, and a line saying how it was found.
     `weights` (the report's --weights) must have the SHA-256 the config stores (ReportError naming
-    both otherwise); without it, the shipped file, then every models/*.pt, is looked up by that
-    SHA-256. (None, why) when no file has it; a config that stores none (a store written before the
-    hash was kept) gets `weights` or the shipped file, said so."""
-    from drake_grasp.core.paths import MODELS_DIR
-    from drake_grasp.core.weights import weights_sha256
+    both otherwise); without it, the file in models/ with that SHA-256
+    (core.weights.models_by_sha256, as a visuomotor page finds its networks). (None, why) when no
+    file has it; a config that stores none (a store written before the hash was kept) gets
+    `weights` or the shipped file, said so."""
+    from drake_grasp.core.weights import models_by_sha256, weights_sha256
     from drake_grasp.niryo.detector import DEFAULT_WEIGHTS
 
     stored = config.get("grconvnet_sha256")
@@ -74,9 +74,9 @@ def campaign_weights(config: dict, weights=None) -> tuple[str | None, str]:
         return str(path), f"{path} (--weights" + (", its SHA-256 the stored one)" if stored else "; no SHA-256 stored)")
     if stored is None:
         return str(DEFAULT_WEIGHTS), f"{DEFAULT_WEIGHTS} (the shipped file: the store keeps no SHA-256 to check)"
-    for path in [Path(DEFAULT_WEIGHTS), *sorted(Path(MODELS_DIR).glob("*.pt"))]:
-        if path.is_file() and weights_sha256(path) == stored:
-            return str(path), f"models/{path.name} (found by the stored SHA-256)"
+    path = models_by_sha256().get(stored)
+    if path is not None:
+        return str(path), f"models/{path.name} (found by the stored SHA-256)"
     return None, (f"none: no file in models/ has the stored SHA-256 {stored}, so no trial was re-simulated "
                   f"(pass the campaign's weights with --weights FILE)")
 

@@ -45,7 +45,7 @@ from drake_grasp.core.paths import DEFAULT_VISUOMOTOR_NETWORKS, MODELS_DIR
 from drake_grasp.core.scene import footprint_radius, given_pool, place_objects
 from drake_grasp.core.shapes import procedural_shapes, split_shapes
 from drake_grasp.core.store import ResultsStore, run_stored_campaign
-from drake_grasp.core.weights import weights_sha256
+from drake_grasp.core.weights import models_by_sha256, weights_sha256
 from drake_grasp.visuomotor.config import (  # noqa: F401  (SCENARIOS, METHODS re-exported)
     METHODS, NETWORK_METHODS, SCENARIOS, ControllerConfig, MotionNoise, PolicyConfig, VisuomotorConfig,
     campaign_identity,
@@ -691,7 +691,7 @@ def stored_campaign_weights(store_dir, campaign: str) -> list[str] | None:
     shas = stored_identity_weights(config)
     if shas is None:
         return None
-    by_sha = {weights_sha256(f): f for f in sorted(MODELS_DIR.glob("*.pt"))}
+    by_sha = models_by_sha256()
     missing = [h for h in shas if h not in by_sha]
     if missing:
         raise ValueError(f"{path}: campaign {campaign!r} was driven by weights of SHA-256 {', '.join(missing)}, "
