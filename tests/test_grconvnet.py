@@ -80,6 +80,45 @@ def test_the_angle_correct_quality_target_keeps_only_pixels_whose_predicted_angl
         net.loss(x, t, quality_target="best")
 
 
+def test_the_ranking_term_is_small_when_the_highest_peak_is_right_and_grows_with_a_higher_wrong_one():
+    from drake_grasp.niryo.grconvnet import peak_ranking_loss
+
+    s = 64
+    tq = torch.zeros(1, 1, s, s)
+    tq[..., 10:16, 10:16] = 1.0  # one rectangle's core, target angle 0 (cos 2θ = 1)
+    tc, ts = torch.ones_like(tq), torch.zeros_like(tq)
+    c, sn = torch.ones_like(tq), torch.zeros_like(tq)  # the network's angle: right everywhere
+
+    def q_with(right: float, wrong: float):
+        q = torch.zeros(1, 1, s, s)
+        q[..., 10:16, 10:16] = right
+        q[..., 40:46, 40:46] = wrong  # a peak where there is no grasp
+        return q
+
+    good = peak_ranking_loss(q_with(1.0, 0.5), tq, tc, ts, c, sn).item()
+    bad = peak_ranking_loss(q_with(0.5, 1.0), tq, tc, ts, c, sn).item()
+    worse = peak_ranking_loss(q_with(0.5, 1.5), tq, tc, ts, c, sn).item()
+    assert 0 <= good < 0.1 < bad < worse
+    # the same right peak, but with the network's angle 90 degrees off there: it no longer counts as
+    # right, unless no pixel's angle is right (then the whole core does)
+    c2 = c.clone()
+    c2[..., 10:13, 10:16] = -1.0
+    assert peak_ranking_loss(q_with(1.0, 0.5), tq, tc, ts, c2, sn).item() > good
+    assert peak_ranking_loss(q_with(1.0, 0.5), tq, tc, ts, -c, sn).item() == pytest.approx(good, abs=1e-6)
+    # an image without a grasp adds nothing, and the term has a gradient on the quality map
+    q = q_with(0.5, 1.0).requires_grad_()
+    assert peak_ranking_loss(q, torch.zeros_like(tq), tc, ts, c, sn).item() == 0.0
+    peak_ranking_loss(q, tq, tc, ts, c, sn).backward()
+    assert q.grad[..., 42, 42] > 0 > q.grad[..., 12, 12]  # down on the wrong peak, up on the right one
+    net = GRConvNet(GRConvNetConfig(channels=4)).eval()
+    x = torch.zeros(1, 4, 224, 224)
+    with torch.no_grad():
+        q0, c0, s0, _ = net(x)
+    t = [torch.zeros_like(q0), c0, s0, torch.zeros_like(q0)]
+    t[0][..., 100:110, 100:110] = 1.0
+    assert net.loss(x, t, quality_target="ranked").item() > net.loss(x, t).item()
+
+
 def test_crop_transform_moves_rectangles_with_the_content():
     M = crop_transform((300, 200), 224, rotation=math.radians(30), zoom=0.5)
     r = transform_rect(GraspRectangle(300, 200, 0.1, 20, 10), M)

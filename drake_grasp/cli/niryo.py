@@ -698,9 +698,11 @@ def add_train(sub) -> None:
     tr.add_argument("--extra-data", action="append", default=[], metavar="DIR",
                     help="another Cornell-format folder whose seen-shape scenes are added to the training images "
                     "only (repeatable; validation and held-out images stay those of --data)")
-    tr.add_argument("--quality-target", choices=["grasp", "angle_correct"], default="grasp",
-                    help="the quality map's target: grasp (default, the published one: 1 on each rectangle's core) or "
-                         "angle_correct (kept only where the network's own angle is within 30 deg of the target's)")
+    tr.add_argument("--quality-target", choices=["grasp", "angle_correct", "ranked"], default="grasp",
+                    help="the quality map's target: grasp (default, the published one: 1 on each rectangle's core), "
+                         "angle_correct (kept only where the network's own angle is within 30 deg of the target's) or "
+                         "ranked (grasp, plus a term that ranks the blurred map's highest right peak above its "
+                         "highest wrong one: niryo.grconvnet.peak_ranking_loss)")
     tr.add_argument("--seed", type=seed, default=0)
     tr.add_argument("--json", action="store_true")
     tr.set_defaults(func=cmd_train)

@@ -12,6 +12,7 @@ pickled module.
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -39,7 +40,13 @@ class GRConvNetConfig:
         return 4 if self.modality == "rgbd" else 1
 
 
-QUALITY_TARGETS = ("grasp", "angle_correct")
+QUALITY_TARGETS = ("grasp", "angle_correct", "ranked")
+# quality_target "ranked": the peak-ranking term's softmax temperature (quality units), its weight
+# beside the smooth-L1 terms, and the blur the decoders apply to the quality map before they pick
+# its peaks (niryo/preprocess.decode, the reference code's post-processing: sigma 2 px)
+RANK_TEMPERATURE = 0.05
+RANK_WEIGHT = 0.05
+RANK_BLUR_SIGMA = 2.0
 
 
 def check_quality_target(quality_target: str) -> str:
@@ -57,6 +64,38 @@ def angle_correct_quality(tq, tc, ts, c, s):
     dot = c * tc + s * ts
     norm = torch.sqrt((c * c + s * s) * (tc * tc + ts * ts)).clamp(min=1e-6)
     return tq * (dot > 0.5 * norm).to(tq.dtype)
+
+
+def _gaussian_blur(x, sigma: float):
+    """x (N, 1, H, W) blurred with a Gaussian of `sigma` px (kernel radius 3 sigma, zero padding),
+    differentiably; close to cv2.GaussianBlur's (which reflects at the border) away from it."""
+    r = int(math.ceil(3 * sigma))
+    t = torch.arange(-r, r + 1, dtype=x.dtype, device=x.device)
+    g = torch.exp(-0.5 * (t / sigma) ** 2)
+    g = g / g.sum()
+    x = F.conv2d(x, g.view(1, 1, 1, -1), padding=(0, r))
+    return F.conv2d(x, g.view(1, 1, -1, 1), padding=(r, 0))
+
+
+def peak_ranking_loss(q, tq, tc, ts, c, s, temperature: float = RANK_TEMPERATURE,
+                      sigma: float = RANK_BLUR_SIGMA):
+    """The term quality_target "ranked" adds: for each image with a grasp, -log of the share of a
+    softmax over the blurred quality map (temperature `temperature`) that falls on the pixels
+    where the reported grasp would be right: a rectangle's core where the network's own angle (c,
+    s, not differentiated) is within the metric's 30 degrees (angle_correct_quality), or the whole
+    core where no pixel's is. At a low temperature the softmax is close to the map's maximum, so
+    the term is about the difference between the highest wrong peak and the highest right one:
+    what top-1 accuracy judges, which the per-pixel regression does not. Images without a
+    grasp add nothing. Computed in float32."""
+    qb = _gaussian_blur(q.float(), sigma).flatten(1) / temperature
+    grasp = tq.flatten(1) > 0
+    right = angle_correct_quality(tq, tc, ts, c, s).flatten(1) > 0
+    right = torch.where(right.any(1, keepdim=True), right, grasp)
+    has = grasp.any(1)
+    if not bool(has.any()):
+        return qb.sum() * 0.0
+    gap = torch.logsumexp(qb, 1) - torch.logsumexp(qb.masked_fill(~right, float("-inf")), 1)
+    return gap[has].mean()
 
 
 class ResidualBlock(nn.Module):
@@ -112,12 +151,21 @@ class GRConvNet(nn.Module):
         over those pixels. Unmasked (the published loss), the zero background of those maps
         dominates and on this data the angle heads stayed at zero after three epochs (every
         prediction near 0 degrees); the decoder reads angle and width only at q peaks anyway.
-        quality_target: QUALITY_TARGETS (angle_correct_quality)."""
+        quality_target: QUALITY_TARGETS: "angle_correct" regresses quality on angle_correct_quality
+        (and then, as rounds 10 and 11 trained, masks the angle and width terms with that target
+        too, so a pixel whose angle is wrong no longer teaches the angle); "ranked" regresses the
+        grasp target, masks with it, and adds RANK_WEIGHT x peak_ranking_loss."""
         q, c, s, w = self(x)
         tq, tc, ts, tw = targets
-        if check_quality_target(quality_target) == "angle_correct":
+        target = check_quality_target(quality_target)
+        rank = None
+        if target == "angle_correct":
             tq = angle_correct_quality(tq, tc, ts, c.detach().float(), s.detach().float())
+        elif target == "ranked":
+            rank = RANK_WEIGHT * peak_ranking_loss(q, tq, tc, ts, c.detach().float(), s.detach().float())
         loss = F.smooth_l1_loss(q, tq)
+        if rank is not None:
+            loss = loss + rank
         if not masked:
             return loss + F.smooth_l1_loss(c, tc) + F.smooth_l1_loss(s, ts) + F.smooth_l1_loss(w, tw)
         m = (tq > 0).to(q.dtype)

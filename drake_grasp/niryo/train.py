@@ -170,7 +170,7 @@ def train(
     one's weights and history). The finished training is saved too, so a stop during the held-out
     evaluation that follows loses no epoch. data: what else identifies the run (its folders),
     recorded in the checkpoint. quality_target: the quality map's target (niryo.grconvnet
-    QUALITY_TARGETS: "grasp", the published one, or "angle_correct")."""
+    QUALITY_TARGETS: "grasp", the published one, "angle_correct" or "ranked")."""
     from drake_grasp.core.training import EpochLoop
 
     check_stop_after(stop_after, epochs)
