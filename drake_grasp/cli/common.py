@@ -117,17 +117,11 @@ def writable_file(path, flag: str) -> Path:
 
 
 def output_folder(path, flag: str = "--out") -> Path:
-    """A folder a command writes into: not a file, creatable and writable (checked before the work)."""
-    p = Path(path)
-    if p.exists() and not p.is_dir():
-        raise UsageError(f"{flag} {p}: is a file, not a folder")
-    try:
-        p.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise UsageError(f"{flag} {p}: cannot create the folder ({e.strerror})") from None
-    if not os.access(p, os.W_OK):
-        raise UsageError(f"{flag} {p}: the folder is not writable")
-    return p
+    """A folder a command writes into: not a file, creatable and writable (checked before the work;
+    core.store.writable_folder, the check every campaign folder gets too)."""
+    from drake_grasp.core.store import writable_folder
+
+    return writable_folder(path, flag, UsageError)
 
 
 def new_file(path, flag: str, force: bool) -> Path:

@@ -40,6 +40,22 @@ class StoreError(DrakeGraspError, RuntimeError):
     """A results folder or database that cannot be used as asked (the message names it)."""
 
 
+def writable_folder(path, label: str, error: type[Exception] = StoreError) -> Path:
+    """PATH as a folder this process can write into, created (with its parents) where missing,
+    checked before any work; otherwise `error` with one line "LABEL PATH: what is wrong". The one
+    check behind the CLI's --out folders (cli.common.output_folder) and every campaign's folder."""
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise error(f"{label} {p}: is a file, not a folder")
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise error(f"{label} {p}: cannot create the folder ({e.strerror})") from None
+    if not os.access(p, os.W_OK):
+        raise error(f"{label} {p}: the folder is not writable")
+    return p
+
+
 class Interrupted(DrakeGraspError):
     """A campaign stopped by SIGINT or SIGTERM: every finished trial is stored.
 
@@ -279,15 +295,7 @@ def run_stored_campaign(out_dir, name: str, config: dict, specs: list, fn, worke
     and error records; `expected_weights` [(path, sha256)] is checked on every node first."""
     if executor not in ("local", "ray"):
         raise ValueError(f"executor must be 'local' or 'ray', not {executor!r}")
-    out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise StoreError(f"{out}: is a file, not a folder (--out names the campaign folder)")
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise StoreError(f"{out}: cannot create the campaign folder ({e.strerror})") from None
-    if not os.access(out, os.W_OK):
-        raise StoreError(f"{out}: the folder is not writable; choose another --out")
+    out = writable_folder(out_dir, "campaign folder")
     with FolderLock(out):
         store = ResultsStore(out / "results.sqlite")
         try:
