@@ -86,7 +86,9 @@ def peak_ranking_loss(q, tq, tc, ts, c, s, temperature: float = RANK_TEMPERATURE
     core where no pixel's is. At a low temperature the softmax is close to the map's maximum, so
     the term is about the difference between the highest wrong peak and the highest right one:
     what top-1 accuracy judges, which the per-pixel regression does not. Images without a
-    grasp add nothing. Computed in float32."""
+    grasp add nothing. Under the trainer's bfloat16 autocast (its default) the blur and the
+    softmax run in bfloat16, as round 12 of docs/studies/grconvnet_training.md trained (its
+    weights depend on it); --fp32 runs them in float32."""
     qb = _gaussian_blur(q.float(), sigma).flatten(1) / temperature
     grasp = tq.flatten(1) > 0
     right = angle_correct_quality(tq, tc, ts, c, s).flatten(1) > 0
