@@ -41,12 +41,14 @@ class GRConvNetConfig:
 
 
 QUALITY_TARGETS = ("grasp", "angle_correct", "ranked")
-# quality_target "ranked": the peak-ranking term's softmax temperature (quality units), its weight
-# beside the smooth-L1 terms, and the blur the decoders apply to the quality map before they pick
-# its peaks (niryo/preprocess.decode, the reference code's post-processing: sigma 2 px)
+# the Gaussian blur (sigma, px) the library decoder (niryo/preprocess.decode) applies to the
+# quality and angle maps before it picks peaks, as the reference code's post-processing does; the
+# "ranked" term blurs the quality map with it too, so that it ranks the peaks the decoder sees
+MAP_BLUR_SIGMA = 2.0
+# quality_target "ranked": the peak-ranking term's softmax temperature (quality units) and its
+# weight beside the smooth-L1 terms
 RANK_TEMPERATURE = 0.05
 RANK_WEIGHT = 0.05
-RANK_BLUR_SIGMA = 2.0
 
 
 def check_quality_target(quality_target: str) -> str:
@@ -78,7 +80,7 @@ def _gaussian_blur(x, sigma: float):
 
 
 def peak_ranking_loss(q, tq, tc, ts, c, s, temperature: float = RANK_TEMPERATURE,
-                      sigma: float = RANK_BLUR_SIGMA):
+                      sigma: float = MAP_BLUR_SIGMA):
     """The term quality_target "ranked" adds: for each image with a grasp, -log of the share of a
     softmax over the blurred quality map (temperature `temperature`) that falls on the pixels
     where the reported grasp would be right: a rectangle's core where the network's own angle (c,
@@ -160,14 +162,11 @@ class GRConvNet(nn.Module):
         q, c, s, w = self(x)
         tq, tc, ts, tw = targets
         target = check_quality_target(quality_target)
-        rank = None
         if target == "angle_correct":
             tq = angle_correct_quality(tq, tc, ts, c.detach().float(), s.detach().float())
-        elif target == "ranked":
-            rank = RANK_WEIGHT * peak_ranking_loss(q, tq, tc, ts, c.detach().float(), s.detach().float())
         loss = F.smooth_l1_loss(q, tq)
-        if rank is not None:
-            loss = loss + rank
+        if target == "ranked":
+            loss = loss + RANK_WEIGHT * peak_ranking_loss(q, tq, tc, ts, c.detach().float(), s.detach().float())
         if not masked:
             return loss + F.smooth_l1_loss(c, tc) + F.smooth_l1_loss(s, ts) + F.smooth_l1_loss(w, tw)
         m = (tq > 0).to(q.dtype)

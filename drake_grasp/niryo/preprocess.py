@@ -18,7 +18,7 @@ import numpy as np
 import torch
 
 from drake_grasp.niryo.rectangles import DEFAULT_RANKING, GraspRectangle, check_ranking, wrap_angle
-from drake_grasp.niryo.grconvnet import GRConvNetConfig
+from drake_grasp.niryo.grconvnet import MAP_BLUR_SIGMA, GRConvNetConfig
 from drake_grasp.core.camera import valid_depth
 
 Q_THRESHOLD = 0.2
@@ -131,9 +131,9 @@ def decode(outputs, config: GRConvNetConfig, n: int = 5, threshold: float = Q_TH
     q, c, s_, w = [o.detach().cpu().numpy().squeeze() if torch.is_tensor(o) else np.asarray(o).squeeze() for o in outputs]
     if ranking == "quality_x_angle_certainty":
         q = q * np.sqrt(c * c + s_ * s_)
-    q = cv2.GaussianBlur(q.astype(np.float32), (0, 0), 2.0)
-    c = cv2.GaussianBlur(c.astype(np.float32), (0, 0), 2.0)
-    s_ = cv2.GaussianBlur(s_.astype(np.float32), (0, 0), 2.0)
+    q = cv2.GaussianBlur(q.astype(np.float32), (0, 0), MAP_BLUR_SIGMA)
+    c = cv2.GaussianBlur(c.astype(np.float32), (0, 0), MAP_BLUR_SIGMA)
+    s_ = cv2.GaussianBlur(s_.astype(np.float32), (0, 0), MAP_BLUR_SIGMA)
     w = cv2.GaussianBlur(w.astype(np.float32), (0, 0), 1.0) * config.width_norm
     ang = 0.5 * np.arctan2(s_, c)
     k = 2 * PEAK_MIN_DISTANCE + 1
